@@ -1,0 +1,3 @@
+from cropline.cli import main
+
+main()
