@@ -1,0 +1,133 @@
+"""The per-frame pipeline: image → detections → plant points → ground → rows → offset → filter.
+
+:class:`OffsetPipeline` composes the stages and times each one; it does no I/O. Each stage is a plain function
+of the modules it calls, so a benchmark or a test can run any of them alone.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cropline.detect.base import Detections, Detector
+from cropline.geometry.camera import CameraModel
+from cropline.offset.filter import FilterConfig, FilterOutput, OffsetFilter
+from cropline.offset.measure import OffsetMeasurement, measure_offset
+from cropline.rows.fit import FitMethod, RowFit, RowFitConfig, fit_rows
+from cropline.rows.paper import PaperOffset, paper_offset
+from cropline.rows.points import Anchor, PlantPoints, plant_points
+
+STAGES = ("decode", "detect", "project", "fit", "filter")
+# frame status values (the CSV's ``status`` column): why a frame gave no measurement
+OK, NO_PLANTS, NO_ROWS, BAD_FRAME, BLACK_FRAME = "ok", "no_plants", "no_rows", "bad_frame", "black_frame"
+BLACK_LEVEL = 12.0  # mean grey level below which a frame is treated as black (lens cap, tunnel, dead sensor)
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """How the pipeline runs (all units in names).
+
+    Attributes:
+        fit_method: row fit (see :mod:`cropline.rows.fit`).
+        anchor: plant point — ``"bottom"`` (ground contact, default) or ``"center"`` (the paper's box centre).
+        implement_xy_tractor_mm: where the offset is evaluated (the implement's reference point).
+        speed_mps: forward speed for the filter's motion model (``None``: unknown).
+        max_range_mm: ignore plants farther ahead than this.
+    """
+
+    fit_method: FitMethod = "joint"
+    anchor: Anchor = "bottom"
+    row: RowFitConfig = field(default_factory=RowFitConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0)
+    speed_mps: float | None = None
+    max_range_mm: float = 12_000.0
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Everything one frame produced; ``latency_ms`` maps each stage in :data:`STAGES` to milliseconds."""
+
+    index: int
+    time_s: float
+    status: str
+    detections: Detections
+    points: PlantPoints | None
+    fit: RowFit | None
+    measurement: OffsetMeasurement | None
+    output: FilterOutput
+    paper: PaperOffset | None
+    latency_ms: dict[str, float]
+    message: str = ""
+
+
+class OffsetPipeline:
+    """Stateful across frames (the filter); one instance per video or camera."""
+
+    def __init__(self, detector: Detector, model: CameraModel, config: PipelineConfig | None = None) -> None:
+        self.detector = detector
+        self.model = model
+        self.config = config or PipelineConfig()
+        self.filter = OffsetFilter(self.config.filter, row_spacing_mm=self.config.row.row_spacing_mm)
+        intr = model.intrinsics
+        centre = np.array([[intr.cx, intr.cy]])
+        res = model.ground_resolution_mm_per_px(centre)[0, 0]
+        # the paper's R (px/mm) at the image centre, where its Eq. 8 measures the row
+        self.paper_resolution_px_per_mm = 1.0 / res if np.isfinite(res) and res > 0 else math.nan
+
+    def _reference(self) -> tuple[tuple[float, float], float | None]:
+        imp_x, imp_y = self.config.implement_xy_tractor_mm
+        pred = self.filter.predicted()
+        if pred is None:
+            return (imp_x, imp_y), None
+        offset_mm, heading_deg = pred
+        return (imp_x - offset_mm, imp_y), -math.tan(math.radians(heading_deg))
+
+    def process(self, image_bgr: np.ndarray | None, time_s: float, index: int = 0, decode_ms: float = 0.0,
+                error: str = "") -> FrameResult:
+        """Run every stage on one frame; a bad frame still advances the filter (it coasts)."""
+        cfg = self.config
+        lat = dict.fromkeys(STAGES, 0.0)
+        lat["decode"] = decode_ms
+        empty = Detections.empty(getattr(self.detector, "names", ("maize",)))
+        if image_bgr is None or image_bgr.size == 0:
+            return self._no_measurement(index, time_s, BAD_FRAME, empty, lat, error or "frame could not be decoded")
+        if float(image_bgr.mean()) < BLACK_LEVEL:
+            return self._no_measurement(index, time_s, BLACK_FRAME, empty, lat, "black frame")
+
+        t0 = time.perf_counter()
+        dets = self.detector(image_bgr)
+        t1 = time.perf_counter()
+        pts = plant_points(dets, self.model, anchor=cfg.anchor, max_range_mm=cfg.max_range_mm)
+        t2 = time.perf_counter()
+        lat["detect"], lat["project"] = (t1 - t0) * 1000, (t2 - t1) * 1000
+        if len(pts) == 0:
+            return self._no_measurement(index, time_s, NO_PLANTS, dets, lat, "no plants detected", points=pts)
+        reference, slope_prior = self._reference()
+        fit = fit_rows(pts.xy_tractor_mm, pts.weight, method=cfg.fit_method, config=cfg.row,
+                       reference_xy_mm=reference, slope_prior=slope_prior, seed=index)
+        meas = measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row)
+        paper = None
+        if fit.centre is not None and np.isfinite(self.paper_resolution_px_per_mm):
+            on_centre = fit.row_index == 0
+            intr = self.model.intrinsics
+            # the paper fits box centres (Eq. 5-6) of the middle row
+            centres_uv = dets.centers_uv_px[pts.det_index[on_centre]]
+            paper = paper_offset(centres_uv, (intr.width_px / 2, intr.height_px / 2), self.paper_resolution_px_per_mm)
+        t3 = time.perf_counter()
+        lat["fit"] = (t3 - t2) * 1000
+        status = OK if meas is not None else NO_ROWS
+        out = self.filter.step(time_s, meas, speed_mps=cfg.speed_mps,
+                               reason_if_none="no target row found" if meas is None else "")
+        lat["filter"] = (time.perf_counter() - t3) * 1000
+        return FrameResult(index, time_s, status, dets, pts, fit, meas, out, paper, lat, out.reason)
+
+    def _no_measurement(self, index: int, time_s: float, status: str, dets: Detections, lat: dict[str, float],
+                        reason: str, points: PlantPoints | None = None) -> FrameResult:
+        t0 = time.perf_counter()
+        out = self.filter.step(time_s, None, speed_mps=self.config.speed_mps, reason_if_none=reason)
+        lat["filter"] = (time.perf_counter() - t0) * 1000
+        return FrameResult(index, time_s, status, dets, points, None, None, out, None, lat, out.reason)

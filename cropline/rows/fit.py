@@ -1,0 +1,369 @@
+"""Crop rows on the ground plane: assign plant points to rows of known spacing and fit lines.
+
+All fits work in the tractor frame and write a row as ``X = x0_mm + slope·Y`` (see
+:mod:`cropline.geometry.frames`): crop rows run roughly along ``Y``, so ``X(Y)`` stays well conditioned where the
+paper's ``y = m·x + c`` (its Eq. 7) blows up for near-vertical rows.
+
+Methods (``fit_rows(..., method=...)``):
+
+* ``"lstsq"`` — each row on its own, ordinary least squares of ``X`` on ``Y`` (the paper's Eq. 7, well posed);
+* ``"ransac"`` — each row on its own, RANSAC over point pairs then least squares on the inliers: rejects weeds
+  and stray detections between rows;
+* ``"hough"`` — OpenCV's point-set Hough transform (``cv2.HoughLinesPointSet``) over all points, strongest lines
+  near the row direction, one per row slot;
+* ``"joint"`` (default) — all rows at once with one heading and the known spacing,
+  ``X_i = x0 + k_i·s + slope·Y_i``, iteratively re-weighted (Tukey) so weeds get zero weight.
+
+Every method starts from the same row assignment: a search over headings for the phase of the points modulo the
+row spacing (a weighted circular mean; the heading whose phases concentrate best wins). Row ``k = 0`` — the target
+— is the row nearest to ``reference_x_mm`` at ``reference_y_mm`` (the implement, or where the tracker expects
+the row), so a neighbouring row never silently becomes the target.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from cropline.geometry.frames import RowLineTractor
+
+FitMethod = Literal["lstsq", "ransac", "hough", "joint"]
+FIT_METHODS: tuple[str, ...] = ("joint", "lstsq", "ransac", "hough")
+UNASSIGNED = -9999
+
+
+@dataclass(frozen=True)
+class RowFitConfig:
+    """Parameters of the row fit.
+
+    Attributes:
+        row_spacing_mm: distance between adjacent crop rows (paper: 600 mm).
+        max_heading_deg: largest heading searched for (rows vs. tractor).
+        heading_step_deg: grid step of the heading search before refinement.
+        band_fraction: a point belongs to a row when within ``band_fraction · spacing`` of it (assignment).
+        inlier_mm: residual beyond which a point is an outlier (RANSAC threshold; Tukey scale ≈ 1.5× this).
+        min_points_per_row: fewer points than this → the row is not reported.
+        ransac_iterations: RANSAC samples per row.
+        max_rows: how many rows either side of the centre row to fit at most.
+    """
+
+    row_spacing_mm: float = 600.0
+    max_heading_deg: float = 20.0
+    heading_step_deg: float = 0.5
+    band_fraction: float = 0.35
+    inlier_mm: float = 60.0
+    min_points_per_row: int = 3
+    ransac_iterations: int = 200
+    max_rows: int = 3
+
+    def __post_init__(self) -> None:
+        if self.row_spacing_mm <= 0:
+            raise ValueError(f"row_spacing_mm must be positive, got {self.row_spacing_mm}")
+        if not 0 < self.band_fraction <= 0.5:
+            raise ValueError(f"band_fraction must be in (0, 0.5], got {self.band_fraction}")
+
+
+@dataclass(frozen=True)
+class FittedRow:
+    """One fitted row: its index ``k`` (0 = target, negative = left), line, support and residual."""
+
+    index: int
+    line: RowLineTractor
+    n_points: int
+    rms_mm: float
+
+
+@dataclass(frozen=True)
+class RowFit:
+    """Result of a row fit.
+
+    Attributes:
+        method: the fit method.
+        rows: fitted rows, sorted by index.
+        row_index: shape ``(N,)`` int, each point's row (``UNASSIGNED`` for outliers).
+        inlier: shape ``(N,)`` bool.
+    """
+
+    method: str
+    rows: tuple[FittedRow, ...]
+    row_index: np.ndarray
+    inlier: np.ndarray
+
+    @property
+    def centre(self) -> FittedRow | None:
+        for row in self.rows:
+            if row.index == 0:
+                return row
+        return None
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.rows)
+
+    @property
+    def ok(self) -> bool:
+        return self.centre is not None
+
+
+def _empty(method: str, n: int) -> RowFit:
+    return RowFit(method, (), np.full(n, UNASSIGNED, dtype=np.int64), np.zeros(n, dtype=bool))
+
+
+def estimate_row_pattern(xy_mm: np.ndarray, weight: np.ndarray, cfg: RowFitConfig,
+                         slope_prior: float | None = None) -> tuple[float, float, float]:
+    """Coarse ``(phase_x0_mm, slope, concentration)`` of a set of parallel rows of known spacing.
+
+    For each candidate slope the points' lateral positions ``X − slope·Y`` are wrapped by the spacing; the slope
+    whose wrapped positions concentrate best (largest weighted resultant length, in [0, 1]) wins.
+    """
+    s = cfg.row_spacing_mm
+    x, y = xy_mm[:, 0], xy_mm[:, 1]
+    w = weight / max(weight.sum(), 1e-12)
+    lim = math.tan(math.radians(cfg.max_heading_deg))
+    slopes = np.tan(np.radians(np.arange(-cfg.max_heading_deg, cfg.max_heading_deg + 1e-9, cfg.heading_step_deg)))
+    if slope_prior is not None:
+        slopes = np.concatenate((slopes, [np.clip(slope_prior, -lim, lim)]))
+    lateral = x[None, :] - slopes[:, None] * y[None, :]
+    phase = np.exp(2j * np.pi * lateral / s)
+    resultant = phase @ w
+    best = int(np.argmax(np.abs(resultant)))
+    # refine the slope by golden-section search around the best grid slope
+    lo = slopes[max(best - 1, 0)] if best > 0 else slopes[best] - 1e-3
+    hi = slopes[min(best + 1, len(slopes) - 1)] if best < len(slopes) - 1 else slopes[best] + 1e-3
+
+    def conc(b: float) -> float:
+        return float(abs(np.exp(2j * np.pi * (x - b * y) / s) @ w))
+
+    g = (math.sqrt(5) - 1) / 2
+    a, b = min(lo, hi), max(lo, hi)
+    c1, c2 = b - g * (b - a), a + g * (b - a)
+    f1, f2 = conc(c1), conc(c2)
+    for _ in range(30):
+        if f1 > f2:
+            b, c2, f2 = c2, c1, f1
+            c1 = b - g * (b - a)
+            f1 = conc(c1)
+        else:
+            a, c1, f1 = c1, c2, f2
+            c2 = a + g * (b - a)
+            f2 = conc(c2)
+    slope = 0.5 * (a + b)
+    r = np.exp(2j * np.pi * (x - slope * y) / s) @ w
+    phase_x0 = float(np.angle(r) / (2 * np.pi) * s)
+    return phase_x0, float(slope), float(abs(r))
+
+
+def _assign(xy: np.ndarray, x0: float, slope: float, cfg: RowFitConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Row index of each point relative to the row ``X = x0 + slope·Y`` and whether it falls inside its band."""
+    s = cfg.row_spacing_mm
+    rel = (xy[:, 0] - slope * xy[:, 1] - x0) / s
+    k = np.rint(rel).astype(np.int64)
+    inside = (np.abs(rel - k) <= cfg.band_fraction) & (np.abs(k) <= cfg.max_rows)
+    return k, inside
+
+
+def _centre_x0(phase_x0: float, slope: float, cfg: RowFitConfig, ref_x: float, ref_y: float) -> float:
+    """Shift the pattern's phase by whole spacings so the row through ``x0`` is the one nearest the reference."""
+    s = cfg.row_spacing_mm
+    x_at_ref = phase_x0 + slope * ref_y
+    n = round((ref_x - x_at_ref) / s)
+    return phase_x0 + n * s
+
+
+def _lstsq_line(xy: np.ndarray, w: np.ndarray) -> tuple[float, float] | None:
+    """Weighted least squares ``X = a + b·Y``; ``None`` when the points span too little ``Y``."""
+    if len(xy) < 2:
+        return None
+    y, x = xy[:, 1], xy[:, 0]
+    sw = w.sum()
+    ym, xm = (w * y).sum() / sw, (w * x).sum() / sw
+    syy = (w * (y - ym) ** 2).sum()
+    if syy < 1e-6 * max(sw, 1e-12) or syy / sw < 50.0**2:  # rows need at least ~decimetres of extent
+        return None
+    b = (w * (y - ym) * (x - xm)).sum() / syy
+    return float(xm - b * ym), float(b)
+
+
+def _row_result(method: str, xy: np.ndarray, lines: dict[int, tuple[float, float]], members: dict[int, np.ndarray],
+                n: int, cfg: RowFitConfig) -> RowFit:
+    rows = []
+    row_index = np.full(n, UNASSIGNED, dtype=np.int64)
+    inlier = np.zeros(n, dtype=bool)
+    for k in sorted(lines):
+        a, b = lines[k]
+        idx = members[k]
+        if len(idx) < cfg.min_points_per_row:
+            continue
+        res = xy[idx, 0] - (a + b * xy[idx, 1])
+        rows.append(FittedRow(k, RowLineTractor(a, b), len(idx), float(np.sqrt(np.mean(res**2)))))
+        row_index[idx] = k
+        inlier[idx] = True
+    return RowFit(method, tuple(rows), row_index, inlier)
+
+
+def _fit_independent(method: str, xy: np.ndarray, w: np.ndarray, k: np.ndarray, inside: np.ndarray,
+                     cfg: RowFitConfig, rng: np.random.Generator) -> RowFit:
+    lines, members = {}, {}
+    for row in np.unique(k[inside]):
+        idx = np.flatnonzero(inside & (k == row))
+        if len(idx) < cfg.min_points_per_row:
+            continue
+        if method == "ransac":
+            idx = _ransac_inliers(xy, idx, cfg, rng)
+            if idx is None:
+                continue
+        line = _lstsq_line(xy[idx], w[idx])
+        if line is not None:
+            lines[int(row)], members[int(row)] = line, idx
+    return _row_result(method, xy, lines, members, len(xy), cfg)
+
+
+def _ransac_inliers(xy: np.ndarray, idx: np.ndarray, cfg: RowFitConfig, rng: np.random.Generator) -> np.ndarray | None:
+    pts = xy[idx]
+    best, best_count, best_cost = None, 0, np.inf
+    lim = math.tan(math.radians(cfg.max_heading_deg))
+    for _ in range(cfg.ransac_iterations):
+        i, j = rng.choice(len(pts), 2, replace=False)
+        dy = pts[j, 1] - pts[i, 1]
+        if abs(dy) < 100.0:
+            continue
+        b = (pts[j, 0] - pts[i, 0]) / dy
+        if abs(b) > lim:
+            continue
+        a = pts[i, 0] - b * pts[i, 1]
+        res = np.abs(pts[:, 0] - (a + b * pts[:, 1]))
+        ok = res < cfg.inlier_mm
+        count = int(ok.sum())
+        cost = float(np.minimum(res, cfg.inlier_mm).sum())
+        if count > best_count or (count == best_count and cost < best_cost):
+            best, best_count, best_cost = ok, count, cost
+    if best is None or best_count < cfg.min_points_per_row:
+        return None
+    return idx[best]
+
+
+def _fit_joint(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowFitConfig) -> RowFit:
+    """Parallel rows, one slope, known spacing; Tukey-biweight IRLS with re-assignment each iteration."""
+    s = cfg.row_spacing_mm
+    c = 1.5 * cfg.inlier_mm  # Tukey scale
+    a, b = x0, slope
+    k, inside = _assign(xy, a, b, cfg)
+    for _ in range(10):
+        res = xy[:, 0] - (a + k * s + b * xy[:, 1])
+        tw = np.where(inside & (np.abs(res) < c), (1 - (res / c) ** 2) ** 2, 0.0) * w
+        if tw.sum() <= 0 or np.count_nonzero(tw) < 2:
+            return _empty("joint", len(xy))
+        y = xy[:, 1]
+        sw = tw.sum()
+        ym = (tw * y).sum() / sw
+        target = xy[:, 0] - k * s
+        tm = (tw * target).sum() / sw
+        syy = (tw * (y - ym) ** 2).sum()
+        if syy / sw < 50.0**2:
+            return _empty("joint", len(xy))
+        b_new = (tw * (y - ym) * (target - tm)).sum() / syy
+        a_new = tm - b_new * ym
+        converged = abs(a_new - a) < 1e-3 and abs(b_new - b) < 1e-7
+        a, b = a_new, b_new
+        k, inside = _assign(xy, a, b, cfg)
+        if converged:
+            break
+    res = xy[:, 0] - (a + k * s + b * xy[:, 1])
+    ok = inside & (np.abs(res) < cfg.inlier_mm)
+    lines, members = {}, {}
+    for row in np.unique(k[ok]):
+        lines[int(row)] = (a + int(row) * s, b)
+        members[int(row)] = np.flatnonzero(ok & (k == row))
+    return _row_result("joint", xy, lines, members, len(xy), cfg)
+
+
+def _fit_hough(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowFitConfig) -> RowFit:
+    """Point-set Hough transform (OpenCV) in a frame centred on the points; rows near the expected direction."""
+    s = cfg.row_spacing_mm
+    centre = xy.mean(axis=0)
+    pts = (xy - centre).astype(np.float32)
+    rho_max = float(np.abs(pts).max() * 1.5 + s)
+    rho_step = 10.0  # mm
+    # a row X = a + bY has normal angle theta with cos(theta)·X + sin(theta)·Y = rho, theta ≈ −atan(b) near 0
+    th = math.radians(cfg.max_heading_deg)
+    theta_step = math.radians(0.25)
+    lines = cv2.HoughLinesPointSet(pts.reshape(-1, 1, 2), 4 * (2 * cfg.max_rows + 1), cfg.min_points_per_row,
+                                   -rho_max, rho_max, rho_step, -th, th, theta_step)
+    lines_out, members = {}, {}
+    if lines is None:
+        return _row_result("hough", xy, {}, {}, len(xy), cfg)
+    taken: list[float] = []
+    for votes, rho, theta in lines.reshape(-1, 3):
+        if votes < cfg.min_points_per_row or abs(math.cos(theta)) < 1e-9:
+            continue
+        # X' = (rho − sin θ · Y') / cos θ in centred coordinates → back to tractor coordinates
+        b = -math.tan(theta)
+        a = rho / math.cos(theta) + centre[0] - b * centre[1]
+        row = round((a - x0 + (b - slope) * 0.0) / s)
+        if abs(row) > cfg.max_rows or row in lines_out or any(abs(a - t) < s / 2 for t in taken):
+            continue
+        res = xy[:, 0] - (a + b * xy[:, 1])
+        idx = np.flatnonzero(np.abs(res) < cfg.inlier_mm)
+        if len(idx) < cfg.min_points_per_row:
+            continue
+        refined = _lstsq_line(xy[idx], w[idx])  # Hough finds the line; least squares on its support places it
+        if refined is not None:
+            a, b = refined
+        lines_out[row], members[row] = (a, b), idx
+        taken.append(a)
+    return _row_result("hough", xy, lines_out, members, len(xy), cfg)
+
+
+def fit_rows(xy_tractor_mm: np.ndarray, weight: np.ndarray | None = None, *, method: FitMethod = "joint",
+             config: RowFitConfig | None = None, reference_xy_mm: tuple[float, float] = (0.0, 0.0),
+             slope_prior: float | None = None, seed: int = 0) -> RowFit:
+    """Assign ground points ``(N, 2)`` to rows and fit them; row 0 is the one nearest ``reference_xy_mm``.
+
+    Args:
+        xy_tractor_mm: plant points on the ground, tractor frame, mm.
+        weight: per-point weights (detection confidences), default 1.
+        method: one of :data:`FIT_METHODS`.
+        reference_xy_mm: ``(X, Y)`` where the target row is expected: the implement, or the tracker's prediction.
+        slope_prior: the tracker's predicted slope, added to the heading search.
+        seed: RANSAC's random seed (fits are deterministic for a seed).
+    """
+    cfg = config or RowFitConfig()
+    xy = np.asarray(xy_tractor_mm, dtype=np.float64).reshape(-1, 2)
+    n = len(xy)
+    w = np.ones(n) if weight is None else np.clip(np.asarray(weight, dtype=np.float64), 1e-3, None)
+    if method not in FIT_METHODS:
+        raise ValueError(f"unknown fit method {method!r}; expected one of {', '.join(FIT_METHODS)}")
+    if n < cfg.min_points_per_row:
+        return _empty(method, n)
+    phase_x0, slope, _conc = estimate_row_pattern(xy, w, cfg, slope_prior)
+    x0 = _centre_x0(phase_x0, slope, cfg, *reference_xy_mm)
+    if method == "joint":
+        fit = _fit_joint(xy, w, x0, slope, cfg)
+    elif method == "hough":
+        fit = _fit_hough(xy, w, x0, slope, cfg)
+    else:
+        k, inside = _assign(xy, x0, slope, cfg)
+        fit = _fit_independent(method, xy, w, k, inside, cfg, np.random.default_rng(seed))
+    return _reindex_to_reference(fit, cfg, reference_xy_mm)
+
+
+def _reindex_to_reference(fit: RowFit, cfg: RowFitConfig, reference_xy_mm: tuple[float, float]) -> RowFit:
+    """Renumber rows so that index 0 is the fitted row nearest the reference point (fits may drift the phase)."""
+    if not fit.rows:
+        return fit
+    ref_x, ref_y = reference_xy_mm
+    nearest = min(fit.rows, key=lambda r: abs(float(r.line.x_at(ref_y)) - ref_x))
+    dist = abs(float(nearest.line.x_at(ref_y)) - ref_x)
+    if dist > cfg.row_spacing_mm * (0.5 + cfg.band_fraction):  # the target row itself was not found
+        shift = round((float(nearest.line.x_at(ref_y)) - ref_x) / cfg.row_spacing_mm)
+    else:
+        shift = nearest.index
+    if shift == 0:
+        return fit
+    rows = tuple(FittedRow(r.index - shift, r.line, r.n_points, r.rms_mm) for r in fit.rows)
+    idx = np.where(fit.row_index == UNASSIGNED, UNASSIGNED, fit.row_index - shift)
+    return RowFit(fit.method, rows, idx, fit.inlier)
