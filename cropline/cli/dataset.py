@@ -1,0 +1,181 @@
+"""``cropline dataset``: tile, split, check, convert and build detector datasets.
+
+Each command parses its options, calls one library function in :mod:`cropline.datasets`, and prints. Problems
+in individual files are printed one a line (``file:line: error: …``) and skipped; the command then exits with
+status 2 so that scripts notice, after finishing the good files.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import click
+
+from cropline.datasets.issues import ERROR, Issue
+
+
+def _grid(_ctx, _param, value: str) -> tuple[int, int]:
+    try:
+        rows, cols = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"expected ROWSxCOLS like 3x3, got {value!r}") from None
+    return rows, cols
+
+
+def _names(_ctx, _param, value: str | None) -> tuple[str, ...] | None:
+    return tuple(n.strip() for n in value.split(",") if n.strip()) if value else None
+
+
+force_option = click.option("--force", is_flag=True, help="Replace an existing output.")
+progress_option = click.option("--progress/--no-progress", default=True, show_default=True,
+                               help="Show a progress bar.")
+names_option = click.option("--names", callback=_names, metavar="A,B",
+                            help="Class names in id order (default: classes.txt, else 'maize').")
+labels_option = click.option("--labels", "label_format", type=click.Choice(["yolo", "voc", "points"]),
+                             help="Label format of the source (default: detected from its folders).")
+
+
+def report_issues(issues: Sequence[Issue], *, max_lines: int = 200) -> int:
+    """Print issues to stderr, one a line; return the number of errors."""
+    errors = sum(1 for issue in issues if issue.severity == ERROR)
+    for issue in list(issues)[:max_lines]:
+        click.echo(str(issue), err=True)
+    if len(issues) > max_lines:
+        click.echo(f"... and {len(issues) - max_lines} more issues", err=True)
+    if issues:
+        click.echo(f"{errors} errors, {len(issues) - errors} warnings", err=True)
+    return errors
+
+
+def exit_for(errors: int) -> None:
+    if errors:
+        sys.exit(2)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+def dataset() -> None:
+    """Build, check and convert detector datasets (YOLO txt / LabelImg VOC).
+
+    \b
+    Example:
+      cropline synth drone --out drone/ -n 400 --seed 0
+      cropline dataset tile drone/ --out tiles/ --grid 3x3
+      cropline dataset split tiles/ --out ds/ --ratios 7:2:1 --seed 0
+      cropline dataset check ds/dataset.yaml
+    """
+
+
+@dataset.command()
+@click.argument("src", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="New folder for the tiles.")
+@click.option("--grid", default="3x3", show_default=True, callback=_grid, help="ROWSxCOLS.")
+@click.option("--overlap-px", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Overlap between neighbouring tiles, pixels.")
+@click.option("--overlap-fraction", default=0.0, show_default=True, type=click.FloatRange(0, 1, max_open=True),
+              help="Overlap as a fraction of the tile size (instead of --overlap-px).")
+@click.option("--min-visible", default=0.25, show_default=True, type=click.FloatRange(0, 1, min_open=True),
+              help="Keep a clipped box when at least this fraction of its area is in the tile.")
+@labels_option
+@names_option
+@click.option("--voc", "write_voc", is_flag=True, help="Also write LabelImg VOC XML per tile.")
+@force_option
+@progress_option
+def tile(src: Path, out: Path, grid, overlap_px, overlap_fraction, min_visible, label_format, names, write_voc,
+         force, progress) -> None:
+    """Cut every image (and its boxes) into a ROWSxCOLS grid of tiles.
+
+    \b
+    Example:
+      cropline dataset tile drone/ --out tiles/ --grid 3x3 --overlap-px 32
+    """
+    from cropline.datasets.tile_folder import tile_dataset
+    from cropline.datasets.tiling import TileGrid
+
+    tiles = TileGrid(rows=grid[0], cols=grid[1], overlap_px=overlap_px, overlap_fraction=overlap_fraction,
+                     min_visible=min_visible)
+    report = tile_dataset(src, out, tiles, label_format=label_format, names=names, write_voc=write_voc,
+                          force=force, progress=progress)
+    errors = report_issues(report.issues)
+    click.echo(report.summary())
+    click.echo(f"wrote {out}")
+    exit_for(errors)
+
+
+@dataset.command()
+@click.argument("src", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="New folder for the split dataset.")
+@click.option("--ratios", default="7:2:1", show_default=True, help="train:val:test.")
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--group/--no-group", default=True, show_default=True,
+              help="Keep all tiles of a source photo in one split; --no-group is the paper's plain split.")
+@click.option("--stratify", is_flag=True, help="Spread box-count quartiles evenly over the splits.")
+@click.option("--mode", type=click.Choice(["copy", "link"]), default="copy", show_default=True,
+              help="Copy files or hard-link them.")
+@names_option
+@force_option
+@progress_option
+def split(src: Path, out: Path, ratios, seed, group, stratify, mode, names, force, progress) -> None:
+    """Split images/ + labels/ into train/val/test and write dataset.yaml.
+
+    \b
+    Example:
+      cropline dataset split tiles/ --out ds/ --ratios 7:2:1 --seed 0 --stratify
+    """
+    from cropline.datasets.split import split_dataset
+
+    report = split_dataset(src, out, ratios=ratios, seed=seed, group=group, stratify=stratify, names=names,
+                           mode=mode, force=force, progress=progress)
+    click.echo(report.summary())
+    click.echo(f"wrote {report.yaml_path}")
+
+
+@dataset.command()
+@click.argument("recipe", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("src", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="New folder for the dataset.")
+@force_option
+@progress_option
+def build(recipe: Path, src: Path, out: Path, force, progress) -> None:
+    """Build a dataset from SRC by a recipe YAML (labels → tiles → split → dataset.yaml).
+
+    \b
+    Example:
+      cropline synth drone --out drone/ -n 400 --seed 0
+      cropline dataset build datasets/maize_paper.yaml drone/ --out runs/datasets/paper
+    """
+    from cropline.datasets.recipe import Recipe, build_dataset
+
+    report = build_dataset(Recipe.from_yaml(recipe), src, out, force=force, progress=progress)
+    errors = report_issues(report.tiling.issues)
+    click.echo(report.summary())
+    exit_for(errors)
+
+
+@dataset.command("build-maize-uav")
+@click.option("--src", default="../shared/data/maize_uav", show_default=True,
+              type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="The maize_uav folder (images/, points/); the default is relative to the repository root.")
+@click.option("--out", default="runs/datasets/maize_uav", show_default=True, type=click.Path(path_type=Path),
+              help="New folder for the dataset (runs/ is git-ignored).")
+@click.option("--recipe", "recipe_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Recipe YAML (default: the built-in maize_uav recipe = datasets/maize_uav/recipe.yaml).")
+@force_option
+@progress_option
+def build_maize_uav(src: Path, out: Path, recipe_path: Path | None, force, progress) -> None:
+    """Build the maize_uav detector dataset: points → ExG boxes → 1×4 tiles → 7:2:1 split by plot.
+
+    Per-plot plant counts (for count MAE) go to counts.csv, tile-level points to points/.
+
+    \b
+    Example:
+      cropline dataset build-maize-uav --out runs/datasets/maize_uav --force
+    """
+    from cropline.datasets.recipe import Recipe, build_dataset, maize_uav_recipe
+
+    recipe = Recipe.from_yaml(recipe_path) if recipe_path else maize_uav_recipe()
+    report = build_dataset(recipe, src, out, force=force, progress=progress)
+    errors = report_issues(report.tiling.issues)
+    click.echo(report.summary())
+    exit_for(errors)
