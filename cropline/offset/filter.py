@@ -37,7 +37,7 @@ class FilterConfig:
     """
 
     offset_process_mm: float = 60.0
-    heading_process_deg: float = 2.0
+    heading_process_deg: float = 4.0
     offset_meas_mm: float = 12.0
     heading_meas_deg: float = 0.4
     gate_sigma: float = 4.0

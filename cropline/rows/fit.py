@@ -131,9 +131,10 @@ def estimate_row_pattern(xy_mm: np.ndarray, weight: np.ndarray, cfg: RowFitConfi
     phase = np.exp(2j * np.pi * lateral / s)
     resultant = phase @ w
     best = int(np.argmax(np.abs(resultant)))
-    # refine the slope by golden-section search around the best grid slope
-    lo = slopes[max(best - 1, 0)] if best > 0 else slopes[best] - 1e-3
-    hi = slopes[min(best + 1, len(slopes) - 1)] if best < len(slopes) - 1 else slopes[best] + 1e-3
+    # refine the slope by golden-section search within one grid step of the best candidate
+    step = math.radians(cfg.heading_step_deg)
+    best_angle = math.atan(slopes[best])
+    lo, hi = math.tan(best_angle - step), math.tan(best_angle + step)
 
     def conc(b: float) -> float:
         return float(abs(np.exp(2j * np.pi * (x - b * y) / s) @ w))
@@ -223,8 +224,10 @@ def _fit_independent(method: str, xy: np.ndarray, w: np.ndarray, k: np.ndarray, 
 
 
 def _ransac_inliers(xy: np.ndarray, idx: np.ndarray, cfg: RowFitConfig, rng: np.random.Generator) -> np.ndarray | None:
+    """MSAC (truncated-quadratic cost) over point pairs, then two least-squares re-fits on the inliers."""
     pts = xy[idx]
-    best, best_count, best_cost = None, 0, np.inf
+    t2 = cfg.inlier_mm**2
+    best_line, best_cost = None, np.inf
     lim = math.tan(math.radians(cfg.max_heading_deg))
     for _ in range(cfg.ransac_iterations):
         i, j = rng.choice(len(pts), 2, replace=False)
@@ -235,15 +238,22 @@ def _ransac_inliers(xy: np.ndarray, idx: np.ndarray, cfg: RowFitConfig, rng: np.
         if abs(b) > lim:
             continue
         a = pts[i, 0] - b * pts[i, 1]
-        res = np.abs(pts[:, 0] - (a + b * pts[:, 1]))
-        ok = res < cfg.inlier_mm
-        count = int(ok.sum())
-        cost = float(np.minimum(res, cfg.inlier_mm).sum())
-        if count > best_count or (count == best_count and cost < best_cost):
-            best, best_count, best_cost = ok, count, cost
-    if best is None or best_count < cfg.min_points_per_row:
+        cost = float(np.minimum((pts[:, 0] - (a + b * pts[:, 1])) ** 2, t2).sum())
+        if cost < best_cost:
+            best_line, best_cost = (a, b), cost
+    if best_line is None:
         return None
-    return idx[best]
+    a, b = best_line
+    ok = np.abs(pts[:, 0] - (a + b * pts[:, 1])) < cfg.inlier_mm
+    for _ in range(2):
+        if ok.sum() < cfg.min_points_per_row:
+            return None
+        line = _lstsq_line(pts[ok], np.ones(int(ok.sum())))
+        if line is None:
+            return None
+        a, b = line
+        ok = np.abs(pts[:, 0] - (a + b * pts[:, 1])) < cfg.inlier_mm
+    return idx[ok] if ok.sum() >= cfg.min_points_per_row else None
 
 
 def _fit_joint(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowFitConfig) -> RowFit:

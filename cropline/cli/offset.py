@@ -1,0 +1,109 @@
+"""``cropline offset``: a field video (or camera) in, the implement's lateral offset per frame out."""
+
+from __future__ import annotations
+
+import click
+
+from cropline.rows.fit import FIT_METHODS
+
+
+@click.command()
+@click.argument("source")
+@click.option("--calib", "calib_path", required=True, type=click.Path(dir_okay=False),
+              help="Camera file with intrinsics and mount (see calibration/).")
+@click.option("--detector", "detector_spec", default="classical", show_default=True,
+              help="classical[:exg|exgr|hsv] or trained weights (.pt, .onnx, .engine).")
+@click.option("--fit", "fit_method", type=click.Choice(FIT_METHODS), default="joint", show_default=True,
+              help="Row fit on the ground plane.")
+@click.option("--anchor", type=click.Choice(["bottom", "center"]), default="bottom", show_default=True,
+              help="Plant point: box bottom-centre (ground contact) or box centre (the paper's Eq. 5-6).")
+@click.option("--row-spacing-mm", default=600.0, show_default=True, help="Distance between crop rows.")
+@click.option("--implement-forward-mm", type=float, default=None,
+              help="Implement's forward position in the tractor frame (default: from the camera file, else 0).")
+@click.option("--implement-lateral-mm", type=float, default=None, help="Implement's lateral position.")
+@click.option("--speed-kmh", type=float, default=None, help="Forward speed, for the filter and delay compensation.")
+@click.option("--fps", type=float, default=None, help="Frame rate for image folders (or to override a video's).")
+@click.option("--max-frames", type=int, default=None, help="Stop after this many frames.")
+@click.option("--conf", type=float, default=None, help="Detection confidence threshold for YOLO detectors.")
+@click.option("--img-size", type=int, default=None, help="Network input size for YOLO detectors.")
+@click.option("--send", "send_spec", default=None,
+              help="Hand offsets to the controller: serial:/dev/ttyUSB0@115200, udp:HOST:PORT.")
+@click.option("--delay-comp/--no-delay-comp", default=False, show_default=True,
+              help="Send the view-centre offset with the paper's Eq. 12 wait instead of the implement offset now.")
+@click.option("--gt", "gt_csv", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="Ground-truth CSV of a synthetic drive, drawn in the plot.")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--force", is_flag=True, help="Replace an existing output folder.")
+@click.option("--no-video", is_flag=True, help="Skip the annotated video (faster).")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def offset(source: str, calib_path: str, detector_spec: str, fit_method: str, anchor: str, row_spacing_mm: float,
+           implement_forward_mm: float | None, implement_lateral_mm: float | None, speed_kmh: float | None,
+           fps: float | None, max_frames: int | None, conf: float | None, img_size: int | None,
+           send_spec: str | None, delay_comp: bool, gt_csv: str | None, out_dir: str, force: bool, no_video: bool,
+           quiet: bool) -> None:
+    """Lateral offset of the implement from the centre crop row, frame by frame.
+
+    SOURCE is a video file, a folder of images, a camera index (0) or realsense[:SERIAL].
+    Writes offsets.csv, annotated.mp4, offset_plot.png and summary.json into --out.
+    Positive offset: the implement is right of the row (shift left).
+
+    \b
+    Example:
+      cropline synth video --out drive/ --speed-kmh 1.56
+      cropline offset drive/drive.mp4 --calib drive/camera.yaml --gt drive/ground_truth.csv --out run/
+    """
+    from pathlib import Path
+
+    from cropline.detect.factory import build_detector
+    from cropline.geometry import load_camera_file
+    from cropline.offset.pipeline import PipelineConfig
+    from cropline.offset.run import run_offset
+    from cropline.rows.fit import RowFitConfig
+    from cropline.sources import open_source
+
+    camera = load_camera_file(calib_path)
+    camera.model()  # a camera without a mount fails here, before any frame is read
+    imp_x, imp_y = camera.implement_xy_tractor_mm
+    implement = (imp_x if implement_lateral_mm is None else implement_lateral_mm,
+                 imp_y if implement_forward_mm is None else implement_forward_mm)
+    speed_mps = None if speed_kmh is None else speed_kmh / 3.6
+    config = PipelineConfig(fit_method=fit_method, anchor=anchor, row=RowFitConfig(row_spacing_mm=row_spacing_mm),
+                            implement_xy_tractor_mm=implement, speed_mps=speed_mps)
+    detector = build_detector(detector_spec, conf=conf, img_size=img_size)
+    src = open_source(source, fps=fps, max_frames=max_frames)
+    send = None
+    transport = None
+    if send_spec:
+        from cropline.control.transport import open_transport
+        from cropline.geometry.footprint import exact_footprint
+        from cropline.offset.handoff import HandOff
+
+        transport = open_transport(send_spec)
+        fp = exact_footprint(camera.model())
+        view_centre_mm = 0.5 * (fp.near_mm + min(fp.far_mm, fp.near_mm + 8000.0))
+        send = HandOff(transport, speed_mps=speed_mps, delay_compensation=delay_comp,
+                       view_lookahead_mm=max(view_centre_mm - implement[1], 0.0), implement_xy_tractor_mm=implement)
+    click.echo(f"{src.description}; detector {detector_spec}, fit {fit_method}", err=True)
+    try:
+        summary = run_offset(src, camera, detector, config, Path(out_dir), force=force, write_video=not no_video,
+                             max_frames=max_frames, send=send, progress=not quiet,
+                             ground_truth_csv=Path(gt_csv) if gt_csv else None)
+    finally:
+        if transport is not None:
+            transport.close()
+    for warning in summary.warnings:
+        click.echo(f"warning: {warning}", err=True)
+    states = ", ".join(f"{k} {v}" for k, v in sorted(summary.states.items()))
+    click.echo(f"{summary.frames} frames: {states}")
+    if summary.offset_mean_mm == summary.offset_mean_mm:
+        click.echo(f"offset mean {summary.offset_mean_mm:+.1f} mm, std {summary.offset_std_mm:.1f} mm, "
+                   f"frame-to-frame jitter {summary.offset_jitter_mm:.2f} mm; heading mean "
+                   f"{summary.heading_mean_deg:+.2f} deg")
+    total = summary.latency_ms.get("total", {})
+    if total:
+        click.echo(f"latency per frame: p50 {total['p50']:.1f} ms, p99 {total['p99']:.1f} ms")
+    if send is not None:
+        s = transport.stats
+        click.echo(f"hand-off {send_spec}: sent {s.sent}, dropped {s.dropped}")
+    for name, path in summary.outputs.items():
+        click.echo(f"{name}: {path}")

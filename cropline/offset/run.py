@@ -1,0 +1,239 @@
+"""Run the offset pipeline over a frame source and write its outputs.
+
+Outputs in the run folder (built under a temporary name and moved into place when the run ends, so a crashed
+run never leaves a folder that looks complete): ``offsets.csv`` (one row per frame), ``annotated.mp4``,
+``offset_plot.png`` and ``summary.json``. A Ctrl-C on a live camera ends the run normally with what was seen.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from cropline.detect.base import Detector
+from cropline.errors import InputError
+from cropline.fileio import atomic_dir
+from cropline.geometry.camera import CameraModel
+from cropline.geometry.camfile import CameraFile
+from cropline.offset.draw import annotate
+from cropline.offset.pipeline import STAGES, FrameResult, OffsetPipeline, PipelineConfig
+from cropline.sources import FrameSource
+
+CSV_COLUMNS = (
+    "frame", "time_s", "offset_mm", "heading_deg", "plants", "rows", "confidence", "state", "status",
+    "raw_offset_mm", "raw_heading_deg", "paper_offset_mm", "offset_std_mm", "message",
+    *(f"t_{s}_ms" for s in STAGES), "t_handoff_ms", "t_total_ms",
+)
+
+
+@dataclass
+class RunSummary:
+    """What a run did (also written as ``summary.json``)."""
+
+    source: str
+    frames: int = 0
+    fps: float = 0.0
+    states: dict[str, int] = field(default_factory=dict)
+    statuses: dict[str, int] = field(default_factory=dict)
+    offset_mean_mm: float = math.nan
+    offset_std_mm: float = math.nan
+    offset_jitter_mm: float = math.nan
+    heading_mean_deg: float = math.nan
+    latency_ms: dict[str, dict[str, float]] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    outputs: dict[str, str] = field(default_factory=dict)
+    config: dict = field(default_factory=dict)
+    handoff: dict = field(default_factory=dict)
+
+
+def match_resolution(camera: CameraFile, width: int, height: int) -> tuple[CameraModel, str | None]:
+    """The camera model for frames of ``width × height``: scaled when only the resolution differs.
+
+    A stream at another resolution of the same sensor keeps its aspect ratio; anything else is a different
+    camera or a cropped stream, and the calibration does not apply.
+    """
+    intr = camera.intrinsics
+    if (intr.width_px, intr.height_px) == (width, height):
+        return camera.model(), None
+    if abs(intr.width_px / intr.height_px - width / height) < 0.01:
+        scaled = CameraFile(intr.scaled(width, height), camera.mount, camera.implement_xy_tractor_mm,
+                            camera.camera_name, camera.metadata, camera.path)
+        return scaled.model(), (f"calibration is {intr.width_px}x{intr.height_px} but frames are {width}x{height}: "
+                                f"intrinsics scaled by {width / intr.width_px:.4g}")
+    raise InputError(f"calibration is for {intr.width_px}x{intr.height_px} images but the frames are "
+                     f"{width}x{height} (a different aspect ratio: another camera or a cropped stream)",
+                     path=camera.path, hint="calibrate this camera with `cropline calibrate intrinsics`")
+
+
+def _fmt(value: float, digits: int = 2) -> str:
+    return "" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _csv_row(r: FrameResult, handoff_ms: float) -> list:
+    m, o = r.measurement, r.output
+    total = sum(r.latency_ms.values()) + handoff_ms
+    return [
+        r.index, f"{r.time_s:.4f}", _fmt(o.offset_mm), _fmt(o.heading_deg, 3), len(r.detections),
+        0 if r.fit is None else r.fit.n_rows, _fmt(o.confidence, 3), o.state, r.status,
+        _fmt(m.offset_mm) if m else "", _fmt(m.heading_deg, 3) if m else "",
+        _fmt(r.paper.offset_mm) if r.paper else "", _fmt(o.offset_std_mm), r.message,
+        *(_fmt(r.latency_ms[s], 3) for s in STAGES), _fmt(handoff_ms, 3), _fmt(total, 3),
+    ]
+
+
+def _latency_stats(values: dict[str, list[float]]) -> dict[str, dict[str, float]]:
+    out = {}
+    for stage, vals in values.items():
+        a = np.asarray(vals, dtype=np.float64)
+        if a.size:
+            out[stage] = {"p50": float(np.percentile(a, 50)), "p90": float(np.percentile(a, 90)),
+                          "p99": float(np.percentile(a, 99)), "max": float(a.max()), "mean": float(a.mean())}
+    return out
+
+
+def plot_run(csv_path: Path, png_path: Path, title: str, ground_truth_csv: Path | None = None) -> None:
+    """Offset and heading against time (filtered, raw, the paper's method; ground truth when given)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def col(rows: list[dict], key: str) -> np.ndarray:
+        return np.array([float(r[key]) if r.get(key) not in (None, "") else np.nan for r in rows])
+
+    with open(csv_path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    t = col(rows, "time_s")
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    ax1.plot(t, col(rows, "raw_offset_mm"), ".", ms=2, color="0.6", label="per-frame measurement")
+    ax1.plot(t, col(rows, "paper_offset_mm"), "-", lw=0.8, color="tab:orange", alpha=0.7, label="paper's Eq. 7-10")
+    ax1.plot(t, col(rows, "offset_mm"), "-", lw=1.5, color="tab:blue", label="filtered")
+    ax2.plot(t, col(rows, "raw_heading_deg"), ".", ms=2, color="0.6")
+    ax2.plot(t, col(rows, "heading_deg"), "-", lw=1.5, color="tab:blue")
+    if ground_truth_csv is not None and ground_truth_csv.exists():
+        with open(ground_truth_csv, newline="") as fh:
+            gt = list(csv.DictReader(fh))
+        ax1.plot(col(gt, "time_s"), col(gt, "offset_mm"), "--", lw=1.2, color="k", label="ground truth")
+        ax2.plot(col(gt, "time_s"), col(gt, "heading_deg"), "--", lw=1.2, color="k")
+    lost = np.array([r["state"] != "tracking" for r in rows])
+    for ax in (ax1, ax2):
+        if lost.any():
+            ax.fill_between(t, 0, 1, where=lost, transform=ax.get_xaxis_transform(), color="red", alpha=0.12,
+                            step="mid", label="not tracking" if ax is ax1 else None)
+        ax.grid(alpha=0.3)
+    ax1.set_ylabel("offset (mm, + = implement right of row)")
+    ax2.set_ylabel("heading (deg)")
+    ax2.set_xlabel("time (s)")
+    ax1.legend(loc="upper right", fontsize=8)
+    ax1.set_title(title)
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+
+
+def run_offset(source: FrameSource, camera: CameraFile, detector: Detector, config: PipelineConfig, out_dir: Path,
+               *, force: bool = False, write_video: bool = True, max_frames: int | None = None,
+               send: Callable[[FrameResult], None] | None = None, progress: bool = True,
+               ground_truth_csv: Path | None = None) -> RunSummary:
+    """Process every frame of ``source``; returns the summary (also written into ``out_dir``)."""
+    from tqdm import tqdm
+
+    summary = RunSummary(source=source.description, fps=source.fps)
+    summary.config = {"fit_method": config.fit_method, "anchor": config.anchor,
+                      "row_spacing_mm": config.row.row_spacing_mm,
+                      "implement_xy_tractor_mm": list(config.implement_xy_tractor_mm), "speed_mps": config.speed_mps,
+                      "detector": type(detector).__name__, "camera": camera.path}
+    states, statuses = Counter(), Counter()
+    lat: dict[str, list[float]] = {s: [] for s in (*STAGES, "handoff", "total")}
+    offsets, headings = [], []
+    total_frames = len(source) if max_frames is None else min(len(source) or max_frames, max_frames)
+    with atomic_dir(out_dir, force=force) as tmp:
+        csv_path = tmp / "offsets.csv"
+        video_path = tmp / "annotated.mp4"
+        writer = None
+        pipeline: OffsetPipeline | None = None
+        model: CameraModel | None = None
+        with open(csv_path, "w", newline="") as fh:
+            out = csv.writer(fh)
+            out.writerow(CSV_COLUMNS)
+            bar = tqdm(total=total_frames or None, unit="frame", desc="offset", disable=not progress, leave=False)
+            try:
+                for frame in source:
+                    if max_frames is not None and frame.index >= max_frames:
+                        break
+                    if pipeline is None and frame.image_bgr is not None:
+                        h, w = frame.image_bgr.shape[:2]
+                        model, warning = match_resolution(camera, w, h)
+                        if warning:
+                            summary.warnings.append(warning)
+                        pipeline = OffsetPipeline(detector, model, config)
+                    if pipeline is None:  # undecodable frames before the first good one
+                        statuses["bad_frame"] += 1
+                        continue
+                    image = frame.image_bgr
+                    if image is not None and (image.shape[1], image.shape[0]) != model.intrinsics.size:
+                        image, frame_error = None, f"frame size {image.shape[1]}x{image.shape[0]} changed mid-stream"
+                    else:
+                        frame_error = frame.error
+                    result = pipeline.process(image, frame.time_s, frame.index, frame.decode_ms, frame_error)
+                    t0 = time.perf_counter()
+                    if send is not None:
+                        send(result)
+                    handoff_ms = (time.perf_counter() - t0) * 1000
+                    out.writerow(_csv_row(result, handoff_ms))
+                    states[result.output.state] += 1
+                    statuses[result.status] += 1
+                    for s in STAGES:
+                        lat[s].append(result.latency_ms[s])
+                    lat["handoff"].append(handoff_ms)
+                    lat["total"].append(sum(result.latency_ms.values()) + handoff_ms)
+                    if result.output.state == "tracking":
+                        offsets.append(result.output.offset_mm)
+                        headings.append(result.output.heading_deg)
+                    if write_video:
+                        canvas = annotate(image if image is not None else np.zeros((*model.intrinsics.size[::-1], 3),
+                                                                                  np.uint8),
+                                          result, model, implement_xy_tractor_mm=config.implement_xy_tractor_mm)
+                        if writer is None:
+                            writer = cv2.VideoWriter(str(video_path), cv2.VideoWriter_fourcc(*"mp4v"), source.fps,
+                                                     (canvas.shape[1], canvas.shape[0]))
+                            if not writer.isOpened():
+                                summary.warnings.append("could not open an mp4v video writer; no annotated video")
+                                write_video = False
+                        if writer is not None and write_video:
+                            writer.write(canvas)
+                    summary.frames += 1
+                    bar.update(1)
+            except KeyboardInterrupt:
+                summary.warnings.append(f"interrupted after {summary.frames} frames")
+            finally:
+                bar.close()
+                source.close()
+                if writer is not None:
+                    writer.release()
+        if summary.frames == 0:
+            raise InputError("no frame could be decoded from the source", path=source.description)
+        summary.states, summary.statuses = dict(states), dict(statuses)
+        if offsets:
+            a = np.asarray(offsets)
+            summary.offset_mean_mm, summary.offset_std_mm = float(a.mean()), float(a.std())
+            summary.offset_jitter_mm = float(np.std(np.diff(a))) if len(a) > 2 else math.nan
+            summary.heading_mean_deg = float(np.mean(headings))
+        summary.latency_ms = _latency_stats(lat)
+        plot_run(csv_path, tmp / "offset_plot.png", f"cropline offset: {source.description}", ground_truth_csv)
+        summary.outputs = {"csv": str(out_dir / "offsets.csv"), "plot": str(out_dir / "offset_plot.png"),
+                           "summary": str(out_dir / "summary.json")}
+        if write_video and writer is not None:
+            summary.outputs["video"] = str(out_dir / "annotated.mp4")
+        with open(tmp / "summary.json", "w") as fh:
+            json.dump(asdict(summary), fh, indent=2, default=float)
+    return summary

@@ -1,0 +1,100 @@
+"""The whole per-frame pipeline on frames whose plants are known exactly (projected through the camera model).
+
+The renderer of :mod:`cropline.synth` is tested separately; here the "detector" returns the exact projected
+boxes of known ground plants, so any error comes from the pipeline's own geometry, fit and filter.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cropline.detect.base import Detections
+from cropline.geometry import (
+    CameraIntrinsics,
+    CameraModel,
+    CameraMount,
+    offset_from_field_pose,
+    tractor_from_field_xy,
+)
+from cropline.offset.pipeline import OffsetPipeline, PipelineConfig
+
+MODEL = CameraModel(CameraIntrinsics.from_pinhole(421.5221, 411.4589, 332.4565, 249.8554, 640, 480),
+                    CameraMount(height_mm=2500, pitch_deg=30))
+
+
+class ProjectedPlants:
+    """A detector that 'sees' known field plants for the current tractor pose, as boxes standing on the ground."""
+
+    names = ("maize",)
+
+    def __init__(self, plants_field_mm: np.ndarray, height_mm: float = 120.0, width_mm: float = 120.0) -> None:
+        self.plants = plants_field_mm
+        self.height_mm, self.width_mm = height_mm, width_mm
+        self.pose = (0.0, 0.0, 0.0)
+
+    def __call__(self, image_bgr: np.ndarray) -> Detections:
+        lat, fwd, hdg = self.pose
+        xy = tractor_from_field_xy(self.plants, lat, fwd, hdg)
+        xy = xy[(xy[:, 1] > 1000) & (xy[:, 1] < 12000)]
+        base = MODEL.ground_to_pixel(xy)
+        top = MODEL.tractor_to_pixel(np.column_stack((xy, np.full(len(xy), self.height_mm))))
+        half_w = MODEL.ground_to_pixel(xy + [self.width_mm / 2, 0]) [:, 0] - base[:, 0]
+        boxes = np.column_stack((base[:, 0] - half_w, top[:, 1], base[:, 0] + half_w, base[:, 1]))
+        ok = (np.isfinite(boxes).all(axis=1) & (boxes[:, 2] > 0) & (boxes[:, 0] < 640) & (boxes[:, 3] > 0)
+              & (boxes[:, 1] < 480))
+        boxes = np.clip(boxes[ok], 0, [640, 480, 640, 480])
+        return Detections(boxes, np.full(len(boxes), 0.9), np.zeros(len(boxes), dtype=np.int64))
+
+
+def _field(seed: int = 0, missing: float = 0.1, weeds: int = 300) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    pts = []
+    for k in range(-3, 4):
+        y = np.arange(0, 60_000, 300.0)
+        y = y[rng.random(len(y)) > missing]
+        pts.append(np.column_stack((k * 600 + rng.normal(0, 15, len(y)), y + rng.normal(0, 25, len(y)))))
+    pts.append(np.column_stack((rng.uniform(-2000, 2000, weeds), rng.uniform(0, 60_000, weeds))))
+    return np.vstack(pts)
+
+
+@pytest.mark.parametrize("anchor", ["bottom", "center"])
+def test_offset_tracks_sinusoidal_drive(anchor: str) -> None:
+    det = ProjectedPlants(_field())
+    pipe = OffsetPipeline(det, MODEL, PipelineConfig(anchor=anchor, speed_mps=0.625))
+    image = np.full((480, 640, 3), 90, np.uint8)
+    errs, herrs = [], []
+    for i in range(150):
+        t = i / 30
+        fwd = 0.625 * 1000 * t
+        lat = 80 * math.sin(2 * math.pi * t / 8)
+        hdg = math.degrees(math.atan(80 * 2 * math.pi / 8 * math.cos(2 * math.pi * t / 8) / 625))
+        det.pose = (lat, fwd, hdg)
+        r = pipe.process(image, t, i)
+        if i >= 10:
+            assert r.output.state == "tracking", r.message
+            errs.append(r.output.offset_mm - offset_from_field_pose(lat, hdg))
+            herrs.append(r.output.heading_deg - hdg)
+    rmse = float(np.sqrt(np.mean(np.square(errs))))
+    if anchor == "bottom":
+        assert rmse < 10.0 and np.sqrt(np.mean(np.square(herrs))) < 0.5
+    else:
+        # the paper's box centre sits above the ground: projected, it lands too far ahead and too far out
+        assert rmse < 40.0
+
+
+def test_black_and_bad_frames_are_marked_and_coast() -> None:
+    det = ProjectedPlants(_field(weeds=0))
+    pipe = OffsetPipeline(det, MODEL)
+    grey = np.full((480, 640, 3), 90, np.uint8)
+    for i in range(10):
+        pipe.process(grey, i / 30, i)
+    black = pipe.process(np.zeros((480, 640, 3), np.uint8), 10 / 30, 10)
+    assert black.status == "black_frame" and black.output.state == "coasting"
+    bad = pipe.process(None, 11 / 30, 11, error="truncated")
+    assert bad.status == "bad_frame" and bad.message == "truncated"
+    det.plants = np.zeros((0, 2))
+    none = pipe.process(grey, 12 / 30, 12)
+    assert none.status == "no_plants" and len(none.detections) == 0

@@ -1,0 +1,83 @@
+"""Row fits on the ground plane against synthetic rows with known lines, weeds and missing plants."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cropline.rows.fit import FIT_METHODS, RowFitConfig, fit_rows
+from cropline.rows.paper import paper_offset
+
+
+def _field(x0: float, heading_deg: float, *, rows=(-2, -1, 0, 1, 2), spacing=600.0, noise=15.0, weeds=20,
+           missing=0.1, seed=0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    slope = -math.tan(math.radians(heading_deg))
+    pts = []
+    for k in rows:
+        y = np.arange(1500.0, 9000.0, 300.0)
+        y = y[rng.random(len(y)) > missing]
+        y = y + rng.normal(0, 20, len(y))
+        x = x0 + k * spacing + slope * y + rng.normal(0, noise, len(y))
+        pts.append(np.column_stack((x, y)))
+    if weeds:
+        pts.append(np.column_stack((rng.uniform(-1500, 1500, weeds), rng.uniform(1500, 9000, weeds))))
+    return np.vstack(pts)
+
+
+@pytest.mark.parametrize("method", FIT_METHODS)
+@pytest.mark.parametrize("x0,heading", [(0.0, 0.0), (-120.0, 3.0), (180.0, -6.0), (250.0, 10.0)])
+def test_fit_recovers_centre_row(method: str, x0: float, heading: float) -> None:
+    # plain least squares is the paper's method and has no defence against weeds: give it none
+    xy = _field(x0, heading, seed=int(abs(x0)) + 7, weeds=0 if method == "lstsq" else 20)
+    fit = fit_rows(xy, method=method)
+    assert fit.centre is not None
+    # centre row: the one nearest the implement at (0, 0); at x0 = 250 that is still row 0 (< 300 mm)
+    assert fit.centre.line.x0_mm == pytest.approx(x0, abs=15.0)
+    assert fit.centre.line.heading_deg == pytest.approx(heading, abs=0.5)
+    assert fit.n_rows >= 3
+
+
+def test_weeds_rejected_by_joint_and_ransac() -> None:
+    xy = _field(40.0, 2.0, weeds=60, seed=3)
+    n_crop = len(xy) - 60
+    for method in ("joint", "ransac"):
+        fit = fit_rows(xy, method=method)
+        weed_inliers = fit.inlier[n_crop:].mean()
+        assert weed_inliers < 0.35, (method, weed_inliers)  # weeds fall inside a ±60 mm band by chance ~20 %
+        assert fit.centre.line.x0_mm == pytest.approx(40.0, abs=15)
+
+
+def test_reference_selects_target_row() -> None:
+    """With the row 320 mm left, row 0 flips to the right-hand one unless the tracker says otherwise."""
+    xy = _field(-320.0, 0.0, weeds=0, seed=5)
+    near_implement = fit_rows(xy)
+    assert near_implement.centre.line.x0_mm == pytest.approx(280.0, abs=15)
+    tracked = fit_rows(xy, reference_xy_mm=(-300.0, 0.0))
+    assert tracked.centre.line.x0_mm == pytest.approx(-320.0, abs=15)
+
+
+def test_too_few_points_gives_no_row() -> None:
+    fit = fit_rows(np.array([[0.0, 2000.0], [10.0, 2300.0]]))
+    assert not fit.ok and fit.n_rows == 0
+
+
+def test_paper_offset_equations() -> None:
+    # the line u = 340 + 0.1·(v − 240) crosses the image centre row (y0 = 240) at u = 340
+    v = np.linspace(250, 470, 8)
+    u = 340 + 0.1 * (v - 240)
+    res = paper_offset(np.column_stack((u, v)), (320.0, 240.0), resolution_px_per_mm=0.1)
+    assert res.x1_px == pytest.approx(340.0)
+    assert res.offset_px == pytest.approx(20.0)  # Eq. 9, the paper's sign: row right of centre
+    assert res.offset_mm == pytest.approx(-200.0)  # project convention: implement left of the row
+    # a perfectly vertical row has no finite Eq. 7 slope
+    assert paper_offset(np.column_stack((np.full(5, 300.0), v[:5])), (320.0, 240.0), 0.1) is None
+
+
+def test_config_validation() -> None:
+    with pytest.raises(ValueError):
+        RowFitConfig(row_spacing_mm=-1)
+    with pytest.raises(ValueError):
+        fit_rows(np.zeros((5, 2)), method="nope")  # type: ignore[arg-type]
