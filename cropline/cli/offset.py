@@ -9,8 +9,12 @@ from cropline.rows.fit import FIT_METHODS
 
 @click.command()
 @click.argument("source")
-@click.option("--calib", "calib_path", required=True, type=click.Path(dir_okay=False),
-              help="Camera file with intrinsics and mount (see calibration/).")
+@click.option("--calib", "calib_path", default=None, type=click.Path(dir_okay=False),
+              help="Camera file with intrinsics and mount (see calibration/). Without it: image-space mode.")
+@click.option("--hfov-deg", type=float, default=None,
+              help="Image-space mode: horizontal field of view, to report heading (else heading is NaN).")
+@click.option("--eval-v-frac", type=float, default=0.9, show_default=True,
+              help="Image-space mode: image row (fraction of the height) where the offset is measured.")
 @click.option("--detector", "detector_spec", default="classical", show_default=True,
               help="classical[:exg|exgr|hsv] or trained weights (.pt, .onnx, .engine).")
 @click.option("--fit", "fit_method", type=click.Choice(FIT_METHODS), default="joint", show_default=True,
@@ -36,7 +40,7 @@ from cropline.rows.fit import FIT_METHODS
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
 @click.option("--no-video", is_flag=True, help="Skip the annotated video (faster).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def offset(source: str, calib_path: str, detector_spec: str, fit_method: str, anchor: str, row_spacing_mm: float,
+def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_frac: float, detector_spec: str, fit_method: str, anchor: str, row_spacing_mm: float,
            implement_forward_mm: float | None, implement_lateral_mm: float | None, speed_kmh: float | None,
            fps: float | None, max_frames: int | None, conf: float | None, img_size: int | None,
            send_spec: str | None, delay_comp: bool, gt_csv: str | None, out_dir: str, force: bool, no_video: bool,
@@ -47,6 +51,10 @@ def offset(source: str, calib_path: str, detector_spec: str, fit_method: str, an
     Writes offsets.csv, annotated.mp4, offset_plot.png and summary.json into --out.
     Positive offset: the implement is right of the row (shift left).
 
+    With --calib the plants are projected onto the ground and the rows fitted there (millimetres at the
+    implement). Without it the rows are found in the image and scaled by the known --row-spacing-mm at the
+    --eval-v-frac image row (see cropline.offset.image_space).
+
     \b
     Example:
       cropline synth video --out drive/ --speed-kmh 1.56
@@ -56,38 +64,57 @@ def offset(source: str, calib_path: str, detector_spec: str, fit_method: str, an
 
     from cropline.detect.factory import build_detector
     from cropline.geometry import load_camera_file
+    from cropline.offset.image_space import ImageSpaceConfig
     from cropline.offset.pipeline import PipelineConfig
-    from cropline.offset.run import run_offset
+    from cropline.offset.run import calibrated_pipeline, image_space_pipeline, run_offset
     from cropline.rows.fit import RowFitConfig
     from cropline.sources import open_source
 
-    camera = load_camera_file(calib_path)
-    camera.model()  # a camera without a mount fails here, before any frame is read
-    imp_x, imp_y = camera.implement_xy_tractor_mm
+    speed_mps = None if speed_kmh is None else speed_kmh / 3.6
+    detector = build_detector(detector_spec, conf=conf, img_size=img_size)
+    camera = None
+    if calib_path is not None:
+        camera = load_camera_file(calib_path)
+        camera.model()  # a camera without a mount fails here, before any frame is read
+        imp_x, imp_y = camera.implement_xy_tractor_mm
+    else:
+        imp_x, imp_y = 0.0, 0.0
     implement = (imp_x if implement_lateral_mm is None else implement_lateral_mm,
                  imp_y if implement_forward_mm is None else implement_forward_mm)
-    speed_mps = None if speed_kmh is None else speed_kmh / 3.6
-    config = PipelineConfig(fit_method=fit_method, anchor=anchor, row=RowFitConfig(row_spacing_mm=row_spacing_mm),
-                            implement_xy_tractor_mm=implement, speed_mps=speed_mps)
-    detector = build_detector(detector_spec, conf=conf, img_size=img_size)
+    run_config = {"detector": detector_spec, "row_spacing_mm": row_spacing_mm, "speed_mps": speed_mps,
+                  "implement_xy_tractor_mm": list(implement)}
+    if camera is not None:
+        config = PipelineConfig(fit_method=fit_method, anchor=anchor, row=RowFitConfig(row_spacing_mm=row_spacing_mm),
+                                implement_xy_tractor_mm=implement, speed_mps=speed_mps)
+        factory = calibrated_pipeline(camera, detector, config)
+        run_config.update(mode="ground-plane", camera=calib_path, fit_method=fit_method, anchor=anchor)
+    else:
+        factory = image_space_pipeline(detector, ImageSpaceConfig(row_spacing_mm=row_spacing_mm,
+                                                                  eval_v_frac=eval_v_frac, hfov_deg=hfov_deg))
+        run_config.update(mode="image-space", eval_v_frac=eval_v_frac, hfov_deg=hfov_deg)
+        click.echo("no --calib: image-space mode (rows in the image, scaled by the row spacing)", err=True)
     src = open_source(source, fps=fps, max_frames=max_frames)
     send = None
     transport = None
     if send_spec:
         from cropline.control.transport import open_transport
-        from cropline.geometry.footprint import exact_footprint
         from cropline.offset.handoff import HandOff
 
         transport = open_transport(send_spec)
-        fp = exact_footprint(camera.model())
-        view_centre_mm = 0.5 * (fp.near_mm + min(fp.far_mm, fp.near_mm + 8000.0))
+        lookahead = 0.0
+        if camera is not None:
+            from cropline.geometry.footprint import exact_footprint
+
+            fp = exact_footprint(camera.model())
+            view_centre_mm = 0.5 * (fp.near_mm + min(fp.far_mm, fp.near_mm + 8000.0))
+            lookahead = max(view_centre_mm - implement[1], 0.0)
         send = HandOff(transport, speed_mps=speed_mps, delay_compensation=delay_comp,
-                       view_lookahead_mm=max(view_centre_mm - implement[1], 0.0), implement_xy_tractor_mm=implement)
-    click.echo(f"{src.description}; detector {detector_spec}, fit {fit_method}", err=True)
+                       view_lookahead_mm=lookahead, implement_xy_tractor_mm=implement)
+    click.echo(f"{src.description}; detector {detector_spec}" + (f", fit {fit_method}" if camera else ""), err=True)
     try:
-        summary = run_offset(src, camera, detector, config, Path(out_dir), force=force, write_video=not no_video,
-                             max_frames=max_frames, send=send, progress=not quiet,
-                             ground_truth_csv=Path(gt_csv) if gt_csv else None)
+        summary = run_offset(src, factory, Path(out_dir), run_config=run_config, implement_xy_tractor_mm=implement,
+                             force=force, write_video=not no_video, max_frames=max_frames, send=send,
+                             progress=not quiet, ground_truth_csv=Path(gt_csv) if gt_csv else None)
     finally:
         if transport is not None:
             transport.close()

@@ -20,7 +20,18 @@ def _row_polyline(model: CameraModel, x0_mm: float, slope: float, y_range_mm: tu
     return uv[np.isfinite(uv[:, 0])]
 
 
-def annotate(image_bgr: np.ndarray, result: FrameResult, model: CameraModel, *, gauge_range_mm: float = 150.0,
+def _draw_image_rows(img: np.ndarray, rows) -> None:
+    """Rows found in image space (no calibration): row 0 red, its neighbours yellow."""
+    v = np.arange(img.shape[0]) + 0.5
+    for j, k in enumerate(rows.k):
+        u = rows.u_px[:, j]
+        ok = np.isfinite(u)
+        if ok.sum() >= 2:
+            pts = np.column_stack((u[ok], v[ok])).astype(np.int32)
+            cv2.polylines(img, [pts], False, RED if k == 0 else YELLOW, 2 if k == 0 else 1, cv2.LINE_AA)
+
+
+def annotate(image_bgr: np.ndarray, result: FrameResult, model: CameraModel | None, *, gauge_range_mm: float = 150.0,
              implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """A copy of the frame with detections, rows and a gauge of the filtered offset (±``gauge_range_mm``)."""
     img = image_bgr.copy()
@@ -31,6 +42,11 @@ def annotate(image_bgr: np.ndarray, result: FrameResult, model: CameraModel, *, 
         for (u, v), k in zip(result.points.uv_px, result.fit.row_index if result.fit is not None else
                              np.full(len(result.points), -1), strict=True):
             cv2.circle(img, (int(round(u)), int(round(v))), 3, CYAN if k == 0 else WHITE, -1, cv2.LINE_AA)
+    if model is None:
+        if result.image_rows is not None:
+            _draw_image_rows(img, result.image_rows)
+        _draw_gauge(img, result, gauge_range_mm)
+        return img
     near = model.pixel_to_ground(np.array([[model.intrinsics.cx, h - 1.0]]))[0]
     y0 = float(near[1]) if np.isfinite(near[1]) else model.mount.forward_mm + 1000
     y_range = (y0, y0 + 8000.0)
@@ -49,6 +65,13 @@ def annotate(image_bgr: np.ndarray, result: FrameResult, model: CameraModel, *, 
         line = _row_polyline(model, x_row_at_imp - slope * imp_y, slope, y_range)
         if len(line) >= 2:
             cv2.polylines(img, [np.round(line).astype(np.int32)], False, STATE_COLOURS[out.state], 1, cv2.LINE_AA)
+    _draw_gauge(img, result, gauge_range_mm)
+    return img
+
+
+def _draw_gauge(img: np.ndarray, result: FrameResult, gauge_range_mm: float) -> None:
+    h, w = img.shape[:2]
+    out = result.output
     # gauge: a bar across the bottom, the marker where the implement sits relative to the row
     bar_y, half = h - 22, int(w * 0.35)
     cx = w // 2
@@ -67,9 +90,8 @@ def annotate(image_bgr: np.ndarray, result: FrameResult, model: CameraModel, *, 
     cv2.putText(img, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 3, cv2.LINE_AA)
     cv2.putText(img, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, colour, 1, cv2.LINE_AA)
     sub = f"frame {result.index}  t={result.time_s:6.2f}s  plants {len(result.detections)}  " \
-          f"rows {0 if result.fit is None else result.fit.n_rows}"
+          f"rows {0 if result.measurement is None else result.measurement.n_rows}"
     cv2.putText(img, sub, (8, 40), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
     cv2.putText(img, sub, (8, 40), cv2.FONT_HERSHEY_SIMPLEX, 0.45, WHITE, 1, cv2.LINE_AA)
     cv2.putText(img, f"+-{gauge_range_mm:.0f} mm  (+ = implement right of row)", (cx - half, bar_y - 15),
                 cv2.FONT_HERSHEY_SIMPLEX, 0.35, WHITE, 1, cv2.LINE_AA)
-    return img

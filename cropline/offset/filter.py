@@ -70,6 +70,7 @@ class OffsetFilter:
         self.p = np.eye(2)
         self.t_last: float | None = None
         self.t_last_update: float | None = None
+        self.heading_known = False  # False while only heading-less (image-space) measurements came in
 
     @property
     def state(self) -> str:
@@ -79,6 +80,7 @@ class OffsetFilter:
 
     def reset(self) -> None:
         self.x, self.t_last, self.t_last_update = None, None, None
+        self.heading_known = False
 
     def predict(self, t_s: float, speed_mps: float | None) -> None:
         if self.x is None or self.t_last is None:
@@ -112,25 +114,30 @@ class OffsetFilter:
             r = np.diag([(cfg.offset_meas_mm * scale) ** 2, (cfg.heading_meas_deg * scale) ** 2])
             if self.x is None:
                 if measurement.confidence >= cfg.acquire_confidence:
-                    self.x, self.p = z.copy(), r.copy()
+                    self.x, self.p = np.nan_to_num(z), r.copy()
                     self.t_last = self.t_last_update = t_s
                     accepted = True
                 else:
                     reason = "too weak to acquire"
             else:
-                innov = z - self.x
-                s = self.p + r
+                # a measurement without a heading (image-space mode, no focal length) updates the offset only
+                obs = np.isfinite(z)
+                h = np.eye(2)[obs]
+                innov = z[obs] - h @ self.x
+                s = h @ self.p @ h.T + r[np.ix_(obs, obs)]
                 d2 = float(innov @ np.linalg.solve(s, innov))
                 if abs(innov[0]) >= cfg.jump_fraction * self.row_spacing_mm:
                     reason = "jump to a neighbouring row rejected"
                 elif d2 > cfg.gate_sigma**2:
                     reason = f"outlier rejected ({math.sqrt(d2):.1f} sigma)"
                 else:
-                    k = self.p @ np.linalg.inv(s)
+                    k = self.p @ h.T @ np.linalg.inv(s)
                     self.x = self.x + k @ innov
-                    self.p = (np.eye(2) - k) @ self.p
+                    self.p = (np.eye(2) - k @ h) @ self.p
                     self.t_last_update = t_s
                     accepted = True
+        if accepted and math.isfinite(measurement.heading_deg):
+            self.heading_known = True
         if self.x is not None and self.t_last_update is not None and t_s - self.t_last_update > cfg.max_coast_s:
             self.reset()
             self.t_last = t_s
@@ -143,4 +150,5 @@ class OffsetFilter:
             # confidence decays over the coast so a consumer can ramp down before the hard "lost"
             age = t_s - (self.t_last_update or t_s)
             conf = max(0.0, 1.0 - age / cfg.max_coast_s) * 0.5
-        return FilterOutput(self.state, float(self.x[0]), float(self.x[1]), std, float(conf), accepted, reason)
+        heading = float(self.x[1]) if self.heading_known else math.nan
+        return FilterOutput(self.state, float(self.x[0]), heading, std, float(conf), accepted, reason)

@@ -62,6 +62,7 @@ class FrameResult:
     paper: PaperOffset | None
     latency_ms: dict[str, float]
     message: str = ""
+    image_rows: object | None = None  # cropline.rows.image_rows.ImageRows in image-space mode
 
 
 class OffsetPipeline:

@@ -25,8 +25,12 @@ from cropline.fileio import atomic_dir
 from cropline.geometry.camera import CameraModel
 from cropline.geometry.camfile import CameraFile
 from cropline.offset.draw import annotate
+from cropline.offset.image_space import ImageSpaceConfig, ImageSpacePipeline
 from cropline.offset.pipeline import STAGES, FrameResult, OffsetPipeline, PipelineConfig
 from cropline.sources import FrameSource
+
+# (width, height) of the first frame → (pipeline, camera model or None, warning or None)
+PipelineFactory = Callable[[int, int], tuple[object, CameraModel | None, str | None]]
 
 CSV_COLUMNS = (
     "frame", "time_s", "offset_mm", "heading_deg", "plants", "rows", "confidence", "state", "status",
@@ -140,18 +144,33 @@ def plot_run(csv_path: Path, png_path: Path, title: str, ground_truth_csv: Path 
     plt.close(fig)
 
 
-def run_offset(source: FrameSource, camera: CameraFile, detector: Detector, config: PipelineConfig, out_dir: Path,
-               *, force: bool = False, write_video: bool = True, max_frames: int | None = None,
+def calibrated_pipeline(camera: CameraFile, detector: Detector, config: PipelineConfig) -> PipelineFactory:
+    """A factory for :func:`run_offset` that builds the ground-plane pipeline once the frame size is known."""
+
+    def make(width: int, height: int) -> tuple[OffsetPipeline, CameraModel, str | None]:
+        model, warning = match_resolution(camera, width, height)
+        return OffsetPipeline(detector, model, config), model, warning
+
+    return make
+
+
+def image_space_pipeline(detector: Detector, config: ImageSpaceConfig) -> PipelineFactory:
+    """A factory for :func:`run_offset` without a calibration (see :mod:`cropline.offset.image_space`)."""
+
+    def make(width: int, height: int) -> tuple[ImageSpacePipeline, None, str | None]:
+        return ImageSpacePipeline(detector, config), None, None
+
+    return make
+
+
+def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Path, *, run_config: dict | None = None,
+               implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0), force: bool = False, write_video: bool = True, max_frames: int | None = None,
                send: Callable[[FrameResult], None] | None = None, progress: bool = True,
                ground_truth_csv: Path | None = None) -> RunSummary:
     """Process every frame of ``source``; returns the summary (also written into ``out_dir``)."""
     from tqdm import tqdm
 
-    summary = RunSummary(source=source.description, fps=source.fps)
-    summary.config = {"fit_method": config.fit_method, "anchor": config.anchor,
-                      "row_spacing_mm": config.row.row_spacing_mm,
-                      "implement_xy_tractor_mm": list(config.implement_xy_tractor_mm), "speed_mps": config.speed_mps,
-                      "detector": type(detector).__name__, "camera": camera.path}
+    summary = RunSummary(source=source.description, fps=source.fps, config=dict(run_config or {}))
     states, statuses = Counter(), Counter()
     lat: dict[str, list[float]] = {s: [] for s in (*STAGES, "handoff", "total")}
     offsets, headings = [], []
@@ -160,8 +179,9 @@ def run_offset(source: FrameSource, camera: CameraFile, detector: Detector, conf
         csv_path = tmp / "offsets.csv"
         video_path = tmp / "annotated.mp4"
         writer = None
-        pipeline: OffsetPipeline | None = None
+        pipeline = None
         model: CameraModel | None = None
+        frame_size = (0, 0)
         with open(csv_path, "w", newline="") as fh:
             out = csv.writer(fh)
             out.writerow(CSV_COLUMNS)
@@ -172,15 +192,15 @@ def run_offset(source: FrameSource, camera: CameraFile, detector: Detector, conf
                         break
                     if pipeline is None and frame.image_bgr is not None:
                         h, w = frame.image_bgr.shape[:2]
-                        model, warning = match_resolution(camera, w, h)
+                        pipeline, model, warning = make_pipeline(w, h)
+                        frame_size = (w, h)
                         if warning:
                             summary.warnings.append(warning)
-                        pipeline = OffsetPipeline(detector, model, config)
                     if pipeline is None:  # undecodable frames before the first good one
                         statuses["bad_frame"] += 1
                         continue
                     image = frame.image_bgr
-                    if image is not None and (image.shape[1], image.shape[0]) != model.intrinsics.size:
+                    if image is not None and (image.shape[1], image.shape[0]) != frame_size:
                         image, frame_error = None, f"frame size {image.shape[1]}x{image.shape[0]} changed mid-stream"
                     else:
                         frame_error = frame.error
@@ -200,9 +220,9 @@ def run_offset(source: FrameSource, camera: CameraFile, detector: Detector, conf
                         offsets.append(result.output.offset_mm)
                         headings.append(result.output.heading_deg)
                     if write_video:
-                        canvas = annotate(image if image is not None else np.zeros((*model.intrinsics.size[::-1], 3),
-                                                                                  np.uint8),
-                                          result, model, implement_xy_tractor_mm=config.implement_xy_tractor_mm)
+                        blank = np.zeros((frame_size[1], frame_size[0], 3), np.uint8)
+                        canvas = annotate(image if image is not None else blank, result, model,
+                                          implement_xy_tractor_mm=implement_xy_tractor_mm)
                         if writer is None:
                             writer = cv2.VideoWriter(str(video_path), cv2.VideoWriter_fourcc(*"mp4v"), source.fps,
                                                      (canvas.shape[1], canvas.shape[0]))

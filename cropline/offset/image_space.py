@@ -1,0 +1,130 @@
+"""Offset without a calibration: rows found in the image, scaled to millimetres by the known row spacing.
+
+For a video whose camera is unknown (the real maize video, CRBD) the ground plane is not available. The rows
+still converge to a vanishing point, and :class:`~cropline.rows.image_rows.ImageRowDetector` finds them as
+``u_k(v) = c(v) + k·d(v)``. At the evaluation row ``v_eval`` the image scale *across the rows* follows from the
+known row spacing: ``d(v_eval)`` pixels are ``row_spacing_mm`` on the ground, so
+
+    offset_mm = (u_implement − c(v_eval)) · row_spacing_mm / d(v_eval)
+
+with ``u_implement`` the image column of the implement's centre line (the image centre by default: a camera on the
+tractor's centre line looking straight ahead). This is the paper's Eq. 8–10 with its resolution ``R`` measured in
+every frame instead of assumed; it is exact for a camera without roll above flat ground, at the depth of
+``v_eval``. Heading needs the focal length: with ``hfov_deg`` given, ``ψ = atan((u_vp − c_x)/f_x)`` from the
+vanishing point's column; otherwise heading is NaN (and the filter tracks the offset alone).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cropline.detect.base import Detections, Detector
+from cropline.offset.filter import FilterConfig, OffsetFilter
+from cropline.offset.measure import OffsetMeasurement
+from cropline.offset.pipeline import (
+    BAD_FRAME,
+    BLACK_FRAME,
+    BLACK_LEVEL,
+    NO_PLANTS,
+    NO_ROWS,
+    OK,
+    STAGES,
+    FrameResult,
+)
+from cropline.rows.image_rows import ImageRowDetector
+
+
+@dataclass(frozen=True)
+class ImageSpaceConfig:
+    """Attributes:
+        row_spacing_mm: known spacing between rows (the scale).
+        eval_v_frac: image row where the offset is measured, as a fraction of the height (1 = bottom, nearest the
+            tractor; 0.5 = the paper's horizontal centre line).
+        implement_u_frac: image column of the implement's centre line, fraction of the width.
+        hfov_deg: horizontal field of view, for heading; ``None`` = unknown.
+        min_confidence: row detections below this are not used.
+    """
+
+    row_spacing_mm: float = 600.0
+    eval_v_frac: float = 0.9
+    implement_u_frac: float = 0.5
+    hfov_deg: float | None = None
+    min_confidence: float = 0.05
+    rows: ImageRowDetector = field(default_factory=ImageRowDetector)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+
+
+class ImageSpacePipeline:
+    """Per-frame image-space offset; same :class:`FrameResult` as the calibrated pipeline (``image_rows`` set)."""
+
+    def __init__(self, detector: Detector, config: ImageSpaceConfig | None = None) -> None:
+        self.detector = detector
+        self.config = config or ImageSpaceConfig()
+        self.filter = OffsetFilter(self.config.filter, row_spacing_mm=self.config.row_spacing_mm)
+
+    def _mask_and_detections(self, image_bgr: np.ndarray) -> tuple[np.ndarray, Detections]:
+        analyse = getattr(self.detector, "analyse", None)
+        if analyse is not None:  # the classical detector gives its vegetation mask for free
+            comp = analyse(image_bgr)
+            return comp.mask, comp.detections
+        dets = self.detector(image_bgr)
+        return None, dets
+
+    def process(self, image_bgr: np.ndarray | None, time_s: float, index: int = 0, decode_ms: float = 0.0,
+                error: str = "") -> FrameResult:
+        cfg = self.config
+        lat = dict.fromkeys(STAGES, 0.0)
+        lat["decode"] = decode_ms
+        empty = Detections.empty(getattr(self.detector, "names", ("maize",)))
+
+        def no_measurement(status: str, dets: Detections, reason: str, rows=None) -> FrameResult:
+            t = time.perf_counter()
+            out = self.filter.step(time_s, None, reason_if_none=reason)
+            lat["filter"] = (time.perf_counter() - t) * 1000
+            return FrameResult(index, time_s, status, dets, None, None, None, out, None, lat, out.reason, rows)
+
+        if image_bgr is None or image_bgr.size == 0:
+            return no_measurement(BAD_FRAME, empty, error or "frame could not be decoded")
+        if float(image_bgr.mean()) < BLACK_LEVEL:
+            return no_measurement(BLACK_FRAME, empty, "black frame")
+        h, w = image_bgr.shape[:2]
+        t0 = time.perf_counter()
+        mask, dets = self._mask_and_detections(image_bgr)
+        t1 = time.perf_counter()
+        lat["detect"] = (t1 - t0) * 1000
+        if len(dets) == 0:
+            return no_measurement(NO_PLANTS, dets, "no plants detected")
+        if mask is not None:
+            rows = cfg.rows(mask)
+        else:
+            rows = cfg.rows.from_points(dets.centers_uv_px, (w, h), weights=dets.confidence)
+        t2 = time.perf_counter()
+        lat["fit"] = (t2 - t1) * 1000
+        meas = None
+        if rows is not None and rows.confidence >= cfg.min_confidence:
+            v = int(np.clip(round(cfg.eval_v_frac * h - 0.5), 0, h - 1))
+            c, d = float(rows.center_u_px[v]), float(rows.spacing_px[v])
+            if math.isfinite(c) and math.isfinite(d) and d > 0:
+                u_imp = cfg.implement_u_frac * w
+                offset_mm = (u_imp - c) * cfg.row_spacing_mm / d
+                # row k sits k spacings right of row 0, so its offset is offset_0 − k·s: while tracking, follow the
+                # row the filter expects instead of whichever is nearest the image centre in this frame
+                pred = self.filter.predicted()
+                if pred is not None:
+                    k = round((offset_mm - pred[0]) / cfg.row_spacing_mm)
+                    offset_mm -= k * cfg.row_spacing_mm
+                heading = math.nan
+                if cfg.hfov_deg is not None and np.all(np.isfinite(rows.vanishing_point_uv_px)):
+                    fx = (w / 2) / math.tan(math.radians(cfg.hfov_deg) / 2)
+                    heading = math.degrees(math.atan((rows.vanishing_point_uv_px[0] - w / 2) / fx))
+                n_rows = int(np.sum(np.any(np.isfinite(rows.u_px), axis=0)))
+                meas = OffsetMeasurement(offset_mm, heading, float(rows.confidence), len(dets), n_rows, math.nan)
+        if meas is None:
+            return no_measurement(NO_ROWS, dets, "no rows found in the image", rows)
+        out = self.filter.step(time_s, meas)
+        lat["filter"] = (time.perf_counter() - t2) * 1000
+        return FrameResult(index, time_s, OK, dets, None, None, meas, out, None, lat, out.reason, rows)
