@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from cropline.calib.board import Board
+from cropline.calib.mount import GroundBoardPlacement
 from cropline.geometry.camera import CameraModel
 from cropline.geometry.intrinsics import CameraIntrinsics
 
@@ -48,39 +49,6 @@ class SyntheticView:
     image: np.ndarray
     corners_uv_px: np.ndarray
     camera_from_board: np.ndarray
-
-
-@dataclass(frozen=True)
-class GroundBoardPlacement:
-    """A board lying flat on the ground (tractor ``Z = 0``), printed side up.
-
-    ``origin_xy_tractor_mm`` is the tractor-frame position of the board's origin corner (the inner corner next to
-    the black outer squares). ``heading_deg`` is the angle of the board's ``+X`` axis from the tractor's ``+X``
-    (right), counter-clockwise seen from above. At heading 0, seen from the tractor, the origin is the far-left
-    inner corner: ``X`` runs to the right and the board's ``Y`` runs back toward the tractor.
-    """
-
-    origin_xy_tractor_mm: tuple[float, float]
-    heading_deg: float = 0.0
-
-    @classmethod
-    def from_centre(cls, board: Board, centre_xy_tractor_mm: tuple[float, float],
-                    heading_deg: float = 0.0) -> GroundBoardPlacement:
-        """Place the board by the centre of its inner-corner grid instead of its origin corner."""
-        r = cls((0.0, 0.0), heading_deg).tractor_from_board[:2, :2]
-        half = np.array(board.size_mm) / 2
-        origin = np.asarray(centre_xy_tractor_mm, dtype=np.float64) - r @ half
-        return cls((float(origin[0]), float(origin[1])), heading_deg)
-
-    @property
-    def tractor_from_board(self) -> np.ndarray:
-        """Shape ``(4, 4)``: board frame → tractor frame (board ``Z`` points down, into the ground)."""
-        a = math.radians(self.heading_deg)
-        c, s = math.cos(a), math.sin(a)
-        t = np.eye(4)
-        t[:3, :3] = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
-        t[:2, 3] = self.origin_xy_tractor_mm
-        return t
 
 
 def project_corners(board: Board, intrinsics: CameraIntrinsics, camera_from_board: np.ndarray) -> np.ndarray:
@@ -114,6 +82,27 @@ def _undistort_exact(intrinsics: CameraIntrinsics, uv_px: np.ndarray) -> tuple[n
     return xy, jac(xy)
 
 
+def _paper_bbox(board: Board, intrinsics: CameraIntrinsics, camera_from_board: np.ndarray,
+                limits: tuple[float, float, float], pad_px: float) -> tuple[int, int, int, int]:
+    """Pixel box ``(u0, v0, u1, v1)`` (end-exclusive) holding the board's paper; the whole image when unsure."""
+    w, h = intrinsics.size
+    lo, hi_x, hi_y = limits
+    n = 32
+    edge = np.concatenate([np.linspace(0, 1, n, endpoint=False)])
+    sx = np.concatenate((lo + edge * (hi_x - lo), np.full(n, hi_x), hi_x - edge * (hi_x - lo), np.full(n, lo)))
+    sy = np.concatenate((np.full(n, lo), lo + edge * (hi_y - lo), np.full(n, hi_y), hi_y - edge * (hi_y - lo)))
+    pts = np.column_stack((sx, sy, np.zeros(4 * n))) * board.square_mm
+    cam = pts @ camera_from_board[:3, :3].T + camera_from_board[:3, 3]
+    xy = cam[:, :2] / np.maximum(cam[:, 2:3], 1e-9)
+    # the distortion polynomial folds back far outside the field of view: only trust the box within it
+    if np.any(cam[:, 2] <= 0) or np.max(np.abs(xy)) > 1.5 * max(w / intrinsics.fx, h / intrinsics.fy):
+        return 0, 0, w, h
+    uv = intrinsics.distort_normalized(xy)
+    u0, v0 = np.floor(uv.min(axis=0) - pad_px).astype(int)
+    u1, v1 = np.ceil(uv.max(axis=0) + pad_px + 1).astype(int)
+    return max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
+
+
 def render_board(board: Board, intrinsics: CameraIntrinsics, camera_from_board: np.ndarray, *,
                  blur_sigma_px: float = 0.0, noise_sigma: float = 0.0, supersample: int = 4,
                  black: float = DEFAULT_BLACK, white: float = DEFAULT_WHITE,
@@ -128,30 +117,33 @@ def render_board(board: Board, intrinsics: CameraIntrinsics, camera_from_board: 
     t = np.asarray(camera_from_board, dtype=np.float64)
     homography = np.column_stack((t[:3, 0], t[:3, 1], t[:3, 3]))  # (X, Y, 1)_board -> (x, y, 1)_normalised
     board_from_norm = np.linalg.inv(homography)
-    cols_px, rows_px = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    uv = np.column_stack((cols_px.ravel(), rows_px.ravel()))
-    xy, jac = _undistort_exact(intrinsics, uv)
-    jac_inv = np.linalg.inv(jac)  # pixel step -> normalised step, (N, 2, 2)
-    offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
     lo, hi_x, hi_y = -1.0 - margin_squares, board.cols + margin_squares, board.rows + margin_squares
-    acc = np.zeros(len(uv))
-    for du in offsets:
-        for dv in offsets:
-            p = xy + jac_inv @ np.array([du, dv])
-            q = np.column_stack((p, np.ones(len(p)))) @ board_from_norm.T
-            front = q[:, 2] > 0
-            with np.errstate(divide="ignore", invalid="ignore"):
-                sx = q[:, 0] / q[:, 2] / board.square_mm
-                sy = q[:, 1] / q[:, 2] / board.square_mm
-            on_paper = front & (sx >= lo) & (sx < hi_x) & (sy >= lo) & (sy < hi_y)
-            in_squares = on_paper & (sx >= -1) & (sx < board.cols) & (sy >= -1) & (sy < board.rows)
-            value = np.full(len(uv), float(background))
-            value[on_paper] = white
-            dark = np.zeros(len(uv), dtype=bool)
-            dark[in_squares] = board.is_black(sx[in_squares], sy[in_squares])
-            value[dark] = black
-            acc += value
-    img = (acc / supersample**2).reshape(h, w)
+    u0, v0, u1, v1 = _paper_bbox(board, intrinsics, t, (lo, hi_x, hi_y), pad_px=3 * blur_sigma_px + 2)
+    img = np.full((h, w), float(background))
+    if u1 > u0 and v1 > v0:
+        cols_px, rows_px = np.meshgrid(np.arange(u0, u1, dtype=np.float64), np.arange(v0, v1, dtype=np.float64))
+        uv = np.column_stack((cols_px.ravel(), rows_px.ravel()))
+        xy, jac = _undistort_exact(intrinsics, uv)
+        # board-plane homogeneous point of a sub-pixel sample: q = q0 + du * q_u + dv * q_v (exact to first order
+        # in the distortion over one pixel, exact in the homography)
+        step = np.linalg.inv(jac)  # pixel step -> normalised step, (N, 2, 2)
+        q0 = np.column_stack((xy, np.ones(len(xy)))) @ board_from_norm.T
+        q_u = step[:, :, 0] @ board_from_norm[:, :2].T
+        q_v = step[:, :, 1] @ board_from_norm[:, :2].T
+        offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
+        acc = np.zeros(len(uv))
+        for du in offsets:
+            for dv in offsets:
+                q = q0 + du * q_u + dv * q_v
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    inv_w = np.where(q[:, 2] > 0, 1.0 / (q[:, 2] * board.square_mm), np.nan)
+                sx, sy = q[:, 0] * inv_w, q[:, 1] * inv_w
+                with np.errstate(invalid="ignore"):
+                    on_paper = (sx >= lo) & (sx < hi_x) & (sy >= lo) & (sy < hi_y)
+                    in_squares = (sx >= -1) & (sx < board.cols) & (sy >= -1) & (sy < board.rows)
+                dark = in_squares & board.is_black(np.nan_to_num(sx), np.nan_to_num(sy))
+                acc += np.where(dark, black, np.where(on_paper, white, background))
+        img[v0:v1, u0:u1] = (acc / supersample**2).reshape(v1 - v0, u1 - u0)
     if blur_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), blur_sigma_px)
     if noise_sigma > 0:
