@@ -179,3 +179,125 @@ def build_maize_uav(src: Path, out: Path, recipe_path: Path | None, force, progr
     errors = report_issues(report.tiling.issues)
     click.echo(report.summary())
     exit_for(errors)
+
+
+@dataset.command()
+@click.argument("data", type=click.Path(exists=True, path_type=Path))
+@labels_option
+@names_option
+@click.option("--duplicate-iou", default=0.9, show_default=True, type=click.FloatRange(0, 1, min_open=True),
+              help="Same-class boxes of one image with at least this IoU are reported as duplicates.")
+@click.option("--strict", is_flag=True, help="Exit 2 on warnings too (e.g. images without a label file).")
+@progress_option
+def check(data: Path, label_format, names, duplicate_iou, strict, progress) -> None:
+    """Check a dataset folder or dataset YAML: bad images and label lines, duplicates, orphans.
+
+    Every problem is printed as FILE:LINE: severity: message [kind]; the exit status is 2 when there are
+    errors (or warnings, with --strict), 0 when the dataset is clean.
+
+    \b
+    Example:
+      cropline dataset check runs/datasets/maize_uav/dataset.yaml
+      cropline dataset check labelimg_folder/ --labels voc --names maize,weed
+    """
+    from cropline.datasets.check import check_dataset
+    from cropline.datasets.stats import summary_table
+
+    scan = check_dataset(data, label_format=label_format, names=names, duplicate_iou=duplicate_iou,
+                         progress=progress)
+    report_issues(scan.issues, max_lines=10_000)
+    click.echo(summary_table(scan))
+    exit_for(scan.errors + (scan.warnings if strict else 0))
+
+
+@dataset.command()
+@click.argument("data", type=click.Path(exists=True, path_type=Path))
+@click.option("--out", "png", type=click.Path(dir_okay=False, path_type=Path),
+              help="PNG for the histograms (default: DATA's folder / stats.png).")
+@labels_option
+@names_option
+@click.option("--force", is_flag=True, help="Replace an existing PNG.")
+@progress_option
+def stats(data: Path, png: Path | None, label_format, names, force, progress) -> None:
+    """Summary table per split and a PNG of box-size and boxes-per-image histograms.
+
+    \b
+    Example:
+      cropline dataset stats runs/datasets/maize_uav/dataset.yaml --out maize_uav_stats.png
+    """
+    from cropline.datasets.check import check_dataset
+    from cropline.datasets.stats import plot_stats, summary_table
+    from cropline.fileio import check_writable
+
+    png = png or ((data.parent if data.is_file() else data) / "stats.png")
+    check_writable(png, force=force)
+    scan = check_dataset(data, label_format=label_format, names=names, progress=progress)
+    click.echo(summary_table(scan))
+    click.echo(f"wrote {plot_stats(scan, png, title=str(data))}")
+
+
+@dataset.command()
+@click.argument("src", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="New dataset folder.")
+@click.option("--to", "target", type=click.Choice(["yolo", "voc", "both"]), required=True,
+              help="Label format(s) to write.")
+@click.option("--from", "from_format", type=click.Choice(["yolo", "voc"]),
+              help="Source label format (default: detected).")
+@names_option
+@force_option
+@progress_option
+def convert(src: Path, out: Path, target, from_format, names, force, progress) -> None:
+    """Convert labels between YOLO txt and LabelImg VOC XML (images are linked or copied).
+
+    \b
+    Example:
+      cropline dataset convert labelimg_folder/ --to yolo --out yolo_folder/ --names maize
+    """
+    from cropline.datasets.convert import convert_dataset
+
+    report = convert_dataset(src, out, to=target, from_format=from_format, names=names, force=force,
+                             progress=progress)
+    errors = report_issues(report.issues)
+    click.echo(report.summary())
+    click.echo(f"wrote {out}")
+    exit_for(errors)
+
+
+@dataset.command("points-to-boxes")
+@click.argument("src", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="New dataset folder.")
+@click.option("--rule", "method", type=click.Choice(["exg", "fixed-px", "fixed-mm"]), default="exg",
+              show_default=True, help="exg: the plant's vegetation extent; fixed-px / fixed-mm: a square.")
+@click.option("--size-px", default=32.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
+              help="Square side for fixed-px (and the exg fallback).")
+@click.option("--size-mm", default=100.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
+              help="Square side on the ground for fixed-mm.")
+@click.option("--gsd-mm-per-px", type=click.FloatRange(min=0, min_open=True),
+              help="Ground sampling distance for fixed-mm.")
+@click.option("--search-radius-px", default=32.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
+              help="exg: vegetation farther than this from the point is ignored.")
+@click.option("--to", "target", type=click.Choice(["yolo", "voc", "both"]), default="yolo", show_default=True)
+@names_option
+@force_option
+@progress_option
+def points_to_boxes(src: Path, out: Path, method, size_px, size_mm, gsd_mm_per_px, search_radius_px, target, names,
+                    force, progress) -> None:
+    """Turn per-plant point labels (points/X.txt, one x,y a line) into boxes by a stated rule.
+
+    \b
+    Example:
+      cropline dataset points-to-boxes ../shared/data/maize_uav --out runs/maize_uav_boxes --rule exg
+      cropline dataset points-to-boxes plots/ --out boxes/ --rule fixed-mm --size-mm 100 --gsd-mm-per-px 3.3
+    """
+    from cropline.datasets.convert import convert_dataset
+    from cropline.datasets.point_boxes import PointBoxRule
+
+    rule = PointBoxRule(method=method, size_px=size_px, size_mm=size_mm, gsd_mm_per_px=gsd_mm_per_px,
+                        search_radius_px=search_radius_px)
+    report = convert_dataset(src, out, to=target, from_format="points", names=names, rule=rule, force=force,
+                             progress=progress)
+    errors = report_issues(report.issues)
+    click.echo(f"rule: {rule.describe()}")
+    click.echo(report.summary())
+    click.echo(f"wrote {out}")
+    exit_for(errors)

@@ -18,6 +18,7 @@ suffix ``.txt``); ``voc_path_for_image`` uses ``annotations`` the same way. The 
 
 from __future__ import annotations
 
+import contextlib
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
@@ -36,7 +37,7 @@ from cropline.fileio import atomic_open
 __all__ = [
     "DatasetSpec", "YoloLabels", "VocAnnotation", "load_dataset_yaml", "write_dataset_yaml",
     "label_path_for_image", "voc_path_for_image", "points_path_for_image",
-    "parse_yolo_labels", "read_yolo_labels", "write_yolo_labels", "yolo_to_boxes", "boxes_to_yolo",
+    "parse_yolo_labels", "parse_yolo_labels_with_lines", "read_yolo_labels", "write_yolo_labels", "yolo_to_boxes", "boxes_to_yolo",
     "parse_voc_xml", "read_voc_xml", "write_voc_xml", "parse_points", "read_points", "write_points",
     "read_class_names",
 ]
@@ -45,6 +46,20 @@ __all__ = [
 YOLO_DECIMALS = 6
 #: Slack for YOLO coordinates just outside ``[0, 1]`` from the text rounding of other tools.
 YOLO_BOUNDS_TOLERANCE = 1e-6
+
+
+def open_for_write(path: str | Path, mode: str = "w", *, atomic: bool = True, **kwargs):
+    """``atomic_open`` by default; a plain ``open`` (parents created) with ``atomic=False``.
+
+    The plain form is for files written inside a folder that is itself built atomically
+    (:func:`cropline.fileio.atomic_dir`): a per-file rename and fsync for each of thousands of label files
+    would only slow the run down, and the folder appears only when complete anyway.
+    """
+    if atomic:
+        return atomic_open(path, mode, **kwargs)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return contextlib.closing(open(path, mode, **kwargs))
 
 
 # --------------------------------------------------------------------------------------------------- paths
@@ -127,18 +142,27 @@ def parse_yolo_labels(path: str | Path, *, num_classes: int | None = None,
     integer (or not below ``num_classes``), the width or height is zero or negative, or the box leaves the
     image. Bad lines are dropped; the rest are returned.
     """
+    labels, _, issues = parse_yolo_labels_with_lines(path, num_classes=num_classes, missing_ok=missing_ok)
+    return labels, issues
+
+
+def parse_yolo_labels_with_lines(path: str | Path, *, num_classes: int | None = None,
+                                 missing_ok: bool = True) -> tuple[YoloLabels, np.ndarray, list[Issue]]:
+    """:func:`parse_yolo_labels` plus the 1-based line number of each kept box, shape ``(N,)`` int64."""
     path = Path(path)
     issues: list[Issue] = []
+    none = YoloLabels(np.zeros(0), np.zeros((0, 4))), np.zeros(0, dtype=np.int64)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         if missing_ok:
-            return YoloLabels(np.zeros(0), np.zeros((0, 4))), issues
-        return YoloLabels(np.zeros(0), np.zeros((0, 4))), [make_issue("missing-label", "label file not found", path)]
+            return *none, issues
+        return *none, [make_issue("missing-label", "label file not found", path)]
     except (OSError, UnicodeDecodeError) as exc:
-        return YoloLabels(np.zeros(0), np.zeros((0, 4))), [make_issue("unreadable-label", f"cannot read: {exc}", path)]
+        return *none, [make_issue("unreadable-label", f"cannot read: {exc}", path)]
     classes: list[int] = []
     rows: list[tuple[float, float, float, float]] = []
+    lines: list[int] = []
     for line_no, raw in enumerate(text.splitlines(), start=1):
         fields = raw.split()
         if not fields:
@@ -149,7 +173,9 @@ def parse_yolo_labels(path: str | Path, *, num_classes: int | None = None,
             continue
         classes.append(int(float(fields[0])))
         rows.append(tuple(float(v) for v in fields[1:]))  # type: ignore[arg-type]
-    return YoloLabels(np.array(classes, dtype=np.int64), np.array(rows, dtype=np.float64)), issues
+        lines.append(line_no)
+    labels = YoloLabels(np.array(classes, dtype=np.int64), np.array(rows, dtype=np.float64))
+    return labels, np.array(lines, dtype=np.int64), issues
 
 
 def _yolo_line_problem(fields: Sequence[str], num_classes: int | None) -> tuple[str, str] | None:
@@ -187,12 +213,16 @@ def read_yolo_labels(path: str | Path, *, num_classes: int | None = None, missin
     return labels
 
 
-def write_yolo_labels(path: str | Path, labels: YoloLabels | tuple[np.ndarray, np.ndarray]) -> None:
-    """Write one YOLO label file atomically (an empty file for an image without objects)."""
+def write_yolo_labels(path: str | Path, labels: YoloLabels | tuple[np.ndarray, np.ndarray], *,
+                      atomic: bool = True) -> None:
+    """Write one YOLO label file atomically (an empty file for an image without objects).
+
+    ``atomic=False`` writes in place, for files inside a folder built atomically (:func:`open_for_write`).
+    """
     if not isinstance(labels, YoloLabels):
         labels = YoloLabels(*labels)
     fmt = f"{{:d}} {{:.{YOLO_DECIMALS}f}} {{:.{YOLO_DECIMALS}f}} {{:.{YOLO_DECIMALS}f}} {{:.{YOLO_DECIMALS}f}}\n"
-    with atomic_open(path, "w", encoding="utf-8") as fh:
+    with open_for_write(path, "w", atomic=atomic, encoding="utf-8") as fh:
         for cls, (cx, cy, w, h) in zip(labels.class_id, labels.xywhn, strict=True):
             fh.write(fmt.format(int(cls), cx, cy, w, h))
 
@@ -216,6 +246,7 @@ class VocAnnotation:
         names: class name of each object, length ``N``.
         xyxy_px: shape ``(N, 4)`` float64 corners in pixels (module docstring for the convention).
         difficult: shape ``(N,)`` bool, VOC's ``<difficult>`` flag.
+        line_no: shape ``(N,)`` int64, line of each ``<object>`` in the file (0 when not read from a file).
     """
 
     filename: str
@@ -223,6 +254,7 @@ class VocAnnotation:
     names: tuple[str, ...]
     xyxy_px: np.ndarray
     difficult: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    line_no: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def __post_init__(self) -> None:
         xyxy = np.asarray(self.xyxy_px, dtype=np.float64)
@@ -230,22 +262,30 @@ class VocAnnotation:
         difficult = np.asarray(self.difficult, dtype=bool).reshape(-1)
         if len(difficult) == 0 and len(xyxy):
             difficult = np.zeros(len(xyxy), dtype=bool)
-        if not (len(self.names) == len(xyxy) == len(difficult)):
-            raise ValueError(f"VocAnnotation: {len(self.names)} names, {len(xyxy)} boxes, {len(difficult)} flags")
+        line_no = np.asarray(self.line_no, dtype=np.int64).reshape(-1)
+        if len(line_no) == 0 and len(xyxy):
+            line_no = np.zeros(len(xyxy), dtype=np.int64)
+        if not (len(self.names) == len(xyxy) == len(difficult) == len(line_no)):
+            raise ValueError(f"VocAnnotation: {len(self.names)} names, {len(xyxy)} boxes, {len(difficult)} flags, "
+                             f"{len(line_no)} line numbers")
+        object.__setattr__(self, "line_no", line_no)
         object.__setattr__(self, "names", tuple(self.names))
         object.__setattr__(self, "xyxy_px", xyxy)
         object.__setattr__(self, "difficult", difficult)
 
     def to_boxes(self, names: Sequence[str], image_wh_px: tuple[int, int] | None = None,
                  path: str | Path = "") -> tuple[ImageBoxes, list[Issue]]:
-        """Map class names to ids in ``names``; objects of unknown classes are dropped and reported."""
+        """Map class names to ids in ``names``; objects of unknown classes are dropped and reported.
+
+        The kept objects are ``[i for i, n in enumerate(self.names) if n in names]``, in file order.
+        """
         size = image_wh_px or self.image_wh_px
         if size is None:
             raise InputError("VOC file has no <size> and the image size is unknown", path=path)
         index = {name: i for i, name in enumerate(names)}
         keep = [i for i, name in enumerate(self.names) if name in index]
-        issues = [make_issue("unknown-class", f"class {name!r} is not one of {list(names)}", path)
-                  for name in self.names if name not in index]
+        issues = [make_issue("unknown-class", f"class {name!r} is not one of {list(names)}", path, int(line) or None)
+                  for name, line in zip(self.names, self.line_no, strict=True) if name not in index]
         cls = np.array([index[self.names[i]] for i in keep], dtype=np.int64)
         return ImageBoxes(self.xyxy_px[keep], cls, size), issues
 
@@ -310,13 +350,17 @@ def parse_voc_xml(path: str | Path) -> tuple[VocAnnotation | None, list[Issue]]:
     names: list[str] = []
     boxes: list[list[float]] = []
     difficult: list[bool] = []
+    lines: list[int] = []
     for obj in root.findall("object"):
         parsed = _voc_object(obj, size, path, issues)
         if parsed is not None:
             names.append(parsed[0])
             boxes.append(parsed[1])
             difficult.append(parsed[2])
-    return VocAnnotation(filename, size, tuple(names), np.array(boxes), np.array(difficult, dtype=bool)), issues
+            lines.append(obj.line)
+    ann = VocAnnotation(filename, size, tuple(names), np.array(boxes), np.array(difficult, dtype=bool),
+                        np.array(lines, dtype=np.int64))
+    return ann, issues
 
 
 def _voc_size(root: _Node, path: Path, issues: list[Issue]) -> tuple[int, int] | None:
@@ -380,7 +424,7 @@ def read_voc_xml(path: str | Path) -> VocAnnotation:
 
 
 def write_voc_xml(path: str | Path, boxes: ImageBoxes, names: Sequence[str], *, image_path: str | Path,
-                  depth: int = 3) -> None:
+                  depth: int = 3, atomic: bool = True) -> None:
     """Write a LabelImg-style VOC XML atomically; corners are rounded to integer pixels like LabelImg."""
     image_path = Path(image_path)
     width, height = boxes.image_wh_px
@@ -407,7 +451,7 @@ def write_voc_xml(path: str | Path, boxes: ImageBoxes, names: Sequence[str], *, 
         for tag, value in (("xmin", u1), ("ymin", v1), ("xmax", u2), ("ymax", v2)):
             ET.SubElement(bnd, tag).text = str(int(value))
     ET.indent(root, space="\t")
-    with atomic_open(path, "wb") as fh:
+    with open_for_write(path, "wb", atomic=atomic) as fh:
         ET.ElementTree(root).write(fh, encoding="utf-8", xml_declaration=False)
 
 
@@ -451,9 +495,9 @@ def read_points(path: str | Path) -> np.ndarray:
     return uv_px
 
 
-def write_points(path: str | Path, uv_px: np.ndarray, decimals: int = 1) -> None:
-    """Write ``uv_px (N, 2)`` as ``x,y`` lines atomically."""
-    with atomic_open(path, "w", encoding="utf-8") as fh:
+def write_points(path: str | Path, uv_px: np.ndarray, decimals: int = 1, *, atomic: bool = True) -> None:
+    """Write ``uv_px (N, 2)`` as ``x,y`` lines atomically (``atomic=False``: see :func:`open_for_write`)."""
+    with open_for_write(path, "w", atomic=atomic, encoding="utf-8") as fh:
         for u, v in np.asarray(uv_px, dtype=np.float64).reshape(-1, 2):
             fh.write(f"{u:.{decimals}f},{v:.{decimals}f}\n")
 

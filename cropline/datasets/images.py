@@ -83,12 +83,21 @@ def read_image_bgr(path: str | Path) -> np.ndarray:
     return np.ascontiguousarray(rgb[:, :, ::-1])
 
 
-def write_image(path: str | Path, image_bgr: np.ndarray) -> None:
-    """Write a BGR uint8 image atomically; the format follows the suffix (JPEG at :data:`JPEG_QUALITY`)."""
+def write_image(path: str | Path, image_bgr: np.ndarray, *, atomic: bool = True) -> None:
+    """Write a BGR uint8 image; the format follows the suffix (JPEG at :data:`JPEG_QUALITY`).
+
+    Atomic by default; ``atomic=False`` writes in place, for images inside a folder that is itself built
+    atomically (:func:`cropline.fileio.atomic_dir`).
+    """
     path = Path(path)
     params: list[int] = []
     if path.suffix.lower() in (".jpg", ".jpeg"):
         params = [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
+    if not atomic:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if not cv2.imwrite(str(path), image_bgr, params):
+            raise InputError("could not write image", path=path)
+        return
     with atomic_path(path) as tmp:
         if not cv2.imwrite(str(tmp), image_bgr, params):
             raise InputError("could not write image", path=path)

@@ -24,7 +24,7 @@ from cropline.datasets.formats import (
     label_path_for_image,
     parse_points,
     parse_voc_xml,
-    parse_yolo_labels,
+    parse_yolo_labels_with_lines,
     points_path_for_image,
     read_class_names,
     voc_path_for_image,
@@ -39,6 +39,7 @@ LABEL_FORMATS = ("yolo", "voc", "points")
 
 #: Class names used when a YOLO folder has no ``classes.txt`` and none are given: the paper's one class.
 DEFAULT_NAMES: tuple[str, ...] = ("maize",)
+_NO_LINES = np.zeros(0, dtype=np.int64)
 
 
 def image_root(root: Path) -> Path:
@@ -89,12 +90,14 @@ class LabelledImage:
         uv_px: shape ``(P, 2)`` plant points in image pixels (points format only; else ``(0, 2)``).
         estimated: shape ``(N,)`` bool, for point-derived boxes whether the plant extent was found.
         label_path: the label file used, ``None`` when there is none (a background image).
+        line_no: shape ``(N,)`` int64, the line of each box in ``label_path`` (for reports).
     """
 
     boxes: ImageBoxes
     uv_px: np.ndarray
     estimated: np.ndarray
     label_path: Path | None
+    line_no: np.ndarray
 
 
 def read_labels_for_image(image_path: Path, image_wh_px: tuple[int, int], label_format: str,
@@ -112,22 +115,23 @@ def read_labels_for_image(image_path: Path, image_wh_px: tuple[int, int], label_
     if not path.exists():
         issue = make_issue("missing-label", "image has no label file (treated as background)", image_path,
                            severity="warning")
-        return LabelledImage(ImageBoxes.empty(image_wh_px), none, np.zeros(0, bool), None), [issue]
+        return LabelledImage(ImageBoxes.empty(image_wh_px), none, np.zeros(0, bool), None, _NO_LINES), [issue]
     issues: list[Issue]
     if label_format == "yolo":
-        labels, issues = parse_yolo_labels(path, num_classes=len(names))
+        labels, lines, issues = parse_yolo_labels_with_lines(path, num_classes=len(names))
         boxes = yolo_to_boxes(labels, image_wh_px)
-        return LabelledImage(boxes, none, np.zeros(len(boxes), bool), path), issues
+        return LabelledImage(boxes, none, np.zeros(len(boxes), bool), path, lines), issues
     if label_format == "voc":
         ann, issues = parse_voc_xml(path)
         if ann is None:
-            return LabelledImage(ImageBoxes.empty(image_wh_px), none, np.zeros(0, bool), path), issues
+            return LabelledImage(ImageBoxes.empty(image_wh_px), none, np.zeros(0, bool), path, _NO_LINES), issues
         if ann.image_wh_px is not None and ann.image_wh_px != image_wh_px:
             issues.append(make_issue("size-mismatch", f"<size> says {ann.image_wh_px[0]}×{ann.image_wh_px[1]} but "
                                      f"the image is {image_wh_px[0]}×{image_wh_px[1]} (EXIF rotation?)", path,
                                      severity="warning"))
         boxes, more = ann.to_boxes(names, image_wh_px, path)
-        return LabelledImage(boxes, none, np.zeros(len(boxes), bool), path), issues + more
+        lines = ann.line_no[[i for i, n in enumerate(ann.names) if n in set(names)]]
+        return LabelledImage(boxes, none, np.zeros(len(boxes), bool), path, lines), issues + more
     uv_px, issues = parse_points(path)
     width, height = image_wh_px
     inside = (uv_px[:, 0] >= 0) & (uv_px[:, 0] < width) & (uv_px[:, 1] >= 0) & (uv_px[:, 1] < height)
@@ -136,7 +140,7 @@ def read_labels_for_image(image_path: Path, image_wh_px: tuple[int, int], label_
                                  path))
     uv_px = uv_px[inside]
     made = boxes_from_points(uv_px, image_wh_px, rule or PointBoxRule(), image_bgr)
-    return LabelledImage(made.boxes, uv_px, made.estimated, path), issues
+    return LabelledImage(made.boxes, uv_px, made.estimated, path, np.zeros(len(uv_px), dtype=np.int64)), issues
 
 
 def find_images(root: str | Path) -> list[Path]:

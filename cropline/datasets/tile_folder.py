@@ -134,16 +134,16 @@ def tile_into(src: str | Path, out_dir: Path, grid: TileGrid, *, label_format: s
             name = tile_name(rel.stem, int(windows.row[t]), int(windows.col[t]))
             tile_rel = rel.parent / f"{name}{image_path.suffix}"
             crop = windows.crop(image, t)
-            write_image(out_dir / "images" / tile_rel, crop)
+            write_image(out_dir / "images" / tile_rel, crop, atomic=False)
             in_tile = boxes_in_tile(boxes, windows, t, grid.min_visible)
             kept_anywhere[in_tile.source_index] = True
-            write_yolo_labels(out_dir / "labels" / tile_rel.with_suffix(".txt"), boxes_to_yolo(in_tile.boxes))
+            write_yolo_labels(out_dir / "labels" / tile_rel.with_suffix(".txt"), boxes_to_yolo(in_tile.boxes), atomic=False)
             if write_voc:
                 write_voc_xml(out_dir / "annotations" / tile_rel.with_suffix(".xml"), in_tile.boxes, names,
-                              image_path=out_dir / "images" / tile_rel, depth=crop.shape[2])
+                              image_path=out_dir / "images" / tile_rel, depth=crop.shape[2], atomic=False)
             if labelled.label_path is not None and label_format == "points":
                 write_points(out_dir / "points" / tile_rel.with_suffix(".txt"),
-                             points_in_tile(labelled.uv_px, windows, t))
+                             points_in_tile(labelled.uv_px, windows, t), atomic=False)
             clipped = in_tile.visible_fraction < 1.0
             fractions.append(in_tile.visible_fraction[clipped])
             totals["tile_boxes"] += len(in_tile.boxes)

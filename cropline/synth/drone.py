@@ -225,15 +225,17 @@ def _stem_positions(spec: DroneSpec, angle_deg: float, rng: np.random.Generator)
     return pts[inside]
 
 
+_LEAF_S = np.linspace(0.0, 1.0, 9)[:, None]  # positions along a leaf, base (0) to tip (1)
+_LEAF_PROFILE = np.sin(np.pi * _LEAF_S ** 0.75)  # blade half-width profile: widest past the middle, pointed tip
+
+
 def _leaf_polygon(base: np.ndarray, angle: float, length: float, width: float, bend: float) -> np.ndarray:
-    """A tapering, curved blade from ``base`` as a closed polygon ``(K, 2)`` px."""
-    s = np.linspace(0, 1, 9)
+    """A tapering, curved blade from ``base`` as a closed polygon ``(18, 2)`` px."""
     d = np.array([math.cos(angle), math.sin(angle)])
     n = np.array([-d[1], d[0]])
-    centre = base + np.outer(s * length, d) + np.outer(bend * length * s ** 2, n)
-    half = width / 2 * np.sin(np.pi * np.clip(s, 0, 1) ** 0.75) + 0.35
-    left, right = centre + half[:, None] * n, centre - half[:, None] * n
-    return np.concatenate((left, right[::-1]))
+    centre = base + (_LEAF_S * length) * d + (bend * length * _LEAF_S ** 2) * n
+    half = width / 2 * _LEAF_PROFILE + 0.35
+    return np.concatenate((centre + half * n, (centre - half * n)[::-1]))
 
 
 def _draw_plant(image: np.ndarray, polys: list[np.ndarray], colours: list[np.ndarray], shadow_uv: np.ndarray,
@@ -372,12 +374,12 @@ def generate_drone_dataset(out: str | Path, n: int, seed: int = 0, spec: DroneSp
             scene = render_drone_image(spec, image_rng(seed, i))
             name = f"drone_{i:04d}"
             image_path = tmp / "images" / f"{name}.jpg"
-            write_image(image_path, scene.image_bgr)
-            write_yolo_labels(tmp / "labels" / f"{name}.txt", boxes_to_yolo(scene.boxes))
+            write_image(image_path, scene.image_bgr, atomic=False)
+            write_yolo_labels(tmp / "labels" / f"{name}.txt", boxes_to_yolo(scene.boxes), atomic=False)
             if voc:
                 write_voc_xml(tmp / "annotations" / f"{name}.xml", scene.boxes, spec.names,
-                              image_path=out / "images" / f"{name}.jpg")
-            write_points(tmp / "points" / f"{name}.txt", scene.uv_px, decimals=2)
+                              image_path=out / "images" / f"{name}.jpg", atomic=False)
+            write_points(tmp / "points" / f"{name}.txt", scene.uv_px, decimals=2, atomic=False)
             total_boxes += len(scene.boxes)
             total_weeds += len(scene.weeds_uv_px)
             rows.append(dict(image=f"images/{name}.jpg", row_angle_deg=f"{scene.row_angle_deg:.2f}",
