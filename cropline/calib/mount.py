@@ -37,6 +37,9 @@ from cropline.geometry.mount import _TRACTOR_FROM_CAMERA_LEVEL, CameraMount
 
 # Finite-difference step for propagating the pose covariance to the mount values (rad for rvec, mm for tvec).
 _JAC_STEP = 1e-6
+# A forward-looking guidance camera is never turned more than this from the direction of travel; a solve beyond it
+# means the board's placement was given wrong (half a turn off), not that the camera looks backward.
+_MAX_YAW_DEG = 90.0
 
 
 @dataclass(frozen=True)
@@ -155,6 +158,10 @@ def solve_mount(intrinsics: CameraIntrinsics, corners_uv_px: np.ndarray, board: 
     if mount.height_mm <= 0:
         raise InputError(f"the solved camera is {mount.height_mm:.0f} mm above the ground, i.e. below it",
                          hint="check the board's measured position and heading, and that it lies flat")
+    if abs(mount.yaw_deg) > _MAX_YAW_DEG:
+        raise InputError(f"the solved camera faces backward (yaw {mount.yaw_deg:.0f}°)", field="--board-heading-deg",
+                         hint="the board's heading or origin corner is probably half a turn off: the origin is the "
+                              "inner corner next to the black corner squares")
     return MountSolution(mount, MountStd(*map(float, std)), rms, _pose(rvec, tvec), n_images)
 
 
