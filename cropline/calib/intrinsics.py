@@ -228,11 +228,16 @@ def calibrate_intrinsics(detection: DetectionResult, *, model: ModelOptions = Mo
                             detection.n_candidates)
 
 
-def suggest_board(files: Sequence[Path], board: Board, *, max_images: int = 3) -> str | None:
-    """When no board was found: try nearby and common inner-corner counts on a few images, for the error's hint."""
-    common = [(9, 6), (8, 6), (7, 5), (7, 6), (10, 7), (11, 8), (8, 5), (6, 4), (9, 7), (6, 9)]
-    near = [(board.cols + dc, board.rows + dr) for dc in (-1, 0, 1) for dr in (-1, 0, 1)] + [(board.rows, board.cols)]
-    candidates = [c for c in dict.fromkeys(near + common) if c != board.pattern_size and min(c) >= 2]
+def suggest_board(files: Sequence[Path], board: Board, *, max_images: int = 1) -> str | None:
+    """When no board was found: try common and nearby inner-corner counts on the first image, for the error's hint.
+
+    Each miss costs the classic detector ~0.1-0.2 s at 640×480, so the list is short: the common sizes, the
+    counts one off (squares counted instead of inner corners), and the transposed size.
+    """
+    common = [(9, 6), (8, 6), (7, 5), (7, 6), (10, 7), (11, 8)]
+    near = [(board.cols - 1, board.rows - 1), (board.cols + 1, board.rows + 1), (board.rows, board.cols),
+            (board.cols - 1, board.rows), (board.cols, board.rows - 1)]
+    candidates = [c for c in dict.fromkeys(common + near) if c != board.pattern_size and min(c) >= 2]
     for image in list(iter_grey_images(list(files)[:max_images], video_every=DEFAULT_VIDEO_EVERY))[:max_images]:
         for cols, rows in candidates:
             ok, _ = cv2.findChessboardCorners(image.image, (cols, rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH
