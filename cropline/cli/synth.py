@@ -1,0 +1,190 @@
+"""``cropline synth``: synthetic field imagery with ground truth (forward-view drives and frames, drone images)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import click
+import cv2
+
+from cropline.errors import InputError
+from cropline.fileio import atomic_path, check_writable
+
+
+@click.group()
+def synth() -> None:
+    """Synthetic maize-field imagery with exact ground truth."""
+
+
+def _field_options(f):
+    """Options shared by ``video`` and ``frame``: the camera and the field."""
+    options = [
+        click.option("--calib", "calib_path", type=click.Path(exists=True, dir_okay=False),
+                     help="Camera file with mount_* keys [default: the paper's D435, 2.5 m, 30° pitch]."),
+        click.option("--stage", default="V4", show_default=True, help="Maize growth stage, V1 … V6."),
+        click.option("--row-spacing-mm", default=600.0, show_default=True, type=click.FloatRange(min=1)),
+        click.option("--plant-spacing-mm", default=300.0, show_default=True, type=click.FloatRange(min=1)),
+        click.option("--missing", default=0.1, show_default=True, type=click.FloatRange(0, 1, max_open=True),
+                     help="Fraction of seed positions without a plant."),
+        click.option("--weeds", default=1.0, show_default=True, type=click.FloatRange(min=0),
+                     help="Weeds per square metre between the rows."),
+        click.option("--rows", "n_rows", type=click.IntRange(min=1),
+                     help="Planted rows [default: enough to fill the view]."),
+        click.option("--brightness", default=1.0, show_default=True, type=click.FloatRange(min=0.05)),
+        click.option("--colour-temperature", default=0.0, show_default=True, type=click.FloatRange(-1, 1),
+                     help="-1 cool … +1 warm."),
+        click.option("--sun-elevation-deg", default=50.0, show_default=True, type=click.FloatRange(1, 90)),
+        click.option("--sun-azimuth-deg", default=200.0, show_default=True,
+                     help="Clockwise from the row direction; 180 = behind the tractor."),
+        click.option("--cloud-shadow", default=0.0, show_default=True, type=click.FloatRange(0, 1)),
+        click.option("--tractor-shadow", default=0.0, show_default=True, type=click.FloatRange(0, 1)),
+        click.option("--noise", "noise_dn", default=2.0, show_default=True, type=click.FloatRange(min=0),
+                     help="Sensor noise sigma at mid grey, 8-bit counts."),
+        click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+                     help="Fixes the field, the random walk and the noise."),
+    ]
+    for option in reversed(options):
+        f = option(f)
+    return f
+
+
+def _field_spec(o: dict):
+    from cropline.synth.field import FieldSpec
+    from cropline.synth.lighting import LightingSpec
+    from cropline.synth.plants import GROWTH_STAGES
+
+    if o["stage"].upper() not in GROWTH_STAGES:
+        raise click.BadParameter(f"expected one of {', '.join(GROWTH_STAGES)}, got {o['stage']!r}",
+                                 param_hint="--stage")
+    light = LightingSpec(brightness=o["brightness"], colour_temperature=o["colour_temperature"],
+                         sun_azimuth_deg=o["sun_azimuth_deg"], sun_elevation_deg=o["sun_elevation_deg"],
+                         cloud_shadow=o["cloud_shadow"], tractor_shadow=o["tractor_shadow"])
+    return FieldSpec(row_spacing_mm=o["row_spacing_mm"], plant_spacing_mm=o["plant_spacing_mm"],
+                     n_rows=o["n_rows"], stage=o["stage"].upper(), missing_rate=o["missing"],
+                     weeds_per_m2=o["weeds"], lighting=light, seed=o["seed"])
+
+
+def _trajectory_kinds(values: tuple[str, ...]) -> tuple[str, ...]:
+    from cropline.synth.trajectory import TRAJECTORY_KINDS
+
+    kinds: list[str] = []
+    for value in values:
+        for part in value.replace(",", "+").split("+"):
+            part = part.strip().replace("-", "_")
+            if part not in TRAJECTORY_KINDS:
+                raise click.BadParameter(f"expected any of {', '.join(TRAJECTORY_KINDS)} (joined with +), "
+                                         f"got {part!r}", param_hint="--trajectory")
+            if part not in kinds:
+                kinds.append(part)
+    return tuple(kinds) or ("constant",)
+
+
+@synth.command()
+@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="New folder for drive.mp4, ground_truth.csv, plants.csv, boxes.csv, camera.yaml, drive.json.")
+@click.option("--force", is_flag=True, help="Replace an existing output folder.")
+@click.option("--speed-kmh", default=1.56, show_default=True, type=click.FloatRange(min=0, min_open=True))
+@click.option("--fps", default=30.0, show_default=True, type=click.FloatRange(min=0, min_open=True))
+@click.option("--duration-s", default=10.0, show_default=True, type=click.FloatRange(min=0, min_open=True))
+@click.option("--distance-m", type=click.FloatRange(min=0, min_open=True),
+              help="Drive this far along the rows instead of --duration-s.")
+@click.option("--trajectory", "trajectory_kinds", multiple=True, default=("constant",), show_default=True,
+              help="constant, step, sine, random_walk; combine with + (e.g. step+sine) or repeat the option.")
+@click.option("--initial-mm", default=0.0, show_default=True, help="Constant lateral offset of the tractor.")
+@click.option("--step-mm", default=40.0, show_default=True)
+@click.option("--step-at-m", default=3.0, show_default=True, help="Where the step starts, along the rows.")
+@click.option("--step-ramp-m", default=1.0, show_default=True, type=click.FloatRange(min=0),
+              help="Length of the step's transition; 0 (instant) needs --heading fixed.")
+@click.option("--amplitude-mm", default=80.0, show_default=True)
+@click.option("--period-m", default=8.0, show_default=True, type=click.FloatRange(min=0, min_open=True))
+@click.option("--walk-mm", default=30.0, show_default=True, type=click.FloatRange(min=0),
+              help="Random walk: standard deviation after 1 m of travel.")
+@click.option("--heading", "heading_mode", default="follow", show_default=True,
+              type=click.Choice(["follow", "fixed"]),
+              help="follow: point along the path; fixed: constant --heading-deg.")
+@click.option("--heading-deg", default=0.0, show_default=True, type=click.FloatRange(-44.9, 44.9))
+@click.option("--exposure-ms", default=0.0, show_default=True, type=click.FloatRange(min=0),
+              help="Exposure time for motion blur (0: sharp).")
+@_field_options
+@click.option("--progress/--no-progress", default=True, show_default=True)
+def video(out: Path, force: bool, speed_kmh: float, fps: float, duration_s: float, distance_m: float | None,
+          trajectory_kinds: tuple[str, ...], initial_mm: float, step_mm: float, step_at_m: float,
+          step_ramp_m: float, amplitude_mm: float, period_m: float, walk_mm: float, heading_mode: str,
+          heading_deg: float, exposure_ms: float, progress: bool, **field_opts) -> None:
+    """Render a drive along the rows to an mp4 with per-frame ground truth.
+
+    \b
+    Example:
+      cropline synth video --calib calibration/d435_paper.yaml --speed-kmh 1.56 --fps 30 --duration-s 10 \\
+          --trajectory sine --amplitude-mm 80 --weeds 2 --missing 0.1 --seed 0 --out drive/
+    """
+    from cropline.synth.drive import DriveSpec, render_drive
+    from cropline.synth.trajectory import TrajectorySpec
+
+    check_writable(out, force=force)
+    kinds = _trajectory_kinds(trajectory_kinds)
+    try:
+        traj = TrajectorySpec(kinds=kinds, initial_mm=initial_mm, step_mm=step_mm, step_at_m=step_at_m,
+                              step_ramp_m=step_ramp_m, amplitude_mm=amplitude_mm, period_m=period_m,
+                              walk_mm_per_sqrt_m=walk_mm, heading=heading_mode, heading_deg=heading_deg)
+    except ValueError as exc:
+        raise InputError(str(exc), field="trajectory") from None
+    spec = DriveSpec(speed_kmh=speed_kmh, fps=fps, duration_s=duration_s, distance_m=distance_m, trajectory=traj,
+                     field=_field_spec(field_opts), exposure_ms=exposure_ms, noise_dn=field_opts["noise_dn"],
+                     seed=field_opts["seed"])
+    result = render_drive(spec, field_opts["calib_path"], out, force=force, progress=progress)
+    gt = result.ground_truth
+    click.echo(f"wrote {len(result.poses)} frames ({result.poses.time_s[-1]:.2f} s, "
+               f"{(result.poses.track.distance_mm[-1] - result.poses.track.distance_mm[0]) / 1000:.2f} m) "
+               f"to {result.out_dir}/drive.mp4; {result.n_rows} rows")
+    click.echo(f"ground truth: offset {gt.offset_mm.min():+.1f} … {gt.offset_mm.max():+.1f} mm, "
+               f"{gt.n_plants_visible.mean():.0f} maize plants visible per frame")
+
+
+@synth.command()
+@click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="PNG or JPEG file.")
+@click.option("--force", is_flag=True, help="Replace an existing file.")
+@click.option("--lateral-mm", default=0.0, show_default=True, help="Tractor origin right of the centre row.")
+@click.option("--forward-mm", default=0.0, show_default=True, help="Tractor origin along the rows.")
+@click.option("--heading-deg", default=0.0, show_default=True, type=click.FloatRange(-44.9, 44.9),
+              help="Positive: pointing right of the rows.")
+@click.option("--motion-blur-mm", default=0.0, show_default=True, type=click.FloatRange(min=0),
+              help="Ground travel during the exposure.")
+@_field_options
+def frame(out: Path, force: bool, lateral_mm: float, forward_mm: float, heading_deg: float, motion_blur_mm: float,
+          **field_opts) -> None:
+    """Render one frame for a tractor pose (for a quick look, or a detector's test image).
+
+    \b
+    Example:
+      cropline synth frame --lateral-mm 50 --heading-deg 2 --weeds 2 --out frame.png
+    """
+    from cropline.geometry.camfile import load_camera_file
+    from cropline.synth.drive import paper_d435_camera
+    from cropline.synth.field import FieldScene
+
+    check_writable(out, force=force)
+    if out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise InputError("expected a .png or .jpg output file", path=out)
+    cam = load_camera_file(field_opts["calib_path"]) if field_opts["calib_path"] else paper_d435_camera()
+    spec = _field_spec(field_opts)
+    spec = replace(spec, y_start_mm=min(spec.y_start_mm, forward_mm - 3000.0),
+                   length_mm=spec.plant_range_mm + 3000.0 + max(forward_mm - spec.y_start_mm, 0.0))
+    scene = FieldScene(spec, cam.model())
+    rendered = scene.render(lateral_mm, forward_mm, heading_deg, motion_blur_mm=motion_blur_mm,
+                            noise_dn=field_opts["noise_dn"])
+    with atomic_path(out) as tmp:
+        if not cv2.imwrite(str(tmp), rendered.image_bgr):
+            raise InputError("OpenCV could not write the image", path=out)
+    click.echo(f"wrote {out}: {rendered.image_bgr.shape[1]}x{rendered.image_bgr.shape[0]}, "
+               f"{rendered.n_maize_visible()} maize plants visible, {len(rendered.plants)} plants drawn")
+
+
+try:
+    from cropline.cli.synth_drone import drone
+except ModuleNotFoundError as exc:  # the drone command is built separately; skip only its own absence
+    if exc.name != "cropline.cli.synth_drone":
+        raise
+else:
+    synth.add_command(drone)
