@@ -51,7 +51,7 @@ _STREAM_TEXTURE, _STREAM_LAYOUT, _STREAM_MESHES, _STREAM_CLOUDS, _STREAM_NOISE =
 # across-row Gaussian sigma is this × the stage's longest leaf. It fades in over the last 20 % of the plant range.
 _FAR_CANOPY_SIGMA = 0.5
 _FAR_FADE_START = 0.8
-_FAR_VEG_RGB = (70, 118, 56)
+_FAR_VEG_RGB = (92, 122, 84)
 # With n_rows=None, rows cover the view's widest ground point within the plant range plus this margin (room for
 # lateral motion and heading).
 _AUTO_ROW_MARGIN_MM = 1500.0

@@ -93,7 +93,9 @@ class GroundView:
         self.is_ground = is_ground
         self.distance_mm = dist
         self._across_mm = np.where(np.isfinite(across), across, np.inf)
-        footprint = np.where(is_ground & np.isfinite(du) & np.isfinite(dv), np.maximum(du, dv), np.inf)
+        # Geometric mean of the two footprints: sharper than the larger one (which blurs the straw across the view),
+        # with little aliasing along the view where the footprint is stretched.
+        footprint = np.where(is_ground & np.isfinite(du) & np.isfinite(dv), np.sqrt(du * dv), np.inf)
         lod = texture.level_for_footprint(footprint)
         bands = []
         for level in range(texture.n_levels):

@@ -46,7 +46,7 @@ class LightingSpec:
         visibility_mm: haze distance scale: ground at this range is ``1 - 1/e`` haze.
     """
 
-    brightness: float = 1.0
+    brightness: float = 1.15
     colour_temperature: float = 0.0
     sun_azimuth_deg: float = 200.0
     sun_elevation_deg: float = 50.0

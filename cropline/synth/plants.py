@@ -283,7 +283,7 @@ def _maize_parts(ids: np.ndarray, layout: PlantLayout, stage: GrowthStage, rng: 
     p, n = len(ids), stage.n_leaves
     xy, size, azim = layout.xy_field_mm[ids], layout.size_factor[ids], layout.azimuth_deg[ids]
     hue = rng.normal(0.0, 1.0, p)[:, None]
-    base_rgb = np.column_stack((84.0 + 8 * hue[:, 0], 142.0 + 10 * hue[:, 0], 66.0 + 4 * hue[:, 0]))
+    base_rgb = np.column_stack((96.0 + 8 * hue[:, 0], 138.0 + 10 * hue[:, 0], 88.0 + 5 * hue[:, 0]))
     stem_top = stage.stem_mm * size
     k = np.arange(n)[None, :]
     frac = k / max(n - 2, 1)
@@ -318,14 +318,14 @@ def _weed_parts(ids: np.ndarray, layout: PlantLayout, species: str, n: int,
     xy, size, azim = layout.xy_field_mm[ids], layout.size_factor[ids], layout.azimuth_deg[ids]
     k = np.arange(n)[None, :]
     if species == "broadleaf":
-        rgb = np.array([112.0, 158.0, 58.0]) * rng.uniform(0.8, 1.1, (p, 1, 1)) * rng.uniform(0.9, 1.1, (p, n, 1))
+        rgb = np.array([122.0, 152.0, 72.0]) * rng.uniform(0.8, 1.1, (p, 1, 1)) * rng.uniform(0.9, 1.1, (p, n, 1))
         length = rng.uniform(14, 42, (p, n)) * size[:, None]
         return _PartParams.grid(
             ids, base=np.column_stack((xy, 4.0 * size))[:, None, :],
             azimuth=azim[:, None] + k * 360.0 / n + rng.normal(0, 12, (p, n)), length=length, width=0.65 * length,
             theta0=rng.uniform(15, 35, (p, n)), theta1=rng.uniform(-15, 5, (p, n)), roll=rng.normal(0, 10, (p, n)),
             shape=np.full((p, n), SHAPE_OVATE), colour_rgb=rgb)
-    rgb = np.array([96.0, 150.0, 66.0]) * rng.uniform(0.85, 1.1, (p, 1, 1)) * rng.uniform(0.9, 1.1, (p, n, 1))
+    rgb = np.array([104.0, 142.0, 84.0]) * rng.uniform(0.85, 1.1, (p, 1, 1)) * rng.uniform(0.9, 1.1, (p, n, 1))
     return _PartParams.grid(
         ids, base=np.column_stack((xy, np.zeros(p)))[:, None, :], azimuth=rng.uniform(0, 360, (p, n)),
         length=rng.uniform(50, 130, (p, n)) * size[:, None], width=rng.uniform(3.5, 6.0, (p, n)) * size[:, None],

@@ -40,6 +40,7 @@ class TextureSpec:
         soil_rgb, soil_dark_rgb: dry and moist soil.
         straw_rgb: fresh straw; older strands are greyer and darker (``straw_age``).
         straw_cover: target fraction of the inter-row area covered by straw, 0–1.
+        straw_patchiness: how much the straw gathers in drifts with bare soil between, 0 (even) … 1.
         strip_straw_factor: straw density inside the cleaned seed-row strip relative to between rows.
         strip_width_mm: width of the cleaned, darker strip centred on each seed row.
         straw_length_mm: (min, max) strand length.
@@ -50,15 +51,16 @@ class TextureSpec:
     texel_mm: float = 2.0
     tile_length_mm: float = 9600.0
     tile_rows: int = 8
-    soil_rgb: tuple[int, int, int] = (122, 104, 86)
-    soil_dark_rgb: tuple[int, int, int] = (76, 63, 52)
-    straw_rgb: tuple[int, int, int] = (206, 192, 160)
+    soil_rgb: tuple[int, int, int] = (140, 130, 120)
+    soil_dark_rgb: tuple[int, int, int] = (84, 76, 70)
+    straw_rgb: tuple[int, int, int] = (226, 220, 204)
     straw_age: float = 0.5
-    straw_cover: float = 0.6
+    straw_cover: float = 0.75
+    straw_patchiness: float = 0.6
     strip_straw_factor: float = 0.35
     strip_width_mm: float = 170.0
-    straw_length_mm: tuple[float, float] = (25.0, 160.0)
-    straw_width_mm: float = 2.2
+    straw_length_mm: tuple[float, float] = (40.0, 220.0)
+    straw_width_mm: float = 4.0
     clods_per_m2: float = 45.0
     pebbles_per_m2: float = 25.0
 
@@ -178,16 +180,19 @@ def _strip_profile(width_px: int, texel_x_mm: float, row_spacing_mm: float, stri
 
 
 def _draw_straw(img: np.ndarray, rng: np.random.Generator, spec: TextureSpec, texel_mm: float,
-                accept_col: np.ndarray, n_strands: int, shade: float, sun_dir_px: np.ndarray) -> None:
-    """Draw ``n_strands`` straw strands (bent 3-point polylines) with a thin shadow, in place, wrapped at edges."""
+                density: np.ndarray, n_strands: int, shade: float, sun_dir_px: np.ndarray) -> None:
+    """Draw ``n_strands`` straw strands (bent 3-point polylines) with a thin shadow, in place, wrapped at edges.
+
+    ``density``: ``(h, w)`` relative straw density in ``[0, 1]`` (fewer strands in the cleaned strips and in bare
+    patches); strand centres are rejection-sampled from it.
+    """
     h, w = img.shape[:2]
-    # Rejection-sample the strand centres by the straw density of their column (fewer in the cleaned strips).
-    cand = int(n_strands / max(float(accept_col.mean()), 1e-3) * 1.05) + 1
+    cand = int(n_strands / max(float(density.mean()), 1e-3) * 1.1) + 16
     x = rng.random(cand) * w
-    keep = rng.random(cand) < accept_col[np.minimum(x.astype(int), w - 1)]
-    x = x[keep][:n_strands]
+    y = rng.random(cand) * h
+    keep = rng.random(cand) < density[np.minimum(y.astype(int), h - 1), np.minimum(x.astype(int), w - 1)]
+    x, y = x[keep][:n_strands], y[keep][:n_strands]
     n = len(x)
-    y = rng.random(n) * h
     lo, hi = spec.straw_length_mm
     length_px = np.exp(rng.uniform(math.log(lo), math.log(hi), n)) / texel_mm
     # Straw lies mostly along the direction of the previous harvest (the rows), with a wide spread.
@@ -303,10 +308,15 @@ def build_ground_texture(spec: TextureSpec, row_spacing_mm: float, rng: np.rando
     lo, hi = spec.straw_length_mm
     mean_len = (hi - lo) / math.log(hi / lo)
     strand_area_mm2 = mean_len * spec.straw_width_mm * 1.6
-    accept = 1.0 - (1.0 - spec.strip_straw_factor) * strip
-    n_total = int(-math.log(max(1.0 - spec.straw_cover, 1e-3)) * area_m2 * 1e6 / strand_area_mm2 * float(accept.mean()))
-    _draw_straw(img, rng, spec, texel, accept, n_total // 2, 0.82, sun_dir_px)
-    _draw_straw(img, rng, spec, texel, accept, n_total - n_total // 2, 1.0, sun_dir_px)
+    # Straw lies in drifts: a low-frequency patchiness times the row pattern.
+    patch_cells = next((c for c in (_TILE_MULTIPLE_PX, 32, 16) if h % c == 0 and w % c == 0), 1)
+    patches = np.clip(0.25 + spec.straw_patchiness * 2.0 * (periodic_noise((h, w), patch_cells, rng) - 0.5)
+                      + (1 - spec.straw_patchiness) * 0.75, 0.0, 1.0)
+    density = (1.0 - (1.0 - spec.strip_straw_factor) * strip)[None, :] * patches
+    n_total = int(-math.log(max(1.0 - spec.straw_cover, 1e-3)) * area_m2 * 1e6 / strand_area_mm2
+                  * float(density.mean()))
+    _draw_straw(img, rng, spec, texel, density, n_total // 2, 0.82, sun_dir_px)
+    _draw_straw(img, rng, spec, texel, density, n_total - n_total // 2, 1.0, sun_dir_px)
 
     def pebble_colour(n: int) -> np.ndarray:
         return np.float32([168, 170, 172]) * rng.uniform(0.8, 1.1, n)[:, None]
