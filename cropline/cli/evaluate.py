@@ -1,0 +1,93 @@
+"""``cropline eval``: score row detection on CRBD and an offset run against its ground truth."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+
+@click.group()
+def evaluate() -> None:
+    """Evaluate: CRBD crop-row accuracy (CRDA), offset error against a synthetic drive's ground truth.
+
+    \b
+    Example:
+      cropline eval crbd ../shared/data/crbd --out crbd_eval/
+      cropline eval offset run/offset.csv drive/ground_truth.csv
+    """
+
+
+@evaluate.command()
+@click.argument("folder", type=click.Path(exists=True, file_okay=False))
+@click.option("--method", type=click.Choice(["ours", "tmgem"]), default="ours", show_default=True,
+              help="ours: ExG mask + image-space rows; tmgem: the dataset authors' shipped results.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Write crda.csv, summary.json, annotated/*.png (and tmg/*.tmg for ours) here.")
+@click.option("--annotate", default=6, show_default=True, help="How many annotated PNGs (best to worst).")
+@click.option("--force", is_flag=True, help="Replace an existing output folder.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def crbd(folder, method, out_dir, annotate, force, quiet) -> None:
+    """Score crop-row detection on a Crop Row Benchmark Dataset folder with the CRDA metric.
+
+    FOLDER holds images/, gt/, classification.txt and (optionally) tmgem/. Prints the mean CRDA over the
+    straight-row images, the curved ones and all of them, beside TMGEM's when its results are there.
+
+    \b
+    Example:
+      cropline eval crbd ../shared/data/crbd --out crbd_eval/
+      cropline eval crbd ../shared/data/crbd --method tmgem
+    """
+    from cropline.eval.crbd import run_crbd
+    from cropline.fileio import check_writable
+
+    if out_dir is not None:
+        check_writable(out_dir, force=force)  # fail before the work, not after
+    report = run_crbd(folder, method, out_dir=out_dir, annotate=annotate, force=force, progress=not quiet)
+    summary = report.summary()
+    click.echo(f"CRDA ({method}): straight {summary['crda_straight']:.4f} ({summary['straight_images']} images)  "
+               f"curved {summary['crda_curved']:.4f} ({summary['curved_images']})  "
+               f"all {summary['crda_all']:.4f} ({summary['images']})")
+    if "tmgem_crda_all" in summary and method != "tmgem":
+        click.echo(f"CRDA (tmgem): straight {summary['tmgem_crda_straight']:.4f}  curved "
+                   f"{summary['tmgem_crda_curved']:.4f}  all {summary['tmgem_crda_all']:.4f}")
+    if out_dir is not None:
+        click.echo(f"wrote {out_dir}/crda.csv, summary.json, annotated/")
+
+
+@evaluate.command()
+@click.argument("run_csv", type=click.Path(exists=True, dir_okay=False))
+@click.argument("gt_csv", type=click.Path(exists=True, dir_okay=False))
+@click.option("--column", "offset_column", default="offset_mm", show_default=True,
+              help="Run column to score: offset_mm (filtered), raw_offset_mm, paper_offset_mm.")
+@click.option("--heading-column", default="heading_deg", show_default=True, help="Run column with the heading.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON instead of text.")
+@click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
+              help="Also write the result as JSON to this file.")
+@click.option("--force", is_flag=True, help="Replace an existing --out file.")
+def offset(run_csv, gt_csv, offset_column, heading_column, as_json, out_path, force) -> None:
+    """Offset and heading error of a run against a synthetic drive's ground truth, joined on frame.
+
+    Reports RMSE, 95th percentile and maximum of |error| (mm, degrees) over the frames where the run reported an
+    offset, and the number of lost-row frames (state other than tracking).
+
+    \b
+    Example:
+      cropline eval offset run/offset.csv drive/ground_truth.csv
+      cropline eval offset run/offset.csv drive/ground_truth.csv --column paper_offset_mm --json
+    """
+    from cropline.eval.offset_eval import evaluate_offset
+    from cropline.fileio import atomic_open, check_writable
+
+    if out_path is not None:
+        check_writable(out_path, force=force)
+    result = evaluate_offset(run_csv, gt_csv, offset_column=offset_column, heading_column=heading_column)
+    text = json.dumps(result.to_dict(), indent=2)
+    if out_path is not None:
+        with atomic_open(out_path) as fh:
+            fh.write(text + "\n")
+    if as_json:
+        click.echo(text)
+    else:
+        for line in result.lines():
+            click.echo(line)

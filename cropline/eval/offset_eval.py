@@ -1,0 +1,198 @@
+"""Compare an ``offset`` run's per-frame CSV with a synthetic drive's ground truth.
+
+Contracts (written by ``cropline offset`` and ``cropline synth video``):
+
+- run CSV: ``frame,time_s,offset_mm,heading_deg,plants,rows,confidence,state,…`` — ``state`` one of
+  :data:`STATES`; ``offset_mm`` empty or NaN when the run reports no offset;
+- ground-truth CSV: ``frame,time_s,offset_mm,heading_deg,camera_offset_mm,…``.
+
+Both use the project's sign convention: positive ``offset_mm`` = the implement is right of the row. The two are
+joined on ``frame``. Errors (run − truth) are taken over the joined frames where the run reported a value;
+"lost-row" frames are the joined frames whose state is not ``tracking`` (coasting, lost, no plants, bad frame),
+whether or not an offset was reported. Heading errors are wrapped to ``(−180°, 180°]``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import Counter
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cropline.errors import InputError
+
+STATES: tuple[str, ...] = ("tracking", "coasting", "lost", "no_plants", "bad_frame")
+TRACKING = "tracking"
+#: Percentile reported beside RMSE and max.
+ERROR_PERCENTILE = 95.0
+
+
+@dataclass(frozen=True)
+class ErrorStats:
+    """Statistics of one error series (run − truth), in its unit (mm or degrees).
+
+    ``n`` is the number of frames it covers; every value is NaN when ``n`` is 0.
+    """
+
+    n: int
+    rmse: float
+    p95_abs: float
+    max_abs: float
+    mean: float
+
+    @classmethod
+    def of(cls, error: np.ndarray) -> ErrorStats:
+        e = np.asarray(error, dtype=np.float64)
+        e = e[np.isfinite(e)]
+        if e.size == 0:
+            return cls(0, math.nan, math.nan, math.nan, math.nan)
+        a = np.abs(e)
+        return cls(int(e.size), float(np.sqrt(np.mean(e * e))), float(np.percentile(a, ERROR_PERCENTILE)),
+                   float(a.max()), float(e.mean()))
+
+
+@dataclass(frozen=True)
+class OffsetEvaluation:
+    """A run against its ground truth.
+
+    Attributes:
+        frames_run, frames_truth: rows in each file.
+        frames_joined: frames present in both.
+        frames_with_offset: joined frames where the run reported an offset.
+        lost_row_frames: joined frames whose state is not ``tracking``.
+        states: joined frames per run state (every state of :data:`STATES`, and any other the file holds).
+        offset_mm: error statistics of the offset, mm.
+        heading_deg: error statistics of the heading, degrees (frames where both heading values are present).
+        offset_column, heading_column: the run columns that were scored.
+    """
+
+    frames_run: int
+    frames_truth: int
+    frames_joined: int
+    frames_with_offset: int
+    lost_row_frames: int
+    states: dict[str, int]
+    offset_mm: ErrorStats
+    heading_deg: ErrorStats
+    offset_column: str
+    heading_column: str
+
+    def to_dict(self) -> dict:
+        """Plain values for JSON (NaN becomes ``None``)."""
+        return _nan_to_none(asdict(self))
+
+    def lines(self) -> list[str]:
+        """A human-readable report, one fact per line."""
+        o, h = self.offset_mm, self.heading_deg
+        return [
+            f"frames: run {self.frames_run}, truth {self.frames_truth}, joined {self.frames_joined}, "
+            f"with offset {self.frames_with_offset}",
+            f"offset error ({self.offset_column}, mm): RMSE {o.rmse:.2f}  p95 {o.p95_abs:.2f}  max {o.max_abs:.2f}  "
+            f"mean {o.mean:+.2f}  over {o.n} frames",
+            f"heading error ({self.heading_column}, deg): RMSE {h.rmse:.3f}  p95 {h.p95_abs:.3f}  "
+            f"max {h.max_abs:.3f}  mean {h.mean:+.3f}  over {h.n} frames",
+            f"lost-row frames (state != tracking): {self.lost_row_frames} of {self.frames_joined}  "
+            + "  ".join(f"{k} {v}" for k, v in self.states.items()),
+        ]
+
+
+def evaluate_offset(run_csv: str | Path, truth_csv: str | Path, *, offset_column: str = "offset_mm",
+                    heading_column: str = "heading_deg", truth_offset_column: str = "offset_mm",
+                    truth_heading_column: str = "heading_deg") -> OffsetEvaluation:
+    """Join a run's CSV with the ground truth on ``frame`` and measure the errors.
+
+    ``offset_column`` may name another run column with an offset in mm (``raw_offset_mm``, the unfiltered
+    measurement; ``paper_offset_mm``, the paper's image-space method) to score it the same way.
+    """
+    run = _read_csv(run_csv, ("frame", "state", offset_column, heading_column))
+    truth = _read_csv(truth_csv, ("frame", truth_offset_column, truth_heading_column))
+    run_frames = _frames(run, run_csv)
+    truth_frames = _frames(truth, truth_csv)
+    joined = sorted(set(run_frames) & set(truth_frames))
+    if not joined:
+        raise InputError("no frame number in common with the ground truth", path=run_csv,
+                         hint=f"is {truth_csv} the ground truth of this drive?")
+    r_rows = [run[run_frames[f]] for f in joined]
+    t_rows = [truth[truth_frames[f]] for f in joined]
+    off_run = _numbers(r_rows, offset_column, run_csv, run_frames, joined)
+    off_truth = _numbers(t_rows, truth_offset_column, truth_csv, truth_frames, joined)
+    head_run = _numbers(r_rows, heading_column, run_csv, run_frames, joined)
+    head_truth = _numbers(t_rows, truth_heading_column, truth_csv, truth_frames, joined)
+    states = Counter(row["state"].strip() for row in r_rows)
+    reported = np.isfinite(off_run)
+    heading_error = np.where(reported, _wrap_deg(head_run - head_truth), np.nan)
+    return OffsetEvaluation(
+        frames_run=len(run), frames_truth=len(truth), frames_joined=len(joined),
+        frames_with_offset=int(reported.sum()),
+        lost_row_frames=int(sum(n for s, n in states.items() if s != TRACKING)),
+        states={**{s: states.get(s, 0) for s in STATES}, **{s: n for s, n in states.items() if s not in STATES}},
+        offset_mm=ErrorStats.of(off_run - off_truth), heading_deg=ErrorStats.of(heading_error),
+        offset_column=offset_column, heading_column=heading_column)
+
+
+def _read_csv(path: str | Path, required: tuple[str, ...]) -> list[dict[str, str]]:
+    path = Path(path)
+    try:
+        with open(path, newline="") as fh:
+            reader = csv.DictReader(fh)
+            fields = reader.fieldnames or []
+            rows = list(reader)
+    except FileNotFoundError:
+        raise InputError("file not found", path=path) from None
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"cannot read it as CSV: {exc}", path=path) from None
+    fields = [f.strip() for f in fields]
+    for name in required:
+        if name not in fields:
+            raise InputError(f"no column {name!r} (columns: {', '.join(fields) or 'none'})", path=path, line=1,
+                             field=name)
+    return [{(k or "").strip(): (v or "") for k, v in row.items()} for row in rows]
+
+
+def _frames(rows: list[dict[str, str]], path: str | Path) -> dict[int, int]:
+    """``frame`` number → row index; the line numbers in errors count the header as line 1."""
+    index: dict[int, int] = {}
+    for i, row in enumerate(rows):
+        text = row["frame"].strip()
+        try:
+            frame = int(text)
+        except ValueError:
+            raise InputError(f"frame {text!r} is not an integer", path=path, line=i + 2, field="frame") from None
+        if frame in index:
+            raise InputError(f"frame {frame} appears twice (first on line {index[frame] + 2})", path=path,
+                             line=i + 2, field="frame")
+        index[frame] = i
+    return index
+
+
+def _numbers(rows: list[dict[str, str]], column: str, path: str | Path, frames: dict[int, int],
+             joined: list[int]) -> np.ndarray:
+    """A column as float64; empty cells and ``nan`` are NaN, anything else unparsable is an error."""
+    out = np.empty(len(rows))
+    for i, row in enumerate(rows):
+        text = row[column].strip()
+        if not text:
+            out[i] = np.nan
+            continue
+        try:
+            out[i] = float(text)
+        except ValueError:
+            raise InputError(f"{text!r} is not a number", path=path, line=frames[joined[i]] + 2,
+                             field=column) from None
+    return out
+
+
+def _wrap_deg(angle: np.ndarray) -> np.ndarray:
+    """Wrap degrees to ``(−180, 180]``."""
+    return 180.0 - np.mod(180.0 - angle, 360.0)
+
+
+def _nan_to_none(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _nan_to_none(v) for k, v in value.items()}
+    return value
