@@ -1,9 +1,10 @@
 """Cutting an image and its boxes into a rows × cols grid of tiles, and naming the tiles.
 
-The paper cut each drone photo into 3 × 3 tiles. Here all tiles of an image have the same size, ``ceil((L +
-(n − 1)·overlap) / n)`` along an axis of length ``L`` split ``n`` ways, and are spread evenly from edge to
-edge, so the grid covers every pixel and neighbours overlap by ``overlap`` pixels (by up to one extra pixel when
-the division is not exact). A box is clipped to each tile it touches and kept there when the visible part is
+The paper cut each drone photo into 3 × 3 tiles. Without overlap the tiles partition the image exactly: along
+an axis of length ``L`` cut ``n`` ways the borders are at ``round(i·L/n)``, so every pixel (and every point
+label) lies in exactly one tile, and tile sizes differ by at most one pixel when ``n`` does not divide ``L``.
+With overlap all tiles have the same size, ``ceil((L + (n − 1)·overlap) / n)``, spread evenly from edge to
+edge, so neighbours overlap by ``overlap`` pixels (up to one more when the division is not exact). A box is clipped to each tile it touches and kept there when the visible part is
 at least ``min_visible`` of the box's area. Without overlap a box is cut into at most four pieces whose
 fractions add up to 1, so ``min_visible ≤ 0.25`` guarantees that every box is kept in at least one tile.
 
@@ -61,20 +62,22 @@ class TileGrid:
         ys, tile_h = _axis(height, self.rows, self.overlap_px, self.overlap_fraction)
         row, col = np.meshgrid(np.arange(self.rows), np.arange(self.cols), indexing="ij")
         row, col = row.ravel(), col.ravel()
-        xywh = np.column_stack((xs[col], ys[row], np.full(len(row), tile_w), np.full(len(row), tile_h)))
+        xywh = np.column_stack((xs[col], ys[row], tile_w[col], tile_h[row]))
         return TileWindows(xywh.astype(np.int64), row.astype(np.int64), col.astype(np.int64), (width, height))
 
 
-def _axis(length: int, n: int, overlap_px: int, overlap_fraction: float) -> tuple[np.ndarray, int]:
+def _axis(length: int, n: int, overlap_px: int, overlap_fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """Tile starts and sizes along one axis, both ``(n,)`` int64 (module docstring for the rule)."""
+    if n > length:
+        raise ConfigError(f"an axis of {length} px cannot be cut {n} ways", field="grid")
     if overlap_fraction:
         overlap_px = math.ceil(overlap_fraction * length / (n - (n - 1) * overlap_fraction))
+    if overlap_px == 0:
+        edges = np.floor(np.arange(n + 1) * length / n + 0.5).astype(np.int64)
+        return edges[:-1], np.diff(edges)
     size = min(length, math.ceil((length + (n - 1) * overlap_px) / n))
-    if size < 1:
-        raise ConfigError(f"an axis of {length} px cannot be cut {n} ways", field="grid")
-    if n == 1:
-        return np.zeros(1, dtype=np.int64), size
-    starts = np.floor(np.arange(n) * (length - size) / (n - 1) + 0.5).astype(np.int64)
-    return starts, size
+    starts = np.floor(np.arange(n) * (length - size) / max(n - 1, 1) + 0.5).astype(np.int64)
+    return starts, np.full(n, size, dtype=np.int64)
 
 
 @dataclass(frozen=True)
