@@ -1,0 +1,130 @@
+"""``cropline simulate``: closed-loop runs of the control hand-off on a desk (see :mod:`cropline.control.sim`)."""
+
+from __future__ import annotations
+
+import click
+
+from cropline.errors import InputError
+
+
+def _floats(text: str, option: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(f"{text!r} is not a comma-separated list of numbers", field=option) from None
+    if not values:
+        raise InputError("needs at least one value", field=option)
+    return values
+
+
+@click.group()
+def simulate() -> None:
+    """Simulate the offset → valve → cylinder loop (the papers' protocols, faults, recorded offsets)."""
+
+
+@simulate.command("run")
+@click.option("--speeds", default="0.63,1.56,2.25", show_default=True, help="Forward speeds, km/h, comma-separated.")
+@click.option("--loop", "loops", multiple=True, default=("paper", "best"), show_default=True,
+              type=click.Choice(["paper", "ground", "best"]),
+              help="paper: the paper's PID + relay + Eq. 12; ground: odometry scheduling + ground window; "
+                   "best: row-line tracker + tuned relay PID. Repeat to compare.")
+@click.option("--scenario", "scenario_name", default="paper", show_default=True, type=click.Choice(["paper", "drift"]),
+              help="paper: parallel start with an initial offset; drift: adds sinusoidal drift and steering wander.")
+@click.option("--runs", default=3, show_default=True, type=click.IntRange(1, 1000), help="Runs (seeds) per speed.")
+@click.option("--seed", default=0, show_default=True, help="First seed; the same seeds are used for every loop.")
+@click.option("--run-length-m", default=20.0, show_default=True, help="Distance of each run (the paper: 20 m).")
+@click.option("--initial-offset-mm", default=None, type=float, help="Offset before the run, d in Eq. 13 [50; drift 40].")
+@click.option("--lookahead-mm", default=6330.0, show_default=True, help="D: camera-view centre to implement.")
+@click.option("--fps", default=10.0, show_default=True, help="Perception frame rate, Hz.")
+@click.option("--latency-s", default=0.15, show_default=True, help="Perception latency, capture to offset ready.")
+@click.option("--noise-mm", default=5.0, show_default=True, help="Offset noise at standstill, mm (1 sigma).")
+@click.option("--vibration-mm-per-mps", default=2.0, show_default=True, help="Extra offset noise per m/s of speed.")
+@click.option("--offsets", "offsets_csv", type=click.Path(dir_okay=False),
+              help="A `cropline offset` CSV (offset_mm, timestamp_s ...) to use instead of the perception model.")
+@click.option("--offsets-fps", type=float, default=None, help="Frame rate of --offsets when it has no time column.")
+@click.option("--fault", "faults", multiple=True, metavar="KIND@START[-END]",
+              help="Inject a fault: stop, nan, unplug, rowlost, beyond (e.g. stop@8-10, nan@5, beyond@6-9:250).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), help="Write summary.csv, runs.csv, events.log, PNGs.")
+@click.option("--no-plots", is_flag=True, help="Skip the PNG plots.")
+@click.option("--force", is_flag=True, help="Replace an existing --out folder.")
+def run(speeds, loops, scenario_name, runs, seed, run_length_m, initial_offset_mm, lookahead_mm, fps, latency_s,
+        noise_mm, vibration_mm_per_mps, offsets_csv, offsets_fps, faults, out_dir, no_plots, force) -> None:
+    """Field runs at each speed: alignment accuracy A (Eq. 13) next to the paper's Table 2, response time next to
+    Table 3, tracking RMSE / p95 at the plants, valve openings.
+
+    \b
+    Examples:
+      cropline simulate run --runs 10 --out sim/paper_speeds
+      cropline simulate run --speeds 5,10,15 --loop best --scenario drift
+      cropline simulate run --speeds 2.25 --loop best --fault stop@8-10 --fault nan@12 --fault unplug@14-15
+      cropline simulate run --offsets run/offsets.csv --speeds 2.25 --loop best
+    """
+    from dataclasses import replace
+
+    from cropline.control.field import PerceptionConfig, measured_offsets_from_csv, scenario
+    from cropline.control.report import fault_lines, field_table, write_field_outputs
+    from cropline.control.sim import LOOPS, Fault, sweep
+
+    if out_dir:
+        from cropline.fileio import check_writable
+
+        check_writable(out_dir, force=force)
+    speed_list = _floats(speeds, "--speeds")
+    overrides = {"run_length_m": run_length_m, "lookahead_mm": lookahead_mm}
+    if initial_offset_mm is not None:
+        overrides["initial_offset_mm"] = initial_offset_mm
+    base = scenario(scenario_name, speed_list[0], **overrides)
+    perception = replace(PerceptionConfig(), frame_rate_hz=fps, latency_s=latency_s, noise_mm=noise_mm,
+                         vibration_mm_per_mps=vibration_mm_per_mps)
+    measured = measured_offsets_from_csv(offsets_csv, frame_rate_hz=offsets_fps) if offsets_csv else None
+    fault_list = [Fault.parse(f) for f in faults]
+    result = sweep(speed_list, [LOOPS[name] for name in dict.fromkeys(loops)], runs=runs, base=base,
+                   perception=perception, seed=seed, faults=fault_list, measured=measured, progress=True)
+    click.echo(f"scenario {scenario_name}: {base.run_length_m:g} m runs, initial offset {base.initial_offset_mm:g} mm, "
+               f"D {base.lookahead_mm:g} mm, perception {fps:g} fps, {latency_s:g} s, "
+               f"noise {noise_mm:g} mm + {vibration_mm_per_mps:g} mm per m/s"
+               + (f", offsets from {offsets_csv}" if offsets_csv else ""))
+    click.echo(field_table(result.summaries))
+    for line in fault_lines(result.runs):
+        click.echo(line)
+    if out_dir:
+        write_field_outputs(result, out_dir, force=force, plots=not no_plots)
+        click.echo(f"wrote {out_dir}/summary.csv, runs.csv, events.log" + ("" if no_plots else " and plots"))
+
+
+@simulate.command("step")
+@click.option("--controller", "controllers", multiple=True, default=("nnpid", "pid"), show_default=True,
+              type=click.Choice(["nnpid", "pid"]), help="Single-neuron adaptive PID and/or a fixed PID.")
+@click.option("--speeds-mps", default="none,0.7,1.0,1.3", show_default=True,
+              help="Tractor speeds for the paper's rate rule, m/s; 'none' = step straight to the target.")
+@click.option("--targets", default="-30,-20,-10,10,20,30", show_default=True, help="Target hitch angles, degrees.")
+@click.option("--duration-s", default=15.0, show_default=True, help="Length of each step.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), help="Write steps.csv and PNG plots here.")
+@click.option("--no-plots", is_flag=True, help="Skip the PNG plots.")
+@click.option("--force", is_flag=True, help="Replace an existing --out folder.")
+def step(controllers, speeds_mps, targets, duration_s, out_dir, no_plots, force) -> None:
+    """The second paper's controller test on the four-bar hitch model: overshoot and steady-state error.
+
+    \b
+    Examples:
+      cropline simulate step
+      cropline simulate step --controller nnpid --speeds-mps 0.7 --out sim/step
+    """
+    from cropline.control.report import step_table, write_step_outputs
+    from cropline.control.steptest import run_step_test
+
+    if out_dir:
+        from cropline.fileio import check_writable
+
+        check_writable(out_dir, force=force)
+    speeds = [None if s.strip().lower() == "none" else s for s in speeds_mps.split(",") if s.strip()]
+    speeds = [None if s is None else _floats(s, "--speeds-mps")[0] for s in speeds]
+    target_list = _floats(targets, "--targets")
+    if any(t == 0 for t in target_list):
+        raise InputError("a target of 0° is no step from the 0° start", field="--targets")
+    results = [run_step_test(c, speed_mps=v, targets_deg=target_list, duration_s=duration_s)
+               for c in dict.fromkeys(controllers) for v in speeds]
+    click.echo(step_table(results))
+    if out_dir:
+        write_step_outputs(results, out_dir, force=force, plots=not no_plots)
+        click.echo(f"wrote {out_dir}/steps.csv" + ("" if no_plots else " and plots"))

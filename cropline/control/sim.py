@@ -1,0 +1,600 @@
+"""Closed-loop simulation on a desk: a field run with the first paper's rig, and the second paper's step test.
+
+A field run (:func:`run_field`) wires the real pieces together, with only the world and the hardware modelled:
+
+    field path + perception model (or a recorded CSV)  →  host: delay compensation (Eq. 12 or by ground)
+      →  OffsetMessage frames through the real encoder / in-memory link / streaming decoder
+      →  :class:`~cropline.control.controller.CylinderController` (watchdog, PID, relay mapping)
+      →  :class:`~cropline.control.plant.RelayCylinderPlant` → implement offset from the row
+
+and scores it as the paper does (Eq. 13 accuracy, Eq. 14 response time) plus tracking RMSE / p95 at the plants
+and the number of valve openings. The plant is integrated at 1 kHz, the controller runs at its period, frames
+arrive at the perception's frame rate after its latency, and the link adds the UART transfer time.
+
+Two loops are predefined (:data:`LOOPS`):
+
+- ``paper``: the paper's loop as far as it is described — PID Kp 6.82 / Ki 0.35 / Kd 0.04 on mm, relays with a
+  plain 10 % deadband, every frame's raw offset held for Eq. 12's ``T_w = D/V − T_s`` with a fixed ``T_s``.
+- ``best``: cropline's loop on the same relay valve — offsets scheduled by travelled distance (odometry) and
+  averaged over a ±0.25 m window of seen ground with a trimmed mean (zero lag: that ground was seen ``D`` ago),
+  the first seen ground used for the still unseen start, a PID with more derivative (it brakes before the
+  target to cover the valve's switch-off delay and the rod's coasting), relay hysteresis and a 30 ms minimum
+  pulse.
+
+The step test (:func:`run_step_test`) drives the four-bar hitch model through the second paper's −30° … 30° targets
+with the single-neuron PID (and, for comparison, a fixed PID), optionally through its deadband / speed-dependent
+rate rule, and reports overshoot and steady-state error.
+
+This is a model, not the field: the soil, the tractor's hitch play, the hydraulics' temperature and the real
+perception's failure modes are only as good as the stated assumptions in :mod:`cropline.control.plant` and
+:mod:`cropline.control.field`.
+"""
+
+from __future__ import annotations
+
+import heapq
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from cropline.control.controller import ControllerConfig, CylinderController
+from cropline.control.delay import OffsetScheduler, actuation_delay_s
+from cropline.control.field import (
+    FieldConfig,
+    FieldPath,
+    MeasuredOffsets,
+    PerceptionConfig,
+    make_path,
+    path_from_measured,
+    speed_profile,
+)
+from cropline.control.metrics import (
+    RESPONSE_BAND_MM,
+    alignment_accuracy,
+    response_time_s,
+    switch_count,
+    tracking_stats,
+)
+from cropline.control.pid import PidConfig
+from cropline.control.plant import CylinderConfig, RelayCylinderPlant
+from cropline.control.protocol import FaultCode, OffsetFlags, OffsetMessage
+from cropline.control.tracker import OffsetTracker, TrackerConfig
+from cropline.control.transport import memory_pair
+from cropline.control.valve import RelayConfig
+from cropline.errors import InputError
+
+log = logging.getLogger(__name__)
+
+PLANT_DT_S = 0.001
+#: UART time of one 33-byte offset frame at 115 200 baud, 10 bits per byte.
+LINK_LATENCY_S = 33 * 10 / 115_200
+#: A setpoint change of at least this much starts a "correction" for the response-time statistics, mm.
+CORRECTION_THRESHOLD_MM = 5.0
+#: Confidence the perception model reports for a good frame.
+GOOD_CONFIDENCE = 0.9
+
+
+DELAY_MODES = ("none", "eq12", "ground", "tracker")
+
+
+@dataclass(frozen=True)
+class HostConfig:
+    """What the vision computer does between "offset ready" and "frame sent".
+
+    Attributes:
+        delay: ``"none"`` (send at once), ``"eq12"`` (hold each offset ``T_w = D/V − T_s``; V the measured speed
+            now, T_s the fixed ``assumed_latency_s``), ``"ground"`` (schedule by odometry with
+            :class:`~cropline.control.delay.OffsetScheduler`, using each frame's own measured latency) or
+            ``"tracker"`` (the row line extended back to the implement, filtered by
+            :class:`~cropline.control.tracker.OffsetTracker` and predicted to when the command acts).
+        tracker: the tracker's noise model (``tracker`` only).
+        assumed_latency_s: T_s for ``eq12``.
+        window_s, min_window_mm, max_window_mm: the scheduler's ground window is the distance driven in
+            ``window_s`` at the measured speed, clipped to [min, max] mm (``ground`` only; 0 s: no smoothing).
+        fit, reject_k, extrapolate: the scheduler's estimator (see :class:`~cropline.control.delay.OffsetScheduler`).
+        odometry_error: relative error of the host's speed / distance measurement (wheel slip).
+        row_lost_policy: ``"at_ground"`` — flag ROW_LOST once the implement has gone ``max(max_gap_mm,
+            V·max_gap_s)`` without a usable frame for its position (``ground``: over unseen ground; ``tracker``:
+            since the last good frame); ``"immediate"`` — flag it as soon as the camera loses the row.
+        max_gap_mm, max_gap_s: see ``row_lost_policy``.
+    """
+
+    delay: str = "eq12"
+    assumed_latency_s: float = 0.15
+    window_s: float = 0.0
+    min_window_mm: float = 0.0
+    max_window_mm: float = 4000.0
+    fit: str = "mean"
+    reject_k: float = 0.0
+    extrapolate: bool = False
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    odometry_error: float = 0.02
+    row_lost_policy: str = "at_ground"
+    max_gap_mm: float = 500.0
+    max_gap_s: float = 0.35
+
+    def __post_init__(self) -> None:
+        if self.delay not in DELAY_MODES:
+            raise InputError(f"host delay mode {self.delay!r} is not one of {', '.join(DELAY_MODES)}", field="delay")
+        if self.row_lost_policy not in ("at_ground", "immediate"):
+            raise InputError(f"row_lost_policy {self.row_lost_policy!r} is not at_ground or immediate")
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """A complete loop: host behaviour + controller."""
+
+    name: str
+    host: HostConfig
+    controller: ControllerConfig
+
+
+PAPER_LOOP = LoopConfig(
+    name="paper",
+    host=HostConfig(delay="eq12"),
+    controller=ControllerConfig(pid=PidConfig(), relay=RelayConfig(on_pct=10.0, off_pct=10.0)),
+)
+GROUND_LOOP = LoopConfig(
+    name="ground",
+    host=HostConfig(delay="ground", window_s=1.5, min_window_mm=500.0, max_window_mm=4000.0, fit="linear",
+                    reject_k=3.0, extrapolate=True),
+    controller=ControllerConfig(
+        pid=PidConfig(kp=6.82, ki=0.0, kd=0.34, derivative_filter_s=0.02),
+        relay=RelayConfig(on_pct=7.0, off_pct=1.0, min_pulse_s=0.02, min_neutral_s=0.05, pwm_full_pct=40.0,
+                          pwm_period_s=0.1),
+    ),
+)
+BEST_LOOP = LoopConfig(name="best", host=HostConfig(delay="tracker"), controller=GROUND_LOOP.controller)
+LOOPS: dict[str, LoopConfig] = {"paper": PAPER_LOOP, "ground": GROUND_LOOP, "best": BEST_LOOP}
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault injected into a run, active for ``start_s <= t < end_s``.
+
+    Kinds: ``stop`` (host sends nothing), ``nan`` (host sends NaN offsets), ``unplug`` (the link drops every
+    frame), ``rowlost`` (the camera finds no row), ``beyond`` (the perception reports ``value_mm`` extra offset,
+    e.g. 200 mm: a command beyond the stroke).
+    """
+
+    kind: str
+    start_s: float
+    end_s: float
+    value_mm: float = 200.0
+
+    KINDS = ("stop", "nan", "unplug", "rowlost", "beyond")
+
+    def __post_init__(self) -> None:
+        if self.kind not in self.KINDS:
+            raise InputError(f"unknown fault {self.kind!r}", field="--fault", hint=f"one of {', '.join(self.KINDS)}")
+        if not self.end_s > self.start_s >= 0:
+            raise InputError(f"fault {self.kind}: need 0 <= start < end, got {self.start_s}..{self.end_s}",
+                             field="--fault")
+
+    def active(self, t: float) -> bool:
+        return self.start_s <= t < self.end_s
+
+    @classmethod
+    def parse(cls, text: str) -> Fault:
+        """``KIND@START[-END]`` in seconds, e.g. ``stop@8-10``, ``nan@5``; ``beyond@6-9:250`` sets ``value_mm``."""
+        kind, sep, when = text.partition("@")
+        value = 200.0
+        if ":" in when:
+            when, value_text = when.split(":", 1)
+            try:
+                value = float(value_text)
+            except ValueError:
+                raise InputError(f"fault {text!r}: {value_text!r} is not a number", field="--fault") from None
+        try:
+            start_text, _, end_text = when.partition("-")
+            start = float(start_text)
+            end = float(end_text) if end_text else start + 0.5
+        except ValueError:
+            raise InputError(f"fault {text!r} is not KIND@START[-END]", field="--fault",
+                             hint="e.g. stop@8-10, nan@5, unplug@6-7, rowlost@4-6, beyond@6-9") from None
+        if not sep:
+            raise InputError(f"fault {text!r} is not KIND@START[-END]", field="--fault")
+        return cls(kind=kind.strip().lower(), start_s=start, end_s=end, value_mm=value)
+
+
+@dataclass(frozen=True)
+class FaultCheck:
+    """How the loop answered one injected fault.
+
+    Attributes:
+        fault: the fault.
+        detectable_s: the earliest time the controller could know (frame received, or timeout expired).
+        neutral_s: first control tick at or after ``detectable_s`` with the valve command neutral (NaN: never).
+        latency_periods: ``(neutral_s − detectable_s) / period``; ≤ 1 is the requirement.
+        reasons: the watchdog's log lines during the fault.
+    """
+
+    fault: Fault
+    detectable_s: float
+    neutral_s: float
+    latency_periods: float
+    reasons: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class FieldRun:
+    """One simulated run, recorded at the control period.
+
+    Attributes:
+        time_s, x_m: shape ``(N,)``, time and implement position along the row.
+        offset_mm: shape ``(N,)``, the implement's true offset from the row (positive: right).
+        position_mm, velocity_mm_s: shape ``(N,)``, true cylinder extension and rod speed.
+        setpoint_mm: shape ``(N,)``, the controller's setpoint (NaN before the first offset).
+        valve: shape ``(N,)``, valve command −1/0/1.
+        faults: shape ``(N,)``, watchdog fault bits.
+        sent_s, sent_offset_mm: shape ``(M,)``, when each frame left the host and its offset.
+        plant_x_m, plant_offset_mm: the implement's offset sampled at each plant (every plant_spacing).
+        accuracy, response_s, rmse_mm, p95_mm, switches: the scores (see :mod:`cropline.control.metrics`).
+        response_mean_s: mean response over all corrections ≥ CORRECTION_THRESHOLD_MM (NaN: none).
+        settled_s: when the first correction settled (tracking stats count plants after it).
+        events: watchdog log lines ``(time_s, text)``; fault_checks: one per injected fault.
+        frames_sent, frames_dropped, decoder_errors: link counters.
+    """
+
+    loop: str
+    speed_kmh: float
+    seed: int
+    time_s: np.ndarray
+    x_m: np.ndarray
+    offset_mm: np.ndarray
+    position_mm: np.ndarray
+    velocity_mm_s: np.ndarray
+    setpoint_mm: np.ndarray
+    valve: np.ndarray
+    faults: np.ndarray
+    sent_s: np.ndarray
+    sent_offset_mm: np.ndarray
+    plant_x_m: np.ndarray
+    plant_offset_mm: np.ndarray
+    initial_offset_mm: float
+    final_offset_mm: float
+    accuracy: float
+    response_s: float
+    response_mean_s: float
+    settled_s: float
+    rmse_mm: float
+    p95_mm: float
+    switches: int
+    events: tuple[tuple[float, str], ...]
+    fault_checks: tuple[FaultCheck, ...]
+    frames_sent: int
+    frames_dropped: int
+    decoder_errors: int
+
+
+@dataclass(frozen=True)
+class _Frame:
+    capture_s: float
+    ready_s: float
+    offset_mm: float
+    heading_deg: float
+    confidence: float
+    row_lost: bool
+    seq: int
+
+
+def _frames(field_cfg: FieldConfig, perception: PerceptionConfig, path: FieldPath, time_s: np.ndarray,
+            x_true_m: np.ndarray, speed: np.ndarray, faults: Sequence[Fault], measured: MeasuredOffsets | None,
+            rng: np.random.Generator) -> list[_Frame]:
+    """Every frame the perception delivers: capture time, ready time, offset (NaN if lost), confidence."""
+    end = time_s[-1]
+    if measured is not None:
+        captures = measured.time_s[measured.time_s <= end]
+    else:
+        captures = np.arange(0.0, end, 1.0 / perception.frame_rate_hz)
+    frames = []
+    for k, tc in enumerate(captures):
+        i = min(int(round(tc / PLANT_DT_S)), len(time_s) - 1)
+        latency = max(perception.latency_s + rng.normal(0.0, perception.latency_jitter_s), 0.01)
+        if measured is not None:
+            value = float(measured.offset_mm[k])
+            heading = float(measured.heading_deg[k])
+            conf = float(measured.confidence[k])
+            lost = not math.isfinite(value)
+        else:
+            lost = rng.random() < perception.row_lost_probability
+            value = path.camera_offset_mm(x_true_m[i], field_cfg.lookahead_mm)
+            value += rng.normal(0.0, perception.noise_at(speed[i]))
+            heading = path.camera_heading_deg(x_true_m[i], field_cfg.lookahead_mm)
+            heading += rng.normal(0.0, perception.heading_noise_at(speed[i]))
+            if rng.random() < perception.outlier_probability:
+                value += rng.normal(0.0, perception.outlier_mm)
+            conf = GOOD_CONFIDENCE
+        for f in faults:
+            if f.active(tc):
+                if f.kind == "rowlost":
+                    lost = True
+                elif f.kind == "beyond" and not lost:
+                    value += f.value_mm
+        if lost:
+            value, conf = math.nan, 0.0
+        frames.append(_Frame(capture_s=float(tc), ready_s=float(tc + latency), offset_mm=value,
+                             heading_deg=heading if not lost else math.nan, confidence=conf, row_lost=lost, seq=k))
+    frames.sort(key=lambda fr: fr.ready_s)
+    return frames
+
+
+def _host_sends(frames: list[_Frame], host: HostConfig, field_cfg: FieldConfig, time_s: np.ndarray,
+                x_true_m: np.ndarray, speed: np.ndarray, faults: Sequence[Fault]) -> list[tuple[float, OffsetMessage]]:
+    """(send time, message) for every frame the host sends, in send order."""
+    D = field_cfg.lookahead_mm
+    scale = 1.0 + host.odometry_error
+
+    def idx(t: float) -> int:
+        return min(max(int(round(t / PLANT_DT_S)), 0), len(time_s) - 1)
+
+    sends: list[tuple[float, OffsetMessage]] = []
+    sched = OffsetScheduler(D, fit=host.fit, reject_k=host.reject_k, extrapolate=host.extrapolate)
+    tracker = OffsetTracker(D, host.tracker)
+
+    def max_gap(v_mps: float) -> float:
+        return max(host.max_gap_mm, v_mps * host.max_gap_s * 1000.0)
+
+    last_seen_ground = -math.inf
+    for fr in frames:
+        i_now = idx(fr.ready_s)
+        v_meas = speed[i_now] * scale
+        msg_offset, flags, conf = fr.offset_mm, OffsetFlags(0), fr.confidence
+        delay_s = 0.0
+        if host.delay == "ground":
+            odo_capture = x_true_m[idx(fr.capture_s)] * scale
+            if not fr.row_lost:
+                sched.push(fr.offset_mm, capture_odometer_m=odo_capture, capture_time_s=fr.capture_s)
+                last_seen_ground = odo_capture + D / 1000.0
+            odo_act = x_true_m[i_now] * scale + v_meas * LINK_LATENCY_S
+            window_mm = min(max(v_meas * host.window_s * 1000.0, host.min_window_mm), host.max_window_mm)
+            due = sched.query(odo_act, window_mm=window_mm if host.window_s > 0 else 0.0)
+            gap_mm = (odo_act - last_seen_ground) * 1000.0 if math.isfinite(last_seen_ground) else math.inf
+            lost_now = fr.row_lost if host.row_lost_policy == "immediate" else (due is None or gap_mm > max_gap(v_meas))
+            if lost_now or due is None:
+                msg_offset, flags, conf = math.nan, OffsetFlags.ROW_LOST, 0.0
+            else:
+                msg_offset, conf = due.offset_mm, max(conf, GOOD_CONFIDENCE)
+        elif host.delay == "tracker":
+            odo_capture = x_true_m[idx(fr.capture_s)] * scale
+            odo_act = x_true_m[i_now] * scale + v_meas * LINK_LATENCY_S
+            if not fr.row_lost:
+                tracker.update(odometer_m=odo_capture, offset_mm=fr.offset_mm, heading_deg=fr.heading_deg)
+                last_seen_ground = odo_act
+            estimate = tracker.predict(odometer_m=odo_act)
+            gap_mm = (odo_act - last_seen_ground) * 1000.0
+            lost_now = fr.row_lost if host.row_lost_policy == "immediate" else gap_mm > max_gap(v_meas)
+            if lost_now or not math.isfinite(estimate):
+                msg_offset, flags, conf = math.nan, OffsetFlags.ROW_LOST, 0.0
+            else:
+                msg_offset, conf = estimate, max(conf, GOOD_CONFIDENCE)
+        else:
+            if fr.row_lost:
+                flags = OffsetFlags.ROW_LOST
+            if host.delay == "eq12":
+                delay_s = actuation_delay_s(D, v_meas, host.assumed_latency_s).wait_s
+                if not math.isfinite(delay_s):
+                    continue
+        send_s = fr.ready_s + delay_s
+        for f in faults:
+            if f.active(send_s) and f.kind == "nan":
+                msg_offset, flags = math.nan, OffsetFlags(0)
+        if any(f.active(send_s) and f.kind == "stop" for f in faults):
+            continue
+        sends.append((send_s, OffsetMessage(offset_mm=msg_offset, heading_deg=0.0, confidence=conf,
+                                            speed_mps=min(v_meas, 65.0), seq=fr.seq % 2**32,
+                                            timestamp_s=fr.capture_s, flags=flags)))
+    sends.sort(key=lambda s: s[0])
+    return sends
+
+
+def run_field(field_cfg: FieldConfig, loop: LoopConfig = PAPER_LOOP, *, perception: PerceptionConfig | None = None,
+              cylinder: CylinderConfig | None = None, seed: int = 0, faults: Sequence[Fault] = (),
+              measured: MeasuredOffsets | None = None, flow_scatter: float = 0.05) -> FieldRun:
+    """Simulate one run of ``field_cfg`` with ``loop``; ``measured`` replaces the perception model and the path.
+
+    ``flow_scatter`` is the run-to-run relative spread of the cylinder's speed (oil temperature, engine rpm).
+    """
+    perception = perception or PerceptionConfig()
+    cylinder = cylinder or CylinderConfig()
+    rng = np.random.default_rng(seed)
+    path = path_from_measured(measured, field_cfg) if measured is not None else make_path(field_cfg, rng)
+    run_length = field_cfg.run_length_m
+    if measured is not None:
+        run_length = min(float(measured.time_s[-1]) * field_cfg.speed_mps, path.x_m[-1] - field_cfg.lookahead_mm / 1000)
+    # time base long enough to cover the run at the slowest speed variation
+    max_duration = run_length / (field_cfg.speed_mps * 0.5) + 1.0
+    speed = speed_profile(field_cfg, max_duration, PLANT_DT_S, rng)
+    x_true = np.concatenate(([0.0], np.cumsum(speed[:-1]) * PLANT_DT_S))
+    n_steps = int(np.searchsorted(x_true, run_length)) + 1
+    n_steps = min(n_steps, len(x_true))
+    time_s = np.arange(n_steps) * PLANT_DT_S
+    x_true = x_true[:n_steps]
+    speed = speed[:n_steps]
+
+    frames = _frames(field_cfg, perception, path, time_s, x_true, speed, faults, measured, rng)
+    sends = _host_sends(frames, loop.host, field_cfg, time_s, x_true, speed, faults)
+
+    ctrl_cfg = loop.controller
+    ctrl_cfg = replace(ctrl_cfg, watchdog=replace(ctrl_cfg.watchdog, stroke_min_mm=0.0, stroke_max_mm=cylinder.stroke_mm))
+    controller = CylinderController(ctrl_cfg, log_events=False)
+    plant = RelayCylinderPlant(cylinder, speed_scale=float(1.0 + rng.normal(0.0, flow_scatter)))
+    host_end, ctrl_end = memory_pair()
+    centre = cylinder.centre_mm
+    period_steps = max(int(round(ctrl_cfg.period_s / PLANT_DT_S)), 1)
+
+    arrivals = [(s + LINK_LATENCY_S, k, m) for k, (s, m) in enumerate(sends)]
+    heapq.heapify(arrivals)
+    rec = {k: [] for k in ("t", "x", "off", "pos", "vel", "sp", "valve", "faults")}
+    sent_s, sent_off = [], []
+    command = 0
+    # the implement's offset at zero shift at every plant step, computed once
+    zero_shift = np.interp(x_true, path.x_m, path.y_tractor_mm) - np.interp(x_true, path.x_m, path.y_row_mm)
+    for i in range(n_steps):
+        t = i * PLANT_DT_S
+        while arrivals and arrivals[0][0] <= t:
+            _, _, msg = heapq.heappop(arrivals)
+            plugged = not any(f.kind == "unplug" and f.active(t) for f in faults)
+            if plugged:
+                host_end.plug()
+            else:
+                host_end.unplug()
+            if host_end.send(msg):
+                sent_s.append(t - LINK_LATENCY_S)
+                sent_off.append(msg.offset_mm)
+        if i % period_steps == 0:
+            controller.receive(ctrl_end.receive(), t)
+            result = controller.tick(t, plant.measure(rng))
+            command = int(result.valve_command)
+            rec["t"].append(t)
+            rec["x"].append(x_true[i])
+            rec["off"].append(zero_shift[i] + (plant.position_mm - centre))
+            rec["pos"].append(plant.position_mm)
+            rec["vel"].append(plant.velocity_mm_s)
+            rec["sp"].append(result.setpoint_mm)
+            rec["valve"].append(command)
+            rec["faults"].append(int(result.verdict.faults))
+        plant.step(command, PLANT_DT_S)
+    arr = {k: np.asarray(v, dtype=np.float64) for k, v in rec.items()}
+    events = tuple((e.time_s, e.reason) for e in controller.watchdog.events)
+    return _score(loop, field_cfg, seed, arr, np.asarray(sent_s), np.asarray(sent_off), path, centre, events,
+                  faults, ctrl_cfg, host_end, ctrl_end)
+
+
+def _score(loop, field_cfg, seed, arr, sent_s, sent_off, path, centre, events, faults, ctrl_cfg, host_end,
+           ctrl_end) -> FieldRun:
+    t, pos, vel, valve, sp = arr["t"], arr["pos"], arr["vel"], arr["valve"], arr["sp"]
+    initial = path.offset_at_zero_shift_mm(0.0)
+    final = float(arr["off"][-1])
+    accuracy = alignment_accuracy(initial, final) if initial else math.nan
+    # first correction: the first frame whose offset moves the setpoint by > threshold from the start position
+    response, settled = math.nan, math.nan
+    responses = []
+    finite = np.isfinite(sp)
+    change_idx = np.flatnonzero(finite & (np.abs(np.diff(np.concatenate(([centre], np.where(finite, sp, centre)))))
+                                          >= CORRECTION_THRESHOLD_MM))
+    for j, k in enumerate(change_idx):
+        t_applied = t[k]
+        prior = sent_s[sent_s <= t_applied + 1e-9]
+        t_sent = float(prior[-1]) if prior.size else t_applied
+        r = response_time_s(t, pos, vel, valve, sp, t_sent)
+        if j == 0:
+            response, settled = r, t_sent + r if math.isfinite(r) else math.nan
+        if math.isfinite(r):
+            responses.append(r)
+    spacing_m = field_cfg.plant_spacing_mm / 1000.0
+    plant_x = np.arange(spacing_m, arr["x"][-1] + 1e-9, spacing_m)
+    plant_off = np.interp(plant_x, arr["x"], arr["off"])
+    # tracking is scored once the first correction is over: settled, or else first within the band of the row
+    start_s = settled
+    if not math.isfinite(start_s):
+        near = np.flatnonzero(np.abs(arr["off"]) <= RESPONSE_BAND_MM)
+        start_s = float(t[near[0]]) if near.size else 0.0
+    after = plant_x >= np.interp(start_s, t, arr["x"])
+    rmse, p95 = tracking_stats(plant_off[after])
+    checks = tuple(_check_fault(f, t, valve, arr["faults"], sent_s, events, ctrl_cfg) for f in faults)
+    return FieldRun(
+        loop=loop.name, speed_kmh=field_cfg.speed_kmh, seed=seed, time_s=t, x_m=arr["x"], offset_mm=arr["off"],
+        position_mm=pos, velocity_mm_s=vel, setpoint_mm=sp, valve=valve, faults=arr["faults"], sent_s=sent_s,
+        sent_offset_mm=sent_off, plant_x_m=plant_x, plant_offset_mm=plant_off, initial_offset_mm=initial,
+        final_offset_mm=final, accuracy=accuracy, response_s=response,
+        response_mean_s=float(np.mean(responses)) if responses else math.nan, settled_s=settled, rmse_mm=rmse,
+        p95_mm=p95, switches=switch_count(valve), events=events, fault_checks=checks,
+        frames_sent=host_end.stats.sent, frames_dropped=host_end.stats.dropped,
+        decoder_errors=ctrl_end.decoder.stats.errors,
+    )
+
+
+def _check_fault(fault: Fault, t: np.ndarray, valve: np.ndarray, fault_bits: np.ndarray, sent_s: np.ndarray,
+                 events, ctrl_cfg: ControllerConfig) -> FaultCheck:
+    period = ctrl_cfg.period_s
+    timeout = ctrl_cfg.watchdog.offset_timeout_s
+    if fault.kind in ("stop", "unplug"):
+        before = sent_s[sent_s < fault.start_s]
+        last_rx = float(before[-1]) + LINK_LATENCY_S if before.size else 0.0
+        detectable = last_rx + timeout
+        bit = FaultCode.OFFSET_TIMEOUT
+    elif fault.kind == "beyond":
+        bit = FaultCode.STROKE_END_LOW | FaultCode.STROKE_END_HIGH
+        hit = np.flatnonzero((t >= fault.start_s) & ((fault_bits.astype(np.int64) & int(bit)) != 0))
+        detectable = float(t[hit[0]]) if hit.size else math.nan
+    else:
+        bit = FaultCode.OFFSET_INVALID if fault.kind == "nan" else FaultCode.ROW_LOST
+        hit = np.flatnonzero((t >= fault.start_s) & ((fault_bits.astype(np.int64) & int(bit)) != 0))
+        detectable = float(t[hit[0]]) if hit.size else math.nan
+    if not math.isfinite(detectable):
+        neutral = math.nan
+    else:
+        if fault.kind == "beyond":  # only the push into the end is refused: check the valve does not push on
+            end_low = (fault_bits.astype(np.int64) & int(FaultCode.STROKE_END_LOW)) != 0
+            pushing = (t >= detectable) & ((end_low & (valve < 0)) | (~end_low & (valve > 0)))
+            after = (t >= detectable) & ~pushing
+        else:
+            after = (t >= detectable - 1e-9) & (valve == 0)
+        neutral = float(t[int(np.argmax(after))]) if after.any() else math.nan
+    lat = (neutral - detectable) / period if math.isfinite(neutral) else math.nan
+    reasons = tuple(text for ts, text in events if fault.start_s - 1.0 <= ts <= fault.end_s + timeout + 1.0)
+    return FaultCheck(fault=fault, detectable_s=detectable, neutral_s=neutral, latency_periods=lat, reasons=reasons)
+
+
+@dataclass(frozen=True)
+class SpeedSummary:
+    """Scores of several runs (seeds) at one speed with one loop; means with their run-to-run spread."""
+
+    loop: str
+    speed_kmh: float
+    runs: int
+    accuracy_mean: float
+    accuracy_min: float
+    accuracy_std: float
+    response_mean_s: float
+    response_all_mean_s: float
+    rmse_mm: float
+    p95_mm: float
+    switches_mean: float
+    final_abs_mean_mm: float
+
+
+def summarise(runs: Sequence[FieldRun]) -> SpeedSummary:
+    acc = np.array([r.accuracy for r in runs])
+    return SpeedSummary(
+        loop=runs[0].loop, speed_kmh=runs[0].speed_kmh, runs=len(runs), accuracy_mean=float(np.nanmean(acc)),
+        accuracy_min=float(np.nanmin(acc)), accuracy_std=float(np.nanstd(acc)),
+        response_mean_s=float(np.nanmean([r.response_s for r in runs])),
+        response_all_mean_s=float(np.nanmean([r.response_mean_s for r in runs])),
+        rmse_mm=float(np.sqrt(np.nanmean([r.rmse_mm**2 for r in runs]))),
+        p95_mm=float(np.nanmean([r.p95_mm for r in runs])),
+        switches_mean=float(np.mean([r.switches for r in runs])),
+        final_abs_mean_mm=float(np.mean([abs(r.final_offset_mm) for r in runs])),
+    )
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """All runs of a sweep and their per-(loop, speed) summaries."""
+
+    runs: tuple[FieldRun, ...]
+    summaries: tuple[SpeedSummary, ...] = field(default=())
+
+
+def sweep(speeds_kmh: Sequence[float], loops: Sequence[LoopConfig], *, runs: int, base: FieldConfig,
+          perception: PerceptionConfig | None = None, cylinder: CylinderConfig | None = None, seed: int = 0,
+          faults: Sequence[Fault] = (), measured: MeasuredOffsets | None = None, progress: bool = False) -> SweepResult:
+    """Run every loop at every speed ``runs`` times (seeds ``seed .. seed+runs−1``: same worlds for each loop)."""
+    jobs = [(loop, v, s) for loop in loops for v in speeds_kmh for s in range(seed, seed + runs)]
+    it = jobs
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(jobs, desc="simulate", unit="run")
+    out = [run_field(replace(base, speed_kmh=v), loop, perception=perception, cylinder=cylinder, seed=s,
+                     faults=faults, measured=measured) for loop, v, s in it]
+    summaries = []
+    for loop in loops:
+        for v in speeds_kmh:
+            group = [r for r in out if r.loop == loop.name and r.speed_kmh == v]
+            summaries.append(summarise(group))
+    return SweepResult(runs=tuple(out), summaries=tuple(summaries))
