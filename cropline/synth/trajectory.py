@@ -25,11 +25,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 from scipy.ndimage import gaussian_filter1d
 
 TRAJECTORY_KINDS = ("constant", "step", "sine", "random_walk")
 HEADING_MODES = ("follow", "fixed")
-# Random-walk grid step and block length (samples); the walk is linearly interpolated between grid points.
+# Random-walk grid step and block length (samples); a cubic spline joins the grid points.
 _WALK_STEP_MM = 50.0
 _WALK_BLOCK = 1024
 _WALK_STREAM = 7
@@ -120,12 +121,12 @@ def _walk(y_mm: np.ndarray, spec: TrajectorySpec, seed: int) -> tuple[np.ndarray
         raw = np.concatenate(([0.0], np.cumsum(steps * sigma_step)))
         smooth = gaussian_filter1d(raw, smooth_px, mode="nearest")
         smooth -= smooth[0]
-        grid = np.arange(len(smooth)) * _WALK_STEP_MM
-        d = np.gradient(smooth, _WALK_STEP_MM)
+        # A cubic spline through the grid: the walk and its slope (the followed heading) stay consistent.
+        spline = CubicSpline(np.arange(len(smooth)) * _WALK_STEP_MM, smooth)
         sel = (y_mm >= 0) if sign > 0 else (y_mm < 0)
         yy = np.abs(y_mm[sel])
-        out[sel] = np.interp(yy, grid, smooth)
-        slope[sel] = sign * np.interp(yy, grid, d)
+        out[sel] = spline(yy)
+        slope[sel] = sign * spline(yy, 1)
     return out, slope
 
 
