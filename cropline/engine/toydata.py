@@ -16,8 +16,12 @@ import yaml
 
 from cropline.fileio import atomic_dir
 
-#: Soil colour (BGR) the noise is centred on.
-SOIL_BGR = (60, 90, 120)
+#: Soil colour (BGR) the noise is centred on; its excess green (2G − R − B) is −20/255.
+SOIL_BGR = (50, 80, 130)
+#: Soil texture: brightness noise shared by the three channels (no effect on excess green) …
+SOIL_BRIGHTNESS_STD = 20.0
+#: … plus a little independent noise per channel, so that soil stays well below the plant threshold.
+SOIL_CHANNEL_STD = 4.0
 
 
 def render_toy_image(rng: np.random.Generator, size: int, objects: int, num_classes: int = 1,
@@ -26,7 +30,7 @@ def render_toy_image(rng: np.random.Generator, size: int, objects: int, num_clas
 
     Returns ``(image, xyxy_px (N, 4) float64 tight boxes, class_id (N,) int64)``.
     """
-    noise = rng.normal(0, 18, (size, size, 3))
+    noise = rng.normal(0, SOIL_BRIGHTNESS_STD, (size, size, 1)) + rng.normal(0, SOIL_CHANNEL_STD, (size, size, 3))
     image = np.clip(np.array(SOIL_BGR, dtype=np.float64) + noise, 0, 255).astype(np.uint8)
     boxes: list[list[float]] = []
     classes: list[int] = []

@@ -34,9 +34,9 @@ DEFAULT_STRIDES: tuple[int, ...] = (8, 16, 32)
 
 
 def make_grid(ny: int, nx: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-    """Cell indices, shape ``(1, 1, ny, nx, 2)`` as ``(x, y)``."""
+    """Cell indices, shape ``(ny, nx, 2)`` as ``(x, y)`` (3-D, so ``channels_last`` conversion leaves it alone)."""
     ys, xs = torch.meshgrid(torch.arange(ny, dtype=dtype), torch.arange(nx, dtype=dtype), indexing="ij")
-    return torch.stack((xs, ys), dim=-1).view(1, 1, ny, nx, 2)
+    return torch.stack((xs, ys), dim=-1)
 
 
 class Detect(nn.Module):
@@ -75,9 +75,9 @@ class Detect(nn.Module):
 
     def _grid(self, level: int, ny: int, nx: int, like: torch.Tensor) -> torch.Tensor:
         grid = getattr(self, f"grid_{level}")
-        if grid.shape[2] != ny or grid.shape[3] != nx:  # another input size: rebuild (eager use only)
-            return make_grid(ny, nx, like.dtype).to(like.device)
-        return grid.to(like.dtype)
+        if grid.shape[0] != ny or grid.shape[1] != nx:  # another input size: rebuild (eager use only)
+            grid = make_grid(ny, nx, like.dtype).to(like.device)
+        return grid.to(like.dtype).view(1, 1, ny, nx, 2)
 
     def forward(self, xs: list[torch.Tensor]) -> list[torch.Tensor] | torch.Tensor:
         raw = []

@@ -9,6 +9,7 @@ published 1.9 M / 4.5 and 7.2 M / 16.5.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import torch
@@ -40,17 +41,16 @@ def count_parameters(model: nn.Module) -> tuple[int, int]:
 
 
 def count_gflops(model: nn.Module, img_size: int) -> float:
-    """GFLOPs of one eval-mode forward on a ``(1, 3, img_size, img_size)`` input; the model's mode is restored."""
-    was_training = model.training
-    param = next(model.parameters())
-    x = torch.zeros(1, 3, img_size, img_size, dtype=param.dtype, device=param.device)
-    model.eval()
+    """GFLOPs of one eval-mode forward on a ``(1, 3, img_size, img_size)`` input.
+
+    The count runs on a copy of the model on PyTorch's ``meta`` device (shapes only, no arithmetic), so it
+    costs milliseconds at any size and leaves ``model`` untouched.
+    """
+    shadow = copy.deepcopy(model).to("meta").eval()
+    x = torch.zeros(1, 3, img_size, img_size, device="meta")
     counter = FlopCounterMode(display=False)
-    try:
-        with counter, torch.no_grad():
-            model(x)
-    finally:
-        model.train(was_training)
+    with counter, torch.no_grad():
+        shadow(x)
     return counter.get_total_flops() / 1e9
 
 

@@ -1,0 +1,42 @@
+"""``cropline predict``: detect seedlings in images, folders and videos with a trained checkpoint."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.command()
+@click.argument("sources", nargs=-1, required=True, type=click.Path(exists=True))
+@click.option("--weights", required=True, type=click.Path(exists=True, dir_okay=False), help="Checkpoint (.pt).")
+@click.option("--img", "img_size", type=int, default=None, help="Input size [default: the training size].")
+@click.option("--conf", "conf_threshold", default=0.25, show_default=True, help="Lowest score kept.")
+@click.option("--iou", "iou_threshold", default=0.45, show_default=True, help="NMS IoU (class-aware).")
+@click.option("--max-det", default=300, show_default=True, help="At most this many boxes per image.")
+@click.option("--classes", type=int, multiple=True, help="Keep only these class ids (repeatable).")
+@click.option("--nms", "nms_backend", type=click.Choice(["opencv", "torch"]), default="opencv", show_default=True)
+@click.option("--device", default="cpu", show_default=True)
+@click.option("--save-txt/--no-save-txt", default=True, show_default=True, help="YOLO txt per image (+ conf).")
+@click.option("--save-json/--no-save-json", default=True, show_default=True, help="One detections.json.")
+@click.option("--save-images/--no-save-images", default=True, show_default=True, help="Annotated images/videos.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default="runs/predict", show_default=True)
+@click.option("--force", is_flag=True, help="Replace an existing --out.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def predict(sources, weights, img_size, conf_threshold, iou_threshold, max_det, classes, nms_backend, device,
+            save_txt, save_json, save_images, out_dir, force, quiet) -> None:
+    """Run a detector on images, folders and videos; write boxes and annotated copies to --out.
+
+    \b
+    Example:
+      cropline predict field.jpg plots/ drive.mp4 --weights weights/tia-yolov5n-maize.pt --conf 0.3 --out runs/p
+    """
+    from cropline.detect.nms import NmsConfig
+    from cropline.detect.yolo import YoloDetector
+    from cropline.engine.predict import predict_sources
+
+    nms = NmsConfig(conf_threshold=conf_threshold, iou_threshold=iou_threshold, max_det=max_det,
+                    classes=tuple(classes) or None, backend=nms_backend)
+    detector = YoloDetector.from_checkpoint(weights, img_size=img_size, nms=nms, device=device)
+    summary = predict_sources(detector, sources, out_dir, save_txt=save_txt, save_json=save_json,
+                              save_images=save_images, force=force, progress=not quiet)
+    click.echo(f"{summary.images} images, {summary.frames} video frames, {summary.detections} boxes -> "
+               f"{summary.out_dir}")

@@ -1,0 +1,57 @@
+"""YoloDetector: the Detector protocol over a checkpoint, boxes in original pixels, batch-free numpy path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from cropline.detect.base import Detector
+from cropline.detect.nms import letterbox, postprocess, to_input_array
+from cropline.detect.yolo import YoloDetector, load_detector
+from cropline.errors import ConfigError, InputError
+from cropline.models import build_model
+from cropline.models.checkpoint import ModelSpec, save_checkpoint
+
+
+@pytest.fixture
+def checkpoint(tmp_path):
+    torch.manual_seed(0)
+    model = build_model("yolov5n", num_classes=2, img_size=64)
+    spec = ModelSpec("yolov5n", model.config, 2, 64, ("maize", "weed"))
+    return save_checkpoint(tmp_path / "m.pt", spec, model.state_dict(), half=True), model
+
+
+def test_detector_protocol_and_original_pixel_frame(checkpoint):
+    path, model = checkpoint
+    detector = load_detector(path, conf_threshold=0.0, max_det=50)
+    assert isinstance(detector, Detector) and detector.names == ("maize", "weed")
+    image = np.random.default_rng(0).integers(0, 255, (40, 128, 3), dtype=np.uint8)
+    det = detector(image)
+    assert 0 < len(det) <= 50
+    assert np.all(det.xyxy_px >= 0) and np.all(det.xyxy_px[:, [0, 2]] <= 128) and np.all(det.xyxy_px[:, [1, 3]] <= 40)
+    # The same numbers through the plain numpy path that the ONNX/TensorRT backends use (fp16 weights
+    # reloaded as float32, so compare against the checkpoint's own model).
+    lb = letterbox(image, 64)
+    with torch.no_grad():
+        raw = detector.model(torch.from_numpy(to_input_array(lb.image))).numpy()
+    again = postprocess(raw, lb, detector.nms, detector.names)
+    assert np.allclose(again.xyxy_px, det.xyxy_px) and np.array_equal(again.class_id, det.class_id)
+
+
+def test_bad_checkpoints_fail_with_a_message(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        YoloDetector.from_checkpoint(tmp_path / "missing.pt")
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(InputError, match="not a readable checkpoint"):
+        YoloDetector.from_checkpoint(junk)
+    torch.save({"format": "something-else"}, tmp_path / "other.pt")
+    with pytest.raises(ConfigError, match="not a cropline checkpoint"):
+        YoloDetector.from_checkpoint(tmp_path / "other.pt")
+
+
+def test_rejects_non_bgr_input(checkpoint):
+    detector = YoloDetector.from_checkpoint(checkpoint[0])
+    with pytest.raises(ValueError, match="BGR uint8"):
+        detector(np.zeros((10, 10), np.uint8))

@@ -1,0 +1,57 @@
+"""Letterbox, decoding and class-aware NMS (the functions every inference backend shares)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cropline.detect.nms import NmsConfig, box_iou, decode_candidates, letterbox, nms, postprocess
+
+
+def test_letterbox_shape_and_round_trip():
+    image = np.zeros((100, 300, 3), np.uint8)
+    lb = letterbox(image, 96)
+    assert lb.image.shape == (96, 96, 3)
+    assert lb.scale == pytest.approx(96 / 300)
+    assert lb.pad_input_px.tolist() == [0, 32]  # (96 - 32) / 2 rows above
+    xyxy = np.array([[30.0, 10.0, 150.0, 90.0]])
+    back = lb.to_original_xyxy(xyxy * lb.scale + np.tile(lb.pad_input_px, 2))
+    assert np.allclose(back, xyxy)
+    assert (lb.image[:32] == 114).all() and (lb.image[64:] == 114).all()
+
+
+def test_nms_backends_agree_and_are_class_aware():
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(0, 300, (300, 2))
+    boxes = np.column_stack((xy, xy + rng.uniform(5, 60, (300, 2))))
+    score, cls = rng.uniform(0, 1, 300), rng.integers(0, 3, 300)
+    a = nms(boxes, score, cls, 0.45, backend="opencv")
+    b = nms(boxes, score, cls, 0.45, backend="torch")
+    assert a.tolist() == b.tolist()
+    assert np.all(np.diff(score[a]) <= 0)  # best first
+    kept = boxes[a]
+    for c in range(3):  # no two kept boxes of one class overlap beyond the threshold
+        iou = box_iou(kept[cls[a] == c], kept[cls[a] == c])
+        np.fill_diagonal(iou, 0)
+        assert iou.max() <= 0.45
+    # Identical boxes of different classes are both kept; of the same class, one is.
+    same = np.array([[0, 0, 10, 10], [0, 0, 10, 10]], float)
+    assert len(nms(same, np.array([0.9, 0.8]), np.array([0, 1]), 0.5)) == 2
+    assert nms(same, np.array([0.8, 0.9]), np.array([0, 0]), 0.5).tolist() == [1]
+    assert len(nms(boxes, score, cls, 0.45, max_det=7)) == 7
+
+
+def test_decode_and_postprocess_to_original_pixels():
+    # Two candidates in a 64 px letterbox of a 128x64 image (scale 0.5, 16 px top padding).
+    pred = np.array([[32, 32, 10, 10, 0.9, 0.2, 0.9],    # score 0.81 for class 1
+                     [32, 32, 10, 10, 0.9, 0.1, 0.2],    # same box, lower score: suppressed
+                     [10, 20, 4, 4, 0.1, 0.9, 0.1]])     # score 0.09: below threshold
+    xyxy, score, cls = decode_candidates(pred, 0.25)
+    assert np.allclose(xyxy, [[27, 27, 37, 37]]) and cls.tolist() == [1]
+    assert score == pytest.approx([0.81])
+    lb = letterbox(np.zeros((64, 128, 3), np.uint8), 64)
+    det = postprocess(pred[None], lb, NmsConfig(conf_threshold=0.1), names=("a", "b"))
+    assert len(det) == 1
+    assert np.allclose(det.xyxy_px, [[54, 22, 74, 42]])  # (27 - 0) / 0.5, (27 - 16) / 0.5
+    multi = decode_candidates(pred, 0.15, multi_label=True)
+    assert sorted(multi[2].tolist()) == [0, 1, 1]

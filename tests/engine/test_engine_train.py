@@ -1,0 +1,111 @@
+"""The trainer end to end on a tiny toy dataset: exact resume, outputs, and the train/val/predict CLIs."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from cropline.cli import cli
+from cropline.detect.yolo import YoloDetector
+from cropline.engine.augment import AugmentConfig
+from cropline.engine.toydata import write_toy_dataset
+from cropline.engine.train import TrainConfig, TrainingInterrupted, resume, train
+from cropline.models.checkpoint import read_checkpoint
+
+SIZE = 64
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    # These tests run tiny convolutions; on a 2-core machine shared with other test processes, two OpenMP
+    # threads spin against each other and run 10-100x slower than one. Restored afterwards.
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def toy_yaml(tmp_path_factory):
+    return write_toy_dataset(tmp_path_factory.mktemp("toy") / "data", train=8, val=2, size=SIZE, seed=0)
+
+
+def _config(data, **kw):
+    base = dict(data=str(data), model="yolov5n", img_size=SIZE, epochs=3, batch_size=4, nominal_batch=8,
+                workers=0, warmup_epochs=1, min_warmup_steps=0, checkpoint_every=1, val_every=3,
+                augment=AugmentConfig(mosaic=0.5, copy_paste=0.5))
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def _weights(path):
+    _, payload = read_checkpoint(path)
+    return payload["training"]["model"], payload["state_dict"]
+
+
+def test_killed_mid_epoch_and_resumed_gives_identical_weights(toy_yaml, tmp_path):
+    # 4 batches of 2 per epoch; after the 1-epoch warmup, gradients accumulate over 2 batches (nominal 4).
+    config = _config(toy_yaml, batch_size=2, nominal_batch=4)
+    straight = train(config, tmp_path / "straight", progress=False)
+    # Stop after 7 batches: epoch 1 has stepped after its batch 1 (checkpoint at batch 2) and has run its
+    # batch 2 without stepping, so the run dies with a pending half-accumulated gradient, as a kill would.
+    with pytest.raises(TrainingInterrupted):
+        train(config, tmp_path / "killed", progress=False, stop_after_batches=7)
+    _, state = read_checkpoint(tmp_path / "killed" / "last.pt")
+    assert (state["training"]["epoch"], state["training"]["next_batch"]) == (1, 2)  # mid-epoch position
+    resumed = resume(tmp_path / "killed" / "last.pt", progress=False)
+    raw_a, ema_a = _weights(straight.last)
+    raw_b, ema_b = _weights(resumed.last)
+    assert raw_a.keys() == raw_b.keys()
+    assert all(torch.equal(raw_a[k], raw_b[k]) for k in raw_a)
+    assert all(torch.equal(ema_a[k], ema_b[k]) for k in ema_a)
+    assert [r["train_total"] for r in straight.history] == [r["train_total"] for r in resumed.history]
+    with pytest.raises(Exception, match="already finished"):
+        resume(straight.last, progress=False)
+
+
+def test_outputs_and_detector_from_best(toy_yaml, tmp_path):
+    result = train(_config(toy_yaml, epochs=2, val_every=1, checkpoint_every=0, schedule="cosine",
+                           optimizer="AdamW"), tmp_path / "run", progress=False)
+    for name in ("last.pt", "best.pt", "metrics.csv", "curves.png", "pr_curve.png", "train_config.yaml"):
+        assert (tmp_path / "run" / name).is_file(), name
+    rows = list(csv.DictReader(open(tmp_path / "run" / "metrics.csv")))
+    assert [r["epoch"] for r in rows] == ["1", "2"] and rows[-1]["val_mAP50"] != ""
+    assert set(result.final_metrics) == {"precision", "recall", "mAP50", "mAP50-95"}
+    _, best = read_checkpoint(result.best)
+    assert "training" not in best  # best.pt carries weights only
+    detector = YoloDetector.from_checkpoint(result.best, conf_threshold=0.0, max_det=5)
+    det = detector(np.full((48, 80, 3), 100, np.uint8))
+    assert len(det) <= 5 and det.names == ("seedling",)
+    assert np.all(det.xyxy_px[:, [0, 2]] <= 80) and np.all(det.xyxy_px[:, [1, 3]] <= 48)
+    with pytest.raises(Exception, match="refusing to overwrite"):
+        train(_config(toy_yaml, epochs=1), tmp_path / "run", progress=False)
+
+
+def test_train_val_predict_cli(toy_yaml, tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "cli_run"
+    r = runner.invoke(cli, ["train", "--data", str(toy_yaml), "--model", "yolov5n", "--img", str(SIZE),
+                            "--epochs", "1", "--batch", "4", "--workers", "0", "--out", str(out), "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert "mAP@0.5" in r.output and (out / "best.pt").is_file()
+    r = runner.invoke(cli, ["val", "--weights", str(out / "best.pt"), "--data", str(toy_yaml), "--quiet",
+                            "--out", str(tmp_path / "val")])
+    assert r.exit_code == 0, r.output
+    metrics = json.loads((tmp_path / "val" / "metrics.json").read_text())
+    assert metrics["images"] == 2 and 0 <= metrics["mAP50"] <= 1
+    images = toy_yaml.parent / "images" / "val"
+    r = runner.invoke(cli, ["predict", str(images), "--weights", str(out / "best.pt"), "--conf", "0.0",
+                            "--max-det", "3", "--out", str(tmp_path / "pred"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    records = json.loads((tmp_path / "pred" / "detections.json").read_text())["results"]
+    assert len(records) == 2 and all(len(rec["boxes"]) <= 3 for rec in records)
+    assert len(list((tmp_path / "pred" / "labels").glob("*.txt"))) == 2
+    assert len(list((tmp_path / "pred" / "images").glob("*.png"))) == 2
+    bad = runner.invoke(cli, ["train", "--data", str(toy_yaml), "--model", "yolov7"])
+    assert bad.exit_code == 2 and "valid models" in bad.output
