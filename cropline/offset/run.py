@@ -119,7 +119,7 @@ def plot_run(csv_path: Path, png_path: Path, title: str, ground_truth_csv: Path 
     t = col(rows, "time_s")
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     ax1.plot(t, col(rows, "raw_offset_mm"), ".", ms=2, color="0.6", label="per-frame measurement")
-    ax1.plot(t, col(rows, "paper_offset_mm"), "-", lw=0.8, color="tab:orange", alpha=0.7, label="paper's Eq. 7-10")
+    ax1.plot(t, col(rows, "paper_offset_mm"), "-", lw=0.8, color="tab:orange", alpha=0.7, label="paper's Eq. 7-10 (may leave the axis)")
     ax1.plot(t, col(rows, "offset_mm"), "-", lw=1.5, color="tab:blue", label="filtered")
     ax2.plot(t, col(rows, "raw_heading_deg"), ".", ms=2, color="0.6")
     ax2.plot(t, col(rows, "heading_deg"), "-", lw=1.5, color="tab:blue")
@@ -128,6 +128,13 @@ def plot_run(csv_path: Path, png_path: Path, title: str, ground_truth_csv: Path 
             gt = list(csv.DictReader(fh))
         ax1.plot(col(gt, "time_s"), col(gt, "offset_mm"), "--", lw=1.2, color="k", label="ground truth")
         ax2.plot(col(gt, "time_s"), col(gt, "heading_deg"), "--", lw=1.2, color="k")
+    # the paper's Eq. 7 explodes for near-vertical rows; keep the axis on what the filter and truth span
+    span = np.concatenate([col(rows, "offset_mm"), col(rows, "raw_offset_mm")])
+    span = span[np.isfinite(span)]
+    if span.size:
+        lo, hi = np.percentile(span, [1, 99])
+        pad = max(0.3 * (hi - lo), 20.0)
+        ax1.set_ylim(lo - pad, hi + pad)
     lost = np.array([r["state"] != "tracking" for r in rows])
     for ax in (ax1, ax2):
         if lost.any():
