@@ -32,6 +32,11 @@ METHODS = ("auto", "classic", "sb")
 _CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
 # No CALIB_CB_EXHAUSTIVE: it found no extra board in our tests and makes each miss ~1.6x slower (0.7 s at 640x480).
 _SB_FLAGS = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
+# The classic detector happily returns an 8x6 patch of a 9x6 board (a --board one too small), which would be
+# calibrated with the wrong corner identities. The first views found are therefore also searched for a board one
+# corner wider and one taller; one search costs ~0.1-0.2 s, so only this many views are checked (one board is
+# used for a whole session).
+LARGER_BOARD_CHECK_VIEWS = 3
 
 
 @dataclass(frozen=True)
@@ -191,17 +196,40 @@ def edge_width_px(grey: np.ndarray, corners_uv_px: np.ndarray, board: Board) -> 
     return float(stats[0][0])
 
 
-def detect_board(grey: np.ndarray, board: Board, options: DetectorOptions = DetectorOptions()
-                 ) -> BoardView | None:
-    """Find the whole board in one grey image ``(H, W)`` uint8; None when it is not (entirely) there."""
+def _detect(grey: np.ndarray, board: Board, options: DetectorOptions) -> tuple[BoardView | None, str]:
     methods = ("classic", "sb") if options.method == "auto" else (options.method,)
+    reason = f"no {board.cols}x{board.rows} board found"
     for method in methods:
         raw = _find_raw(grey, board, method, options.detect_max_side_px)
         if raw is None:
             continue
         refined, half = refine_subpix(grey, raw, board, options)
         ordered = canonical_order(refined, grey, board)
-        return BoardView("", ordered, method, edge_width_px(grey, ordered, board), half)
+        return BoardView("", ordered, method, edge_width_px(grey, ordered, board), half), ""
+    return None, reason
+
+
+def detect_board(grey: np.ndarray, board: Board, options: DetectorOptions = DetectorOptions()
+                 ) -> BoardView | None:
+    """Find the whole board in one grey image ``(H, W)`` uint8; None when it is not (entirely) there."""
+    return _detect(grey, board, options)[0]
+
+
+def larger_board_in(grey: np.ndarray, board: Board, corners_uv_px: np.ndarray,
+                    max_side_px: int = 1280) -> tuple[int, int] | None:
+    """``(cols, rows)`` of a board one corner wider or taller than ``board`` around its detected corners, else None.
+
+    Only a crop around the detection (its box grown by 2.5 corner spacings, room for one more row of squares and
+    the border) is searched: a failing search of the whole image can take over a second.
+    """
+    spacing = float(np.max(np.linalg.norm(np.diff(corners_uv_px.reshape(board.rows, board.cols, 2), axis=1), axis=2)))
+    lo = np.floor(corners_uv_px.min(axis=0) - 2.5 * spacing).astype(int)
+    hi = np.ceil(corners_uv_px.max(axis=0) + 2.5 * spacing).astype(int)
+    x0, y0 = max(lo[0], 0), max(lo[1], 0)
+    crop = grey[y0 : min(hi[1], grey.shape[0]), x0 : min(hi[0], grey.shape[1])]
+    for cols, rows in ((board.cols + 1, board.rows), (board.cols, board.rows + 1)):
+        if _find_raw(crop, Board(cols, rows), "classic", max_side_px) is not None:
+            return (cols, rows)
     return None
 
 
@@ -224,16 +252,25 @@ def detect_views(images: Iterable[GreyImage], board: Board, options: DetectorOpt
     rejected: list[RejectedView] = []
     size: tuple[int, int] | None = None
     first_name = ""
+    n_found = 0
     for item in tqdm(images, total=total, desc=desc, unit="img", disable=not progress, leave=False):
         if size is None:
             size, first_name = item.size, item.name
         elif item.size != size:
             raise InputError(f"is {item.size[0]}x{item.size[1]} but {first_name} is {size[0]}x{size[1]}",
                              path=item.name, hint="calibrate one camera resolution at a time")
-        found = detect_board(item.image, board, options)
+        found, why = _detect(item.image, board, options)
         if found is None:
-            rejected.append(RejectedView(item.name, f"no {board.cols}x{board.rows} board found"))
+            rejected.append(RejectedView(item.name, why))
             continue
+        if n_found < LARGER_BOARD_CHECK_VIEWS:
+            n_found += 1
+            larger = larger_board_in(item.image, board, found.corners_uv_px, options.detect_max_side_px)
+            if larger is not None:
+                raise InputError(f"holds a {larger[0]}x{larger[1]} board, more inner corners than --board "
+                                 f"{board.cols}x{board.rows}: only part of it was matched", path=item.name,
+                                 field="--board", hint=f"count the inner corners; try --board {larger[0]}x{larger[1]}"
+                                                       " or larger")
         if found.edge_width_px > options.max_edge_width_px:
             rejected.append(RejectedView(item.name, f"blurred: edge width {found.edge_width_px:.1f} px > "
                                                     f"{options.max_edge_width_px:g} px"))

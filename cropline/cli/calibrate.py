@@ -147,7 +147,7 @@ def stereo(left, right, board, square, out_dir, joint, same_focal, force, quiet,
     result = calibrate_stereo(left, right, b, detector=detector_opts, model=model, outliers=outliers, joint=joint,
                               same_focal=same_focal, progress=not quiet)
     written = write_stereo_outputs(result, out_dir, force=force)
-    unit = "mm" if square != "1" else "squares"
+    unit = "squares" if square.strip() in ("1", "1.0") else "mm"
     click.echo(f"pairs: {len(result.pairs)} used")
     for rej in result.rejected:
         click.echo(f"  left out {rej.name}: {rej.reason}")

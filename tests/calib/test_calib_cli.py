@@ -131,3 +131,21 @@ def test_stereo_on_opencv_sample(tmp_path):
     fs = cv2.FileStorage(str(out / "stereo.yaml"), cv2.FILE_STORAGE_READ)
     assert fs.getNode("P2").mat().shape == (3, 4)
     fs.release()
+
+
+def test_board_size_one_too_small_is_caught(tmp_path, rendered_views):
+    """OpenCV's classic detector matches an 8x6 patch of a 9x6 board; that must not be calibrated."""
+    for i, view in enumerate(rendered_views[:3]):
+        cv2.imwrite(str(tmp_path / f"v{i}.png"), view.image)
+    res = _run("intrinsics", tmp_path, "--board", "8x6", "--out", tmp_path / "o", "--quiet")
+    assert res.exit_code == 2
+    assert "9x6" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_real_board_one_too_small_names_the_file(tmp_path):
+    data = need_real_data()
+    res = _run("intrinsics", data / "left01.jpg", data / "left02.jpg", data / "left03.jpg", "--board", "8x6",
+               "--out", tmp_path / "o", "--quiet")
+    assert res.exit_code == 2
+    assert "left02.jpg" in res.output and "holds a 9x6 board" in res.output

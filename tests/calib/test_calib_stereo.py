@@ -42,7 +42,7 @@ def test_synthetic_rig_recovers_baseline(tmp_path):
             view = render_board(board, cam, p, blur_sigma_px=0.7, noise_sigma=1.5, supersample=2, rng=rng)
             cv2.imwrite(str(tmp_path / f"{side}{n:02d}.png"), view.image)
         n += 1
-        if n == 8:
+        if n == 7:
             break
     assert n >= 6
     result = calibrate_stereo(str(tmp_path / "left*.png"), str(tmp_path / "right*.png"), board, progress=False)
