@@ -107,11 +107,13 @@ def _trajectory_kinds(values: tuple[str, ...]) -> tuple[str, ...]:
 @click.option("--exposure-ms", default=0.0, show_default=True, type=click.FloatRange(min=0),
               help="Exposure time for motion blur (0: sharp).")
 @_field_options
+@click.option("--boxes/--no-boxes", default=True, show_default=True,
+              help="Write boxes.csv (every plant's box in every frame; large).")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def video(out: Path, force: bool, speed_kmh: float, fps: float, duration_s: float, distance_m: float | None,
           trajectory_kinds: tuple[str, ...], initial_mm: float, step_mm: float, step_at_m: float,
           step_ramp_m: float, amplitude_mm: float, period_m: float, walk_mm: float, heading_mode: str,
-          heading_deg: float, exposure_ms: float, progress: bool, **field_opts) -> None:
+          heading_deg: float, exposure_ms: float, boxes: bool, progress: bool, **field_opts) -> None:
     """Render a drive along the rows to an mp4 with per-frame ground truth.
 
     \b
@@ -133,7 +135,7 @@ def video(out: Path, force: bool, speed_kmh: float, fps: float, duration_s: floa
     spec = DriveSpec(speed_kmh=speed_kmh, fps=fps, duration_s=duration_s, distance_m=distance_m, trajectory=traj,
                      field=_field_spec(field_opts), exposure_ms=exposure_ms, noise_dn=field_opts["noise_dn"],
                      seed=field_opts["seed"])
-    result = render_drive(spec, field_opts["calib_path"], out, force=force, progress=progress)
+    result = render_drive(spec, field_opts["calib_path"], out, force=force, progress=progress, write_boxes=boxes)
     gt = result.ground_truth
     click.echo(f"wrote {len(result.poses)} frames ({result.poses.time_s[-1]:.2f} s, "
                f"{(result.poses.track.distance_mm[-1] - result.poses.track.distance_mm[0]) / 1000:.2f} m) "

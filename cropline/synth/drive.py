@@ -27,6 +27,7 @@ import csv
 import dataclasses
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -101,6 +102,8 @@ class DriveSpec:
             raise ValueError(f"duration_s must be positive (or give distance_m), got {self.duration_s}")
         if self.distance_m is not None and self.distance_m <= 0:
             raise ValueError(f"distance_m must be positive, got {self.distance_m}")
+        if int(self.seed) < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
         if self.exposure_ms < 0 or self.noise_dn < 0:
             raise ValueError(f"exposure_ms and noise_dn must be >= 0, got {self.exposure_ms}, {self.noise_dn}")
 
@@ -208,8 +211,10 @@ def _write_plants(path: Path, scene: FieldScene) -> None:
 
 
 def render_drive(spec: DriveSpec, camera: CameraFile | str | Path | None, out_dir: str | Path, *,
-                 force: bool = False, progress: bool = True) -> DriveResult:
+                 force: bool = False, progress: bool = True, write_boxes: bool = True) -> DriveResult:
     """Render a drive into ``out_dir`` (see the module docstring for the files). ``camera`` ``None``: the paper's.
+
+    ``write_boxes=False`` leaves out ``boxes.csv`` (about 2 MB per second of 30 fps video at the defaults).
 
     Raises :class:`~cropline.errors.InputError` if ``out_dir`` exists (without ``force``) or the camera file is bad.
     """
@@ -232,7 +237,7 @@ def render_drive(spec: DriveSpec, camera: CameraFile | str | Path | None, out_di
         visible = np.zeros(len(poses), dtype=np.int64)
         tr = poses.track
         try:
-            with open(tmp / "boxes.csv", "w", newline="") as boxes_fh:
+            with open(tmp / "boxes.csv" if write_boxes else os.devnull, "w", newline="") as boxes_fh:
                 boxes = csv.writer(boxes_fh)
                 boxes.writerow(BOX_COLUMNS)
                 frames = tqdm(range(len(poses)), desc="rendering drive", unit="frame", disable=not progress)
@@ -242,6 +247,8 @@ def render_drive(spec: DriveSpec, camera: CameraFile | str | Path | None, out_di
                     writer.write(fr.image_bgr)
                     visible[k] = fr.n_maize_visible()
                     p = fr.plants
+                    if not write_boxes:
+                        continue
                     big = np.flatnonzero(np.minimum(p.xyxy_px[:, 2] - p.xyxy_px[:, 0],
                                                     p.xyxy_px[:, 3] - p.xyxy_px[:, 1]) >= BOX_MIN_PX)
                     for j in big:

@@ -108,6 +108,8 @@ class FieldSpec:
             raise ValueError(f"length_mm and plant_range_mm must be positive, got {self.length_mm}, "
                              f"{self.plant_range_mm}")
         growth_stage(self.stage)
+        if int(self.seed) < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
 
     def rng(self, stream: int) -> np.random.Generator:
         """An independent random generator for one part of the scene (texture, layout, …)."""

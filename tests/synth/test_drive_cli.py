@@ -34,8 +34,9 @@ def test_drive_cli_video_writes_the_drive_and_refuses_to_overwrite(tmp_path):
     again = runner.invoke(cli, args)
     assert again.exit_code == 2
     assert "already exists" in again.output and "Traceback" not in again.output
-    forced = runner.invoke(cli, [*args, "--force", "--seed", "1"])
+    forced = runner.invoke(cli, [*args, "--force", "--seed", "1", "--no-boxes"])
     assert forced.exit_code == 0, forced.output
+    assert not (out / "boxes.csv").exists() and (out / "ground_truth.csv").exists()
 
 
 def test_drive_cli_bad_options_exit_2_with_one_line(tmp_path):
