@@ -365,7 +365,8 @@ class ABLine:
     @property
     def bearing_deg(self) -> float:
         """Direction A→B, degrees clockwise from north."""
-        return math.degrees(math.atan2(self.direction_en[0], self.direction_en[1])) % 360.0
+        bearing = math.degrees(math.atan2(self.direction_en[0], self.direction_en[1])) % 360.0
+        return 0.0 if bearing > 360.0 - 1e-9 else bearing
 
     def point_at(self, along_m: float, right_mm: float = 0.0) -> tuple[float, float]:
         """(lat, lon) of the point ``along_m`` along the line and ``right_mm`` to its right (for tests, replay)."""

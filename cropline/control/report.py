@@ -44,15 +44,13 @@ def field_table(summaries: Sequence) -> str:
 
 
 def fault_lines(runs: Sequence) -> list[str]:
-    """One line per injected fault of each run: when it was detectable, when the valve went neutral, why."""
+    """One line per injected fault of each run: what was checked, pass or fail, and the watchdog's log."""
     out = []
     for r in runs:
         for fc in r.fault_checks:
             f = fc.fault
-            verdict = ("OK" if math.isfinite(fc.latency_periods) and fc.latency_periods <= 1.0 + 1e-9 else "LATE")
             out.append(f"{r.loop} {r.speed_kmh:g} km/h seed {r.seed}: {f.kind} {f.start_s:g}-{f.end_s:g} s: "
-                       f"detectable at {_fmt(fc.detectable_s, '.3f')} s, valve neutral at {_fmt(fc.neutral_s, '.3f')} s "
-                       f"({_fmt(fc.latency_periods, '.1f')} control periods) {verdict}")
+                       f"{'PASS' if fc.passed else 'FAIL'}: {fc.detail}")
             out.extend(f"    log: {reason}" for reason in fc.reasons[:6])
     return out
 

@@ -42,6 +42,7 @@ import numpy as np
 
 from cropline.control.controller import ControllerConfig, CylinderController
 from cropline.control.delay import OffsetScheduler, actuation_delay_s
+from cropline.control.faults import Fault, FaultCheck, check_fault
 from cropline.control.field import (
     FieldConfig,
     FieldPath,
@@ -60,7 +61,7 @@ from cropline.control.metrics import (
 )
 from cropline.control.pid import PidConfig
 from cropline.control.plant import CylinderConfig, RelayCylinderPlant
-from cropline.control.protocol import FaultCode, OffsetFlags, OffsetMessage
+from cropline.control.protocol import OffsetFlags, OffsetMessage
 from cropline.control.tracker import OffsetTracker, TrackerConfig
 from cropline.control.transport import memory_pair
 from cropline.control.valve import RelayConfig
@@ -149,74 +150,6 @@ GROUND_LOOP = LoopConfig(
 )
 BEST_LOOP = LoopConfig(name="best", host=HostConfig(delay="tracker"), controller=GROUND_LOOP.controller)
 LOOPS: dict[str, LoopConfig] = {"paper": PAPER_LOOP, "ground": GROUND_LOOP, "best": BEST_LOOP}
-
-
-@dataclass(frozen=True)
-class Fault:
-    """A fault injected into a run, active for ``start_s <= t < end_s``.
-
-    Kinds: ``stop`` (host sends nothing), ``nan`` (host sends NaN offsets), ``unplug`` (the link drops every
-    frame), ``rowlost`` (the camera finds no row), ``beyond`` (the perception reports ``value_mm`` extra offset,
-    e.g. 200 mm: a command beyond the stroke).
-    """
-
-    kind: str
-    start_s: float
-    end_s: float
-    value_mm: float = 200.0
-
-    KINDS = ("stop", "nan", "unplug", "rowlost", "beyond")
-
-    def __post_init__(self) -> None:
-        if self.kind not in self.KINDS:
-            raise InputError(f"unknown fault {self.kind!r}", field="--fault", hint=f"one of {', '.join(self.KINDS)}")
-        if not self.end_s > self.start_s >= 0:
-            raise InputError(f"fault {self.kind}: need 0 <= start < end, got {self.start_s}..{self.end_s}",
-                             field="--fault")
-
-    def active(self, t: float) -> bool:
-        return self.start_s <= t < self.end_s
-
-    @classmethod
-    def parse(cls, text: str) -> Fault:
-        """``KIND@START[-END]`` in seconds, e.g. ``stop@8-10``, ``nan@5``; ``beyond@6-9:250`` sets ``value_mm``."""
-        kind, sep, when = text.partition("@")
-        value = 200.0
-        if ":" in when:
-            when, value_text = when.split(":", 1)
-            try:
-                value = float(value_text)
-            except ValueError:
-                raise InputError(f"fault {text!r}: {value_text!r} is not a number", field="--fault") from None
-        try:
-            start_text, _, end_text = when.partition("-")
-            start = float(start_text)
-            end = float(end_text) if end_text else start + 0.5
-        except ValueError:
-            raise InputError(f"fault {text!r} is not KIND@START[-END]", field="--fault",
-                             hint="e.g. stop@8-10, nan@5, unplug@6-7, rowlost@4-6, beyond@6-9") from None
-        if not sep:
-            raise InputError(f"fault {text!r} is not KIND@START[-END]", field="--fault")
-        return cls(kind=kind.strip().lower(), start_s=start, end_s=end, value_mm=value)
-
-
-@dataclass(frozen=True)
-class FaultCheck:
-    """How the loop answered one injected fault.
-
-    Attributes:
-        fault: the fault.
-        detectable_s: the earliest time the controller could know (frame received, or timeout expired).
-        neutral_s: first control tick at or after ``detectable_s`` with the valve command neutral (NaN: never).
-        latency_periods: ``(neutral_s − detectable_s) / period``; ≤ 1 is the requirement.
-        reasons: the watchdog's log lines during the fault.
-    """
-
-    fault: Fault
-    detectable_s: float
-    neutral_s: float
-    latency_periods: float
-    reasons: tuple[str, ...]
 
 
 @dataclass(frozen=True)
@@ -393,15 +326,18 @@ def _host_sends(frames: list[_Frame], host: HostConfig, field_cfg: FieldConfig, 
 
 def run_field(field_cfg: FieldConfig, loop: LoopConfig = PAPER_LOOP, *, perception: PerceptionConfig | None = None,
               cylinder: CylinderConfig | None = None, seed: int = 0, faults: Sequence[Fault] = (),
-              measured: MeasuredOffsets | None = None, flow_scatter: float = 0.05) -> FieldRun:
+              measured: MeasuredOffsets | None = None, flow_scatter: float = 0.05,
+              path: FieldPath | None = None) -> FieldRun:
     """Simulate one run of ``field_cfg`` with ``loop``; ``measured`` replaces the perception model and the path.
 
-    ``flow_scatter`` is the run-to-run relative spread of the cylinder's speed (oil temperature, engine rpm).
+    ``flow_scatter`` is the run-to-run relative spread of the cylinder's speed (oil temperature, engine rpm);
+    ``path`` replaces the generated tractor path and row (it must reach ``run_length_m + D``).
     """
     perception = perception or PerceptionConfig()
     cylinder = cylinder or CylinderConfig()
     rng = np.random.default_rng(seed)
-    path = path_from_measured(measured, field_cfg) if measured is not None else make_path(field_cfg, rng)
+    if path is None:
+        path = path_from_measured(measured, field_cfg) if measured is not None else make_path(field_cfg, rng)
     run_length = field_cfg.run_length_m
     if measured is not None:
         run_length = min(float(measured.time_s[-1]) * field_cfg.speed_mps, path.x_m[-1] - field_cfg.lookahead_mm / 1000)
@@ -495,7 +431,8 @@ def _score(loop, field_cfg, seed, arr, sent_s, sent_off, path, centre, events, f
         start_s = float(t[near[0]]) if near.size else 0.0
     after = plant_x >= np.interp(start_s, t, arr["x"])
     rmse, p95 = tracking_stats(plant_off[after])
-    checks = tuple(_check_fault(f, t, valve, arr["faults"], sent_s, events, ctrl_cfg) for f in faults)
+    checks = tuple(check_fault(f, t, valve, arr["faults"], pos, sp, sent_s + LINK_LATENCY_S, events, ctrl_cfg)
+                   for f in faults)
     return FieldRun(
         loop=loop.name, speed_kmh=field_cfg.speed_kmh, seed=seed, time_s=t, x_m=arr["x"], offset_mm=arr["off"],
         position_mm=pos, velocity_mm_s=vel, setpoint_mm=sp, valve=valve, faults=arr["faults"], sent_s=sent_s,
@@ -506,38 +443,6 @@ def _score(loop, field_cfg, seed, arr, sent_s, sent_off, path, centre, events, f
         frames_sent=host_end.stats.sent, frames_dropped=host_end.stats.dropped,
         decoder_errors=ctrl_end.decoder.stats.errors,
     )
-
-
-def _check_fault(fault: Fault, t: np.ndarray, valve: np.ndarray, fault_bits: np.ndarray, sent_s: np.ndarray,
-                 events, ctrl_cfg: ControllerConfig) -> FaultCheck:
-    period = ctrl_cfg.period_s
-    timeout = ctrl_cfg.watchdog.offset_timeout_s
-    if fault.kind in ("stop", "unplug"):
-        before = sent_s[sent_s < fault.start_s]
-        last_rx = float(before[-1]) + LINK_LATENCY_S if before.size else 0.0
-        detectable = last_rx + timeout
-        bit = FaultCode.OFFSET_TIMEOUT
-    elif fault.kind == "beyond":
-        bit = FaultCode.STROKE_END_LOW | FaultCode.STROKE_END_HIGH
-        hit = np.flatnonzero((t >= fault.start_s) & ((fault_bits.astype(np.int64) & int(bit)) != 0))
-        detectable = float(t[hit[0]]) if hit.size else math.nan
-    else:
-        bit = FaultCode.OFFSET_INVALID if fault.kind == "nan" else FaultCode.ROW_LOST
-        hit = np.flatnonzero((t >= fault.start_s) & ((fault_bits.astype(np.int64) & int(bit)) != 0))
-        detectable = float(t[hit[0]]) if hit.size else math.nan
-    if not math.isfinite(detectable):
-        neutral = math.nan
-    else:
-        if fault.kind == "beyond":  # only the push into the end is refused: check the valve does not push on
-            end_low = (fault_bits.astype(np.int64) & int(FaultCode.STROKE_END_LOW)) != 0
-            pushing = (t >= detectable) & ((end_low & (valve < 0)) | (~end_low & (valve > 0)))
-            after = (t >= detectable) & ~pushing
-        else:
-            after = (t >= detectable - 1e-9) & (valve == 0)
-        neutral = float(t[int(np.argmax(after))]) if after.any() else math.nan
-    lat = (neutral - detectable) / period if math.isfinite(neutral) else math.nan
-    reasons = tuple(text for ts, text in events if fault.start_s - 1.0 <= ts <= fault.end_s + timeout + 1.0)
-    return FaultCheck(fault=fault, detectable_s=detectable, neutral_s=neutral, latency_periods=lat, reasons=reasons)
 
 
 @dataclass(frozen=True)
@@ -558,15 +463,22 @@ class SpeedSummary:
     final_abs_mean_mm: float
 
 
+def _nanmean(values) -> float:
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else math.nan
+
+
 def summarise(runs: Sequence[FieldRun]) -> SpeedSummary:
+    """Means over runs; a response time that never settled (NaN) is left out of its mean."""
     acc = np.array([r.accuracy for r in runs])
     return SpeedSummary(
         loop=runs[0].loop, speed_kmh=runs[0].speed_kmh, runs=len(runs), accuracy_mean=float(np.nanmean(acc)),
         accuracy_min=float(np.nanmin(acc)), accuracy_std=float(np.nanstd(acc)),
-        response_mean_s=float(np.nanmean([r.response_s for r in runs])),
-        response_all_mean_s=float(np.nanmean([r.response_mean_s for r in runs])),
-        rmse_mm=float(np.sqrt(np.nanmean([r.rmse_mm**2 for r in runs]))),
-        p95_mm=float(np.nanmean([r.p95_mm for r in runs])),
+        response_mean_s=_nanmean([r.response_s for r in runs]),
+        response_all_mean_s=_nanmean([r.response_mean_s for r in runs]),
+        rmse_mm=float(np.sqrt(_nanmean([r.rmse_mm**2 for r in runs]))),
+        p95_mm=_nanmean([r.p95_mm for r in runs]),
         switches_mean=float(np.mean([r.switches for r in runs])),
         final_abs_mean_mm=float(np.mean([abs(r.final_offset_mm) for r in runs])),
     )

@@ -16,7 +16,9 @@ to the implement, says where the implement is *now*::
 - process: ``y ← y + g·Δs``; ``g`` is a random walk of intensity ``heading_process`` ((mm/m)²/m, the driver's
   steering wander) and ``y`` takes ``offset_process`` (mm²/m, row waviness and everything unmodelled);
 - measurements per frame: ``offset_at_D = y + (D/1000)·g`` and ``−1000·tan(heading_row) = g``, each with its noise;
-  innovations beyond ``gate_sigma`` standard deviations (a wrong row) are ignored;
+  innovations beyond ``gate_sigma`` standard deviations (a wrong row) are ignored — but after ``reacquire_after``
+  rejections in a row the filter restarts from the new measurements, since then it is the filter that is wrong
+  (the implement was moved by hand, the row really jumped, the operator chose another row);
 - the two measurement noises start at the configured values and are then estimated from the accepted innovations
   (``E[ν²] = HPHᵀ + R``, averaged over about ``adapt_frames`` frames), because the perception's noise grows with
   speed and vibration and a filter that trusts a noisy heading times a 6 m lever arm does more harm than good.
@@ -46,6 +48,7 @@ class TrackerConfig:
         offset_process: random-walk intensity of ``y``, mm²/m.
         gate_sigma: innovations beyond this many standard deviations are rejected as outliers.
         initial_sigma_mm, initial_sigma_mm_per_m: prior spread before the first frame.
+        reacquire_after: consecutive rejected frames after which the filter restarts at the new measurement.
         adapt_frames: averaging length of the noise estimates, frames (0: keep the configured noises).
         min_noise_fraction: the estimated noises never fall below this fraction of the configured ones.
     """
@@ -57,6 +60,7 @@ class TrackerConfig:
     gate_sigma: float = 4.0
     initial_sigma_mm: float = 200.0
     initial_sigma_mm_per_m: float = 20.0
+    reacquire_after: int = 5
     adapt_frames: int = 50
     min_noise_fraction: float = 0.25
 
@@ -74,6 +78,8 @@ class OffsetTracker:
         self.p_yy, self.p_yg, self.p_gg = c.initial_sigma_mm**2, 0.0, c.initial_sigma_mm_per_m**2
         self.rejected = 0
         self.accepted = 0
+        self.restarts = 0
+        self._rejected_in_row = 0
         self.r_offset = c.offset_noise_mm**2  # current measurement variances (adapted)
         self.r_heading = (1000.0 * math.radians(c.heading_noise_deg)) ** 2
 
@@ -114,8 +120,18 @@ class OffsetTracker:
         s = hph + r1
         if innov * innov > c.gate_sigma**2 * s and self.accepted > 0:
             self.rejected += 1
-            self.s_m, self.y, self.g, self.p_yy, self.p_yg, self.p_gg = odometer_m, y, g, p_yy, p_yg, p_gg
-            return False
+            self._rejected_in_row += 1
+            if self._rejected_in_row < c.reacquire_after:
+                self.s_m, self.y, self.g, self.p_yy, self.p_yg, self.p_gg = odometer_m, y, g, p_yy, p_yg, p_gg
+                return False
+            # restart: forget the state, keep the learned noise levels
+            self.restarts += 1
+            y, g = offset_mm, 0.0
+            p_yy, p_yg, p_gg = c.initial_sigma_mm**2, 0.0, c.initial_sigma_mm_per_m**2
+            innov = offset_mm - (y + d * g)
+            hph = p_yy + 2 * d * p_yg + d * d * p_gg
+            s = hph + r1
+        self._rejected_in_row = 0
         if self.accepted > 0:
             self.r_offset = self._adapt(self.r_offset, innov, hph, c.offset_noise_mm**2)
         k_y = (hy * p_yy + hg * p_yg) / s
