@@ -68,6 +68,8 @@ def train(data, model_name, img_size, epochs, batch_size, nominal_batch, optimiz
             val_every=val_every, checkpoint_every=checkpoint_every, cache="auto" if cache is None else cache,
             augment=augment)
         result = train_run(config, out_dir, force=force, progress=not quiet)
+    if result.rank != 0:  # under torchrun only rank 0 reports
+        return
     if result.final_metrics:
         m = result.final_metrics
         click.echo(f"epochs {result.epochs}: P {m['precision']:.3f} R {m['recall']:.3f} "

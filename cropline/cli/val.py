@@ -15,28 +15,28 @@ import click
 @click.option("--iou", "iou_threshold", default=0.6, show_default=True, help="NMS IoU.")
 @click.option("--max-det", default=300, show_default=True)
 @click.option("--count-conf", default=0.25, show_default=True, help="Score above which a box counts as a plant.")
-@click.option("--group-regex", default=None,
-              help="Sum counts over images whose stems share this regex's first group (e.g. '^(\\d+)_' per plot).")
+@click.option("--plots", is_flag=True,
+              help="Also count plants per source plot, tiles stitched back (needs tiles.csv + counts.csv).")
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Write metrics.json, pr_curve.png and counts CSVs here.")
 @click.option("--force", is_flag=True, help="Replace an existing --out.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshold, max_det, count_conf,
-        group_regex, device, out_dir, force, quiet) -> None:
+        plots, device, out_dir, force, quiet) -> None:
     """Evaluate a checkpoint on a dataset split.
 
     \b
     Example:
       cropline val --weights weights/tia-yolov5n-maize.pt --data datasets/maize_uav/data.yaml \\
-        --split test --group-regex '^(\\d+)_' --out runs/val
+        --split test --plots --out runs/val
     """
     from cropline.detect.nms import NmsConfig
     from cropline.engine.val import run_val
 
     nms = NmsConfig(conf_threshold=conf_threshold, iou_threshold=iou_threshold, max_det=max_det)
     report = run_val(weights, data, split=split, img_size=img_size, batch_size=batch_size, nms=nms,
-                     count_conf=count_conf, group_regex=group_regex, device=device, out_dir=out_dir, force=force,
+                     count_conf=count_conf, plots=plots, device=device, out_dir=out_dir, force=force,
                      progress=not quiet)
     d = report.result.detection
     click.echo(f"{split}: {d.num_images} images, {int(d.num_targets.sum())} boxes: P {d.precision:.3f} "
@@ -45,8 +45,9 @@ def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshol
     if c is not None:
         click.echo(f"counting (conf >= {count_conf:g}, {len(c.keys)} images): MAE {c.mae:.2f} RMSE {c.rmse:.2f} "
                    f"bias {c.bias:+.2f} plants/image; point hits P {c.hit_precision:.3f} R {c.hit_recall:.3f}")
-    if report.group_errors is not None:
-        mae, rmse, bias = report.group_errors
-        click.echo(f"per group ({len(report.groups[0])}): MAE {mae:.2f} RMSE {rmse:.2f} bias {bias:+.2f} plants")
+    p = report.plots
+    if p is not None:
+        click.echo(f"per plot ({len(p.plots)} plots, tiles stitched): MAE {p.mae:.2f} RMSE {p.rmse:.2f} "
+                   f"bias {p.bias:+.2f} plants/plot")
     if report.out_dir is not None:
         click.echo(f"report: {report.out_dir}")

@@ -205,7 +205,7 @@ class CountMetrics:
         bias: mean ``predicted − true`` (negative: under-counting).
         hit_precision, hit_recall: point-hit precision and recall (module docstring), in ``[0, 1]``.
         true_counts, predicted_counts: ``(N,)`` per image, in :attr:`keys` order.
-        keys: an identifier per image (or per group, see :func:`group_counts`).
+        keys: an identifier per image.
     """
 
     mae: float
@@ -262,17 +262,6 @@ class CountEvaluator:
         return CountMetrics(mae, rmse, bias, self._hits / max(self._detections, 1), self._hits / max(n_points, 1),
                             np.asarray(self._true, dtype=np.int64), np.asarray(self._pred, dtype=np.int64),
                             tuple(self._keys))
-
-
-def group_counts(metrics: CountMetrics, group_of) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
-    """Sum per-image counts into groups (e.g. the tiles of one plot): ``(groups, true (G,), predicted (G,))``."""
-    groups: dict[str, list[int]] = {}
-    for i, key in enumerate(metrics.keys):
-        groups.setdefault(group_of(key), []).append(i)
-    names = tuple(groups)
-    true = np.array([metrics.true_counts[idx].sum() for idx in groups.values()], dtype=np.int64)
-    pred = np.array([metrics.predicted_counts[idx].sum() for idx in groups.values()], dtype=np.int64)
-    return names, true, pred
 
 
 # ---------------------------------------------------------------------------------------------------- plots

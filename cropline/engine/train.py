@@ -161,6 +161,7 @@ class TrainResult:
     best_fitness: float
     final_metrics: dict[str, float]
     history: tuple[dict, ...]
+    rank: int = 0
 
 
 class TrainingInterrupted(RuntimeError):
@@ -402,7 +403,7 @@ class _Run:
         if env.is_main and not last_val and self.history:
             last_val = {k[4:]: v for k, v in self.history[-1].items() if k.startswith("val_")}
         return TrainResult(self.out_dir, self.out_dir / "last.pt", self.out_dir / "best.pt", self.epoch,
-                           self.best_fitness, last_val, tuple(self.history))
+                           self.best_fitness, last_val, tuple(self.history), env.rank)
 
     def _end_epoch(self, epoch: int, nb: int) -> dict[str, float]:
         cfg, env = self.config, self.env

@@ -1,25 +1,26 @@
 """``cropline val`` as a library call: evaluate a checkpoint on a dataset split and write a report folder.
 
-Report files: ``metrics.json`` (every number below), ``pr_curve.png``, and for point-labelled images
-``counts.csv`` (per image, and per group when ``group_regex`` is given — e.g. the tiles of one drone plot).
+Report files: ``metrics.json`` (every number below), ``pr_curve.png``, for point-labelled images ``counts.csv``
+(per image), and with ``plots=True`` ``plot_counts.csv`` (per source plot, tiles stitched back:
+:mod:`cropline.engine.plots`).
 """
 
 from __future__ import annotations
 
 import csv
 import json
-import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
 from cropline.datasets.formats import load_dataset_yaml
 from cropline.detect.nms import NmsConfig
+from cropline.detect.yolo import YoloDetector
 from cropline.engine.data import DetectionDataset, collate
-from cropline.engine.evaluate import ValResult, count_errors, group_counts, plot_pr_curve, validate
+from cropline.engine.evaluate import ValResult, plot_pr_curve, validate
+from cropline.engine.plots import PlotCounts, count_plots
 from cropline.errors import ConfigError
 from cropline.fileio import atomic_dir, atomic_open
 from cropline.models.checkpoint import load_model
@@ -31,48 +32,31 @@ class ValReport:
 
     Attributes:
         result: the metrics.
-        groups: per-group ``(names, true counts, predicted counts)`` when a ``group_regex`` was given.
-        group_errors: ``(MAE, RMSE, bias)`` over groups, or ``None``.
+        plots: per-plot counts when asked for (``plots=True``), else ``None``.
         out_dir: the report folder, or ``None`` when nothing was written.
     """
 
     result: ValResult
-    groups: tuple[tuple[str, ...], np.ndarray, np.ndarray] | None
-    group_errors: tuple[float, float, float] | None
+    plots: PlotCounts | None
     out_dir: Path | None
 
     def summary_dict(self) -> dict:
         out = {k: float(v) for k, v in self.result.as_dict().items()}
         out["images"] = self.result.detection.num_images
         out["targets"] = int(self.result.detection.num_targets.sum())
-        if self.group_errors is not None:
-            out.update(dict(zip(("group_count_mae", "group_count_rmse", "group_count_bias"), self.group_errors,
-                                strict=True)))
-            out["groups"] = len(self.groups[0]) if self.groups else 0
+        if self.plots is not None:
+            out.update(self.plots.as_dict())
         return out
 
 
-def group_key_function(pattern: str):
-    """A function mapping an image stem to its group: the first capture group of ``pattern`` (or the match)."""
-    try:
-        regex = re.compile(pattern)
-    except re.error as exc:
-        raise ConfigError(f"not a valid regular expression: {exc}", field="--group-regex") from None
-
-    def key(stem: str) -> str:
-        m = regex.search(stem)
-        if m is None:
-            return stem
-        return m.group(1) if m.groups() else m.group(0)
-
-    return key
-
-
 def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_size: int | None = None,
-            batch_size: int = 16, nms: NmsConfig | None = None, count_conf: float = 0.25,
-            group_regex: str | None = None, device: str = "cpu", out_dir: str | Path | None = None,
-            force: bool = False, progress: bool = True) -> ValReport:
-    """Evaluate ``weights`` on ``split`` of the dataset YAML ``data``; write a report to ``out_dir`` if given."""
+            batch_size: int = 16, nms: NmsConfig | None = None, count_conf: float = 0.25, plots: bool = False,
+            device: str = "cpu", out_dir: str | Path | None = None, force: bool = False,
+            progress: bool = True) -> ValReport:
+    """Evaluate ``weights`` on ``split`` of the dataset YAML ``data``; write a report to ``out_dir`` if given.
+
+    mAP uses ``nms`` (default conf 0.001, IoU 0.6); counts use boxes with confidence ≥ ``count_conf``.
+    """
     nms = nms or NmsConfig(conf_threshold=0.001, iou_threshold=0.6, max_det=300)
     model, spec = load_model(weights, img_size)
     size = img_size or spec.img_size
@@ -84,11 +68,11 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate, num_workers=0)
     model = model.to(torch.device(device))
     result = validate(model, loader, spec.names, nms, device=device, count_conf=count_conf, progress=progress)
-    groups = group_err = None
-    if group_regex and result.counting is not None:
-        groups = group_counts(result.counting, group_key_function(group_regex))
-        group_err = count_errors(groups[1], groups[2])
-    report = ValReport(result, groups, group_err, None)
+    plot_counts = None
+    if plots:
+        detector = YoloDetector(model, spec.names, size, replace(nms, conf_threshold=count_conf), device)
+        plot_counts = count_plots(detector, data, split, progress=progress)
+    report = ValReport(result, plot_counts, None)
     if out_dir is None:
         return report
     with atomic_dir(out_dir, force=force) as tmp:
@@ -101,9 +85,10 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
         if result.counting is not None:
             _write_counts(tmp / "counts.csv", result.counting.keys, result.counting.true_counts,
                           result.counting.predicted_counts, "image")
-        if groups is not None:
-            _write_counts(tmp / "group_counts.csv", *groups, "group")
-    return ValReport(result, groups, group_err, Path(out_dir))
+        if plot_counts is not None:
+            _write_counts(tmp / "plot_counts.csv", plot_counts.plots, plot_counts.true_counts,
+                          plot_counts.predicted_counts, "plot")
+    return ValReport(result, plot_counts, Path(out_dir))
 
 
 def _write_counts(path: Path, keys, true, pred, label: str) -> None:

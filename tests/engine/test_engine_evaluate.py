@@ -10,7 +10,6 @@ from cropline.engine.evaluate import (
     DetectionEvaluator,
     average_precision_101,
     count_errors,
-    group_counts,
     match_detections,
     match_points,
     plot_pr_curve,
@@ -97,8 +96,6 @@ def test_point_hits_and_counts():
     assert c.true_counts.tolist() == [4, 2] and c.predicted_counts.tolist() == [3, 0]
     assert c.mae == pytest.approx(1.5) and c.rmse == pytest.approx(np.sqrt((1 + 4) / 2)) and c.bias == -1.5
     assert c.hit_precision == 1.0 and c.hit_recall == pytest.approx(3 / 6)
-    names, true, pred = group_counts(c, lambda k: k.split("_")[0])
-    assert names == ("plot1",) and true.tolist() == [6] and pred.tolist() == [3]
 
 
 def test_count_errors_known_values():
