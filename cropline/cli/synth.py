@@ -39,6 +39,10 @@ def _field_options(f):
                      help="Clockwise from the row direction; 180 = behind the tractor."),
         click.option("--cloud-shadow", default=0.0, show_default=True, type=click.FloatRange(0, 1)),
         click.option("--tractor-shadow", default=0.0, show_default=True, type=click.FloatRange(0, 1)),
+        click.option("--plant-range-m", default=15.0, show_default=True, type=click.FloatRange(min=1),
+                     help="Plants farther than this are not drawn (the rows go on as a green tint)."),
+        click.option("--texel-mm", default=2.0, show_default=True, type=click.FloatRange(0.5, 20),
+                     help="Ground texture resolution; coarser starts faster (a quick preview)."),
         click.option("--noise", "noise_dn", default=2.0, show_default=True, type=click.FloatRange(min=0),
                      help="Sensor noise sigma at mid grey, 8-bit counts."),
         click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
@@ -53,6 +57,7 @@ def _field_spec(o: dict):
     from cropline.synth.field import FieldSpec
     from cropline.synth.lighting import LightingSpec
     from cropline.synth.plants import GROWTH_STAGES
+    from cropline.synth.texture import TextureSpec
 
     if o["stage"].upper() not in GROWTH_STAGES:
         raise click.BadParameter(f"expected one of {', '.join(GROWTH_STAGES)}, got {o['stage']!r}",
@@ -62,7 +67,8 @@ def _field_spec(o: dict):
                          cloud_shadow=o["cloud_shadow"], tractor_shadow=o["tractor_shadow"])
     return FieldSpec(row_spacing_mm=o["row_spacing_mm"], plant_spacing_mm=o["plant_spacing_mm"],
                      n_rows=o["n_rows"], stage=o["stage"].upper(), missing_rate=o["missing"],
-                     weeds_per_m2=o["weeds"], lighting=light, seed=o["seed"])
+                     weeds_per_m2=o["weeds"], plant_range_mm=o["plant_range_m"] * 1000.0,
+                     texture=TextureSpec(texel_mm=o["texel_mm"]), lighting=light, seed=o["seed"])
 
 
 def _trajectory_kinds(values: tuple[str, ...]) -> tuple[str, ...]:

@@ -4,7 +4,10 @@
   camera model (:class:`~cropline.synth.field.FieldSpec`, :class:`~cropline.synth.field.FieldScene`);
 * :mod:`cropline.synth.drive` — a drive along the rows: trajectory → ``drive.mp4`` + per-frame ground-truth CSV;
 * :mod:`cropline.synth.trajectory` — lateral-offset / heading trajectories (constant, step, sine, random walk);
-* :mod:`cropline.synth.texture`, :mod:`cropline.synth.plants`, :mod:`cropline.synth.lighting` — the parts.
+* the parts: :mod:`~cropline.synth.texture` (field-frame straw/soil tile and its mip pyramid),
+  :mod:`~cropline.synth.ground` (the ground per pixel for a fixed mount), :mod:`~cropline.synth.plants` (3-D maize
+  seedlings and weeds), :mod:`~cropline.synth.paint` (projecting and painting them), :mod:`~cropline.synth.lighting`
+  (sun, shadows, clouds, haze, motion blur, sensor noise).
 
 The drone (top-down) generator lives in :mod:`cropline.synth.drone`.
 """

@@ -14,7 +14,8 @@ from cropline.synth.drive import GROUND_TRUTH_COLUMNS, read_ground_truth
 REPO = Path(__file__).resolve().parents[2]
 PAPER = str(REPO / "calibration" / "d435_paper.yaml")
 # Small and quick: a fraction of a second of video over a few rows.
-QUICK = ["--duration-s", "0.3", "--fps", "10", "--rows", "5", "--no-progress"]
+QUICK = ["--duration-s", "0.3", "--fps", "10", "--rows", "5", "--plant-range-m", "8", "--texel-mm", "6",
+         "--no-progress"]
 
 
 def test_drive_cli_video_writes_the_drive_and_refuses_to_overwrite(tmp_path):
@@ -57,7 +58,7 @@ def test_drive_cli_bad_options_exit_2_with_one_line(tmp_path):
 def test_drive_cli_frame_writes_a_png(tmp_path):
     out = tmp_path / "frame.png"
     res = CliRunner().invoke(cli, ["synth", "frame", "--lateral-mm", "50", "--heading-deg", "2", "--rows", "5",
-                                   "--out", str(out)])
+                                   "--texel-mm", "6", "--out", str(out)])
     assert res.exit_code == 0, res.output
     img = cv2.imread(str(out))
     assert img.shape == (480, 640, 3) and "maize plants visible" in res.output
