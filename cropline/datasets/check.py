@@ -176,15 +176,15 @@ def _orphans(image_paths: Sequence[Path], label_format: str, label_root: Path | 
     """Label files that belong to no image: under ``label_root`` (recursively) and beside these images' labels."""
     folder, suffix = _LABEL_FOLDERS[label_format]
     expected = {label_file_for(p, label_format).resolve() for p in image_paths}
-    candidates: set[Path] = set()
+    candidates: dict[Path, Path] = {}  # resolved → as found (for messages in the user's own terms)
     dirs = {label_file_for(p, label_format).parent for p in image_paths}
     for label_dir in dirs:
         if label_dir.is_dir() and (label_format == "voc" or label_dir.name != "images"):
-            candidates |= {p.resolve() for p in label_dir.glob(f"*{suffix}")}
+            candidates.update({p.resolve(): p for p in label_dir.glob(f"*{suffix}")})
     if label_root is not None and label_root.is_dir():
-        candidates |= {p.resolve() for p in label_root.rglob(f"*{suffix}")}
+        candidates.update({p.resolve(): p for p in label_root.rglob(f"*{suffix}")})
     out = []
-    for label in sorted(candidates - expected):
+    for label in sorted(candidates[r] for r in set(candidates) - expected):
         if label.name == "classes.txt" or label.name.startswith("."):
             continue
         if any(label.with_suffix(s).exists() for s in IMAGE_SUFFIXES):  # VOC XML beside its image

@@ -46,11 +46,11 @@ class StitchParams:
         side_tol: how far a piece's uncut side may be from the whole box's side, fraction of the whole box's size.
     """
 
-    edge_tol_px: float = 1.0
+    edge_tol_px: float = 2.0
     match_iou: float = 0.5
-    match_ios: float = 0.7
+    match_ios: float = 0.5
     abut_overlap: float = 0.5
-    side_tol: float = 0.15
+    side_tol: float = 0.3
 
 
 def stitch_detections(tile_detections: Sequence[Detections], windows: TileWindows,
@@ -111,15 +111,20 @@ def _match_score(xyxy: np.ndarray, cls: np.ndarray, tile: np.ndarray, cut: np.nd
 
     row, col = windows.row[tile], windows.col[tile]
     tol = params.edge_tol_px
+    x0, y0 = windows.xywh_px[tile, 0].astype(np.float64), windows.xywh_px[tile, 1].astype(np.float64)
+    x1, y1 = x0 + windows.xywh_px[tile, 2], y0 + windows.xywh_px[tile, 3]
     along_v = _overlap_1d(xyxy[:, 1], xyxy[:, 3])
     along_u = _overlap_1d(xyxy[:, 0], xyxy[:, 2])
-    # i left of j in the same grid row, i cut on its right, j on its left, touching or overlapping.
+    # i left of j in one grid row, i cut on its right, j on its left, and both span the band the two tiles
+    # share (empty without overlap): i starts left of j's tile, j ends right of i's tile.
     horizontal = ((row[:, None] == row[None, :]) & (col[None, :] == col[:, None] + 1)
                   & cut[:, None, _RIGHT] & cut[None, :, _LEFT]
-                  & (xyxy[None, :, 0] <= xyxy[:, None, 2] + tol) & (along_v >= params.abut_overlap))
+                  & (xyxy[:, None, 0] <= x0[None, :] + tol) & (xyxy[None, :, 2] >= x1[:, None] - tol)
+                  & (along_v >= params.abut_overlap))
     vertical = ((col[:, None] == col[None, :]) & (row[None, :] == row[:, None] + 1)
                 & cut[:, None, _BOTTOM] & cut[None, :, _TOP]
-                & (xyxy[None, :, 1] <= xyxy[:, None, 3] + tol) & (along_u >= params.abut_overlap))
+                & (xyxy[:, None, 1] <= y0[None, :] + tol) & (xyxy[None, :, 3] >= y1[:, None] - tol)
+                & (along_u >= params.abut_overlap))
     score = np.maximum(score, np.where(horizontal | horizontal.T, along_v, 0.0))
     score = np.maximum(score, np.where(vertical | vertical.T, along_u, 0.0))
     return np.where(candidate, score, 0.0)
@@ -165,4 +170,7 @@ def _merge_box(xyxy: np.ndarray, conf: np.ndarray, cut: np.ndarray) -> np.ndarra
             out[side] = np.average(xyxy[whole, side], weights=weight[whole])
         else:
             out[side] = xyxy[:, side].min() if side in (_LEFT, _TOP) else xyxy[:, side].max()
+    for lo, hi in ((_LEFT, _RIGHT), (_TOP, _BOTTOM)):
+        if out[hi] < out[lo]:  # sides taken from different members crossed: use the members' union on that axis
+            out[lo], out[hi] = xyxy[:, lo].min(), xyxy[:, hi].max()
     return out

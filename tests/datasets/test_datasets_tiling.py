@@ -146,3 +146,21 @@ def test_stitch_keeps_neighbours_of_one_tile_apart():
     tile1 = Detections(np.array([[5.0, 40, 25, 60], [20, 40, 40, 60]]), [0.9, 0.9], [0, 0])
     out = stitch_detections([tile0, tile1], w)
     assert len(out) == 2
+
+
+def test_stitch_count_survives_detector_jitter():
+    """Tile boxes jittered by σ = 1 px per side (a real detector's noise): the stitched count stays within 2 %
+    of the source count (merging does not hinge on exact edges)."""
+    rng = np.random.default_rng(0)
+    n_truth = n_stitched = 0
+    for i in range(8):
+        scene = render_drone_image(DroneSpec(width_px=384, height_px=384), image_rng(21, i))
+        windows = TileGrid(overlap_px=48).windows((384, 384))
+        per_tile = []
+        for t in range(len(windows)):
+            tb = boxes_in_tile(scene.boxes, windows, t, 0.25).boxes
+            noisy = np.sort((tb.xyxy_px + rng.normal(0, 1.0, tb.xyxy_px.shape)).reshape(-1, 2, 2), axis=1)
+            per_tile.append(Detections(noisy.reshape(-1, 4), np.full(len(tb), 0.9), tb.class_id))
+        n_truth += len(scene.boxes)
+        n_stitched += len(stitch_detections(per_tile, windows))
+    assert abs(n_stitched - n_truth) <= 0.02 * n_truth
