@@ -35,7 +35,7 @@ from cropline.datasets.sources import (
     resolve_names,
 )
 from cropline.datasets.tiling import TileGrid, boxes_in_tile, points_in_tile, tile_name
-from cropline.errors import InputError
+from cropline.errors import ConfigError, InputError
 from cropline.fileio import atomic_dir, atomic_open
 
 TILES_CSV = "tiles.csv"
@@ -124,10 +124,15 @@ def tile_into(src: str | Path, out_dir: Path, grid: TileGrid, *, label_format: s
             totals["skipped"] += 1
             continue
         wh = (image.shape[1], image.shape[0])
+        try:
+            windows = grid.windows(wh)
+        except ConfigError as exc:  # e.g. a 2-px image cannot be cut 3 ways: skip it, keep going
+            issues.append(make_issue("too-small", f"{wh[0]}×{wh[1]} image: {exc.detail}", image_path))
+            totals["skipped"] += 1
+            continue
         labelled, found = read_labels_for_image(image_path, wh, label_format, names, rule, image)
         issues += found
         boxes = labelled.boxes
-        windows = grid.windows(wh)
         rel = image_path.relative_to(root)
         kept_anywhere = np.zeros(len(boxes), dtype=bool)
         for t in range(len(windows)):

@@ -144,3 +144,23 @@ def test_stats_table_and_png(tmp_path):
     again = CliRunner().invoke(cli, ["dataset", "stats", str(root), "--out", str(tmp_path / "c.png"),
                                      "--no-progress"])
     assert again.exit_code == 2 and "--force" in again.output
+
+
+def test_too_small_image_is_skipped_and_reported(tmp_path):
+    root = make_bad_yolo_folder(tmp_path / "ds")
+    write_image(root / "images" / "tiny.png", np.zeros((2, 2, 3), np.uint8))
+    report = tile_dataset(root, tmp_path / "tiles", progress=False)
+    assert ("tiny.png", "too-small") in {(Path(i.path).name, i.kind) for i in report.issues}
+    assert report.sources == 4 and report.skipped_images == 2
+
+
+def test_warnings_fail_only_with_strict(tmp_path):
+    root = tmp_path / "w"
+    write_image(root / "images" / "a.jpg", _image(0))
+    write_image(root / "images" / "b.jpg", _image(1))
+    (root / "labels").mkdir()
+    (root / "labels" / "a.txt").write_text("0 0.5 0.5 0.2 0.2\n")
+    lenient = CliRunner().invoke(cli, ["dataset", "check", str(root), "--no-progress"])
+    strict = CliRunner().invoke(cli, ["dataset", "check", str(root), "--strict", "--no-progress"])
+    assert lenient.exit_code == 0 and "b.jpg: warning: image has no label file" in lenient.output
+    assert strict.exit_code == 2
