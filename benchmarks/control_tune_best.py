@@ -1,50 +1,53 @@
-"""How the ``best`` loop's ground window was chosen: a small grid on tuning seeds, not on the reported ones.
+"""How the ``best`` loop's host was chosen: host modes and settings compared on tuning seeds, not the reported ones.
 
-The reported tables (``cropline simulate run``, ``benchmarks/control_paper_table.py``) use seeds 0–9; this grid
-uses seeds 100–104, so the choice is not fitted to the numbers it is judged by. It prints, per host setting,
-the mean alignment accuracy A and tracking RMSE over the speeds and both scenarios.
+The reported tables (``benchmarks/control_paper_table.py``, ``cropline simulate run``) use seeds 0–9; this script
+uses seeds 100–104, so the choice is not fitted to the numbers it is judged by. Every variant uses the ``best``
+loop's controller (PID Kp 6.82 Ki 0 Kd 0.34, relay hysteresis 7 %/1 %, 20 ms minimum pulse, PWM below 40 %:
+chosen on cylinder step responses alone, see ``cropline.control.sim.GROUND_LOOP``). It prints, per host variant,
+the mean alignment accuracy A and tracking RMSE in both scenarios over 0.63, 2.25, 5 and 15 km/h.
 
     .venv/bin/python benchmarks/control_tune_best.py            # about 5 minutes on 2 cores
+    .venv/bin/python benchmarks/control_tune_best.py --quick    # 2 seeds
 """
 
 from __future__ import annotations
 
-import itertools
 import sys
 from dataclasses import replace
 
 import numpy as np
 
 from cropline.control.field import scenario
-from cropline.control.sim import BEST_LOOP, run_field
+from cropline.control.sim import BEST_LOOP, GROUND_LOOP, HostConfig, run_field
+from cropline.control.tracker import TrackerConfig
 
 SPEEDS_KMH = (0.63, 2.25, 5.0, 15.0)
-SEEDS = range(100, 105)
+
+VARIANTS: dict[str, HostConfig] = {
+    "eq12 (paper's host)": HostConfig(delay="eq12"),
+    "ground, 1.5 s window, line": GROUND_LOOP.host,
+    "ground, 3 s window, line": replace(GROUND_LOOP.host, window_s=3.0, max_window_mm=6000.0),
+    "tracker, heading wander q=1": HostConfig(delay="tracker", tracker=TrackerConfig(heading_process=1.0)),
+    "tracker, q=6": HostConfig(delay="tracker"),
+    "tracker, q=20": HostConfig(delay="tracker", tracker=TrackerConfig(heading_process=20.0)),
+    "tracker, two models q=0.3|20": HostConfig(delay="tracker", tracker_models=(0.3, 20.0)),
+}
 
 
 def main(argv: list[str]) -> None:
-    quick = "--quick" in argv
-    seeds = range(100, 102) if quick else SEEDS
-    rows = []
-    grid = itertools.product((1.0, 2.0, 3.0), (4000.0, 6000.0), ("linear", "mean"))
-    for window_s, max_window_mm, fit in grid:
-        host = replace(BEST_LOOP.host, window_s=window_s, max_window_mm=max_window_mm, fit=fit)
+    seeds = range(100, 102) if "--quick" in argv else range(100, 105)
+    print(f"seeds {seeds.start}..{seeds.stop - 1}, speeds {SPEEDS_KMH} km/h")
+    print(f"{'host variant':30s} {'scenario':8s} {'A mean %':>8s} {'A@15 %':>7s} {'RMSE mm':>8s} {'p95 mm':>7s}")
+    for name, host in VARIANTS.items():
         loop = replace(BEST_LOOP, host=host)
-        acc, rmse, acc15 = [], [], []
-        for name in ("paper", "drift"):
-            for v in SPEEDS_KMH:
-                for s in seeds:
-                    r = run_field(scenario(name, v), loop, seed=s)
-                    acc.append(r.accuracy)
-                    rmse.append(r.rmse_mm)
-                    if v == 15.0:
-                        acc15.append(r.accuracy)
-        rows.append((window_s, max_window_mm, fit, 100 * np.mean(acc), 100 * np.mean(acc15),
-                     float(np.sqrt(np.nanmean(np.square(rmse))))))
-        print(f"window {window_s:.1f} s (max {max_window_mm / 1000:.0f} m) fit {fit:6s}: "
-              f"A mean {rows[-1][3]:.1f} %, A at 15 km/h {rows[-1][4]:.1f} %, RMSE {rows[-1][5]:.2f} mm", flush=True)
-    best = max(rows, key=lambda r: r[3] - 0.5 * r[5])
-    print(f"best by A − 0.5·RMSE: window {best[0]} s, max {best[1] / 1000:.0f} m, fit {best[2]}")
+        for scen in ("paper", "drift"):
+            runs = [(v, run_field(scenario(scen, v), loop, seed=s)) for v in SPEEDS_KMH for s in seeds]
+            acc = [r.accuracy for _, r in runs]
+            acc15 = [r.accuracy for v, r in runs if v == 15.0]
+            rmse = float(np.sqrt(np.nanmean([r.rmse_mm ** 2 for _, r in runs])))
+            p95 = float(np.nanmean([r.p95_mm for _, r in runs]))
+            print(f"{name:30s} {scen:8s} {100 * np.mean(acc):8.1f} {100 * np.mean(acc15):7.1f} {rmse:8.2f} {p95:7.2f}",
+                  flush=True)
 
 
 if __name__ == "__main__":

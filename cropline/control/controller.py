@@ -19,11 +19,12 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from cropline.control.nnpid import NnPidConfig, SingleNeuronPid
 from cropline.control.pid import Pid, PidConfig
-from cropline.control.protocol import FaultCode, OffsetMessage, StatusMessage, ValveState
+from cropline.control.protocol import FaultCode, Message, OffsetMessage, StatusMessage, ValveState
 from cropline.control.valve import ProportionalConfig, ProportionalValveMapper, RelayConfig, RelayValveMapper
 from cropline.control.watchdog import Verdict, Watchdog, WatchdogConfig
 
@@ -98,7 +99,7 @@ class CylinderController:
         w = self.config.watchdog
         return (w.stroke_min_mm + w.stroke_max_mm) / 2
 
-    def receive(self, messages, now_s: float) -> None:
+    def receive(self, messages: Iterable[Message], now_s: float) -> None:
         """Hand over what the link delivered this period (non-offset messages are ignored)."""
         for msg in messages:
             if isinstance(msg, OffsetMessage):

@@ -117,7 +117,7 @@ class PerceptionConfig:
             camera's centre row ≈ 5 mm for a line fitted through a handful of plants).
         vibration_mm_per_mps: extra noise per m/s of speed (the paper blames its falling accuracy on an unsteady
             mount at speed; assumed 2 mm per m/s).
-        heading_noise_deg: standard deviation of the row heading the line fit reports, at standstill (a line
+        heading_noise_deg: standard deviation of the heading the line fit reports, at standstill (a line
             through ~20 plants over ~6 m with 15 mm scatter: about 0.1°); it grows with speed in the same
             proportion as the offset noise.
         outlier_probability: chance that a frame's offset is a gross error (wrong row, weed patch).
@@ -171,10 +171,11 @@ class FieldPath:
                 - self.at(x_m + lookahead_mm / 1000.0, self.y_row_mm))
 
     def camera_heading_deg(self, x_m: float, lookahead_mm: float) -> float:
-        """Noise-free row heading relative to the tractor at the view centre, degrees (positive: row turns right)."""
+        """Noise-free tractor heading relative to the row at the view centre, degrees (positive: pointing right of
+        it), the protocol's ``heading_deg``."""
         x_view = x_m + lookahead_mm / 1000.0
         row_slope = float(np.interp(x_view, self.x_m, np.gradient(self.y_row_mm, self.x_m * 1000.0)))
-        return math.degrees(math.atan(row_slope) - self.at(x_m, self.heading_rad))
+        return math.degrees(self.at(x_m, self.heading_rad) - math.atan(row_slope))
 
 
 def make_path(field: FieldConfig, rng: np.random.Generator) -> FieldPath:
@@ -246,11 +247,14 @@ class MeasuredOffsets:
 
 _TIME_COLUMNS = ("timestamp_s", "time_s", "t_s", "t")
 _LOST_COLUMNS = ("row_lost", "lost")
+#: ``cropline offset``'s ``state`` column: these states carry no usable offset.
+_LOST_STATES = ("lost",)
 
 
 def measured_offsets_from_csv(path: str | Path, *, frame_rate_hz: float | None = None) -> MeasuredOffsets:
     """Read a CSV with an ``offset_mm`` column; time from ``timestamp_s``/``time_s``/``t_s``/``t`` or ``frame``
-    (or row order) at ``frame_rate_hz``; optional ``heading_deg``, ``confidence`` and ``row_lost`` (1/true = lost)."""
+    (or row order) at ``frame_rate_hz``; optional ``heading_deg``, ``confidence``, and ``row_lost`` (1/true) or
+    ``state`` (``lost``) marking frames without a row — ``cropline offset``'s ``offsets.csv`` reads as it is."""
     path = Path(path)
     if not path.is_file():
         raise InputError("no such offsets CSV", path=path, field="--offsets")
@@ -277,6 +281,8 @@ def measured_offsets_from_csv(path: str | Path, *, frame_rate_hz: float | None =
             except ValueError as exc:
                 raise InputError(f"cannot read a number: {exc}", path=path, line=line) from None
             if lost_col and row.get(lost_col, "").lower() in ("1", "true", "yes"):
+                value = math.nan
+            if row.get("state", "").lower() in _LOST_STATES:
                 value = math.nan
             t.append(tt)
             off.append(value)

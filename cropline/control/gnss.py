@@ -475,7 +475,7 @@ def send_cross_track(fixes: Iterable[GnssFix], line: ABLine, spec: str) -> Itera
                 herr = (fix.course_deg - line.bearing_deg + 180.0) % 360.0 - 180.0
             speed = fix.speed_mps if math.isfinite(fix.speed_mps) and 0 <= fix.speed_mps < 65 else math.nan
             tx.send(OffsetMessage(offset_mm=float(line.cross_track_mm(fix.lat_deg, fix.lon_deg)),
-                                  heading_deg=-herr if math.isfinite(herr) else math.nan, confidence=1.0,
+                                  heading_deg=herr, confidence=1.0,
                                   speed_mps=speed, seq=seq % 2**32, timestamp_s=max(fix.time_s, 0.0),
                                   flags=OffsetFlags.SOURCE_GNSS))
             yield fix

@@ -126,7 +126,8 @@ class OffsetMessage:
     Attributes:
         offset_mm: lateral offset of the implement from the target row, mm; positive = implement RIGHT of the row
             (shift left). NaN when there is none (the encoder then sets ``OFFSET_INVALID``).
-        heading_deg: angle of the row relative to the direction of travel, degrees, positive = row turns right.
+        heading_deg: the tractor's heading relative to the row, degrees, positive = pointing right of the row
+            (so the offset grows as it drives on); NaN = unknown (the encoder sets ``HEADING_INVALID``).
         confidence: 0..1, the perception's confidence in this offset.
         speed_mps: forward speed over ground, m/s (NaN = unknown).
         seq: frame counter, 0 .. 2**32 − 1 (the sender wraps it).

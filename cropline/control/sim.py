@@ -11,19 +11,25 @@ and scores it as the paper does (Eq. 13 accuracy, Eq. 14 response time) plus tra
 and the number of valve openings. The plant is integrated at 1 kHz, the controller runs at its period, frames
 arrive at the perception's frame rate after its latency, and the link adds the UART transfer time.
 
-Two loops are predefined (:data:`LOOPS`):
+Three loops are predefined (:data:`LOOPS`); all drive the same relay valve and cylinder:
 
 - ``paper``: the paper's loop as far as it is described — PID Kp 6.82 / Ki 0.35 / Kd 0.04 on mm, relays with a
   plain 10 % deadband, every frame's raw offset held for Eq. 12's ``T_w = D/V − T_s`` with a fixed ``T_s``.
-- ``best``: cropline's loop on the same relay valve — offsets scheduled by travelled distance (odometry) and
-  averaged over a ±0.25 m window of seen ground with a trimmed mean (zero lag: that ground was seen ``D`` ago),
-  the first seen ground used for the still unseen start, a PID with more derivative (it brakes before the
-  target to cover the valve's switch-off delay and the rod's coasting), relay hysteresis and a 30 ms minimum
-  pulse.
+- ``ground``: offsets scheduled by travelled distance (odometry, each frame's own latency) and smoothed over a
+  window of seen ground around the implement (1.5 s of travel, 0.5–4 m) by a robust line fit — zero lag, because
+  that ground was seen ``D`` earlier; the first seen ground stands in for the unseen start.
+- ``best``: the row line extended back to the implement and Kalman-filtered
+  (:class:`~cropline.control.tracker.OffsetTracker`), predicted to the moment the command acts. It needs a
+  straight row over the look-ahead but not a straight-driving tractor, which is why it beats ``ground`` when the
+  tractor yaws (the ``drift`` scenario).
 
-The step test (:func:`run_step_test`) drives the four-bar hitch model through the second paper's −30° … 30° targets
-with the single-neuron PID (and, for comparison, a fixed PID), optionally through its deadband / speed-dependent
-rate rule, and reports overshoot and steady-state error.
+``ground`` and ``best`` share a controller tuned on cylinder step responses alone: PID Kp 6.82, Ki 0, Kd 0.34 (the
+derivative brakes ~50 ms early, covering the valve's switch-off delay and the rod's coasting), relay hysteresis
+7 % on / 1 % off, 20 ms minimum pulse, 50 ms neutral before reversing, and PWM (100 ms period) below 40 % so that
+the last millimetres are crept up on instead of overshot.
+
+The step test lives in :mod:`cropline.control.steptest`; injected faults and their checks in
+:mod:`cropline.control.faults`.
 
 This is a model, not the field: the soil, the tractor's hitch play, the hydraulics' temperature and the real
 perception's failure modes are only as good as the stated assumptions in :mod:`cropline.control.plant` and
@@ -62,7 +68,7 @@ from cropline.control.metrics import (
 from cropline.control.pid import PidConfig
 from cropline.control.plant import CylinderConfig, RelayCylinderPlant
 from cropline.control.protocol import OffsetFlags, OffsetMessage
-from cropline.control.tracker import OffsetTracker, TrackerConfig
+from cropline.control.tracker import MultiModelTracker, OffsetTracker, TrackerConfig
 from cropline.control.transport import memory_pair
 from cropline.control.valve import RelayConfig
 from cropline.errors import InputError
@@ -92,6 +98,8 @@ class HostConfig:
             ``"tracker"`` (the row line extended back to the implement, filtered by
             :class:`~cropline.control.tracker.OffsetTracker` and predicted to when the command acts).
         tracker: the tracker's noise model (``tracker`` only).
+        tracker_models: several ``heading_process`` values: run a
+            :class:`~cropline.control.tracker.MultiModelTracker` over them (empty: one tracker).
         assumed_latency_s: T_s for ``eq12``.
         window_s, min_window_mm, max_window_mm: the scheduler's ground window is the distance driven in
             ``window_s`` at the measured speed, clipped to [min, max] mm (``ground`` only; 0 s: no smoothing).
@@ -112,6 +120,7 @@ class HostConfig:
     reject_k: float = 0.0
     extrapolate: bool = False
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    tracker_models: tuple[float, ...] = ()
     odometry_error: float = 0.02
     row_lost_policy: str = "at_ground"
     max_gap_mm: float = 500.0
@@ -266,7 +275,8 @@ def _host_sends(frames: list[_Frame], host: HostConfig, field_cfg: FieldConfig, 
 
     sends: list[tuple[float, OffsetMessage]] = []
     sched = OffsetScheduler(D, fit=host.fit, reject_k=host.reject_k, extrapolate=host.extrapolate)
-    tracker = OffsetTracker(D, host.tracker)
+    tracker = (MultiModelTracker(D, host.tracker_models, host.tracker) if host.tracker_models
+               else OffsetTracker(D, host.tracker))
 
     def max_gap(v_mps: float) -> float:
         return max(host.max_gap_mm, v_mps * host.max_gap_s * 1000.0)

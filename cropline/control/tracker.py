@@ -3,11 +3,11 @@
 Why another estimator next to :class:`~cropline.control.delay.OffsetScheduler`: scheduling by ground (Eq. 12) is
 exact only if the tractor keeps its heading while it drives the look-ahead ``D`` (6.3 m on the paper's rig). A
 tractor that yaws by a few tenths of a degree moves its hitch sideways by more than the offset noise meanwhile, and
-nothing seen ``D`` ago knows about it. The camera does see the row's heading relative to the tractor, though, and
+nothing seen ``D`` ago knows about it. The camera does see the tractor's heading relative to the row, though, and
 for a straight row (planted rows are straight over a few metres) the row line through the view, extended back
 to the implement, says where the implement is *now*::
 
-    offset_now = offset_at_D + D · tan(heading_row)        (heading_row: row angle relative to travel)
+    offset_now = offset_at_D − D · tan(heading)        (heading: the tractor's, relative to the row, + = right)
 
 :class:`OffsetTracker` filters that with a two-state Kalman filter in the distance travelled ``s`` (m):
 
@@ -15,7 +15,7 @@ to the implement, says where the implement is *now*::
   fast it changes, i.e. ``1000·tan ψ`` for a tractor heading ψ relative to the row;
 - process: ``y ← y + g·Δs``; ``g`` is a random walk of intensity ``heading_process`` ((mm/m)²/m, the driver's
   steering wander) and ``y`` takes ``offset_process`` (mm²/m, row waviness and everything unmodelled);
-- measurements per frame: ``offset_at_D = y + (D/1000)·g`` and ``−1000·tan(heading_row) = g``, each with its noise;
+- measurements per frame: ``offset_at_D = y + (D/1000)·g`` and ``1000·tan(heading) = g``, each with its noise;
   innovations beyond ``gate_sigma`` standard deviations (a wrong row) are ignored — but after ``reacquire_after``
   rejections in a row the filter restarts from the new measurements, since then it is the filter that is wrong
   (the implement was moved by hand, the row really jumped, the operator chose another row);
@@ -43,7 +43,7 @@ class TrackerConfig:
 
     Attributes:
         offset_noise_mm: standard deviation of one frame's offset at the look-ahead.
-        heading_noise_deg: standard deviation of one frame's row heading.
+        heading_noise_deg: standard deviation of one frame's heading (tractor relative to the row).
         heading_process: random-walk intensity of ``g`` (mm/m)²/m; 6 ≈ heading wander of 0.2° rms over 4 m.
         offset_process: random-walk intensity of ``y``, mm²/m.
         gate_sigma: innovations beyond this many standard deviations are rejected as outliers.
@@ -140,9 +140,9 @@ class OffsetTracker:
         a = hy * p_yy + hg * p_yg
         b = hy * p_yg + hg * p_gg
         p_yy, p_yg, p_gg = p_yy - k_y * a, p_yg - k_y * b, p_gg - k_g * b
-        # measurement 2: −1000·tan(heading_row) = g
+        # measurement 2: 1000·tan(heading) = g (the protocol's heading: tractor relative to the row, + = right)
         if math.isfinite(heading_deg):
-            z = -1000.0 * math.tan(math.radians(heading_deg))
+            z = 1000.0 * math.tan(math.radians(heading_deg))
             r2 = self.r_heading
             innov2 = z - g
             s2 = p_gg + r2
@@ -165,3 +165,57 @@ class OffsetTracker:
     @property
     def sigma_mm(self) -> float:
         return math.sqrt(max(self.p_yy, 0.0))
+
+
+class MultiModelTracker:
+    """Two or more :class:`OffsetTracker` s that differ only in ``heading_process``, weighted by how well each
+    predicts the frames (a multiple-model filter with a probability floor, so that it can switch).
+
+    Why: the right ``heading_process`` depends on the driving. A tractor that holds its line is best served by a
+    small one (long memory: at 15 km/h the 6 m lever arm multiplies heading noise, and only averaging beats it); a
+    tractor that yaws needs a large one. Each filter's predictive likelihood of the new offset picks the model.
+
+    Args:
+        lookahead_mm: ``D``.
+        heading_processes: one ``heading_process`` per model.
+        config: everything else (shared).
+        floor: no model's weight falls below this, so a change of driving is followed within a few frames.
+    """
+
+    def __init__(self, lookahead_mm: float, heading_processes: tuple[float, ...] = (0.3, 20.0),
+                 config: TrackerConfig | None = None, *, floor: float = 0.02) -> None:
+        from dataclasses import replace
+
+        base = config or TrackerConfig()
+        self.models = [OffsetTracker(lookahead_mm, replace(base, heading_process=q)) for q in heading_processes]
+        self.weights = [1.0 / len(self.models)] * len(self.models)
+        self.floor = floor
+
+    def update(self, *, odometer_m: float, offset_mm: float, heading_deg: float = math.nan) -> bool:
+        """Update every model; reweight them by the likelihood of this frame's offset under each."""
+        if not math.isfinite(offset_mm):
+            return False
+        likes = []
+        for m in self.models:
+            if m.s_m is None or odometer_m < m.s_m:
+                likes.append(1.0)
+                continue
+            y, g, p_yy, p_yg, p_gg = m._propagate(odometer_m - m.s_m)
+            d = m.lookahead_m
+            s = p_yy + 2 * d * p_yg + d * d * p_gg + m.r_offset
+            innov = offset_mm - (y + d * g)
+            likes.append(math.exp(-0.5 * min(innov * innov / s, 50.0)) / math.sqrt(s))
+        ok = any([m.update(odometer_m=odometer_m, offset_mm=offset_mm, heading_deg=heading_deg) for m in self.models])
+        w = [wi * li for wi, li in zip(self.weights, likes, strict=True)]
+        total = sum(w)
+        if total > 0:
+            w = [max(x / total, self.floor) for x in w]
+            total = sum(w)
+            self.weights = [x / total for x in w]
+        return ok
+
+    def predict(self, *, odometer_m: float) -> float:
+        values = [m.predict(odometer_m=odometer_m) for m in self.models]
+        if any(math.isnan(v) for v in values):
+            return math.nan
+        return sum(w * v for w, v in zip(self.weights, values, strict=True))

@@ -69,7 +69,7 @@ def _drive(tracker: OffsetTracker, y0: float, slope_mm_per_m: float, d_m: float,
         s = k * step_m
         y = y0 + slope_mm_per_m * s
         measured = y + d_m * slope_mm_per_m + rng.normal(0, noise_mm)
-        heading = -math.degrees(math.atan(slope_mm_per_m / 1000.0)) + rng.normal(0, heading_noise_deg)
+        heading = math.degrees(math.atan(slope_mm_per_m / 1000.0)) + rng.normal(0, heading_noise_deg)
         tracker.update(odometer_m=s, offset_mm=measured, heading_deg=heading)
     return (n - 1) * step_m
 
@@ -105,3 +105,25 @@ def test_tracker_ignores_nan_and_out_of_order_frames() -> None:
     assert not trk.update(odometer_m=0.0, offset_mm=math.nan)
     assert trk.update(odometer_m=1.0, offset_mm=5.0)
     assert not trk.update(odometer_m=0.5, offset_mm=50.0)
+
+
+def test_multi_model_tracker_weights_the_model_that_fits_the_driving() -> None:
+    from cropline.control.tracker import MultiModelTracker
+
+    rng = np.random.default_rng(3)
+    straight = MultiModelTracker(6330.0, (0.3, 20.0))
+    _drive(straight, 30.0, 0.0, 6.33, rng, noise_mm=5.0, heading_noise_deg=0.1)
+    assert straight.weights[0] > 0.6  # a tractor holding its line: the long-memory model wins
+
+    weaving = MultiModelTracker(6330.0, (0.3, 20.0))
+    s = np.arange(0.0, 30.0, 0.05)
+    y = 15.0 * np.sin(2 * np.pi * s / 4.0)  # the tractor weaves ±15 mm every 4 m
+    g = 15.0 * 2 * np.pi / 4.0 * np.cos(2 * np.pi * s / 4.0)
+    errors = []
+    for k in range(len(s)):
+        weaving.update(odometer_m=s[k], offset_mm=y[k] + 6.33 * g[k] + rng.normal(0, 5.0),
+                       heading_deg=math.degrees(math.atan(g[k] / 1000.0)) + rng.normal(0, 0.1))
+        if k > 100:
+            errors.append(weaving.predict(odometer_m=s[k]) - y[k])
+    assert weaving.weights[1] > 0.6
+    assert np.sqrt(np.mean(np.square(errors))) < 6.0  # well under the 15 mm weave
