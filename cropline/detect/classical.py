@@ -21,14 +21,16 @@ histogram in two, and on a frame of bare soil it would otherwise call the greene
 Merged blobs. In a forward view, touching plants along a row merge into one long component (common in the real
 maize video and in CRBD). A row fitter needs *points along the row*, not one box whose centre sits wherever the
 blob's mass happens to be. So a component whose length ``L`` along its major axis exceeds ``split_length_ratio``
-times its piece length ``p = max(thickness, plant_size_px)`` (``thickness = area / L``, the mean width of a strip) is
-cut, along that axis, into ``round(L / p)`` consecutive pieces; each piece becomes one detection, and the pieces'
-centres follow the component's skeleton (curved rows included). ``plant_size_px`` is by default the median size of
-the compact components in the same image, so a thin row of seedlings is cut into plant-sized pieces, and a thick
-row into pieces about as long as it is wide. A wide mat (the far field where rows blur together, a grass verge)
-is not elongated, so it stays one component and, being larger than ``max_area_frac`` of the image, is dropped —
-as is any piece that large; a piece much wider across the axis than it is long (``max_piece_aspect``) is a slice
-through a mat, and is dropped too. Pieces smaller than the minimum area are dropped.
+times its piece length ``p = max(thickness, plant_size_px)`` (``thickness = area / L``, the mean width of a
+strip) is cut, along that axis, into ``round(L / p)`` consecutive pieces; each piece becomes one detection, and
+the pieces' centres follow the component's skeleton (curved rows included). ``plant_size_px`` is by default the
+area-weighted median size of the compact components in the same image (the size of the component a typical
+plant pixel is in, so that a crowd of soil specks does not shrink it), so a thin row of seedlings is cut into
+plant-sized pieces, and a thick row into pieces about as long as it is wide. A wide mat (the far field where
+rows blur together, a grass verge) is not elongated, so it stays one component and, being larger than
+``max_area_frac`` of the image, is dropped — as is any piece that large; a piece much wider across the axis than
+it is long (``max_piece_aspect``) is a slice through a mat, and is dropped too. Pieces smaller than the minimum
+area are dropped.
 
 Confidence of a detection, in ``[0, 1]``: ``greenness × size``, with ``greenness = clip((mean index − threshold) /
 contrast_scale, 0, 1)`` (how far above the threshold the component is, ``contrast_scale`` in index units) and
@@ -236,8 +238,11 @@ class ClassicalDetector:
         elongated = lengths > self.split_length_ratio * thickness
         plant_size = self.plant_size_px
         if plant_size is None:
-            sizes = np.maximum(stats[keep, cv2.CC_STAT_WIDTH], stats[keep, cv2.CC_STAT_HEIGHT])
-            plant_size = float(np.median(sizes[~elongated])) if (~elongated).any() else float(np.median(thickness))
+            sizes = np.maximum(stats[keep, cv2.CC_STAT_WIDTH], stats[keep, cv2.CC_STAT_HEIGHT]).astype(np.float64)
+            compact = ~elongated if (~elongated).any() else np.ones(len(keep), bool)
+            # area-weighted: the size of the component a typical vegetation pixel is in, so that a crowd of
+            # soil specks does not make the plants look long
+            plant_size = _weighted_median(sizes[compact], areas[keep - 1][compact])
         plant_size = max(plant_size, 1.0)
         contrast = self.contrast_scale or DEFAULT_CONTRAST_SCALE[self.index]
         boxes: list[np.ndarray] = []
@@ -305,6 +310,12 @@ def _check_image(image_bgr: np.ndarray) -> np.ndarray:
         raise InputError(f"expected a (H, W, 3) uint8 BGR image, got shape {image.shape} dtype {image.dtype}",
                          field="image_bgr")
     return image
+
+
+def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
+    order = np.argsort(values)
+    cumulative = np.cumsum(weights[order])
+    return float(values[order][np.searchsorted(cumulative, cumulative[-1] / 2)])
 
 
 def _odd(value: float, minimum: int = 1) -> int:

@@ -3,33 +3,41 @@
 A camera looking forward along parallel, equally spaced rows on flat ground sees them as lines that meet at a
 vanishing point on the horizon. Without roll, every image row ``v`` is the image of a ground line at constant
 depth, so the rows cross it at *equally spaced* ``u``: row ``k`` lies at ``u_k(v) = c(v) + k·d(v)``, with the
-spacing ``d(v)`` linear in ``v`` (zero on the horizon) and, for straight rows, the centre row ``c(v)`` linear too.
-(This is exactly how the Crop Row Benchmark Dataset parameterises its ground truth.) Curved rows bend ``c(v)`` but
-leave ``d(v)`` nearly linear, so the model here is ``d(v)`` linear and ``c(v)`` a low-degree polynomial
-(:attr:`ImageRowDetector.center_degree`; 1 = straight rows through one vanishing point).
+spacing ``d(v)`` linear in ``v`` (zero on the horizon) and, for straight rows, the centre row ``c(v)`` linear too
+— and then all rows meet in one vanishing point ``(c(v_h), v_h)`` by construction. (This is how the Crop Row
+Benchmark Dataset parameterises its ground truth.) Curved rows bend ``c(v)``; lens distortion and uneven ground
+bend ``d(v)`` a little. So the final model is ``c(v)`` a polynomial of degree
+:attr:`ImageRowDetector.center_degree` (3) and ``d(v)`` one of degree :attr:`ImageRowDetector.spacing_degree`
+(2), reached from the straight, single-vanishing-point model.
 
 How it is found, on a vegetation mask (or rasterised plant points) reduced to ``work_width_px``:
 
 1. **Bands.** The mask is cut into horizontal bands; each band's column profile ``p(u)`` (vegetation fraction)
    is a periodic signal with period ``d(v)``.
-2. **Comb contrast.** For every candidate period ``d`` (a geometric grid), the phase of the profile's Fourier
-   component at ``1/d`` places a comb of rows ``φ + k·d``; the score is the mean profile on the comb minus the
-   mean halfway between its teeth. Unlike the Fourier magnitude, this contrast separates the true period from its
-   harmonics: at ``d/2`` half the teeth fall in gaps (half the contrast), at ``2·d`` the "gaps" fall on rows (≈ 0).
-3. **Spacing line.** ``d(v)`` is the line, over a grid of (bottom spacing, top spacing) pairs, that maximises
-   the summed band contrasts: one global choice, so a band full of weeds cannot pick its own period.
-4. **Centre row.** With ``d(v)`` fixed, each band's comb phase gives the rows modulo ``d(v)``. The centre row
-   (``k = 0``) is the one nearest the image centre in the lowest band that has rows; going up band by band, each
-   band's phase is unwrapped to the comb tooth nearest a local line prediction. ``c(v)`` is then a weighted,
-   iteratively re-weighted polynomial fit (bands further than ``inlier_frac·d`` from the fit are dropped).
+2. **Comb score.** For every candidate period ``d`` (a geometric grid), the phase of the profile's Fourier
+   component at ``1/d`` places a comb of rows ``φ + k·d``; its contrast is the mean profile on the teeth minus the
+   mean halfway between them, and the score is that contrast × √(teeth in the image), like a t-score. Unlike the
+   Fourier magnitude, the contrast separates the true period from its harmonics: at ``d/2`` half the teeth fall in
+   gaps (half the contrast), at ``2·d`` the "gaps" fall on rows (≈ 0).
+3. **Spacing line.** ``d(v) = d_b·(1 − q·(v_b − v))`` over a grid of the bottom spacing ``d_b`` and the
+   inverse horizon distance ``q`` (parallel rows are ``q = 0``), maximising the summed band scores: one global
+   choice, so a band full of weeds cannot pick its own period.
+4. **Straight centre row.** With ``d(v)`` fixed, each band's Fourier phase says where the rows are modulo
+   ``d(v)``. A Hough-like search over the slope and the bottom position of a straight ``c(v)`` maximises the
+   bands' phase agreement ``Σ w_b cos(2π (c(v_b) − φ_b) / d_b)``.
+5. **Curves.** Each band's phase is unwrapped to the comb tooth nearest the current ``c(v)``, bands further than
+   ``inlier_frac·d`` are dropped, and ``c(v)`` is refitted (degree 1, then ``center_degree``). Finally ``c(v)``
+   and ``d(v)`` are polished together (:func:`_refine_joint`); the polish is kept only if its rows sit on more
+   vegetation (comb contrast) than the unpolished ones.
 
-Above the highest band that supported the fit, ``c(v)`` continues along its tangent (a polynomial extrapolates
-badly); above the horizon (``d ≤ min_spacing_px``) there are no rows and ``u`` is NaN.
+Above the highest band that supported the fit, ``c(v)`` and ``d(v)`` continue along their tangents (a polynomial
+extrapolates badly); above the horizon (``d < min_spacing_px``) there are no rows and ``u`` is NaN. Row 0 is the
+row nearest the image centre at the bottom of the image.
 
-Confidence, in ``[0, 1]``: over the bands that hold vegetation, the mean of the Michelson contrast
-``(rows − gaps) / (rows + gaps)`` of the profile sampled on the fitted rows (clipped at 0), times the fraction of
-those bands that agree with the fit. Bare gaps between clean rows give ≈ 1; a field of weeds or no rows, ≈ 0.
-:meth:`ImageRowDetector.__call__` returns ``None`` when no band shows rows at all (no silent guessing).
+Confidence, in ``[0, 1]``: the Michelson contrast ``(rows − gaps) / (rows + gaps)`` of the band profiles sampled
+on the fitted rows, clipped at 0, summed over the bands that agree with the fit and divided by the number of bands
+that hold vegetation. Bare gaps between clean rows, found all the way up, give ≈ 1; weeds everywhere or no rows,
+≈ 0. :meth:`ImageRowDetector.__call__` returns ``None`` when no band shows rows at all (no silent guessing).
 
 All coordinates are image pixels in the frame of :mod:`cropline.detect.base`: ``u`` right, ``v`` down, origin at
 the top-left corner of the top-left pixel; a value for image row ``v`` (0-based) is taken at ``v + 0.5``.
@@ -101,9 +109,11 @@ class ImageRowDetector:
         band_frac: band height as a fraction of the (reduced) image height.
         min_period_frac, max_period_frac: candidate row spacings, as fractions of the image width.
         period_step: relative step of the geometric grid of candidate spacings.
-        max_spacing_growth: the spacing at the top of the observed range may exceed the spacing at the bottom by
-            at most this factor (1 = never wider at the top; a little more allows a camera tilted upward or
-            roll).
+        max_spacing_growth: the spacing at the top of the image may exceed the spacing at the bottom by at most
+            this factor (1 = never wider at the top; a little more allows roll or a camera looking down steeply).
+        min_horizon_gap_frac: the horizon lies at least this fraction of the image height above the lowest band
+            with vegetation.
+        horizon_steps: grid steps of the horizon search (see :meth:`_fit_spacing`).
         center_degree: polynomial degree of ``c(v)``: 1 straight rows; 3 (default) follows the curved rows of
             CRBD (2 leaves the median CRBD ground truth 0.14 row spacings away somewhere, 3 0.07).
         spacing_degree: polynomial degree of ``d(v)`` in the final polish (1 = exact perspective of flat ground;
@@ -119,11 +129,13 @@ class ImageRowDetector:
     """
 
     work_width_px: int = 320
-    band_frac: float = 1 / 40
+    band_frac: float = 1 / 30
     min_period_frac: float = 1 / 50
     max_period_frac: float = 0.7
     period_step: float = 0.015
     max_spacing_growth: float = 1.1
+    min_horizon_gap_frac: float = 0.15
+    horizon_steps: int = 160
     center_degree: int = 3
     inlier_frac: float = 0.25
     min_band_vegetation: float = 0.003
@@ -134,6 +146,7 @@ class ImageRowDetector:
     offset_step_px: float = 0.5
     refine_iterations: int = 5
     refine_joint: bool = True
+    polish_check: bool = True
     spacing_degree: int = 2
 
     def __post_init__(self) -> None:
@@ -206,10 +219,13 @@ class ImageRowDetector:
         diff, _, teeth = _comb_contrast(smooth, phase_grid, np.broadcast_to(periods, phase_grid.shape))
         score = diff * np.sqrt(teeth)  # a contrast over n teeth is √n-fold better evidence, as a t-score
         score[~active] = 0.0
-        spacing = self._fit_spacing(score, periods, v_band, active)
+        spacing = self._fit_spacing(score, periods, v_band, active, h)
         if spacing is None:
             return None
         d_band = np.polyval(spacing, v_band)
+        resolved = d_band >= periods[0]  # above that the rows are closer than the finest comb (or past the horizon)
+        active = active & resolved
+        d_band = np.maximum(d_band, periods[0])
         coeff = _fourier(centred, u, d_band)
         phase = np.mod(-np.angle(coeff) / (2 * np.pi) * d_band, d_band)
         band_diff, michelson, teeth = (x[:, 0] for x in _comb_contrast(smooth, phase[:, None], d_band[:, None]))
@@ -227,53 +243,55 @@ class ImageRowDetector:
         center = Polynomial(coeffs[::-1]).convert(domain=domain)
         spacing_poly = Polynomial(spacing[::-1]).convert(domain=domain)
         if self.refine_joint:
-            center, spacing_poly = _refine_joint(centred, u, v_band, active, center, spacing_poly,
-                                                 self.center_degree, self.spacing_degree)
+            polished = _refine_joint(centred, u, v_band, active, center, spacing_poly, self.center_degree,
+                                     self.spacing_degree)
+            # keep the polish only if its rows sit on more vegetation than before: a cosine fit can trade the
+            # rows' alignment for a better match of a weedy band
+            if not self.polish_check or (_rows_contrast(smooth[used], v_band[used], *polished)
+                                         >= _rows_contrast(smooth[used], v_band[used], center, spacing_poly)):
+                center, spacing_poly = polished
         # row 0 is the one nearest the image centre at the bottom
         shift = np.round((w / 2 - center(h)) / spacing_poly(h))
         center = center + shift * spacing_poly
-        d_final = spacing_poly(v_band)
-        if np.any(d_final[used] <= 0):
+        d_used = spacing_poly(v_band[used])
+        if np.any(d_used <= 0):
             return None
-        phase_final = np.mod(-np.angle(_fourier(centred, u, d_final)) / (2 * np.pi) * d_final, d_final)
-        michelson = _comb_contrast(smooth, phase_final[:, None], d_final[:, None])[1][:, 0]
-        n_active = int(active.sum())
-        confidence = float(np.sum(np.clip(michelson[used], 0, 1)) / n_active)
+        # contrast of the profiles sampled on the fitted rows themselves
+        c_used = np.mod(center(v_band[used]), d_used)
+        michelson = _comb_contrast(smooth[used], c_used[:, None], d_used[:, None])[1][:, 0]
+        confidence = float(np.sum(np.clip(michelson, 0, 1)) / int(active.sum()))
         return _Fit(center, spacing_poly, (top, bottom), float(np.clip(confidence, 0.0, 1.0)), w, h)
 
-    def _fit_spacing(self, contrast: np.ndarray, periods: np.ndarray, v_band: np.ndarray,
-                     active: np.ndarray) -> np.ndarray | None:
-        """``d(v)`` as ``np.polyval`` coefficients (work px), the line maximising the summed band contrast."""
-        v_act = v_band[active]
-        v_lo, v_hi = float(v_act.max()), float(v_act.min())  # bottom and top active band centres
+    def _fit_spacing(self, score: np.ndarray, periods: np.ndarray, v_band: np.ndarray,
+                     active: np.ndarray, height: int) -> np.ndarray | None:
+        """``d(v)`` as ``np.polyval`` coefficients (work px): the line maximising the summed band scores.
+
+        The line is ``d(v) = d_b · (1 − q·(v_b − v))`` with ``d_b`` the spacing in the lowest active band ``v_b``
+        and ``q = 1 / (v_b − horizon)``, searched over the period grid × a grid of ``q`` from "wider at the top
+        by ``max_spacing_growth``" through parallel (``q = 0``) to a horizon ``min_horizon_gap_frac`` of the
+        image above ``v_b``. Bands above the horizon, or where the spacing leaves the period grid, add nothing.
+        """
+        v_lo = float(v_band[active].max())
         log_p = np.log(periods)
         step = log_p[1] - log_p[0] if len(log_p) > 1 else 1.0
-        # candidate (bottom, top) spacing pairs on the period grid
-        d_bottom = periods[:, None]
-        d_top = periods[None, :]
-        ok = d_top <= d_bottom * self.max_spacing_growth
-        pairs_b, pairs_t = np.broadcast_arrays(d_bottom, d_top)
-        pairs_b, pairs_t = pairs_b[ok], pairs_t[ok]
-        if v_lo == v_hi:
-            pairs_t = pairs_b
-        span = max(v_lo - v_hi, 1e-9)
-        frac = (v_lo - v_band[active]) / span  # 0 at the bottom active band, 1 at the top
-        d = pairs_b[:, None] + (pairs_t - pairs_b)[:, None] * frac[None, :]  # (pairs, bands)
+        q_min = -(self.max_spacing_growth - 1.0) / max(v_lo, 1.0)
+        q_max = 1.0 / (self.min_horizon_gap_frac * height)
+        q = np.linspace(q_min, q_max, self.horizon_steps)
+        d = periods[:, None, None] * (1.0 - q[None, :, None] * (v_lo - v_band[active])[None, None, :])  # (P, Q, B)
         pos = (np.log(np.maximum(d, 1e-9)) - log_p[0]) / step
         i0 = np.floor(pos).astype(np.int64)
-        inside = (i0 >= 0) & (i0 < len(periods) - 1)
+        inside = (d > 0) & (i0 >= 0) & (i0 < len(periods) - 1)
         i0c = np.clip(i0, 0, len(periods) - 2)
         f = pos - i0
-        c_act = contrast[active]  # (bands, P)
-        rows = np.arange(c_act.shape[0])[None, :]
-        value = (1 - f) * c_act[rows, i0c] + f * c_act[rows, i0c + 1]
-        score = np.where(inside, value, 0.0).sum(axis=1)
-        best = int(np.argmax(score))
-        if score[best] <= 0:
+        s_act = score[active]  # (B, P)
+        rows = np.arange(s_act.shape[0])[None, None, :]
+        value = (1 - f) * s_act[rows, i0c] + f * s_act[rows, i0c + 1]
+        total = np.where(inside, value, 0.0).sum(axis=2)  # (P, Q)
+        ip, iq = np.unravel_index(int(np.argmax(total)), total.shape)
+        if total[ip, iq] <= 0:
             return None
-        db, dt = float(pairs_b[best]), float(pairs_t[best])
-        slope = (db - dt) / span  # d grows downward
-        return np.array([slope, db - slope * v_lo])
+        d_b, q_best = float(periods[ip]), float(q[iq])
+        return np.array([d_b * q_best, d_b * (1.0 - q_best * v_lo)])
 
     def _fit_straight(self, coeff: np.ndarray, d_band: np.ndarray, v_band: np.ndarray, weight: np.ndarray,
                       w: int) -> np.ndarray:
@@ -373,6 +391,16 @@ def _sample(profiles: np.ndarray, u: np.ndarray) -> np.ndarray:
     a = flat[base + np.clip(i0, 0, w - 1)]
     b = flat[base + np.clip(i0 + 1, 0, w - 1)]
     return np.where(inside, (1 - f) * a + f * b, np.nan)
+
+
+def _rows_contrast(profiles: np.ndarray, v_band: np.ndarray, center: Polynomial, spacing: Polynomial) -> float:
+    """Summed comb contrast (rows − gaps) of band profiles ``(B, w)`` at ``v_band`` ``(B,)``, sampled on the
+    rows of a model; ``−inf`` where the model's spacing collapses."""
+    d = spacing(v_band)
+    if np.any(d <= 1.0):
+        return -np.inf
+    phase = np.mod(center(v_band), d)
+    return float(np.sum(_comb_contrast(profiles, phase[:, None], d[:, None])[0]))
 
 
 def _refine_joint(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active: np.ndarray,
