@@ -52,3 +52,21 @@ def info(name_or_weights: str, img_size: int, num_classes: int) -> None:
         net = build_model(name_or_weights, num_classes=num_classes, img_size=img_size)
         name = name_or_weights
     click.echo(model_info(net, name, img_size).summary())
+
+
+@model.command()
+@click.argument("src", type=click.Path(exists=True, dir_okay=False))
+@click.argument("dst", type=click.Path(dir_okay=False))
+@click.option("--half/--no-half", default=True, show_default=True, help="Store the weights as float16.")
+@click.option("--force", is_flag=True, help="Replace an existing DST.")
+def strip(src: str, dst: str, half: bool, force: bool) -> None:
+    """Copy a checkpoint without its trainer state (and in float16) for shipping.
+
+    \b
+    Example:
+      cropline model strip runs/train/best.pt weights/tia-yolov5n-maize.pt
+    """
+    from cropline.models.checkpoint import strip_checkpoint
+
+    out = strip_checkpoint(src, dst, half=half, force=force)
+    click.echo(f"{out} ({out.stat().st_size / 1e6:.1f} MB)")

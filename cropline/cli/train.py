@@ -47,7 +47,7 @@ def train(data, model_name, img_size, epochs, batch_size, nominal_batch, optimiz
 
     \b
     Examples:
-      cropline train --data datasets/maize_uav/data.yaml --model tia-yolov5n --img 640 --epochs 100
+      cropline train --data runs/datasets/maize_uav/dataset.yaml --model tia-yolov5n --img 640 --epochs 100
       cropline train --resume runs/train/last.pt
       torchrun --nproc-per-node 2 -m cropline train --data data.yaml --model yolov5n --device cpu
     """

@@ -28,7 +28,7 @@ def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshol
 
     \b
     Example:
-      cropline val --weights weights/tia-yolov5n-maize.pt --data datasets/maize_uav/data.yaml \\
+      cropline val --weights weights/tia-yolov5n-maize.pt --data runs/datasets/maize_uav/dataset.yaml \\
         --split test --plots --out runs/val
     """
     from cropline.detect.nms import NmsConfig

@@ -85,3 +85,18 @@ def load_model(path: str | Path, img_size: int | None = None) -> tuple[YoloV5, M
         raise ConfigError(f"weights do not fit model {spec.name!r}: missing {missing[:3]}, "
                           f"unexpected {unexpected[:3]}", path=path)
     return model.eval(), spec
+
+
+def strip_checkpoint(src: str | Path, dst: str | Path, *, half: bool = True, force: bool = False,
+                     metrics: dict | None = None) -> Path:
+    """Write a shippable copy of ``src``: its weights only (no trainer state), float16 by default.
+
+    ``metrics`` replace the stored metrics (e.g. test-split numbers for a model card). float16 halves the file;
+    :func:`load_model` restores float32 for inference.
+    """
+    from cropline.fileio import check_writable
+
+    check_writable(dst, force=force)
+    spec, payload = read_checkpoint(src)
+    return save_checkpoint(dst, spec, payload["state_dict"], half=half,
+                           metrics=payload.get("metrics") if metrics is None else metrics)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -50,7 +51,7 @@ def _weights(path):
 
 def test_killed_mid_epoch_and_resumed_gives_identical_weights(toy_yaml, tmp_path):
     # 4 batches of 2 per epoch; after the 1-epoch warmup, gradients accumulate over 2 batches (nominal 4).
-    config = _config(toy_yaml, batch_size=2, nominal_batch=4)
+    config = _config(toy_yaml, batch_size=2, nominal_batch=4, epochs=2)
     straight = train(config, tmp_path / "straight", progress=False)
     # Stop after 7 batches: epoch 1 has stepped after its batch 1 (checkpoint at batch 2) and has run its
     # batch 2 without stepping, so the run dies with a pending half-accumulated gradient, as a kill would.
@@ -107,5 +108,16 @@ def test_train_val_predict_cli(toy_yaml, tmp_path):
     assert len(records) == 2 and all(len(rec["boxes"]) <= 3 for rec in records)
     assert len(list((tmp_path / "pred" / "labels").glob("*.txt"))) == 2
     assert len(list((tmp_path / "pred" / "images").glob("*.png"))) == 2
+    video = tmp_path / "clip.mp4"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 5, (SIZE, SIZE))
+    for path in sorted(images.iterdir()) * 2:
+        writer.write(cv2.imread(str(path)))
+    writer.release()
+    r = runner.invoke(cli, ["predict", str(video), "--weights", str(out / "best.pt"), "--conf", "0.0",
+                            "--max-det", "2", "--nms", "torch", "--out", str(tmp_path / "pred_video"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert "4 video frames" in r.output
+    assert len(list((tmp_path / "pred_video" / "labels").glob("clip_*.txt"))) == 4
+    assert cv2.VideoCapture(str(tmp_path / "pred_video" / "clip.mp4")).get(cv2.CAP_PROP_FRAME_COUNT) == 4
     bad = runner.invoke(cli, ["train", "--data", str(toy_yaml), "--model", "yolov7"])
     assert bad.exit_code == 2 and "valid models" in bad.output
