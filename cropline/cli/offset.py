@@ -19,8 +19,11 @@ from cropline.rows.fit import FIT_METHODS
               help="classical[:exg|exgr|hsv] or trained weights (.pt, .onnx, .engine).")
 @click.option("--fit", "fit_method", type=click.Choice(FIT_METHODS), default="joint", show_default=True,
               help="Row fit on the ground plane.")
-@click.option("--anchor", type=click.Choice(["bottom", "center"]), default="bottom", show_default=True,
-              help="Plant point: box bottom-centre (ground contact) or box centre (the paper's Eq. 5-6).")
+@click.option("--anchor", type=click.Choice(["mask", "bottom", "center"]), default="mask", show_default=True,
+              help="Plant point: the mask's thickest point (classical detector; else box bottom), box bottom-centre "
+                   "on the ground, or box centre (the paper's Eq. 5-6) at --point-height-mm.")
+@click.option("--point-height-mm", default=60.0, show_default=True,
+              help="Height above the ground of the mask/centre plant point (about half the seedlings' height).")
 @click.option("--row-spacing-mm", default=600.0, show_default=True, help="Distance between crop rows.")
 @click.option("--implement-forward-mm", type=float, default=None,
               help="Implement's forward position in the tractor frame (default: from the camera file, else 0).")
@@ -40,7 +43,7 @@ from cropline.rows.fit import FIT_METHODS
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
 @click.option("--no-video", is_flag=True, help="Skip the annotated video (faster).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_frac: float, detector_spec: str, fit_method: str, anchor: str, row_spacing_mm: float,
+def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_frac: float, detector_spec: str, fit_method: str, anchor: str, point_height_mm: float, row_spacing_mm: float,
            implement_forward_mm: float | None, implement_lateral_mm: float | None, speed_kmh: float | None,
            fps: float | None, max_frames: int | None, conf: float | None, img_size: int | None,
            send_spec: str | None, delay_comp: bool, gt_csv: str | None, out_dir: str, force: bool, no_video: bool,
@@ -84,7 +87,7 @@ def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_f
     run_config = {"detector": detector_spec, "row_spacing_mm": row_spacing_mm, "speed_mps": speed_mps,
                   "implement_xy_tractor_mm": list(implement)}
     if camera is not None:
-        config = PipelineConfig(fit_method=fit_method, anchor=anchor, row=RowFitConfig(row_spacing_mm=row_spacing_mm),
+        config = PipelineConfig(fit_method=fit_method, anchor=anchor, point_height_mm=point_height_mm, row=RowFitConfig(row_spacing_mm=row_spacing_mm),
                                 implement_xy_tractor_mm=implement, speed_mps=speed_mps)
         factory = calibrated_pipeline(camera, detector, config)
         run_config.update(mode="ground-plane", camera=calib_path, fit_method=fit_method, anchor=anchor)

@@ -37,18 +37,32 @@ class CameraModel:
     def rays_tractor(self, uv_px: np.ndarray) -> np.ndarray:
         """Unit viewing rays ``(N, 3)`` in the tractor frame for pixels ``(N, 2)``."""
         xy = self.intrinsics.undistort_to_normalized(uv_px)
-        rays_cam = np.column_stack((xy, np.ones(len(xy))))
-        rays = rays_cam @ self.mount.rotation_tractor_from_camera.T
-        return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+        r = self.mount.rotation_tractor_from_camera
+        # per-coordinate arithmetic, not ``@``: a small (N,3)@(3,3) product goes through multithreaded BLAS,
+        # which on a busy 2-core machine costs 100× more than these few vector operations
+        x, y = xy[:, 0], xy[:, 1]
+        rays = np.column_stack([r[i, 0] * x + r[i, 1] * y + r[i, 2] for i in range(3)])
+        return rays / np.sqrt((rays * rays).sum(axis=1, keepdims=True))
 
     def pixel_to_ground(self, uv_px: np.ndarray) -> np.ndarray:
         """Image pixels ``(N, 2)`` → ground points ``xy_tractor_mm`` ``(N, 2)``; NaN where the ray misses the ground."""
+        return self.pixel_to_plane(uv_px, 0.0)
+
+    def pixel_to_plane(self, uv_px: np.ndarray, z_mm: float) -> np.ndarray:
+        """Pixels ``(N, 2)`` → ``(X, Y)`` (mm) where their rays meet the horizontal plane ``Z = z_mm``.
+
+        ``z_mm = 0`` is the ground; a positive height is, e.g., the middle of a seedling's leaves. NaN where the
+        ray does not descend to the plane (at or above the horizon, or a plane above the camera).
+        """
         uv = np.asarray(uv_px, dtype=np.float64).reshape(-1, 2)
         rays = self.rays_tractor(uv)
         centre = self.mount.position_tractor_mm
         out = np.full((len(uv), 2), np.nan)
+        drop = centre[2] - z_mm
+        if drop <= 0:
+            return out
         hits = rays[:, 2] < -_MIN_RAY_DESCENT
-        s = -centre[2] / rays[hits, 2]
+        s = -drop / rays[hits, 2]
         out[hits] = centre[:2] + s[:, None] * rays[hits, :2]
         return out
 
@@ -61,7 +75,9 @@ class CameraModel:
         """Tractor-frame points ``(N, 3)`` → pixels ``(N, 2)``; NaN for points at or behind the image plane."""
         xyz = np.asarray(xyz_tractor_mm, dtype=np.float64).reshape(-1, 3)
         t = self.mount.camera_from_tractor
-        cam = xyz @ t[:3, :3].T + t[:3, 3]
+        r, c = t[:3, :3], t[:3, 3]
+        cam = np.column_stack([r[i, 0] * xyz[:, 0] + r[i, 1] * xyz[:, 1] + r[i, 2] * xyz[:, 2] + c[i]
+                               for i in range(3)])  # not ``@``: see rays_tractor
         out = np.full((len(xyz), 2), np.nan)
         front = cam[:, 2] > 1e-9
         out[front] = self.intrinsics.distort_normalized(cam[front, :2] / cam[front, 2:3])

@@ -18,7 +18,7 @@ from cropline.offset.filter import FilterConfig, FilterOutput, OffsetFilter
 from cropline.offset.measure import OffsetMeasurement, measure_offset
 from cropline.rows.fit import FitMethod, RowFit, RowFitConfig, fit_rows
 from cropline.rows.paper import PaperOffset, paper_offset
-from cropline.rows.points import Anchor, PlantPoints, plant_points
+from cropline.rows.points import DEFAULT_POINT_HEIGHT_MM, Anchor, PlantPoints, plant_points
 
 STAGES = ("decode", "detect", "project", "fit", "filter")
 # frame status values (the CSV's ``status`` column): why a frame gave no measurement
@@ -32,14 +32,18 @@ class PipelineConfig:
 
     Attributes:
         fit_method: row fit (see :mod:`cropline.rows.fit`).
-        anchor: plant point — ``"bottom"`` (ground contact, default) or ``"center"`` (the paper's box centre).
+        anchor: plant point — ``"mask"`` (the mask's thickest point when the detector has a mask, else the box
+            bottom; default), ``"bottom"`` (box bottom on the ground) or ``"center"`` (the paper's box centre);
+            see :mod:`cropline.rows.points`.
+        point_height_mm: height above the ground of the ``"mask"`` and ``"center"`` points.
         implement_xy_tractor_mm: where the offset is evaluated (the implement's reference point).
         speed_mps: forward speed for the filter's motion model (``None``: unknown).
         max_range_mm: ignore plants farther ahead than this.
     """
 
     fit_method: FitMethod = "joint"
-    anchor: Anchor = "bottom"
+    anchor: Anchor = "mask"
+    point_height_mm: float = DEFAULT_POINT_HEIGHT_MM
     row: RowFitConfig = field(default_factory=RowFitConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0)
@@ -100,9 +104,16 @@ class OffsetPipeline:
             return self._no_measurement(index, time_s, BLACK_FRAME, empty, lat, "black frame")
 
         t0 = time.perf_counter()
-        dets = self.detector(image_bgr)
+        mask = None
+        analyse = getattr(self.detector, "analyse", None)
+        if analyse is not None and cfg.anchor == "mask":  # the classical detector shares its vegetation mask
+            comp = analyse(image_bgr)
+            dets, mask = comp.detections, comp.mask
+        else:
+            dets = self.detector(image_bgr)
         t1 = time.perf_counter()
-        pts = plant_points(dets, self.model, anchor=cfg.anchor, max_range_mm=cfg.max_range_mm)
+        pts = plant_points(dets, self.model, anchor=cfg.anchor, mask=mask, point_height_mm=cfg.point_height_mm,
+                           max_range_mm=cfg.max_range_mm)
         t2 = time.perf_counter()
         lat["detect"], lat["project"] = (t1 - t0) * 1000, (t2 - t1) * 1000
         if len(pts) == 0:

@@ -49,6 +49,7 @@ class RowFitConfig:
         min_points_per_row: fewer points than this → the row is not reported.
         ransac_iterations: RANSAC samples per row.
         max_rows: how many rows either side of the centre row to fit at most.
+        tracking_window_deg: with a slope prior (a tracker's prediction), search only this far either side of it.
     """
 
     row_spacing_mm: float = 600.0
@@ -59,6 +60,7 @@ class RowFitConfig:
     min_points_per_row: int = 3
     ransac_iterations: int = 200
     max_rows: int = 3
+    tracking_window_deg: float = 4.0
 
     def __post_init__(self) -> None:
         if self.row_spacing_mm <= 0:
@@ -124,9 +126,14 @@ def estimate_row_pattern(xy_mm: np.ndarray, weight: np.ndarray, cfg: RowFitConfi
     x, y = xy_mm[:, 0], xy_mm[:, 1]
     w = weight / max(weight.sum(), 1e-12)
     lim = math.tan(math.radians(cfg.max_heading_deg))
-    slopes = np.tan(np.radians(np.arange(-cfg.max_heading_deg, cfg.max_heading_deg + 1e-9, cfg.heading_step_deg)))
-    if slope_prior is not None:
-        slopes = np.concatenate((slopes, [np.clip(slope_prior, -lim, lim)]))
+    if slope_prior is None:
+        angles = np.arange(-cfg.max_heading_deg, cfg.max_heading_deg + 1e-9, cfg.heading_step_deg)
+    else:
+        # while tracking, the heading moves little between frames: search a window around the prediction
+        centre = math.degrees(math.atan(np.clip(slope_prior, -lim, lim)))
+        angles = centre + np.arange(-cfg.tracking_window_deg, cfg.tracking_window_deg + 1e-9, cfg.heading_step_deg)
+        angles = np.clip(angles, -cfg.max_heading_deg, cfg.max_heading_deg)
+    slopes = np.tan(np.radians(angles))
     lateral = x[None, :] - slopes[:, None] * y[None, :]
     phase = np.exp(2j * np.pi * lateral / s)
     resultant = phase @ w

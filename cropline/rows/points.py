@@ -1,9 +1,20 @@
 """Plant points: detections → one point per plant, in the image and on the ground (tractor frame).
 
 The paper takes the box centre (its Eq. 5–6). In a pitched forward view a seedling's box centre lies *above* the
-point where the plant meets the soil, so projecting it onto the ground puts the plant too far ahead (and, off the
-centre column, too far out); ``anchor="bottom"`` uses the box's bottom-centre, the ground-contact point of an
-upright plant. For a top-down (drone) view both coincide.
+point where the plant meets the soil, so projecting it onto the *ground* puts the plant too far ahead and, off the
+centre column, too far out. Three anchors, each projected onto the plane at the height where that point really is:
+
+* ``"bottom"`` — the box's bottom-centre, on the ground (``Z = 0``): right for an upright plant whose lowest leaf
+  tip is near its stem; a drooping leaf pulls it sideways.
+* ``"center"`` — the box centre, on the plane ``Z = point_height_mm`` (about half the plant's height).
+* ``"mask"`` — the thickest part of the vegetation mask inside the box (the distance transform's ridge), where a
+  seedling's leaves join the whorl: the least sensitive to how the leaves happen to fall. Needs the detector's
+  mask (the classical detector has one); on ``Z = point_height_mm``.
+
+Measured on rendered V4 maize (four fields × four poses, classical detector, one frame each, no filter): offset
+RMS 18 mm for ``bottom``, 16 mm for ``center``, 12 mm for ``mask``; with the renderer's exact plant boxes,
+``bottom`` gives 4 mm — the detector's boxes, not the geometry, set the accuracy.
+For a top-down (drone) view all coincide.
 """
 
 from __future__ import annotations
@@ -11,12 +22,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import cv2
 import numpy as np
 
 from cropline.detect.base import Detections
 from cropline.geometry.camera import CameraModel
 
-Anchor = Literal["center", "bottom"]
+Anchor = Literal["center", "bottom", "mask"]
+ANCHORS: tuple[str, ...] = ("mask", "bottom", "center")
+#: Height above the ground of a V4 seedling's box centre / leaf whorl, mm (rendered and real seedlings: 40-80 mm).
+DEFAULT_POINT_HEIGHT_MM = 60.0
 
 
 @dataclass(frozen=True)
@@ -43,22 +58,53 @@ class PlantPoints:
         return PlantPoints(self.uv_px[mask], self.xy_tractor_mm[mask], self.weight[mask], self.det_index[mask])
 
 
-def anchor_points_uv(detections: Detections, anchor: Anchor) -> np.ndarray:
+def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: float = 0.7) -> np.ndarray:
+    """The thickest part of the mask in each box, shape ``(N, 2)``: weighted centroid of the distance transform
+    above ``ridge_fraction`` of its maximum. Boxes without mask pixels fall back to their centre."""
+    dist = cv2.distanceTransform(np.ascontiguousarray(mask, dtype=np.uint8), cv2.DIST_L2, 3)
+    h, w = mask.shape
+    out = np.empty((len(xyxy_px), 2))
+    for i, (u1, v1, u2, v2) in enumerate(xyxy_px):
+        a, b = max(int(u1), 0), max(int(v1), 0)
+        c, d = min(int(np.ceil(u2)) + 1, w), min(int(np.ceil(v2)) + 1, h)
+        roi = dist[b:d, a:c]
+        peak = float(roi.max()) if roi.size else 0.0
+        if peak <= 0:
+            out[i] = ((u1 + u2) / 2, (v1 + v2) / 2)
+            continue
+        vv, uu = np.nonzero(roi >= ridge_fraction * peak)
+        wt = roi[vv, uu]
+        out[i] = (a + (uu * wt).sum() / wt.sum() + 0.5, b + (vv * wt).sum() / wt.sum() + 0.5)
+    return out
+
+
+def anchor_points_uv(detections: Detections, anchor: Anchor, mask: np.ndarray | None = None) -> np.ndarray:
+    """Image points of the chosen anchor, shape ``(N, 2)``; ``"mask"`` without a mask falls back to ``"bottom"``."""
     if anchor == "center":
         return detections.centers_uv_px
-    if anchor == "bottom":
+    if anchor == "bottom" or (anchor == "mask" and mask is None):
         return detections.bottom_centers_uv_px
-    raise ValueError(f"anchor must be 'center' or 'bottom', got {anchor!r}")
+    if anchor == "mask":
+        return mask_points_uv(mask, detections.xyxy_px)
+    raise ValueError(f"anchor must be one of {', '.join(ANCHORS)}, got {anchor!r}")
+
+
+def anchor_height_mm(anchor: Anchor, point_height_mm: float, has_mask: bool) -> float:
+    """The height of the plane an anchor is projected onto (0 for box bottoms on the ground)."""
+    return 0.0 if anchor == "bottom" or (anchor == "mask" and not has_mask) else point_height_mm
 
 
 def plant_points(detections: Detections, model: CameraModel, *, anchor: Anchor = "bottom",
+                 mask: np.ndarray | None = None, point_height_mm: float = DEFAULT_POINT_HEIGHT_MM,
                  max_range_mm: float = 12_000.0) -> PlantPoints:
-    """Project detections onto the ground, dropping points beyond ``max_range_mm`` ahead of the camera.
+    """Project detections onto the tractor frame, dropping points beyond ``max_range_mm`` ahead of the camera.
 
     Far points carry little lateral information (a pixel covers decimetres there) but can dominate a fit.
+    ``mask`` (bool ``(H, W)``) is the detector's vegetation mask, used by ``anchor="mask"``.
     """
-    uv = anchor_points_uv(detections, anchor)
-    xy = model.pixel_to_ground(uv) if len(uv) else np.zeros((0, 2))
+    uv = anchor_points_uv(detections, anchor, mask)
+    z = anchor_height_mm(anchor, point_height_mm, mask is not None)
+    xy = model.pixel_to_plane(uv, z) if len(uv) else np.zeros((0, 2))
     ok = np.isfinite(xy[:, 0]) & ((xy[:, 1] - model.mount.forward_mm) <= max_range_mm)
     idx = np.flatnonzero(ok)
     return PlantPoints(uv[ok], xy[ok], detections.confidence[ok], idx)

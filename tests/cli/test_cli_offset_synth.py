@@ -1,0 +1,84 @@
+"""`cropline offset` end to end on a rendered drive: classical detector, ground truth from the renderer."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from cropline.cli import cli
+from cropline.eval.offset_eval import evaluate_offset
+from cropline.synth.drive import DriveSpec, render_drive
+from cropline.synth.field import FieldSpec
+from cropline.synth.trajectory import TrajectorySpec
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("drive") / "d"
+    spec = DriveSpec(speed_kmh=2.25, duration_s=1.5, fps=30.0, seed=4,
+                     trajectory=TrajectorySpec(kinds=("constant", "sine"), initial_mm=-70.0, amplitude_mm=40.0,
+                                               period_m=4.0),
+                     field=FieldSpec(missing_rate=0.1, weeds_per_m2=2.0, seed=4, length_mm=8000.0))
+    render_drive(spec, None, out, progress=False)
+    return out
+
+
+def test_offset_on_rendered_drive(drive: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    result = CliRunner().invoke(cli, ["offset", str(drive / "drive.mp4"), "--calib", str(drive / "camera.yaml"),
+                                      "--speed-kmh", "2.25", "--out", str(run), "--quiet"])
+    assert result.exit_code == 0, result.output
+    for name in ("offsets.csv", "annotated.mp4", "offset_plot.png", "summary.json"):
+        assert (run / name).stat().st_size > 0, name
+    ev = evaluate_offset(run / "offsets.csv", drive / "ground_truth.csv")
+    assert ev.frames_joined == 45 and ev.lost_row_frames == 0
+    assert ev.offset_mm.rmse < 12.0, ev.lines()
+    assert ev.heading_deg.rmse < 0.6, ev.lines()
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["states"] == {"tracking": 45}
+    cap = cv2.VideoCapture(str(run / "annotated.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 45
+    # the sign convention end to end: the tractor starts 70 mm LEFT of the row → negative offsets
+    rows = list(csv.DictReader(open(run / "offsets.csv")))
+    assert float(rows[0]["offset_mm"]) < -40
+
+
+def test_bad_frames_are_marked_and_the_run_goes_on(drive: Path, tmp_path: Path) -> None:
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    cap = cv2.VideoCapture(str(drive / "drive.mp4"))
+    for i in range(12):
+        ok, img = cap.read()
+        assert ok
+        cv2.imwrite(str(frames / f"{i:04d}.png"), img)
+    cv2.imwrite(str(frames / "0004.png"), np.zeros((480, 640, 3), np.uint8))  # lens cap
+    (frames / "0007.png").write_bytes((frames / "0007.png").read_bytes()[:200])  # truncated file
+    cv2.imwrite(str(frames / "0009.png"), np.full((480, 640, 3), (90, 110, 120), np.uint8))  # bare soil
+    run = tmp_path / "run"
+    result = CliRunner().invoke(cli, ["offset", str(frames), "--calib", str(drive / "camera.yaml"), "--fps", "30",
+                                      "--out", str(run), "--quiet", "--no-video"])
+    assert result.exit_code == 0, result.output
+    rows = {int(r["frame"]): r for r in csv.DictReader(open(run / "offsets.csv"))}
+    assert len(rows) == 12
+    assert rows[4]["status"] == "black_frame" and rows[4]["state"] == "coasting"
+    assert rows[7]["status"] == "bad_frame" and "decode" in rows[7]["message"]
+    assert rows[9]["status"] == "no_plants"
+    assert rows[11]["state"] == "tracking"
+
+
+def test_force_replaces_previous_run(drive: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    args = ["offset", str(drive / "drive.mp4"), "--calib", str(drive / "camera.yaml"), "--out", str(run),
+            "--quiet", "--no-video", "--max-frames", "5"]
+    assert CliRunner().invoke(cli, args).exit_code == 0
+    assert CliRunner().invoke(cli, args).exit_code == 2
+    assert CliRunner().invoke(cli, [*args, "--force"]).exit_code == 0
+    assert len((run / "offsets.csv").read_text().splitlines()) == 6
+    shutil.rmtree(run)
