@@ -82,6 +82,8 @@ class ScheduledOffset:
         capture_time_s: capture time of the newest offset used, host clock.
         extrapolated: True when no seen ground covers the implement yet (start of a run) and the nearest seen
             ground ahead was used instead.
+        gap_m: how far the implement is from the seen ground used (0 when the window covers it; > 0 when a gap
+            in the seen ground — dropped frames, a lost row — made it fall back on the last offset behind).
     """
 
     offset_mm: float
@@ -89,6 +91,7 @@ class ScheduledOffset:
     n: int
     capture_time_s: float
     extrapolated: bool = False
+    gap_m: float = 0.0
 
 
 class OffsetScheduler:
@@ -149,10 +152,12 @@ class OffsetScheduler:
             lo = max(hi - 1, 0)
         extrapolated = False
         fit = self.fit
+        gap = 0.0 if window > 0 or hi == 0 else odometer_m - self._ground[hi - 1]
         if hi <= lo:
             behind = bisect.bisect_right(self._ground, odometer_m)
             if behind > 0:  # a gap in the seen ground (dropped frames): hold the last offset behind the implement
                 lo, hi = behind - 1, behind
+                gap = odometer_m - self._ground[behind - 1]
             elif self.extrapolate:  # start of a run: nothing seen reaches back to the implement yet
                 lo, hi = 0, bisect.bisect_right(self._ground, self._ground[0] + window)
                 extrapolated, fit = True, "mean"
@@ -175,7 +180,7 @@ class OffsetScheduler:
             estimate = float(values.mean())
         times = [t for t in self._time[lo:hi] if not math.isnan(t)]
         return ScheduledOffset(offset_mm=estimate, ground_m=float(odometer_m), n=len(values),
-                               capture_time_s=max(times, default=math.nan), extrapolated=extrapolated)
+                               capture_time_s=max(times, default=math.nan), extrapolated=extrapolated, gap_m=gap)
 
     def _forget(self, odometer_m: float, window_m: float) -> None:
         # keep at least one offset: it is what a gap in the seen ground falls back on

@@ -105,14 +105,22 @@ def _bits(fault_bits: np.ndarray, code: FaultCode) -> np.ndarray:
 
 
 def check_fault(fault: Fault, t: np.ndarray, valve: np.ndarray, fault_bits: np.ndarray, position_mm: np.ndarray,
-                setpoint_mm: np.ndarray, received_s: np.ndarray, events, ctrl_cfg: ControllerConfig) -> FaultCheck:
+                setpoint_mm: np.ndarray, received_s: np.ndarray, events, ctrl_cfg: ControllerConfig, *,
+                camera_delay_s: float = 0.0) -> FaultCheck:
     """Score one fault from a run's records (shape ``(N,)`` arrays at the control period; ``received_s``: arrival
-    times of the frames the controller got; ``events``: ``(time_s, text)`` watchdog log lines)."""
+    times of the frames the controller got; ``events``: ``(time_s, text)`` watchdog log lines).
+
+    ``camera_delay_s`` is how much later than its capture a camera-side fault (``rowlost``, ``beyond``) can first
+    reach the controller through the host's delay compensation (Eq. 12's wait; the drive over the look-ahead);
+    earlier fault bits belong to something else (a perception outlier) and are not attributed to this fault.
+    """
     period = ctrl_cfg.period_s
     wd = ctrl_cfg.watchdog
     timeout = wd.offset_timeout_s
-    reasons = tuple(text for ts, text in events if fault.start_s - 1.0 <= ts <= fault.end_s + timeout + 1.0)
-    after_start = t >= fault.start_s
+    shift = camera_delay_s if fault.kind in ("rowlost", "beyond") else 0.0
+    reasons = tuple(text for ts, text in events
+                    if fault.start_s + shift - 1.0 <= ts <= fault.end_s + shift + timeout + 1.0)
+    after_start = t >= fault.start_s + shift
     if fault.kind == "beyond":
         clamped = np.flatnonzero(after_start & _bits(fault_bits, FaultCode.SETPOINT_CLAMPED))
         if not clamped.size:
@@ -147,7 +155,7 @@ def check_fault(fault: Fault, t: np.ndarray, valve: np.ndarray, fault_bits: np.n
         return FaultCheck(fault, math.nan, math.nan, math.nan, False, f"never detectable ({what})", reasons)
     neutral_mask = (t >= detectable - 1e-9) & (valve == 0)
     neutral = float(t[int(np.argmax(neutral_mask))]) if neutral_mask.any() else math.nan
-    lat = (neutral - detectable) / period if math.isfinite(neutral) else math.nan
+    lat = max((neutral - detectable) / period, 0.0) if math.isfinite(neutral) else math.nan
     passed = math.isfinite(lat) and lat <= 1.0 + 1e-6
     detail = f"detectable at {detectable:.3f} s ({what}); neutral at {neutral:.3f} s = {lat:.1f} control periods"
     return FaultCheck(fault, detectable, neutral, lat, passed, detail, reasons)

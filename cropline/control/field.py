@@ -232,17 +232,28 @@ def speed_profile(field: FieldConfig, duration_s: float, dt_s: float, rng: np.ra
 class MeasuredOffsets:
     """A recorded offset stream (from ``cropline offset``) used in place of the perception model.
 
+    The semantics are ``cropline offset``'s: ``offset_mm`` is the implement's offset *now* (the fitted row line
+    extended back to the implement), ``heading_deg`` the tractor's heading relative to the row (positive: pointing
+    right of it). What the camera saw at the view centre ``D`` ahead is then ``offset + D·tan(heading)``.
+
     Attributes:
         time_s: shape ``(N,)``, capture time relative to the first frame, s, increasing.
         offset_mm: shape ``(N,)``, measured offsets (NaN where the row was lost).
-        heading_deg: shape ``(N,)``, row heading if the CSV has a ``heading_deg`` column, else NaN.
+        heading_deg: shape ``(N,)``, heading if the CSV has a ``heading_deg`` column, else NaN.
         confidence: shape ``(N,)`` in [0, 1].
+        latency_s: shape ``(N,)``, each frame's measured processing time (``t_total_ms`` column), NaN if absent.
     """
 
     time_s: np.ndarray
     offset_mm: np.ndarray
     heading_deg: np.ndarray
     confidence: np.ndarray
+    latency_s: np.ndarray
+
+    def offset_at_view_mm(self, lookahead_mm: float) -> np.ndarray:
+        """What the camera saw ``lookahead_mm`` ahead of the implement: ``offset + D·tan(heading)`` (heading NaN: 0)."""
+        heading = np.where(np.isfinite(self.heading_deg), self.heading_deg, 0.0)
+        return self.offset_mm + lookahead_mm * np.tan(np.radians(heading))
 
 
 _TIME_COLUMNS = ("timestamp_s", "time_s", "t_s", "t")
@@ -269,7 +280,7 @@ def measured_offsets_from_csv(path: str | Path, *, frame_rate_hz: float | None =
             raise InputError(f"has no time column ({', '.join(_TIME_COLUMNS)}); pass the frame rate",
                              path=path, line=1, hint="--offsets-fps 30")
         lost_col = next((c for c in _LOST_COLUMNS if c in cols), None)
-        t, off, head, conf = [], [], [], []
+        t, off, head, conf, lat = [], [], [], [], []
         for i, row in enumerate(reader):
             row = {k.strip(): (v or "").strip() for k, v in row.items() if k is not None}
             line = i + 2
@@ -278,6 +289,7 @@ def measured_offsets_from_csv(path: str | Path, *, frame_rate_hz: float | None =
                 value = float(row["offset_mm"]) if row["offset_mm"] not in ("", "nan", "NaN") else math.nan
                 c = float(row["confidence"]) if row.get("confidence", "") not in ("", "nan") else 1.0
                 h = float(row["heading_deg"]) if row.get("heading_deg", "") not in ("", "nan", "NaN") else math.nan
+                lt = float(row["t_total_ms"]) / 1000.0 if row.get("t_total_ms", "") not in ("", "nan") else math.nan
             except ValueError as exc:
                 raise InputError(f"cannot read a number: {exc}", path=path, line=line) from None
             if lost_col and row.get(lost_col, "").lower() in ("1", "true", "yes"):
@@ -288,6 +300,7 @@ def measured_offsets_from_csv(path: str | Path, *, frame_rate_hz: float | None =
             off.append(value)
             head.append(h)
             conf.append(c)
+            lat.append(lt)
     if len(t) < 2:
         raise InputError("needs at least two offset rows", path=path)
     time = np.asarray(t, dtype=np.float64)
@@ -295,24 +308,26 @@ def measured_offsets_from_csv(path: str | Path, *, frame_rate_hz: float | None =
         bad = int(np.argmax(np.diff(time) <= 0)) + 3
         raise InputError("time does not increase", path=path, line=bad)
     return MeasuredOffsets(time_s=time - time[0], offset_mm=np.asarray(off), heading_deg=np.asarray(head),
-                           confidence=np.asarray(conf))
+                           confidence=np.asarray(conf), latency_s=np.asarray(lat))
 
 
 def path_from_measured(measured: MeasuredOffsets, field: FieldConfig, smooth_s: float = 1.0) -> FieldPath:
-    """A field path whose zero-shift offset at ``x + D`` is the recorded offset, smoothed over ``smooth_s``.
+    """A field path whose zero-shift offset at ``x = V·t`` is the recorded offset, smoothed over ``smooth_s``.
 
     A real recording has no ground truth; this takes the smoothed stream as the truth and its frame-to-frame
-    scatter as the perception noise, so the simulated implement is scored against the row the pipeline saw.
+    scatter as the perception noise, so the simulated implement is scored against the row the pipeline saw. The
+    row is straight (0) and the tractor's path carries the recorded offset; its heading follows the path.
     """
     ok = np.isfinite(measured.offset_mm)
     if ok.sum() < 2:
         raise InputError("the offsets CSV has fewer than two valid offsets", field="--offsets")
     v = field.speed_mps
-    x_seen = measured.time_s[ok] * v + field.lookahead_mm / 1000.0
+    x_seen = measured.time_s[ok] * v
     half = max(int(round(smooth_s / max(np.median(np.diff(measured.time_s)), 1e-6) / 2)), 0)
     vals = measured.offset_mm[ok]
     smooth = np.array([np.median(vals[max(i - half, 0):i + half + 1]) for i in range(len(vals))])
     length = max(field.run_length_m, float(x_seen[-1])) + field.lookahead_mm / 1000.0 + 1.0
     x = np.arange(0.0, length + PATH_STEP_M, PATH_STEP_M)
     y = np.interp(x, x_seen, smooth)
-    return FieldPath(x_m=x, y_tractor_mm=y, heading_rad=np.zeros_like(x), y_row_mm=np.zeros_like(x))
+    heading = np.arctan(np.gradient(y, x * 1000.0))
+    return FieldPath(x_m=x, y_tractor_mm=y, heading_rad=heading, y_row_mm=np.zeros_like(x))

@@ -230,6 +230,7 @@ def _frames(field_cfg: FieldConfig, perception: PerceptionConfig, path: FieldPat
     end = time_s[-1]
     if measured is not None:
         captures = measured.time_s[measured.time_s <= end]
+        at_view = measured.offset_at_view_mm(field_cfg.lookahead_mm)
     else:
         captures = np.arange(0.0, end, 1.0 / perception.frame_rate_hz)
     frames = []
@@ -237,8 +238,10 @@ def _frames(field_cfg: FieldConfig, perception: PerceptionConfig, path: FieldPat
         i = min(int(round(tc / PLANT_DT_S)), len(time_s) - 1)
         latency = max(perception.latency_s + rng.normal(0.0, perception.latency_jitter_s), 0.01)
         if measured is not None:
-            value = float(measured.offset_mm[k])
+            value = float(at_view[k])
             heading = float(measured.heading_deg[k])
+            if math.isfinite(measured.latency_s[k]):
+                latency = float(measured.latency_s[k])
             conf = float(measured.confidence[k])
             lost = not math.isfinite(value)
         else:
@@ -291,12 +294,12 @@ def _host_sends(frames: list[_Frame], host: HostConfig, field_cfg: FieldConfig, 
             odo_capture = x_true_m[idx(fr.capture_s)] * scale
             if not fr.row_lost:
                 sched.push(fr.offset_mm, capture_odometer_m=odo_capture, capture_time_s=fr.capture_s)
-                last_seen_ground = odo_capture + D / 1000.0
             odo_act = x_true_m[i_now] * scale + v_meas * LINK_LATENCY_S
             window_mm = min(max(v_meas * host.window_s * 1000.0, host.min_window_mm), host.max_window_mm)
             due = sched.query(odo_act, window_mm=window_mm if host.window_s > 0 else 0.0)
-            gap_mm = (odo_act - last_seen_ground) * 1000.0 if math.isfinite(last_seen_ground) else math.inf
-            lost_now = fr.row_lost if host.row_lost_policy == "immediate" else (due is None or gap_mm > max_gap(v_meas))
+            # the implement is over ground whose row nobody saw: a gap longer than the tolerance is a lost row
+            unseen = due is None or due.gap_m * 1000.0 > max_gap(v_meas)
+            lost_now = fr.row_lost if host.row_lost_policy == "immediate" else unseen
             if lost_now or due is None:
                 msg_offset, flags, conf = math.nan, OffsetFlags.ROW_LOST, 0.0
             else:
@@ -410,6 +413,18 @@ def run_field(field_cfg: FieldConfig, loop: LoopConfig = PAPER_LOOP, *, percepti
                   faults, ctrl_cfg, host_end, ctrl_end)
 
 
+def _camera_delay_s(host: HostConfig, field_cfg: FieldConfig) -> float:
+    """Earliest time after capture at which a camera-side fault can reach the controller, for this host."""
+    v = field_cfg.speed_mps * (1 - 2 * field_cfg.speed_variation)  # a lower bound on the speed: a later arrival
+    if host.delay == "eq12":
+        return max(actuation_delay_s(field_cfg.lookahead_mm, v * (1 + 4 * field_cfg.speed_variation),
+                                     host.assumed_latency_s).wait_s - 0.5, 0.0)
+    if host.delay == "ground" and host.row_lost_policy == "at_ground":
+        return max((field_cfg.lookahead_mm - host.max_gap_mm) / 1000.0 / (v * (1 + 4 * field_cfg.speed_variation))
+                   - 0.5, 0.0)
+    return 0.0
+
+
 def _score(loop, field_cfg, seed, arr, sent_s, sent_off, path, centre, events, faults, ctrl_cfg, host_end,
            ctrl_end) -> FieldRun:
     t, pos, vel, valve, sp = arr["t"], arr["pos"], arr["vel"], arr["valve"], arr["sp"]
@@ -441,8 +456,8 @@ def _score(loop, field_cfg, seed, arr, sent_s, sent_off, path, centre, events, f
         start_s = float(t[near[0]]) if near.size else 0.0
     after = plant_x >= np.interp(start_s, t, arr["x"])
     rmse, p95 = tracking_stats(plant_off[after])
-    checks = tuple(check_fault(f, t, valve, arr["faults"], pos, sp, sent_s + LINK_LATENCY_S, events, ctrl_cfg)
-                   for f in faults)
+    checks = tuple(check_fault(f, t, valve, arr["faults"], pos, sp, sent_s + LINK_LATENCY_S, events, ctrl_cfg,
+                               camera_delay_s=_camera_delay_s(loop.host, field_cfg)) for f in faults)
     return FieldRun(
         loop=loop.name, speed_kmh=field_cfg.speed_kmh, seed=seed, time_s=t, x_m=arr["x"], offset_mm=arr["off"],
         position_mm=pos, velocity_mm_s=vel, setpoint_mm=sp, valve=valve, faults=arr["faults"], sent_s=sent_s,

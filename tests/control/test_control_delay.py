@@ -34,7 +34,11 @@ def test_scheduler_releases_offsets_when_the_implement_reaches_their_ground() ->
     assert first.offset_mm == 10.0 and first.n == 1 and not first.extrapolated
     assert s.query(2.49).offset_mm == 10.0
     assert s.query(2.5).offset_mm == 20.0
-    assert s.query(5.0).offset_mm == 20.0  # a gap in the seen ground holds the last offset behind
+    held = s.query(5.0)  # a gap in the seen ground holds the last offset behind, and says how far back it is
+    assert held.offset_mm == 20.0 and held.gap_m == pytest.approx(2.5)
+    windowed = OffsetScheduler(2000.0, window_mm=400.0)
+    windowed.push(10.0, capture_odometer_m=0.0)
+    assert windowed.query(2.1).gap_m == 0.0 and windowed.query(3.0).gap_m == pytest.approx(1.0)
 
 
 def test_scheduler_window_mean_rejects_outliers_and_linear_fit_follows_a_ramp() -> None:

@@ -104,20 +104,26 @@ def test_fault_spec_errors() -> None:
 
 
 def test_recorded_offsets_drive_the_loop(tmp_path) -> None:
+    """A CSV in ``cropline offset``'s format: offset now, tractor heading, state, per-frame latency."""
     rng = np.random.default_rng(0)
+    v = 5.0 / 3.6
     t = np.arange(0.0, 12.0, 1 / 15)
     truth = 30.0 + 5.0 * np.sin(t / 3)
-    lines = ["frame,timestamp_s,offset_mm,confidence,row_lost"]
-    for k, (tt, v) in enumerate(zip(t, truth + rng.normal(0, 2.0, t.size), strict=True)):
+    heading = np.degrees(np.arctan((5.0 / 3) * np.cos(t / 3) / v / 1000.0))  # d(offset)/d(distance)
+    lines = ["frame,time_s,offset_mm,heading_deg,confidence,state,t_total_ms"]
+    for k, (tt, y, h) in enumerate(zip(t, truth + rng.normal(0, 2.0, t.size), heading, strict=True)):
         lost = k % 50 == 7
-        lines.append(f"{k},{1000 + tt:.4f},{'' if lost else f'{v:.2f}'},0.9,{int(lost)}")
+        lines.append(f"{k},{1000 + tt:.4f},{'' if lost else f'{y:.2f}'},{h:.4f},0.9,{'lost' if lost else 'tracking'},120")
     csv_path = tmp_path / "offsets.csv"
     csv_path.write_text("\n".join(lines) + "\n")
     measured = measured_offsets_from_csv(csv_path)
-    assert measured.time_s[0] == 0.0 and np.isnan(measured.offset_mm[7])
-    run = run_field(FieldConfig(speed_kmh=5.0, initial_offset_mm=30.0), PAPER_LOOP, measured=measured, seed=0)
-    assert run.x_m[-1] == pytest.approx(12.0 * 5 / 3.6, abs=0.2)  # as long as the recording
-    assert run.rmse_mm < 6.0
+    assert measured.time_s[0] == 0.0 and np.isnan(measured.offset_mm[7]) and measured.latency_s[0] == 0.12
+    at_view = measured.offset_at_view_mm(6330.0)
+    assert at_view[0] - measured.offset_mm[0] == pytest.approx(6330.0 * math.tan(math.radians(heading[0])), abs=1e-2)
+    for loop in (PAPER_LOOP, BEST_LOOP):
+        run = run_field(FieldConfig(speed_kmh=5.0, initial_offset_mm=30.0), loop, measured=measured, seed=0)
+        assert run.x_m[-1] == pytest.approx(12.0 * v, abs=0.2)  # as long as the recording
+        assert run.rmse_mm < 6.0, loop.name
 
 
 def test_offsets_csv_errors(tmp_path) -> None:
