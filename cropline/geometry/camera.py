@@ -3,6 +3,13 @@
 The ground is the tractor frame's ``Z = 0`` plane (flat-field assumption, as in the paper). Pixels are undistorted
 first, turned into rays, rotated into the tractor frame and intersected with the ground. Rays at or above the
 horizon have no ground point and come back as NaN, never as a silently wrong number.
+
+Pixel convention: ``uv_px`` in this project puts the origin at the top-left *corner* of the image (pixel
+``(i, j)`` covers ``[j, j+1) × [i, i+1)``, its centre at ``(j + 0.5, i + 0.5)``): box edges from connected
+components, YOLO's normalised labels and the image border ``[0, W] × [0, H]`` all live there. OpenCV's camera
+matrix puts pixel *centres* at integers. :class:`CameraModel` converts, in one place (:data:`PIXEL_CENTRE_OFFSET`):
+``ground_to_pixel`` = ``cv2.projectPoints`` + 0.5. Forgetting this half pixel is a systematic error of several
+millimetres on the ground.
 """
 
 from __future__ import annotations
@@ -18,6 +25,8 @@ from cropline.geometry.mount import CameraMount
 # A ray must descend at least this steeply (dz per unit length) to count as hitting the ground; shallower rays
 # meet the ground so far away (> ~height / 1e-9) that the point carries no information.
 _MIN_RAY_DESCENT = 1e-9
+#: project pixel coordinates (corner origin) − OpenCV pixel coordinates (centre origin)
+PIXEL_CENTRE_OFFSET = 0.5
 
 
 @dataclass(frozen=True)
@@ -36,7 +45,7 @@ class CameraModel:
 
     def rays_tractor(self, uv_px: np.ndarray) -> np.ndarray:
         """Unit viewing rays ``(N, 3)`` in the tractor frame for pixels ``(N, 2)``."""
-        xy = self.intrinsics.undistort_to_normalized(uv_px)
+        xy = self.intrinsics.undistort_to_normalized(np.asarray(uv_px, dtype=np.float64) - PIXEL_CENTRE_OFFSET)
         r = self.mount.rotation_tractor_from_camera
         # per-coordinate arithmetic, not ``@``: a small (N,3)@(3,3) product goes through multithreaded BLAS,
         # which on a busy 2-core machine costs 100× more than these few vector operations
@@ -80,7 +89,7 @@ class CameraModel:
                                for i in range(3)])  # not ``@``: see rays_tractor
         out = np.full((len(xyz), 2), np.nan)
         front = cam[:, 2] > 1e-9
-        out[front] = self.intrinsics.distort_normalized(cam[front, :2] / cam[front, 2:3])
+        out[front] = self.intrinsics.distort_normalized(cam[front, :2] / cam[front, 2:3]) + PIXEL_CENTRE_OFFSET
         return out
 
     def horizon_v_px(self, u_px: float | None = None) -> float:
@@ -88,7 +97,7 @@ class CameraModel:
 
         Rows with ``v`` greater than this see the ground. May lie outside the image.
         """
-        u = self.intrinsics.cx if u_px is None else float(u_px)
+        u = self.intrinsics.cx if u_px is None else float(u_px) - PIXEL_CENTRE_OFFSET
         k = self.intrinsics.camera_matrix
         r = self.mount.rotation_tractor_from_camera
         # ray_tractor_z = r[2] . K^-1 [u, v, 1] = 0  → solve for v
@@ -96,7 +105,7 @@ class CameraModel:
         a = r[2] @ kinv  # coefficients of (u, v, 1)
         if abs(a[1]) < 1e-15:
             return float("nan")
-        return float(-(a[0] * u + a[2]) / a[1])
+        return float(-(a[0] * u + a[2]) / a[1]) + PIXEL_CENTRE_OFFSET
 
     def sees_ground(self) -> bool:
         """True when some of the image's bottom row looks down onto the ground."""

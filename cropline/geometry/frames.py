@@ -1,7 +1,9 @@
 """Coordinate frames and the sign convention — defined once, here.
 
-**Image frame** (``uv_px``): pixels, origin at the top-left corner of the top-left pixel, ``u`` to the right,
-``v`` down. Shape ``(N, 2)`` arrays hold ``(u, v)``.
+**Image frame** (``uv_px``): pixels, origin at the top-left corner of the top-left pixel (so pixel ``(i, j)``'s
+centre is ``(j + 0.5, i + 0.5)`` and the image spans ``[0, W] × [0, H]``), ``u`` to the right, ``v`` down. Shape
+``(N, 2)`` arrays hold ``(u, v)``. OpenCV's camera matrices count from pixel centres; the half-pixel conversion
+happens in :class:`cropline.geometry.camera.CameraModel` and nowhere else.
 
 **Camera frame** (``xyz_camera_mm``): OpenCV's — origin at the optical centre, ``x`` right, ``y`` down, ``z`` along
 the optical axis (forward), millimetres.

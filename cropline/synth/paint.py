@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from cropline.geometry.camera import CameraModel
+from cropline.geometry.camera import PIXEL_CENTRE_OFFSET, CameraModel
 from cropline.geometry.frames import tractor_from_field_xy
 from cropline.synth.lighting import shadow_offset_field
 from cropline.synth.plants import KIND_MAIZE, LEAF_POINTS, PlantLayout, PlantMeshes
@@ -100,7 +100,7 @@ class PlantPainter:
         with np.errstate(divide="ignore", invalid="ignore"):
             xn = np.where(front, cx / cz, np.nan)
             yn = np.where(front, cy / cz, np.nan)
-        uv = self.model.intrinsics.distort_normalized(np.column_stack((xn, yn)))
+        uv = self.model.intrinsics.distort_normalized(np.column_stack((xn, yn))) + PIXEL_CENTRE_OFFSET
         return uv.reshape(*shape, 2), cz.reshape(shape)
 
     def _to_tractor(self, xyz_field_mm: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:

@@ -8,6 +8,7 @@ from cropline.calib.board import Board
 from cropline.calib.mount import GroundBoardPlacement
 from cropline.calib.synthetic import project_corners, random_board_poses, render_board, render_ground_board
 from cropline.geometry import CameraIntrinsics, CameraModel, CameraMount
+from cropline.geometry.camera import PIXEL_CENTRE_OFFSET
 
 
 def test_ground_board_corners_match_camera_model():
@@ -19,7 +20,9 @@ def test_ground_board_corners_match_camera_model():
                        + placement.tractor_from_board[:3, 3])
     np.testing.assert_allclose(corners_tractor[:, 2], 0, atol=1e-9)  # flat on the ground
     np.testing.assert_allclose(corners_tractor[:, :2].mean(axis=0), (0, 3000), atol=1e-9)
-    via_model = model.ground_to_pixel(corners_tractor[:, :2])
+    # the renderer and cv2's corner finder count pixels from pixel centres (OpenCV); the project's image frame
+    # counts from the image corner, half a pixel apart (cropline.geometry.camera.PIXEL_CENTRE_OFFSET)
+    via_model = model.ground_to_pixel(corners_tractor[:, :2]) - PIXEL_CENTRE_OFFSET
     via_render = render_ground_board(board, model, placement, supersample=1).corners_uv_px
     np.testing.assert_allclose(via_render, via_model, atol=1e-6)
 

@@ -21,6 +21,7 @@ from cropline.geometry import (
     row_line_from_field_pose,
     tractor_from_field_xy,
 )
+from cropline.geometry.camera import PIXEL_CENTRE_OFFSET
 
 D435 = CameraIntrinsics.from_pinhole(421.5221, 411.4589, 332.4565, 249.8554, 640, 480)
 DISTORTED = CameraIntrinsics.from_pinhole(535.9, 535.9, 342.3, 235.6, 640, 480,
@@ -63,19 +64,21 @@ def test_ground_to_pixel_matches_cv2_project_points(mount: CameraMount, intr: Ca
     ours = model.ground_to_pixel(xy)
     rvec, tvec = model.rvec_tvec_camera_from_tractor
     ref, _ = cv2.projectPoints(np.column_stack((xy, np.zeros(len(xy)))), rvec, tvec, intr.camera_matrix, intr.dist_coeffs)
-    assert np.abs(ours - ref.reshape(-1, 2)).max() < 1e-6
+    # the project's pixels have their origin at the image corner, OpenCV's at the first pixel's centre
+    assert np.abs(ours - (ref.reshape(-1, 2) + PIXEL_CENTRE_OFFSET)).max() < 1e-6
 
 
 def test_level_pitched_camera_known_answers() -> None:
     """Pitch 30°, height 2.5 m: the principal point sees the ground at h / tan(30°) straight ahead."""
     model = CameraModel(D435, CameraMount(height_mm=2500, pitch_deg=30))
-    g = model.pixel_to_ground(np.array([[D435.cx, D435.cy]]))[0]
+    # the principal point in project pixels (corner origin) is (cx + 0.5, cy + 0.5)
+    g = model.pixel_to_ground(np.array([[D435.cx + 0.5, D435.cy + 0.5]]))[0]
     assert g == pytest.approx([0.0, 2500 / math.tan(math.radians(30))], abs=1e-6)
     # a pixel right of centre lands right of the centre line (tractor +X is right)
-    right = model.pixel_to_ground(np.array([[D435.cx + 100, D435.cy]]))[0]
+    right = model.pixel_to_ground(np.array([[D435.cx + 100, D435.cy + 0.5]]))[0]
     assert right[0] > 0
     # the horizon: v = cy - fy tan(pitch)
-    assert model.horizon_v_px() == pytest.approx(D435.cy - D435.fy * math.tan(math.radians(30)), abs=1e-9)
+    assert model.horizon_v_px() == pytest.approx(D435.cy + 0.5 - D435.fy * math.tan(math.radians(30)), abs=1e-9)
     # above the horizon there is no ground
     assert np.isnan(model.pixel_to_ground(np.array([[D435.cx, 0.0]]))).all()
 
@@ -121,7 +124,8 @@ def test_field_tractor_round_trip() -> None:
 def test_footprint_paper_mount() -> None:
     model = CameraModel(D435, CameraMount(height_mm=2500, pitch_deg=30))
     fp = exact_footprint(model, max_range_mm=20_000)
-    assert fp.near_mm == pytest.approx(2500 / math.tan(math.radians(30) + math.atan((480 - D435.cy) / D435.fy)), rel=1e-6)
+    # the image's bottom edge (v = 480 in corner-origin pixels) is 479.5 in OpenCV's
+    assert fp.near_mm == pytest.approx(2500 / math.tan(math.radians(30) + math.atan((479.5 - D435.cy) / D435.fy)), rel=1e-6)
     assert fp.far_clipped  # the horizon is in view at 30° with these intrinsics
     assert fp.width_near_mm == pytest.approx(3856, abs=5)
     paper = paper_footprint(2500, 30, 85, 58)
