@@ -4,7 +4,7 @@ NN-PID step test next to the second paper, and the fault checks.
 Seeds 0–9 (the loops were chosen on seeds 100–104, see ``control_tune_best.py``). Every number is a simulation
 with the stated model (``cropline.control.field``, ``cropline.control.plant``), not a field result.
 
-    .venv/bin/python benchmarks/control_paper_table.py              # about 3 minutes on 2 cores
+    .venv/bin/python benchmarks/control_paper_table.py              # about 8 minutes on 2 shared cores
     .venv/bin/python benchmarks/control_paper_table.py --runs 3     # quicker, noisier
 """
 
@@ -18,7 +18,6 @@ from cropline.control.report import fault_lines, field_table, step_table
 from cropline.control.sim import BEST_LOOP, GROUND_LOOP, PAPER_LOOP, run_field, sweep
 from cropline.control.steptest import PAPER_TEST_SPEEDS_MPS, run_step_test
 
-PAPER_SPEEDS = (0.63, 1.56, 2.25)
 ALL_SPEEDS = (0.63, 1.56, 2.25, 5.0, 10.0, 15.0)
 FAULTS = ("stop@8-10", "nan@12", "unplug@14-15", "rowlost@17-19", "beyond@21-24:150")
 
@@ -28,21 +27,18 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=10)
     args = ap.parse_args()
 
-    print("== 1. The paper's loop (PID 6.82/0.35/0.04, relay 10 % deadband, Eq. 12) — paper protocol ==")
-    res = sweep(PAPER_SPEEDS, [PAPER_LOOP], runs=args.runs, base=scenario("paper", 1.0))
-    print(field_table(res.summaries))
-
     for scen in ("paper", "drift"):
-        print(f"\n== 2. Our loops at 0.63 … 15 km/h — scenario {scen} ==")
+        print(f"\n== 1{'ab'[scen == 'drift']}. Loops at 0.63 … 15 km/h — scenario {scen} "
+              "(paper: PID 6.82/0.35/0.04, 10 % relay deadband, Eq. 12) ==")
         loops = [PAPER_LOOP, GROUND_LOOP, BEST_LOOP]
         res = sweep(ALL_SPEEDS, loops, runs=args.runs, base=scenario(scen, 1.0))
         print(field_table(res.summaries))
 
-    print("\n== 3. Step test on the four-bar hitch (second paper: overshoot < 1 %, SS error max 0.932°, mean < 0.9°) ==")
+    print("\n== 2. Step test on the four-bar hitch (second paper: overshoot < 1 %, SS error max 0.932°, mean < 0.9°) ==")
     results = [run_step_test(c, speed_mps=v) for c in ("nnpid", "pid") for v in (None, *PAPER_TEST_SPEEDS_MPS)]
     print(step_table(results))
 
-    print("\n== 4. Faults at 2.25 km/h (valve neutral within one 10 ms control period; log says why) ==")
+    print("\n== 3. Faults at 2.25 km/h (valve neutral within one 10 ms control period; log says why) ==")
     faults = [Fault.parse(f) for f in FAULTS]
     runs = [run_field(scenario("paper", 2.25, run_length_m=20.0), loop, seed=0, faults=faults)
             for loop in (BEST_LOOP, PAPER_LOOP)]
