@@ -302,7 +302,12 @@ def run_bench(model: str, camera_model, config: BenchConfig | None = None, *, so
         detector = load_backend_detector(path, backend=config.backend, img_size=config.img_size,
                                          conf_threshold=conf_threshold, threads=config.threads)
         if source == "synthetic":
-            frames = pool_frames(synthetic_pool(camera_model))
+            if config.pipeline:
+                frames = pool_frames(synthetic_pool(camera_model))
+            else:  # model-only: one frame is enough, and a drone image is much cheaper to make than a field scene
+                from cropline.export.checked import synthetic_check_images
+
+                frames = pool_frames([fit_frame(synthetic_check_images(1)[0], w, h)])
             source_name = f"synthetic forward-camera frames ({SYNTHETIC_POOL} cycled), {w}x{h}"
         else:
             frames = video_frames(Path(source), w, h)
@@ -381,7 +386,7 @@ def plot_bench(report: BenchReport, png_path: Path) -> None:
     ax.set_title(f"{report.model} · {report.backend} · {report.img_size}px: {fps}{report.model_fps:.1f} FPS model\n"
                  f"{report.machine.summary()}", fontsize=9)
     ax.grid(axis="x", alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)
     plt.close(fig)

@@ -5,10 +5,13 @@ arithmetic. Reported per pair:
 
 * ``max_abs_diff``: over every element of the raw ``(1, N, 5 + nc)`` output, and split into the box part
   (cx, cy, w, h in input px — float32 carries about 7 significant digits, so values near 640 px cannot agree
-  better than ~6e-5) and the score part (objectness, class probabilities in [0, 1]);
-* box agreement after the shared NMS: each image's boxes are matched one-to-one (same class, greedy by IoU); the
-  runs agree when every box has a partner with IoU >= ``iou_identical`` (default 0.999: corners within about
-  0.01 px for seedling-sized boxes) and none is left over.
+  better than ~6e-5 px; ``max_abs_diff_boxes_rel`` divides by the input size to put boxes on the scores' [0, 1]
+  scale) and the score part (objectness, class probabilities in [0, 1]);
+* box agreement after the shared NMS: each image's boxes are paired one-to-one (same class, greedily by the largest
+  corner difference, smallest first); a pair is the same box when every corner agrees within ``corner_tol_px``
+  (default 0.01 px in the original image — far below a pixel, far above float32 rounding), and the runs agree
+  when every box has such a partner and none is left over. (An IoU threshold would not do: a sub-pixel box
+  loses IoU 0.999 from a 0.0005 px shift.)
 """
 
 from __future__ import annotations
@@ -21,8 +24,8 @@ import numpy as np
 from cropline.detect.base import Detections
 from cropline.detect.nms import box_iou
 
-#: IoU at or above which two boxes from different backends count as the same box.
-DEFAULT_IOU_IDENTICAL = 0.999
+#: Largest corner difference (original image px) at which two boxes from different backends are the same box.
+DEFAULT_CORNER_TOL_PX = 0.01
 #: Columns of the raw output: box (cx, cy, w, h) then scores.
 BOX_COLUMNS = slice(0, 4)
 SCORE_COLUMNS = slice(4, None)
@@ -34,8 +37,8 @@ class BoxAgreement:
 
     Attributes:
         n_reference, n_candidate: box counts.
-        matched: one-to-one pairs with the same class and IoU >= the threshold.
-        min_iou: lowest IoU among the matched pairs (1.0 when there are none).
+        matched: one-to-one pairs of the same class with every corner within the tolerance.
+        min_iou: lowest IoU among the matched pairs of positive area (1.0 when there are none).
         max_corner_diff_px: largest corner difference among matched pairs, original image px.
         max_score_diff: largest score difference among matched pairs.
     """
@@ -52,28 +55,31 @@ class BoxAgreement:
         return self.matched == self.n_reference == self.n_candidate
 
 
-def match_boxes(reference: Detections, candidate: Detections, iou_identical: float = DEFAULT_IOU_IDENTICAL
+def match_boxes(reference: Detections, candidate: Detections, corner_tol_px: float = DEFAULT_CORNER_TOL_PX
                 ) -> BoxAgreement:
-    """Greedy one-to-one matching by IoU within each class."""
+    """Greedy one-to-one pairing within each class by the largest corner difference (see the module docstring)."""
     n_ref, n_cand = len(reference), len(candidate)
     if n_ref == 0 or n_cand == 0:
         return BoxAgreement(n_ref, n_cand, 0, 1.0, 0.0, 0.0)
-    iou = box_iou(reference.xyxy_px, candidate.xyxy_px)
-    iou[reference.class_id[:, None] != candidate.class_id[None, :]] = 0.0
-    pairs = []
-    for flat in np.argsort(-iou, axis=None, kind="stable"):
+    dist = np.abs(reference.xyxy_px[:, None, :] - candidate.xyxy_px[None, :, :]).max(axis=2)
+    dist[reference.class_id[:, None] != candidate.class_id[None, :]] = np.inf
+    used_ref, used_cand, pairs = set(), set(), []
+    for flat in np.argsort(dist, axis=None, kind="stable"):
         i, j = divmod(int(flat), n_cand)
-        if iou[i, j] < iou_identical:
+        if dist[i, j] > corner_tol_px:
             break
-        if any(i == a or j == b for a, b in pairs):
+        if i in used_ref or j in used_cand:
             continue
+        used_ref.add(i)
+        used_cand.add(j)
         pairs.append((i, j))
     if not pairs:
         return BoxAgreement(n_ref, n_cand, 0, 1.0, 0.0, 0.0)
     ri, ci = np.array(pairs).T
-    corner = np.abs(reference.xyxy_px[ri] - candidate.xyxy_px[ci]).max()
+    iou = box_iou(reference.xyxy_px[ri], candidate.xyxy_px[ci])[np.arange(len(ri)), np.arange(len(ri))]
+    iou = iou[reference.area_px2[ri] > 0]  # boxes clipped to zero area at the image edge have no IoU
     score = np.abs(reference.confidence[ri] - candidate.confidence[ci]).max()
-    return BoxAgreement(n_ref, n_cand, len(pairs), float(iou[ri, ci].min()), float(corner), float(score))
+    return BoxAgreement(n_ref, n_cand, len(pairs), float(iou.min()) if iou.size else 1.0, float(dist[ri, ci].max()), float(score))
 
 
 @dataclass(frozen=True)
@@ -85,9 +91,12 @@ class ParityReport:
         images: how many images were compared.
         max_abs_diff: max |difference| over the whole raw output.
         max_abs_diff_boxes_px: over the box columns (input px).
+        max_abs_diff_boxes_rel: the same divided by the input size (a fraction of the image).
         max_abs_diff_scores: over objectness and class probabilities.
         boxes_reference, boxes_candidate, boxes_matched: totals over the images.
         images_identical: images whose boxes agree completely (see :class:`BoxAgreement`).
+        nonfinite: NaN/inf values in the candidate's raw output (an FP16 graph that overflowed); the differences
+            are then ``inf``.
         min_iou, max_corner_diff_px, max_score_diff: worst values over the matched pairs.
     """
 
@@ -96,6 +105,7 @@ class ParityReport:
     images: int
     max_abs_diff: float
     max_abs_diff_boxes_px: float
+    max_abs_diff_boxes_rel: float
     max_abs_diff_scores: float
     boxes_reference: int
     boxes_candidate: int
@@ -104,17 +114,20 @@ class ParityReport:
     min_iou: float
     max_corner_diff_px: float
     max_score_diff: float
+    nonfinite: int = 0
 
     @property
     def identical_boxes(self) -> bool:
-        return self.images_identical == self.images
+        return self.images_identical == self.images and self.nonfinite == 0
 
     def summary(self) -> str:
         verdict = "identical boxes" if self.identical_boxes else "boxes DIFFER"
+        if self.nonfinite:
+            verdict += f"; {self.nonfinite} NaN/inf output values"
         return (f"{self.candidate} vs {self.reference} on {self.images} images: max |diff| {self.max_abs_diff:.3g} "
-                f"(boxes {self.max_abs_diff_boxes_px:.3g} px, scores {self.max_abs_diff_scores:.3g}); after NMS "
-                f"{self.boxes_candidate} vs {self.boxes_reference} boxes, {self.boxes_matched} matched at IoU >= "
-                f"{DEFAULT_IOU_IDENTICAL} (min IoU {self.min_iou:.6f}, corners within {self.max_corner_diff_px:.2g} px, "
+                f"(boxes {self.max_abs_diff_boxes_px:.3g} px = {self.max_abs_diff_boxes_rel:.2g} of the input, scores {self.max_abs_diff_scores:.3g}); after NMS "
+                f"{self.boxes_candidate} vs {self.boxes_reference} boxes, {self.boxes_matched} matched with corners within "
+                f"{DEFAULT_CORNER_TOL_PX} px (min IoU {self.min_iou:.6f}, corners within {self.max_corner_diff_px:.2g} px, "
                 f"scores within {self.max_score_diff:.2g}): {verdict} on {self.images_identical}/{self.images} images")
 
     def as_dict(self) -> dict:
@@ -124,7 +137,7 @@ class ParityReport:
 
 
 def compare_detectors(reference, candidate, images: Sequence[np.ndarray], *,
-                      iou_identical: float = DEFAULT_IOU_IDENTICAL) -> ParityReport:
+                      corner_tol_px: float = DEFAULT_CORNER_TOL_PX) -> ParityReport:
     """Run two :class:`~cropline.export.backends.BackendDetector` s on the same BGR images and compare them.
 
     The reference's preprocessing makes the input for both (they share it by construction); both use their own
@@ -132,24 +145,28 @@ def compare_detectors(reference, candidate, images: Sequence[np.ndarray], *,
     """
     if not images:
         raise ValueError("compare_detectors: no images")
-    diff = diff_box = diff_score = 0.0
+    diff = diff_box = diff_rel = diff_score = 0.0
     n_ref = n_cand = n_match = n_same = 0
     min_iou, corner, score = 1.0, 0.0, 0.0
+    nonfinite = 0
     for image in images:
         lb, x = reference.preprocess(image)
         raw_ref = np.array(reference.infer(x), dtype=np.float32, copy=True)  # backends may reuse output buffers
         raw_cand = np.array(candidate.infer(x), dtype=np.float32, copy=True)
         if raw_ref.shape != raw_cand.shape:
             raise ValueError(f"compare_detectors: output shapes differ: {raw_ref.shape} vs {raw_cand.shape}")
+        nonfinite += int((~np.isfinite(raw_cand)).sum())
         d = np.abs(raw_ref.astype(np.float64) - raw_cand.astype(np.float64))[0]
+        d[~np.isfinite(d)] = np.inf  # NaN must not hide behind max()
         diff = max(diff, float(d.max()))
         diff_box = max(diff_box, float(d[:, BOX_COLUMNS].max()))
+        diff_rel = max(diff_rel, float(d[:, BOX_COLUMNS].max()) / max(x.shape[2:]))
         diff_score = max(diff_score, float(d[:, SCORE_COLUMNS].max()))
-        agree = match_boxes(reference.postprocess(raw_ref, lb), candidate.postprocess(raw_cand, lb), iou_identical)
+        agree = match_boxes(reference.postprocess(raw_ref, lb), candidate.postprocess(raw_cand, lb), corner_tol_px)
         n_ref, n_cand, n_match = n_ref + agree.n_reference, n_cand + agree.n_candidate, n_match + agree.matched
         n_same += agree.identical
         if agree.matched:
             min_iou = min(min_iou, agree.min_iou)
             corner, score = max(corner, agree.max_corner_diff_px), max(score, agree.max_score_diff)
-    return ParityReport(reference.name, candidate.name, len(images), diff, diff_box, diff_score, n_ref, n_cand,
-                        n_match, n_same, min_iou, corner, score)
+    return ParityReport(reference.name, candidate.name, len(images), diff, diff_box, diff_rel, diff_score, n_ref, n_cand,
+                        n_match, n_same, min_iou, corner, score, nonfinite)
