@@ -180,6 +180,8 @@ class ClassicalDetector:
         plant_size_px: plant length for splitting, pixels; ``None`` = median size of the compact components.
         contrast_scale: greenness span for the confidence; ``None`` = the index's default.
         size_saturation: area, in multiples of the minimum area, at which the size factor reaches 1.
+        min_confidence: detections below this confidence are dropped: specks of sensor noise a hair above the
+            threshold (bare soil under Otsu's floor scores below 0.03; faint CRBD seedlings 0.03 … 0.1).
     """
 
     index: VegetationIndex = "exg"
@@ -197,6 +199,7 @@ class ClassicalDetector:
     plant_size_px: float | None = None
     contrast_scale: float | None = None
     size_saturation: float = 4.0
+    min_confidence: float = 0.03
     names: tuple[str, ...] = ("maize",)
 
     def __post_init__(self) -> None:
@@ -258,9 +261,11 @@ class ClassicalDetector:
                 if len(pieces) > 1 and _extent_across_px(piece, axis) > self.max_piece_aspect * piece_px:
                     continue  # a slice across a wide mat, not a piece of a row
                 v, u = piece[:, 0], piece[:, 1]
-                boxes.append(np.array([u.min(), v.min(), u.max() + 1, v.max() + 1], dtype=np.float64))
                 greenness = np.clip((float(index_img[v, u].mean()) - thr) / contrast, 0.0, 1.0)
                 size = min(1.0, len(piece) / (self.size_saturation * min_area))
+                if greenness * size < self.min_confidence:
+                    continue
+                boxes.append(np.array([u.min(), v.min(), u.max() + 1, v.max() + 1], dtype=np.float64))
                 conf.append(float(greenness * size))
                 split.append(len(pieces) > 1)
         if not boxes:

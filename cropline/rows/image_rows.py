@@ -119,6 +119,8 @@ class ImageRowDetector:
         spacing_degree: polynomial degree of ``d(v)`` in the final polish (1 = exact perspective of flat ground;
             2 absorbs lens distortion and ground that is not flat).
         refine_joint: polish ``c(v)`` and ``d(v)`` together after the comb fit (see :func:`_refine_joint`).
+        polish_check: keep the polish only if its rows sit on more vegetation than the unpolished ones.
+        polish_iterations: at most this many BFGS iterations for the polish.
         inlier_frac: a band whose row phase lies further than this fraction of ``d`` from the fit is an outlier.
         min_band_vegetation: a band with less vegetation than this (mean of the mask) carries no row signal.
         smooth_px: Gaussian smoothing of each band profile before sampling (reduced pixels).
@@ -147,6 +149,7 @@ class ImageRowDetector:
     refine_iterations: int = 5
     refine_joint: bool = True
     polish_check: bool = True
+    polish_iterations: int = 60
     spacing_degree: int = 2
 
     def __post_init__(self) -> None:
@@ -244,7 +247,7 @@ class ImageRowDetector:
         spacing_poly = Polynomial(spacing[::-1]).convert(domain=domain)
         if self.refine_joint:
             polished = _refine_joint(centred, u, v_band, active, center, spacing_poly, self.center_degree,
-                                     self.spacing_degree)
+                                     self.spacing_degree, self.polish_iterations)
             # keep the polish only if its rows sit on more vegetation than before: a cosine fit can trade the
             # rows' alignment for a better match of a weedy band
             if not self.polish_check or (_rows_contrast(smooth[used], v_band[used], *polished)
@@ -272,25 +275,39 @@ class ImageRowDetector:
         image above ``v_b``. Bands above the horizon, or where the spacing leaves the period grid, add nothing.
         """
         v_lo = float(v_band[active].max())
-        log_p = np.log(periods)
-        step = log_p[1] - log_p[0] if len(log_p) > 1 else 1.0
+        dv = v_lo - v_band[active]  # (B,) ≥ 0
+        s_act = score[active]  # (B, P)
+        rows = np.arange(len(dv))[None, :]
+        log_p0 = float(np.log(periods[0]))
+        step = float(np.log(periods[1] / periods[0])) if len(periods) > 1 else 1.0
+
+        def total(d_b: np.ndarray, q: np.ndarray) -> np.ndarray:
+            """Summed band scores of the lines ``(d_b[i], q[i])``, interpolated between grid periods."""
+            d = d_b[:, None] * (1.0 - q[:, None] * dv[None, :])
+            pos = (np.log(np.maximum(d, 1e-9)) - log_p0) / step
+            i0 = np.floor(pos).astype(np.int64)
+            inside = (d > 0) & (i0 >= 0) & (i0 < len(periods) - 1)
+            i0 = np.clip(i0, 0, len(periods) - 2)
+            f = pos - i0
+            value = (1 - f) * s_act[rows, i0] + f * s_act[rows, i0 + 1]
+            return np.where(inside, value, 0.0).sum(axis=1)
+
         q_min = -(self.max_spacing_growth - 1.0) / max(v_lo, 1.0)
         q_max = 1.0 / (self.min_horizon_gap_frac * height)
-        q = np.linspace(q_min, q_max, self.horizon_steps)
-        d = periods[:, None, None] * (1.0 - q[None, :, None] * (v_lo - v_band[active])[None, None, :])  # (P, Q, B)
-        pos = (np.log(np.maximum(d, 1e-9)) - log_p[0]) / step
-        i0 = np.floor(pos).astype(np.int64)
-        inside = (d > 0) & (i0 >= 0) & (i0 < len(periods) - 1)
-        i0c = np.clip(i0, 0, len(periods) - 2)
-        f = pos - i0
-        s_act = score[active]  # (B, P)
-        rows = np.arange(s_act.shape[0])[None, None, :]
-        value = (1 - f) * s_act[rows, i0c] + f * s_act[rows, i0c + 1]
-        total = np.where(inside, value, 0.0).sum(axis=2)  # (P, Q)
-        ip, iq = np.unravel_index(int(np.argmax(total)), total.shape)
-        if total[ip, iq] <= 0:
+        # coarse grid (every other period, half the q steps), then the fine grid around its best
+        q_coarse = np.linspace(q_min, q_max, max(2, self.horizon_steps // 2))
+        db, qq = np.meshgrid(periods[::2], q_coarse, indexing="ij")
+        best = int(np.argmax(total(db.ravel(), qq.ravel())))
+        ip, iq = np.unravel_index(best, db.shape)
+        ip *= 2
+        dq = q_coarse[1] - q_coarse[0]
+        db, qq = np.meshgrid(periods[max(0, ip - 2):ip + 3],
+                             np.linspace(q_coarse[iq] - dq, q_coarse[iq] + dq, 9), indexing="ij")
+        scores = total(db.ravel(), qq.ravel())
+        best = int(np.argmax(scores))
+        if scores[best] <= 0:
             return None
-        d_b, q_best = float(periods[ip]), float(q[iq])
+        d_b, q_best = float(db.ravel()[best]), float(qq.ravel()[best])
         return np.array([d_b * q_best, d_b * (1.0 - q_best * v_lo)])
 
     def _fit_straight(self, coeff: np.ndarray, d_band: np.ndarray, v_band: np.ndarray, weight: np.ndarray,
@@ -364,18 +381,25 @@ def _comb_contrast(profiles: np.ndarray, phase: np.ndarray, periods: np.ndarray
     """
     n_bands, w = profiles.shape
     d = np.broadcast_to(np.asarray(periods, dtype=np.float64), phase.shape)
-    n_teeth = int(np.ceil(w / d.min())) + 2
-    k = np.arange(-1, n_teeth - 1, dtype=np.float64)
-    rows = phase[..., None] + k * d[..., None]  # (B, P, K)
-    on = _sample(profiles, rows)
-    off = _sample(profiles, rows + d[..., None] / 2)
-    n_on, n_off = np.sum(~np.isnan(on), axis=-1), np.sum(~np.isnan(off), axis=-1)
-    on_mean = np.nansum(on, axis=-1) / np.maximum(n_on, 1)
-    off_mean = np.nansum(off, axis=-1) / np.maximum(n_off, 1)
-    diff = np.where((n_on > 0) & (n_off > 0), on_mean - off_mean, 0.0)
-    total = on_mean + off_mean
-    michelson = np.where(total > 0, diff / np.where(total > 0, total, 1.0), 0.0)
-    return diff, michelson, n_on
+    out = [np.empty(phase.shape), np.empty(phase.shape), np.empty(phase.shape, dtype=np.int64)]
+    # combs of similar period together, each group with just enough teeth to cross the image
+    order = np.argsort(d.min(axis=0))
+    for group in np.array_split(order, max(1, phase.shape[1] // 24)):
+        dg, pg = d[:, group], phase[:, group]
+        n_teeth = int(np.ceil(w / dg.min())) + 2
+        k = np.arange(-1, n_teeth - 1, dtype=np.float64)
+        rows = pg[..., None] + k * dg[..., None]  # (B, G, K)
+        on = _sample(profiles, rows)
+        off = _sample(profiles, rows + dg[..., None] / 2)
+        n_on, n_off = np.sum(~np.isnan(on), axis=-1), np.sum(~np.isnan(off), axis=-1)
+        on_mean = np.nansum(on, axis=-1) / np.maximum(n_on, 1)
+        off_mean = np.nansum(off, axis=-1) / np.maximum(n_off, 1)
+        diff = np.where((n_on > 0) & (n_off > 0), on_mean - off_mean, 0.0)
+        total = on_mean + off_mean
+        out[0][:, group] = diff
+        out[1][:, group] = np.where(total > 0, diff / np.where(total > 0, total, 1.0), 0.0)
+        out[2][:, group] = n_on
+    return out[0], out[1], out[2]
 
 
 def _sample(profiles: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -404,8 +428,8 @@ def _rows_contrast(profiles: np.ndarray, v_band: np.ndarray, center: Polynomial,
 
 
 def _refine_joint(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active: np.ndarray,
-                  center: Polynomial, spacing: Polynomial, center_degree: int, spacing_degree: int
-                  ) -> tuple[Polynomial, Polynomial]:
+                  center: Polynomial, spacing: Polynomial, center_degree: int, spacing_degree: int,
+                  max_iterations: int) -> tuple[Polynomial, Polynomial]:
     """Polish ``c(v)`` and ``d(v)`` together, raising them to their full degrees, by maximising the profiles'
     agreement with the rows: ``Σ_b Σ_u p̃_b(u) · cos(2π (u − c(v_b)) / d(v_b))`` (``p̃`` the windowed, mean-free
     band profiles). Started from the comb fit, this local optimum is the right one; the cosine objective alone
@@ -438,7 +462,7 @@ def _refine_joint(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active
         return -value / scale, -grad / scale
 
     start = np.concatenate([c0, d0])
-    result = minimize(negative_agreement, start, jac=True, method="BFGS", options={"maxiter": 200})
+    result = minimize(negative_agreement, start, jac=True, method="BFGS", options={"maxiter": max_iterations, "gtol": 1e-4})
     best = result.x if result.fun <= negative_agreement(start)[0] else start
     window = center.window
     return (Polynomial(best[:len(c0)], domain=domain, window=window),

@@ -1,0 +1,184 @@
+"""The classical detector on synthetic scenes with known plants, and on real images (skipped without the data)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from cropline.detect.base import Detector
+from cropline.detect.classical import (
+    ClassicalDetector,
+    default_morphology_px,
+    otsu_threshold,
+    vegetation_index,
+    vegetation_mask,
+)
+from cropline.errors import InputError
+
+DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
+SOIL_BGR = (70, 95, 120)
+LEAF_BGR = (50, 150, 70)
+
+
+def soil(h=240, w=320, seed=0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    img = np.empty((h, w, 3), np.float64)
+    img[:] = SOIL_BGR
+    img += rng.normal(0, 6, (h, w, 1)) + rng.normal(0, 3, (h, w, 3))
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def scene_with_discs(centres_uv, radius=6, seed=0) -> np.ndarray:
+    img = soil(seed=seed)
+    for u, v in centres_uv:
+        cv2.circle(img, (int(u), int(v)), radius, LEAF_BGR, -1)
+    return img
+
+
+CENTRES = [(40, 50), (120, 60), (200, 45), (280, 70), (60, 150), (160, 170), (250, 190), (300, 120)]
+
+
+@pytest.mark.parametrize("index", ["exg", "exgr", "hsv"])
+def test_finds_each_plant_at_its_centre(index):
+    img = scene_with_discs(CENTRES)
+    det = ClassicalDetector(index=index)(img)
+    assert len(det) == len(CENTRES)
+    found = det.centers_uv_px
+    for u, v in CENTRES:
+        dist = np.hypot(found[:, 0] - (u + 0.5), found[:, 1] - (v + 0.5))
+        assert dist.min() < 1.0, (index, u, v)
+    assert np.all((det.confidence > 0.5) & (det.confidence <= 1.0))
+    assert det.names == ("maize",) and np.all(det.class_id == 0)
+
+
+def test_implements_the_detector_protocol_and_does_not_touch_the_input():
+    img = scene_with_discs(CENTRES)
+    copy = img.copy()
+    det = ClassicalDetector()
+    assert isinstance(det, Detector)
+    det(img)
+    np.testing.assert_array_equal(img, copy)
+
+
+def test_index_values_follow_their_definitions():
+    img = np.zeros((1, 3, 3), np.uint8)
+    img[0, 0] = (40, 160, 40)  # B, G, R: r = b = 1/6, g = 2/3
+    img[0, 1] = (60, 90, 150)  # reddish soil
+    img[0, 2] = (5, 5, 5)  # too dark: index 0
+    exg = vegetation_index(img, "exg")
+    assert exg[0, 0] == pytest.approx(2 * 2 / 3 - 1 / 6 - 1 / 6, abs=1e-6)
+    assert exg[0, 1] < 0.05 and exg[0, 2] == 0.0
+    exgr = vegetation_index(img, "exgr")
+    assert exgr[0, 0] == pytest.approx(1.0 - (1.4 / 6 - 2 / 3), abs=1e-6)
+    assert exgr[0, 1] < 0
+    hsv = vegetation_index(img, "hsv")
+    assert hsv[0, 0] > 0.7 and hsv[0, 1] == 0.0
+
+
+def test_otsu_splits_a_bimodal_sample_between_its_modes():
+    rng = np.random.default_rng(1)
+    low, high = rng.normal(0.0, 0.02, 5000), rng.normal(0.4, 0.05, 1000)
+    t = otsu_threshold(np.concatenate([low, high]))
+    assert np.mean(low < t) > 0.99 and np.all(high > t)
+
+
+def test_bare_soil_and_black_frames_have_no_plants():
+    """Otsu always splits a histogram; the floor keeps it from calling the greener half of the soil 'plants'
+    (a few noise pixels pass it, and the confidence floor drops those specks)."""
+    assert len(ClassicalDetector()(soil())) == 0
+    assert vegetation_mask(soil()).mean() < 0.05  # measured 0.028 with this (strong) chroma noise
+    assert len(ClassicalDetector()(np.zeros((120, 160, 3), np.uint8))) == 0
+    assert len(ClassicalDetector(threshold="adaptive")(soil())) == 0
+
+
+def test_fixed_and_adaptive_thresholds():
+    img = scene_with_discs(CENTRES)
+    assert len(ClassicalDetector(threshold=0.15)(img)) == len(CENTRES)
+    assert len(ClassicalDetector(threshold=0.9)(img)) == 0  # above any leaf's ExG
+    # uneven light: the left half dimmed to a third; chromaticity indices ignore it, adaptive too
+    dim = img.copy()
+    dim[:, :160] = (dim[:, :160] / 3).astype(np.uint8)
+    assert len(ClassicalDetector(threshold="adaptive")(dim)) == len(CENTRES)
+
+
+def test_a_long_row_strip_is_split_into_points_along_it():
+    img = soil()
+    # a row of touching plants from (100, 230) to (180, 20): one component 8 px wide
+    cv2.line(img, (100, 230), (180, 20), LEAF_BGR, 8)
+    for u, v in [(30, 40), (260, 60), (290, 200)]:  # a few separate plants set the plant size
+        cv2.circle(img, (u, v), 5, LEAF_BGR, -1)
+    analysis = ClassicalDetector().analyse(img)
+    pieces = analysis.detections[analysis.split]
+    assert len(pieces) >= 10
+    c = pieces.centers_uv_px
+    # every piece's centre lies on the strip's centre line
+    direction = np.array([80.0, -210.0]) / np.hypot(80, -210)
+    normal = np.array([-direction[1], direction[0]])
+    off_line = (c - np.array([100.5, 230.5])) @ normal
+    assert np.abs(off_line).max() < 2.0
+    along = np.sort((c - np.array([100.5, 230.5])) @ direction)
+    assert along[0] < 25 and along[-1] > 200  # spread over the whole strip
+    assert np.diff(along).max() < 30
+    assert (~analysis.split).sum() == 3
+
+
+def test_a_large_compact_mat_is_dropped():
+    img = soil()
+    cv2.rectangle(img, (0, 0), (319, 60), LEAF_BGR, -1)  # a green verge along the top: 25 % of the image
+    for u, v in CENTRES[4:]:
+        cv2.circle(img, (u, v), 6, LEAF_BGR, -1)
+    det = ClassicalDetector()(img)
+    assert len(det) == 4
+    assert det.xyxy_px[:, 1].min() > 100
+
+
+def test_morphology_defaults_scale_with_the_image():
+    assert default_morphology_px((240, 320)) == (1, 3)
+    assert default_morphology_px((1080, 1920)) == (3, 9)
+
+
+def test_bad_input_is_a_clear_error():
+    with pytest.raises(InputError, match=r"expected a \(H, W, 3\) uint8 BGR image"):
+        ClassicalDetector()(np.zeros((10, 10), np.uint8))
+    with pytest.raises(InputError, match="expected a"):
+        ClassicalDetector()(np.zeros((10, 10, 3), np.float32))
+    with pytest.raises(InputError, match="unknown vegetation index 'ndvi'"):
+        ClassicalDetector(index="ndvi")
+    with pytest.raises(InputError, match="unknown threshold 'magic'"):
+        vegetation_mask(soil(), threshold="magic")
+
+
+UAV = DATA / "maize_uav"
+
+
+@pytest.mark.skipif(not (UAV / "points").is_dir(), reason=f"real maize_uav data not found at {UAV}")
+def test_real_uav_plots_every_labelled_plant_is_inside_a_detection():
+    """Real drone images with one point per plant: the detector must cover the plants (recall) without
+    burying them in boxes (at most a few boxes per plant)."""
+    for stem in ("500001", "500004", "500007"):
+        img = cv2.imread(str(UAV / "images" / f"{stem}.jpg"))
+        pts = np.loadtxt(UAV / "points" / f"{stem}.txt", delimiter=",").reshape(-1, 2)
+        det = ClassicalDetector()(img)
+        b = det.xyxy_px
+        margin = 3.0
+        inside = [np.any((b[:, 0] - margin <= x) & (x <= b[:, 2] + margin) & (b[:, 1] - margin <= y)
+                         & (y <= b[:, 3] + margin)) for x, y in pts]
+        assert np.mean(inside) >= 0.95, stem  # measured 1.00 on all three
+        assert 0.7 * len(pts) <= len(det) <= 3 * len(pts), (stem, len(det), len(pts))
+
+
+VIDEO_FRAMES = DATA / "maize_video" / "frames"
+
+
+@pytest.mark.skipif(not VIDEO_FRAMES.is_dir(), reason=f"real maize_video frames not found at {VIDEO_FRAMES}")
+def test_real_forward_view_frame_finds_plants_in_the_lower_half():
+    img = cv2.imread(str(VIDEO_FRAMES / "548.jpg"))
+    img = cv2.resize(img, (640, 360), interpolation=cv2.INTER_AREA)
+    analysis = ClassicalDetector().analyse(img)
+    assert 0.05 < analysis.mask.mean() < 0.5
+    lower = analysis.detections.centers_uv_px[:, 1] > 180
+    assert lower.sum() >= 30
+    assert analysis.split.any()  # rows of touching plants are cut into pieces

@@ -1,0 +1,195 @@
+"""Image-space rows on rendered perspective rows with known ``c(v)`` and ``d(v)``, and on real images."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from cropline.errors import InputError
+from cropline.rows.image_rows import ImageRowDetector, ImageRows
+
+DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
+
+
+def render(c_of_v, d_of_v, *, h=240, w=320, v_top=30, width_frac=0.18, missing=0.0, seed=0, weeds=0) -> np.ndarray:
+    """Float mask ``(h, w)`` of rows ``u = c(v) + k·d(v)`` (pixel coverage), from ``v_top`` to the bottom.
+
+    ``missing``: fraction of 12-px stretches of each row left out (missing plants); ``weeds``: random blobs.
+    """
+    rng = np.random.default_rng(seed)
+    v = np.arange(v_top, h) + 0.5
+    c, d = c_of_v(v), d_of_v(v)
+    x = np.arange(w, dtype=np.float64)
+    mask = np.zeros((h, w))
+    stretch = np.arange(len(v)) // 12
+    for k in range(-30, 31):
+        centre = c + k * d
+        half = width_frac * d / 2
+        cover = np.clip(np.minimum(x[None, :] + 1, (centre + half)[:, None])
+                        - np.maximum(x[None, :], (centre - half)[:, None]), 0, 1)
+        cover[(rng.random(stretch[-1] + 1) < missing)[stretch]] = 0
+        mask[v_top:] = np.maximum(mask[v_top:], cover)
+    for _ in range(weeds):
+        cv2.circle(mask, (int(rng.integers(0, w)), int(rng.integers(v_top, h))), int(rng.integers(2, 6)), 1.0, -1)
+    return mask
+
+
+def straight_rows(u_vp=150.0, v_h=-40.0, slope=0.4, spacing_per_px=0.35):
+    """Rows through one vanishing point ``(u_vp, v_h)``: row 0 has du/dv = slope, spacing grows linearly."""
+    return (lambda v: u_vp + slope * (v - v_h)), (lambda v: spacing_per_px * (v - v_h))
+
+
+def assert_rows_match(rows: ImageRows, c_of_v, d_of_v, v_from: int, *, tol_c_frac: float, tol_d_frac: float):
+    v = np.arange(v_from, len(rows.center_u_px))
+    vc = v + 0.5
+    d_true = d_of_v(vc)
+    # our row 0 may be any true row: compare modulo the spacing
+    k = np.round((rows.center_u_px[v] - c_of_v(vc)) / d_true)
+    assert np.ptp(k) == 0, "row 0 changed identity along the image"
+    err_c = rows.center_u_px[v] - (c_of_v(vc) + k * d_true)
+    assert np.abs(err_c / d_true).max() < tol_c_frac, np.abs(err_c / d_true).max()
+    assert np.abs(rows.spacing_px[v] / d_true - 1).max() < tol_d_frac, np.abs(rows.spacing_px[v] / d_true - 1).max()
+
+
+def test_straight_perspective_rows_and_their_vanishing_point():
+    c, d = straight_rows()
+    rows = ImageRowDetector(center_degree=1, spacing_degree=1)(render(c, d))
+    assert rows is not None
+    assert_rows_match(rows, c, d, 30, tol_c_frac=0.02, tol_d_frac=0.02)
+    assert rows.horizon_v_px == pytest.approx(-40.0, abs=6.0)
+    u_at_horizon = rows.center_u_px[0] + (rows.horizon_v_px - 0.5) * (rows.center_u_px[1] - rows.center_u_px[0])
+    assert rows.vanishing_point_uv_px[0] == pytest.approx(u_at_horizon, abs=1e-6)
+    assert rows.confidence > 0.8
+    assert {-1, 0, 1} <= set(rows.k.tolist())
+
+
+def test_vanishing_point_of_straight_rows_is_where_they_meet():
+    c, d = straight_rows(u_vp=190.0, v_h=-30.0, slope=-0.2)
+    rows = ImageRowDetector(center_degree=1, spacing_degree=1)(render(c, d))
+    assert rows.vanishing_point_uv_px == pytest.approx([190.0, -30.0], abs=5.0)
+
+
+def test_default_model_follows_curved_rows_with_weeds_and_missing_plants():
+    def c(v):
+        return 170.0 + 0.25 * (v + 40) - 40.0 * ((240.0 - v) / 240.0) ** 2
+
+    def d(v):
+        return 0.33 * (v + 40)
+
+    mask = render(c, d, missing=0.2, weeds=60, seed=4) > 0.5
+    rows = ImageRowDetector()(mask)
+    assert rows is not None
+    # CRBD's tolerance is a tenth of the spacing; ask for well inside it
+    assert_rows_match(rows, c, d, 40, tol_c_frac=0.05, tol_d_frac=0.05)
+    assert rows.confidence > 0.3
+
+
+def test_row_zero_is_the_row_nearest_the_image_centre_at_the_bottom():
+    c, d = straight_rows(u_vp=100.0, slope=0.1)
+    rows = ImageRowDetector()(render(c, d))
+    bottom = rows.u_px[-1]
+    nearest = rows.k[np.nanargmin(np.abs(bottom - 160.0))]
+    assert nearest == 0
+    np.testing.assert_allclose(rows.adjacent_u_px(3)[:, 1], rows.center_u_px)
+    np.testing.assert_allclose(rows.adjacent_u_px(3)[:, 2] - rows.adjacent_u_px(3)[:, 1], rows.spacing_px)
+
+
+def test_parallel_rows_of_a_top_down_view():
+    rows = ImageRowDetector(center_degree=1, spacing_degree=1)(render(lambda v: 150.0 + 0 * v, lambda v: 55.0 + 0 * v,
+                                                                        v_top=0))
+    assert rows is not None
+    assert np.nanmax(np.abs(rows.spacing_px / 55.0 - 1)) < 0.02
+    assert rows.horizon_v_px < -2000 or rows.horizon_v_px == float("inf")
+
+
+def test_larger_images_are_reduced_and_answered_in_their_own_pixels():
+    c, d = straight_rows()
+    small = render(c, d)
+    big = cv2.resize(small, (960, 720), interpolation=cv2.INTER_LINEAR)
+    rows_small = ImageRowDetector()(small)
+    rows_big = ImageRowDetector()(big)
+    assert rows_big.u_px.shape[0] == 720 and rows_big.image_size_wh == (960, 720)
+    v = np.arange(60, 240)
+    np.testing.assert_allclose(rows_big.center_u_px[3 * v + 1] / 3, rows_small.center_u_px[v], atol=1.0)
+
+
+def test_rows_from_plant_points():
+    c, d = straight_rows()
+    rng = np.random.default_rng(2)
+    pts = []
+    for v in np.arange(40, 240, 6.0):
+        for k in range(-4, 5):
+            u = c(v) + k * d(v) + rng.normal(0, 0.02 * d(v))
+            if 0 <= u < 320 and rng.random() > 0.1:  # 10 % missing plants
+                pts.append((u, v))
+    rows = ImageRowDetector().from_points(np.array(pts), (320, 240), radius_px=3)
+    assert rows is not None
+    assert_rows_match(rows, c, d, 60, tol_c_frac=0.05, tol_d_frac=0.05)
+
+
+def test_no_rows_means_none_or_no_confidence():
+    assert ImageRowDetector()(np.zeros((240, 320), bool)) is None
+    assert ImageRowDetector()(np.ones((240, 320), bool)) is None
+    rng = np.random.default_rng(0)
+    rows = ImageRowDetector()(rng.random((240, 320)) < 0.1)  # speckle without rows
+    assert rows is None or rows.confidence < 0.15
+
+
+def test_bad_arguments():
+    with pytest.raises(InputError, match="2-D vegetation mask"):
+        ImageRowDetector()(np.zeros((240, 320, 3)))
+    with pytest.raises(InputError, match="center_degree"):
+        ImageRowDetector(center_degree=7)
+    c, d = straight_rows()
+    rows = ImageRowDetector()(render(c, d))
+    with pytest.raises(ValueError, match="odd"):
+        rows.adjacent_u_px(2)
+
+
+CRBD = DATA / "crbd"
+
+
+@pytest.mark.skipif(not (CRBD / "gt").is_dir(), reason=f"real CRBD data not found at {CRBD}")
+def test_real_crbd_straight_rows_beat_tmgem():
+    from cropline.eval.crbd import detect_crbd_rows, list_crbd
+    from cropline.eval.crda import crda, read_crp, read_tmg
+
+    items = [it for it in list_crbd(CRBD) if it.kind == "straight"][::3]  # 8 of the 24
+    ours, tmgem = [], []
+    for it in items:
+        gt = read_crp(it.gt_path)
+        rows = detect_crbd_rows(cv2.imread(str(it.image_path)))
+        ours.append(crda(rows.adjacent_u_px(3), gt).value)
+        tmgem.append(crda(read_tmg(it.tmg_path), gt).value)
+    assert np.mean(ours) > np.mean(tmgem) + 0.03, (np.mean(ours), np.mean(tmgem))
+
+
+VIDEO = DATA / "maize_video" / "field_rows_856x480_60fps.mp4"
+
+
+@pytest.mark.skipif(not VIDEO.is_file(), reason=f"real maize video not found at {VIDEO}")
+def test_real_video_rows_are_found_and_steady_over_consecutive_frames():
+    from cropline.detect.classical import ClassicalDetector
+
+    cap = cv2.VideoCapture(str(VIDEO))
+    det, finder = ClassicalDetector(), ImageRowDetector()
+    centres, spacings, confidences = [], [], []
+    for _ in range(12):
+        ok, frame = cap.read()
+        assert ok
+        rows = finder(det.mask(frame))
+        assert rows is not None
+        v = int(0.9 * frame.shape[0])
+        centres.append(rows.center_u_px[v])
+        spacings.append(rows.spacing_px[v])
+        confidences.append(rows.confidence)
+    cap.release()
+    c, d = np.array(centres), np.array(spacings)
+    assert np.min(confidences) > 0.2
+    assert np.all((d > 0.2 * 856) & (d < 0.6 * 856))  # 3–4 rows across the bottom of the frame
+    step = np.diff(c)
+    step = step - np.round(step / d[1:]) * d[1:]  # a relabelled row 0 is not jitter
+    assert np.median(np.abs(step) / d[1:]) < 0.05  # measured 0.031 (≈ 9 px at 856×480, 60 fps)
