@@ -6,7 +6,7 @@ import click
 import numpy as np
 
 from cropline.geometry import exact_footprint, load_camera_file, paper_footprint
-from cropline.geometry.footprint import DEFAULT_MAX_RANGE_MM
+from cropline.geometry.footprint import DEFAULT_MAX_RANGE_MM, width_at
 
 
 @click.group()
@@ -52,12 +52,16 @@ def footprint(calib_path: str, max_range_mm: float, paper_fov: str) -> None:
     click.echo(f"  far edge   {far}, width {fp.width_far_mm / 1000:.2f} m")
     click.echo(f"  midway     width {fp.width_centre_mm / 1000:.2f} m; length {fp.length_mm / 1000:.2f} m")
     h = cam.intrinsics.height_px
-    rows = [("bottom", h - 0.5), ("centre", cam.intrinsics.cy), ("upper quarter", max(fp.horizon_v_px + 0.25 * (h - fp.horizon_v_px), 0.5))]
+    # image rows in the project's pixels (corner origin): the principal point is at (cx + 0.5, cy + 0.5)
+    u0, v0 = cam.intrinsics.cx + 0.5, cam.intrinsics.cy + 0.5
+    rows = [("bottom", h - 0.5), ("principal point", v0),
+            ("upper quarter", max(fp.horizon_v_px + 0.25 * (h - fp.horizon_v_px), 0.5))]
     for label, v in rows:
-        uv = np.array([[cam.intrinsics.cx, v]])
+        uv = np.array([[u0, v]])
         g = model.pixel_to_ground(uv)[0]
         res = model.ground_resolution_mm_per_px(uv)[0]
-        click.echo(f"  row v={v:6.1f} ({label}): {g[1] / 1000:6.2f} m ahead, {res[0]:.1f} mm/px across, "
-                   f"{res[1]:.1f} mm/px along")
+        width = width_at(fp.polygon_xy_tractor_mm, float(g[1]))
+        click.echo(f"  row v={v:6.1f} ({label}): {g[1] / 1000:6.2f} m ahead, {width / 1000:5.2f} m wide, "
+                   f"{res[0]:.1f} mm/px across, {res[1]:.1f} mm/px along")
     click.echo(f"paper's Eq. 1-3 (FOV {fov_h:g}° x {fov_v:g}°): W = {paper.width_mm / 1000:.2f} m, "
                f"H = {paper.length_mm / 1000:.2f} m  (paper prints 4.6 m x 1.25 m)")

@@ -82,7 +82,7 @@ def _clip_down(model: CameraModel, u: float, v: float, max_range_mm: float) -> n
     return model.pixel_to_ground(np.array([[u, hi]]))[0]
 
 
-def _width_at(polygon: np.ndarray, y_mm: float) -> float:
+def width_at(polygon: np.ndarray, y_mm: float) -> float:
     """Lateral extent of a closed polygon's intersection with the line ``Y = y_mm``."""
     xs = []
     p = np.vstack((polygon, polygon[:1]))
@@ -123,9 +123,9 @@ def exact_footprint(model: CameraModel, *, max_range_mm: float = DEFAULT_MAX_RAN
         near_mm=near_y,
         far_mm=far_y,
         far_clipped=clipped,
-        width_near_mm=_width_at(polygon, near_y + 1e-6),
-        width_centre_mm=_width_at(polygon, 0.5 * (near_y + far_y)),
-        width_far_mm=_width_at(polygon, far_y - 1e-6),
+        width_near_mm=width_at(polygon, near_y + 1e-6),
+        width_centre_mm=width_at(polygon, 0.5 * (near_y + far_y)),
+        width_far_mm=width_at(polygon, far_y - 1e-6),
         horizon_v_px=model.horizon_v_px(),
         max_range_mm=max_range_mm,
     )
