@@ -33,11 +33,13 @@ import click
               help="Compare backends on these (files, folders, dataset YAML) [default: synthetic drone images].")
 @click.option("--check-count", default=8, show_default=True, help="Images used by the check.")
 @click.option("--no-check", is_flag=True, help="Skip the comparison against PyTorch.")
+@click.option("--map-data", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Dataset YAML: also report mAP of PyTorch, ONNX Runtime (and the engine) on its val split.")
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 @click.option("--quiet", is_flag=True, help="Less output (no TensorRT build log).")
 def export(weights, fmt, out, img_size, opset, dynamic, half, simplify, nms_in_graph, nms_conf, nms_iou, max_det,
            exporter, precision, calib_data, calib_count, workspace, dla_core, check_images, check_count, no_check,
-           force, quiet) -> None:
+           map_data, force, quiet) -> None:
     """Export WEIGHTS (.pt; for --format engine also .onnx) and check the result.
 
     The ONNX is static 1x3xHxW by default and carries its class names, strides, input size and letterbox rule.
@@ -65,7 +67,8 @@ def export(weights, fmt, out, img_size, opset, dynamic, half, simplify, nms_in_g
     engine_config = EngineBuildConfig(precision=precision, workspace_gib=workspace, calibration_images=calib,
                                       dla_core=dla_core)
     summary = export_model(weights, ExportRequest(fmt, onnx_config, engine_config), out, check=not no_check,
-                           check_images=check_images, check_count=check_count, force=force, progress=not quiet)
+                           check_images=check_images, check_count=check_count, map_data=map_data, force=force,
+                           progress=not quiet)
     size_mb = Path(summary.path).stat().st_size / 1e6
     click.echo(f"wrote {summary.path} ({size_mb:.1f} MB)")
     if summary.onnx is not None:
@@ -86,6 +89,9 @@ def export(weights, fmt, out, img_size, opset, dynamic, half, simplify, nms_in_g
         click.echo(f"  {report.summary()}")
     for line in summary.skipped:
         click.echo(f"  skipped {line}")
+    for backend, m in summary.accuracy.items():
+        click.echo(f"  mAP on {map_data} val, {backend}: mAP@0.5 {m['map50']:.4f}, mAP@0.5:0.95 {m['map50_95']:.4f}, "
+                   f"P {m['precision']:.3f} R {m['recall']:.3f}")
     # An FP32 graph must give PyTorch's boxes; FP16 graphs and engines are reported, not judged.
     exact = [r for r in summary.checks if r.reference == "torch"]
     if not half and any(not r.identical_boxes for r in exact):

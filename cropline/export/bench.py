@@ -227,15 +227,19 @@ def prepare_model(model: str, backend: str | None, img_size: int, work_dir: Path
         from cropline.models.yolo import build_model, model_config
 
         config = model_config(model)  # an unknown name lists the valid ones
-        torch.manual_seed(0)
-        net = build_model(model, img_size=img_size)
-        path = save_checkpoint(work_dir / f"{model}.pt", ModelSpec(model, config, 1, img_size, ("maize",)),
-                               net.state_dict())
+        path = work_dir / f"{model}.pt"
+        if not path.is_file():  # made earlier in this work_dir: reuse it
+            torch.manual_seed(0)
+            net = build_model(model, img_size=img_size)
+            save_checkpoint(path, ModelSpec(model, config, 1, img_size, ("maize",)), net.state_dict())
     name = resolve_backend_name(path, backend)
     if path.suffix == ".pt" and name not in ("torch", "tensorrt"):
         from cropline.export.onnx_export import OnnxExportConfig, export_onnx
 
-        path = export_onnx(path, work_dir / f"{path.stem}-{img_size}.onnx", OnnxExportConfig(img_size=img_size)).path
+        target = work_dir / f"{path.stem}-{img_size}.onnx"
+        if not target.is_file():
+            export_onnx(path, target, OnnxExportConfig(img_size=img_size))
+        path = target
     return path
 
 

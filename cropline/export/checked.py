@@ -53,6 +53,8 @@ class ExportSummary:
         checks: one :class:`~cropline.export.parity.ParityReport` per backend compared.
         skipped: ``backend: reason`` for each check that could not run.
         check_source: where the check images came from.
+        accuracy: backend name → ``{"map50", "map50_95", "precision", "recall"}`` on the ``map_data`` split
+            (empty unless asked for).
     """
 
     path: Path
@@ -61,6 +63,7 @@ class ExportSummary:
     checks: tuple[ParityReport, ...]
     skipped: tuple[str, ...]
     check_source: str
+    accuracy: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
 def resolve_check_images(specs: Sequence[str | Path], limit: int = DEFAULT_CHECK_IMAGES) -> list[Path]:
@@ -129,14 +132,33 @@ def _parity_checks(weights: Path | None, onnx_path: Path, images: list[np.ndarra
     return checks, skipped
 
 
+def _accuracy(checkpoint: Path | None, onnx_path: Path, engine_path: Path | None, data: Path, size: int | None,
+              progress: bool) -> dict[str, dict[str, float]]:
+    """mAP of the reference and the export on ``data``'s val split (:mod:`cropline.export.accuracy`)."""
+    from cropline.export.accuracy import backend_metrics
+
+    runs = []
+    if checkpoint is not None:
+        runs.append(("torch", checkpoint, size))
+    runs.append(("onnxruntime-cpu", onnx_path, None))
+    if engine_path is not None:
+        runs.append(("tensorrt", engine_path, None))
+    out = {}
+    for backend, path, img in runs:
+        d = backend_metrics(path, data, backend=backend, img_size=img, progress=progress).detection
+        out[backend] = {"map50": d.map50, "map50_95": d.map50_95, "precision": d.precision, "recall": d.recall}
+    return out
+
+
 def export_model(weights: str | Path, request: ExportRequest | None = None, out: str | Path | None = None, *,
                  check: bool = True, check_images: Sequence[str | Path] = (),
-                 check_count: int = DEFAULT_CHECK_IMAGES, force: bool = False, progress: bool = True
-                 ) -> ExportSummary:
+                 check_count: int = DEFAULT_CHECK_IMAGES, map_data: str | Path | None = None, force: bool = False,
+                 progress: bool = True) -> ExportSummary:
     """Export ``weights`` (a ``.pt``; for ``format="engine"`` also a ``.onnx``) and check the result.
 
     ``out`` defaults to the weights' name with ``.onnx`` (or the engine name of
-    :func:`cropline.export.tensorrt.engine_file_name`).
+    :func:`cropline.export.tensorrt.engine_file_name`). ``map_data`` (a dataset YAML) adds the mAP of the
+    reference and of the export on its val split.
     """
     from cropline.export.tensorrt import build_engine, import_tensorrt
 
@@ -189,10 +211,11 @@ def export_model(weights: str | Path, request: ExportRequest | None = None, out:
             check_onnx = Path(tmp_dir.name) / "decoded.onnx"
             export_onnx(weights, check_onnx, replace(request.onnx, nms=None))
             notes.append("checked the graph without the EfficientNMS plugin (only TensorRT runs the plugin)")
-        checks, skipped = _parity_checks(checkpoint, check_onnx, images, size or 0,
-                                         engine_result.path if engine_result else None)
-        return ExportSummary(engine_result.path if engine_result else onnx_path, onnx_result, engine_result,
-                             tuple(checks), tuple(notes + skipped), source)
+        engine_path = engine_result.path if engine_result else None
+        checks, skipped = _parity_checks(checkpoint, check_onnx, images, size or 0, engine_path)
+        accuracy = _accuracy(checkpoint, check_onnx, engine_path, Path(map_data), size, progress) if map_data else {}
+        return ExportSummary(engine_path or onnx_path, onnx_result, engine_result, tuple(checks),
+                             tuple(notes + skipped), source, accuracy)
     finally:
         if tmp_dir is not None:
             tmp_dir.cleanup()
