@@ -24,10 +24,12 @@ def evaluate() -> None:
               help="ours: ExG mask + image-space rows; tmgem: the dataset authors' shipped results.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Write crda.csv, summary.json, annotated/*.png (and tmg/*.tmg for ours) here.")
+@click.option("--index", type=click.Choice(["exg", "exgr", "hsv"]), default="exg", show_default=True,
+              help="Vegetation index of our method's mask.")
 @click.option("--annotate", default=6, show_default=True, help="How many annotated PNGs (best to worst).")
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def crbd(folder, method, out_dir, annotate, force, quiet) -> None:
+def crbd(folder, method, out_dir, index, annotate, force, quiet) -> None:
     """Score crop-row detection on a Crop Row Benchmark Dataset folder with the CRDA metric.
 
     FOLDER holds images/, gt/, classification.txt and (optionally) tmgem/. Prints the mean CRDA over the
@@ -38,12 +40,13 @@ def crbd(folder, method, out_dir, annotate, force, quiet) -> None:
       cropline eval crbd ../shared/data/crbd --out crbd_eval/
       cropline eval crbd ../shared/data/crbd --method tmgem
     """
-    from cropline.eval.crbd import run_crbd
+    from cropline.eval.crbd import CrbdOptions, run_crbd
     from cropline.fileio import check_writable
 
     if out_dir is not None:
         check_writable(out_dir, force=force)  # fail before the work, not after
-    report = run_crbd(folder, method, out_dir=out_dir, annotate=annotate, force=force, progress=not quiet)
+    report = run_crbd(folder, method, options=CrbdOptions(index=index), out_dir=out_dir, annotate=annotate,
+                      force=force, progress=not quiet)
     summary = report.summary()
     click.echo(f"CRDA ({method}): straight {summary['crda_straight']:.4f} ({summary['straight_images']} images)  "
                f"curved {summary['crda_curved']:.4f} ({summary['curved_images']})  "

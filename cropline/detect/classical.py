@@ -346,27 +346,29 @@ def _major_axis(pts_vu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     centre = pts.mean(axis=0)
     if len(pts) < 2:
         return centre, np.array([1.0, 0.0])
-    cov = np.cov((pts - centre).T)
-    eigval, eigvec = np.linalg.eigh(cov)
-    return centre, eigvec[:, int(np.argmax(eigval))]
+    dv, du = pts[:, 0] - centre[0], pts[:, 1] - centre[1]
+    svv, suu, svu = float(np.mean(dv * dv)), float(np.mean(du * du)), float(np.mean(dv * du))
+    # main eigenvector of [[svv, svu], [svu, suu]] in closed form (no BLAS call per component)
+    angle = 0.5 * np.arctan2(2 * svu, svv - suu)
+    return centre, np.array([np.cos(angle), np.sin(angle)])
 
 
 def _extent_along_px(pts_vu: np.ndarray, centre_vu: np.ndarray, axis_vu: np.ndarray) -> float:
     """Extent of a pixel set along the direction ``axis_vu`` through ``centre_vu``, pixels."""
-    t = (pts_vu - centre_vu) @ axis_vu
+    t = (pts_vu[:, 0] - centre_vu[0]) * axis_vu[0] + (pts_vu[:, 1] - centre_vu[1]) * axis_vu[1]
     return float(t.max() - t.min() + 1.0)
 
 
 def _extent_across_px(piece_vu: np.ndarray, axis_vu: np.ndarray) -> float:
     """Extent of a pixel set across the direction ``axis_vu`` (unit ``(dv, du)``), pixels."""
-    t = piece_vu @ np.array([-axis_vu[1], axis_vu[0]])
+    t = piece_vu[:, 1] * axis_vu[0] - piece_vu[:, 0] * axis_vu[1]
     return float(t.max() - t.min() + 1.0)
 
 
 def _split_along(pts_vu: np.ndarray, centre_vu: np.ndarray, axis_vu: np.ndarray,
                  piece_length_px: float) -> list[np.ndarray]:
     """Cut a pixel set into consecutive slices about ``piece_length_px`` long along ``axis_vu``."""
-    t = (pts_vu - centre_vu) @ axis_vu
+    t = (pts_vu[:, 0] - centre_vu[0]) * axis_vu[0] + (pts_vu[:, 1] - centre_vu[1]) * axis_vu[1]
     span = t.max() - t.min() + 1.0
     n = max(1, int(round(span / piece_length_px)))
     which = np.minimum(((t - t.min()) / span * n).astype(np.int64), n - 1)

@@ -217,7 +217,8 @@ class ImageRowDetector:
         smooth = gaussian_filter1d(profiles, self.smooth_px, axis=1, mode="nearest") if self.smooth_px else profiles
         centred = (profiles - mass[:, None]) * np.hanning(w)[None, :]
         u = np.arange(w) + 0.5
-        grid_coeff = centred.astype(np.complex128) @ np.exp(-2j * np.pi * u[:, None] / periods[None, :])  # (B, P)
+        # (B, P); einsum, not @: these products are small, and a threaded BLAS on a busy machine makes them 15× slower
+        grid_coeff = np.einsum("bw,wp->bp", centred, np.exp(-2j * np.pi * u[:, None] / periods[None, :]))
         phase_grid = np.mod(-np.angle(grid_coeff) / (2 * np.pi) * periods[None, :], periods[None, :])
         diff, _, teeth = _comb_contrast(smooth, phase_grid, np.broadcast_to(periods, phase_grid.shape))
         score = diff * np.sqrt(teeth)  # a contrast over n teeth is √n-fold better evidence, as a t-score
@@ -231,7 +232,7 @@ class ImageRowDetector:
         d_band = np.maximum(d_band, periods[0])
         coeff = _fourier(centred, u, d_band)
         phase = np.mod(-np.angle(coeff) / (2 * np.pi) * d_band, d_band)
-        band_diff, michelson, teeth = (x[:, 0] for x in _comb_contrast(smooth, phase[:, None], d_band[:, None]))
+        band_diff, _, teeth = (x[:, 0] for x in _comb_contrast(smooth, phase[:, None], d_band[:, None]))
         weight = np.where(active, np.clip(band_diff * np.sqrt(teeth), 0.0, None), 0.0)
         if not (weight > 0).any():
             return None
@@ -263,7 +264,7 @@ class ImageRowDetector:
         c_used = np.mod(center(v_band[used]), d_used)
         michelson = _comb_contrast(smooth[used], c_used[:, None], d_used[:, None])[1][:, 0]
         confidence = float(np.sum(np.clip(michelson, 0, 1)) / int(active.sum()))
-        return _Fit(center, spacing_poly, (top, bottom), float(np.clip(confidence, 0.0, 1.0)), w, h)
+        return _Fit(center, spacing_poly, (top, bottom), float(np.clip(confidence, 0.0, 1.0)))
 
     def _fit_spacing(self, score: np.ndarray, periods: np.ndarray, v_band: np.ndarray,
                      active: np.ndarray, height: int) -> np.ndarray | None:
@@ -327,7 +328,7 @@ class ImageRowDetector:
         offsets = w / 2 + np.arange(-0.5, 0.5, 1.0 / max(8, int(np.ceil(d_ref / self.offset_step_px)))) * d_ref
         tilt = np.exp(2j * np.pi * slopes[:, None] * dv[None, :] / d_band[None, :])  # (A, B)
         shift = np.exp(2j * np.pi * offsets[None, :] / d_band[:, None])  # (B, C)
-        agreement = np.real((tilt * phasor[None, :]) @ shift)  # (A, C)
+        agreement = np.real(np.einsum("ab,bc->ac", tilt * phasor[None, :], shift))  # (A, C)
         ia, ic = np.unravel_index(int(np.argmax(agreement)), agreement.shape)
         a, c_b = float(slopes[ia]), float(offsets[ic])
         return np.array([a, c_b - a * v_ref])
@@ -362,8 +363,6 @@ class _Fit:
     spacing: Polynomial
     observed_v: tuple[float, float]
     confidence: float
-    width: int
-    height: int
 
 
 def _fourier(centred: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -449,8 +448,8 @@ def _refine_joint(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active
 
     def negative_agreement(params: np.ndarray) -> tuple[float, np.ndarray]:
         cc, dc = params[:len(c0)], params[len(c0):]
-        c = basis_c @ cc
-        d = basis_d @ dc
+        c = (basis_c * cc).sum(axis=1)
+        d = (basis_d * dc).sum(axis=1)
         if np.any(d < d_floor):
             return 1.0, np.zeros_like(params)
         theta = 2 * np.pi * (u[None, :] - c[:, None]) / d[:, None]
@@ -458,7 +457,7 @@ def _refine_joint(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active
         sin_term = prof * np.sin(theta)
         dvalue_dc = np.sum(sin_term, axis=1) * 2 * np.pi / d  # d/dc of cos(theta) = sin(theta)·2π/d
         dvalue_dd = np.sum(sin_term * theta, axis=1) / d  # d/dd of cos(theta) = sin(theta)·theta/d
-        grad = np.concatenate([basis_c.T @ dvalue_dc, basis_d.T @ dvalue_dd])
+        grad = np.concatenate([(basis_c * dvalue_dc[:, None]).sum(axis=0), (basis_d * dvalue_dd[:, None]).sum(axis=0)])
         return -value / scale, -grad / scale
 
     start = np.concatenate([c0, d0])
