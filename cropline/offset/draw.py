@@ -31,7 +31,7 @@ def _draw_image_rows(img: np.ndarray, rows) -> None:
             cv2.polylines(img, [pts], False, RED if k == 0 else YELLOW, 2 if k == 0 else 1, cv2.LINE_AA)
 
 
-def annotate(image_bgr: np.ndarray, result: FrameResult, model: CameraModel | None, *, gauge_range_mm: float = 150.0,
+def annotate(image_bgr: np.ndarray, result: FrameResult, model: CameraModel | None, *, gauge_range_mm: float = 300.0,
              implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """A copy of the frame with detections, rows and a gauge of the filtered offset (±``gauge_range_mm``)."""
     img = image_bgr.copy()
@@ -84,7 +84,8 @@ def _draw_gauge(img: np.ndarray, result: FrameResult, gauge_range_mm: float) -> 
     if math.isfinite(out.offset_mm):
         x = int(cx + np.clip(out.offset_mm / gauge_range_mm, -1.05, 1.05) * half)
         cv2.circle(img, (x, bar_y), 7, colour, -1, cv2.LINE_AA)
-        text = f"{out.offset_mm:+6.0f} mm  {out.heading_deg:+5.1f} deg  {out.state}"
+        heading = f"{out.heading_deg:+5.1f} deg" if math.isfinite(out.heading_deg) else "heading n/a"
+        text = f"{out.offset_mm:+6.0f} mm  {heading}  {out.state}"
     else:
         text = f"ROW LOST ({result.status})"
     cv2.putText(img, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 3, cv2.LINE_AA)
