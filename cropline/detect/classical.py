@@ -71,7 +71,7 @@ class PlantComponents:
 
     Attributes:
         mask: shape ``(H, W)`` bool, the cleaned vegetation mask.
-        threshold: the index threshold used (index units).
+        threshold: the index threshold used (index units; for ``"adaptive"``, the floor under the local means).
         plant_size_px: the plant length used to split long components, pixels.
         detections: the detections (pieces of split components included).
         split: shape ``(N,)`` bool, True where a detection is a piece of a longer component.
@@ -177,7 +177,8 @@ class ClassicalDetector:
         split_length_ratio: components longer than this many piece lengths are split (see the module docstring).
         max_piece_aspect: a piece wider, across the component's major axis, than this many piece lengths is a
             slice through a mat rather than a piece of a row, and is dropped.
-        plant_size_px: plant length for splitting, pixels; ``None`` = median size of the compact components.
+        plant_size_px: plant length for splitting, pixels; ``None`` = the area-weighted median size of the
+            compact components.
         contrast_scale: greenness span for the confidence; ``None`` = the index's default.
         size_saturation: area, in multiples of the minimum area, at which the size factor reaches 1.
         min_confidence: detections below this confidence are dropped: specks of sensor noise a hair above the
@@ -229,7 +230,7 @@ class ClassicalDetector:
         h, w = mask.shape
         min_area = max(self.min_area_px_floor, self.min_area_frac * h * w)
         max_area = self.max_area_frac * h * w
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
         areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64)
         keep = np.flatnonzero(areas >= min_area) + 1  # label ids
         if len(keep) == 0:
