@@ -6,7 +6,8 @@ authors' own results). Methods:
 
 - ``"ours"``: :func:`cropline.detect.classical.vegetation_mask` (ExG + Otsu) →
   :class:`cropline.rows.image_rows.ImageRowDetector` → the three rows around row 0 (``k = −1, 0, 1``) in every
-  image row. An image where no rows are found scores 0.
+  image row; above the detector's horizon the highest row's ``u`` is held, so that every image row has a value
+  (as ``CRDA.m`` requires). An image where no rows are found scores 0.
 - ``"tmgem"``: the shipped ``.tmg`` files, scored by our CRDA — the reference to beat.
 
 When the ``tmgem`` folder is there, every image is scored by TMGEM too, so one run gives both numbers side by side.
@@ -165,8 +166,8 @@ def run_crbd(folder: str | Path, method: Method = "ours", *, options: CrbdOption
         if method == "ours":
             image = _read_image(item.image_path)
             rows = detect_crbd_rows(image, options)
-            u = rows.adjacent_u_px(ROWS_SCORED) if rows is not None else np.full((truth.image_height_px,
-                                                                                   ROWS_SCORED), np.nan)
+            u = _fill_above(rows.adjacent_u_px(ROWS_SCORED)) if rows is not None else np.full(
+                (truth.image_height_px, ROWS_SCORED), np.nan)
             confidence = rows.confidence if rows is not None else 0.0
         else:
             u = read_tmg(item.tmg_path)
@@ -222,6 +223,20 @@ def draw_crbd(image_bgr: np.ndarray, truth: CropRowGroundTruth, u_px: np.ndarray
     cv2.putText(big, title, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
     cv2.putText(big, title, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
     return big
+
+
+def _fill_above(u_px: np.ndarray) -> np.ndarray:
+    """CRBD wants a ``u`` in every image row: above our horizon (NaN) repeat the highest row we have.
+
+    The official ``CRDA.m`` scores an image 0 if any point in the ground-truth range is NaN; a held value can still
+    score, and it is what a tracker would keep doing.
+    """
+    out = u_px.copy()
+    for j in range(out.shape[1]):
+        finite = np.flatnonzero(np.isfinite(out[:, j]))
+        if len(finite):
+            out[:finite[0], j] = out[finite[0], j]
+    return out
 
 
 def _polyline(img: np.ndarray, u: np.ndarray, v: np.ndarray, colour: tuple[int, int, int], thickness: int,

@@ -14,7 +14,7 @@ from click.testing import CliRunner
 
 from cropline.cli import cli
 from cropline.eval.crbd import list_crbd, run_crbd
-from cropline.eval.crda import read_tmg
+from cropline.eval.crda import crda, read_crp, read_tmg
 
 CRBD = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "crbd"
 needs_crbd = pytest.mark.skipif(not (CRBD / "gt").is_dir(), reason=f"real CRBD data not found at {CRBD}")
@@ -98,8 +98,14 @@ def test_real_crbd_slice_beats_tmgem(tmp_path):
         os.symlink(it.gt_path.resolve(), root / "gt" / it.gt_path.name)
         os.symlink(it.tmg_path.resolve(), root / "tmgem" / it.tmg_path.name)
     (root / "classification.txt").write_text("".join(f"{it.image_path.name}\t{it.kind}\n" for it in items))
-    report = run_crbd(root, "ours", progress=False)
+    report = run_crbd(root, "ours", out_dir=tmp_path / "out", annotate=0, progress=False)
     assert report.count() == 12
+    # a value in every scored image row, so the official CRDA.m (which zeroes an image for one NaN) agrees
+    for it in items:
+        u = read_tmg(tmp_path / "out" / "tmg" / f"{it.name}.tmg")
+        gt = read_crp(it.gt_path)
+        assert np.isfinite(u[gt.first_row_v:]).all(), it.name
+        assert crda(u, gt, missing="matlab").value == pytest.approx(crda(u, gt).value)
     # measured on this slice: ours 0.778, TMGEM 0.735 (over all 141: ours 0.79, TMGEM 0.756)
     assert report.mean() > report.mean(tmgem=True)
     assert report.mean() > 0.74
