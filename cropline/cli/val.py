@@ -15,6 +15,7 @@ import click
 @click.option("--iou", "iou_threshold", default=0.6, show_default=True, help="NMS IoU.")
 @click.option("--max-det", default=300, show_default=True)
 @click.option("--count-conf", default=0.25, show_default=True, help="Score above which a box counts as a plant.")
+@click.option("--count-iou", default=0.45, show_default=True, help="NMS IoU for counting (as in predict).")
 @click.option("--plots", is_flag=True,
               help="Also count plants per source plot, tiles stitched back (needs tiles.csv + counts.csv).")
 @click.option("--device", default="cpu", show_default=True)
@@ -22,7 +23,7 @@ import click
               help="Write metrics.json, pr_curve.png and counts CSVs here.")
 @click.option("--force", is_flag=True, help="Replace an existing --out.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshold, max_det, count_conf,
+def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshold, max_det, count_conf, count_iou,
         plots, device, out_dir, force, quiet) -> None:
     """Evaluate a checkpoint on a dataset split.
 
@@ -35,16 +36,18 @@ def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshol
     from cropline.engine.val import run_val
 
     nms = NmsConfig(conf_threshold=conf_threshold, iou_threshold=iou_threshold, max_det=max_det)
+    count_nms = NmsConfig(conf_threshold=count_conf, iou_threshold=count_iou, max_det=max_det)
     report = run_val(weights, data, split=split, img_size=img_size, batch_size=batch_size, nms=nms,
-                     count_conf=count_conf, plots=plots, device=device, out_dir=out_dir, force=force,
+                     count_nms=count_nms, plots=plots, device=device, out_dir=out_dir, force=force,
                      progress=not quiet)
     d = report.result.detection
     click.echo(f"{split}: {d.num_images} images, {int(d.num_targets.sum())} boxes: P {d.precision:.3f} "
                f"R {d.recall:.3f} mAP@0.5 {d.map50:.3f} mAP@0.5:0.95 {d.map50_95:.3f}")
     c = report.result.counting
     if c is not None:
-        click.echo(f"counting (conf >= {count_conf:g}, {len(c.keys)} images): MAE {c.mae:.2f} RMSE {c.rmse:.2f} "
-                   f"bias {c.bias:+.2f} plants/image; point hits P {c.hit_precision:.3f} R {c.hit_recall:.3f}")
+        click.echo(f"counting (conf >= {count_conf:g}, NMS IoU {count_iou:g}, {len(c.keys)} images): "
+                   f"MAE {c.mae:.2f} RMSE {c.rmse:.2f} bias {c.bias:+.2f} plants/image; "
+                   f"point hits P {c.hit_precision:.3f} R {c.hit_recall:.3f}")
     p = report.plots
     if p is not None:
         click.echo(f"per plot ({len(p.plots)} plots, tiles stitched): MAE {p.mae:.2f} RMSE {p.rmse:.2f} "

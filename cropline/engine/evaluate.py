@@ -8,9 +8,9 @@
 * **P, R**: at IoU 0.5 and the (highest) confidence threshold that maximises the class-mean F1 (YOLOv5's
   reporting, with exact step-function P and R instead of YOLOv5's interpolated ones).
 * **Counting** (:class:`CountEvaluator`): for images with one point per plant, the detection count (confidence ≥
-  ``count_conf``) against the point count: MAE and RMSE in plants per image; and point hits — a detection is a
-  hit when it contains an unmatched point (greedy by confidence, the point nearest the box centre first), so
-  hit precision = hits / detections and hit recall = matched points / points.
+  ``count_conf``, after prediction-time NMS) against the point count: MAE and RMSE in plants per image; and
+  point hits — a detection is a hit when it contains an unmatched point (greedy by confidence, the point
+  nearest the box centre first), so hit precision = hits / detections and hit recall = matched points / points.
 
 Every evaluator has the same surface: ``reset()``, ``process(...)`` per image, ``evaluate()`` → a frozen result.
 Boxes are ``xyxy`` in any pixel frame shared by predictions and ground truth.
@@ -309,14 +309,16 @@ class ValResult:
         return out
 
 
-def validate(model, loader, names: tuple[str, ...], nms, *, device="cpu", count_conf: float = 0.25,
+def validate(model, loader, names: tuple[str, ...], nms, *, device="cpu", count_nms=None,
              progress: bool = False, desc: str = "val") -> ValResult:
     """Run ``model`` (eval mode, decoded output) over a validation ``loader`` of :class:`~.data.Batch` es.
 
-    ``nms`` is a :class:`~cropline.detect.nms.NmsConfig` (use conf 0.001, IoU 0.6 for mAP). Detections are
-    matched to the labels in the letterboxed frame (IoU is unchanged by the letterbox's uniform scale and
-    shift). Where an image has a point file (:func:`cropline.datasets.formats.points_path_for_image`), the
-    detections are mapped back to its original pixels and counted against the points.
+    ``nms`` is the :class:`~cropline.detect.nms.NmsConfig` for mAP (conf 0.001, IoU 0.6, as YOLOv5's val).
+    Detections are matched to the labels in the letterboxed frame (IoU is unchanged by the letterbox's uniform
+    scale and shift). Where an image has a point file (:func:`cropline.datasets.formats.points_path_for_image`),
+    the detections *a deployed detector would report* — post-processed with ``count_nms`` (default: the
+    prediction thresholds, conf 0.25, IoU 0.45) — are mapped back to its original pixels and counted against the
+    points. (Counting with the mAP thresholds would count every low-score duplicate that NMS at IoU 0.6 keeps.)
     """
     import time
 
@@ -324,11 +326,12 @@ def validate(model, loader, names: tuple[str, ...], nms, *, device="cpu", count_
     from tqdm import tqdm
 
     from cropline.datasets.formats import points_path_for_image, read_points
-    from cropline.detect.nms import cxcywh_to_xyxy, postprocess_input_px
+    from cropline.detect.nms import NmsConfig, cxcywh_to_xyxy, postprocess_input_px
 
+    count_nms = count_nms or NmsConfig()
     start = time.perf_counter()
     detection = DetectionEvaluator(names)
-    counting = CountEvaluator(count_conf)
+    counting = CountEvaluator(count_nms.conf_threshold)
     any_points = False
     was_training = model.training
     model.eval()
@@ -348,8 +351,10 @@ def validate(model, loader, names: tuple[str, ...], nms, *, device="cpu", count_
                 points_file = points_path_for_image(sample.path)
                 if points_file.is_file():
                     any_points = True
+                    c_xyxy, c_conf, _ = postprocess_input_px(out[i], count_nms)
                     pad = np.tile(np.asarray(sample.pad_px, dtype=np.float64), 2)
-                    counting.process(sample.path.stem, (xyxy - pad) / sample.scale, conf, read_points(points_file))
+                    counting.process(sample.path.stem, (c_xyxy - pad) / sample.scale, c_conf,
+                                     read_points(points_file))
     finally:
         model.train(was_training)
     return ValResult(detection.evaluate(), counting.evaluate() if any_points else None,

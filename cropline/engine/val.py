@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -50,14 +50,17 @@ class ValReport:
 
 
 def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_size: int | None = None,
-            batch_size: int = 16, nms: NmsConfig | None = None, count_conf: float = 0.25, plots: bool = False,
+            batch_size: int = 16, nms: NmsConfig | None = None, count_nms: NmsConfig | None = None,
+            plots: bool = False,
             device: str = "cpu", out_dir: str | Path | None = None, force: bool = False,
             progress: bool = True) -> ValReport:
     """Evaluate ``weights`` on ``split`` of the dataset YAML ``data``; write a report to ``out_dir`` if given.
 
-    mAP uses ``nms`` (default conf 0.001, IoU 0.6); counts use boxes with confidence ≥ ``count_conf``.
+    mAP uses ``nms`` (default conf 0.001, IoU 0.6); counts use ``count_nms`` (default conf 0.25, IoU 0.45:
+    the boxes ``cropline predict`` would report).
     """
     nms = nms or NmsConfig(conf_threshold=0.001, iou_threshold=0.6, max_det=300)
+    count_nms = count_nms or NmsConfig()
     model, spec = load_model(weights, img_size)
     size = img_size or spec.img_size
     dataset_spec = load_dataset_yaml(data)
@@ -67,10 +70,10 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
     dataset = DetectionDataset(dataset_spec.images(split), size, num_classes=spec.num_classes, cache=False)
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate, num_workers=0)
     model = model.to(torch.device(device))
-    result = validate(model, loader, spec.names, nms, device=device, count_conf=count_conf, progress=progress)
+    result = validate(model, loader, spec.names, nms, device=device, count_nms=count_nms, progress=progress)
     plot_counts = None
     if plots:
-        detector = YoloDetector(model, spec.names, size, replace(nms, conf_threshold=count_conf), device)
+        detector = YoloDetector(model, spec.names, size, count_nms, device)
         plot_counts = count_plots(detector, data, split, progress=progress)
     report = ValReport(result, plot_counts, None)
     if out_dir is None:
@@ -78,7 +81,8 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
     with atomic_dir(out_dir, force=force) as tmp:
         summary = {"weights": str(weights), "data": str(data), "split": split, "img_size": size,
                    "conf_threshold": nms.conf_threshold, "iou_threshold": nms.iou_threshold,
-                   "count_conf": count_conf, **report.summary_dict()}
+                   "count_conf_threshold": count_nms.conf_threshold, "count_iou_threshold": count_nms.iou_threshold,
+                   **report.summary_dict()}
         with atomic_open(tmp / "metrics.json", "w", encoding="utf-8") as fh:
             json.dump(summary, fh, indent=2)
         plot_pr_curve(result.detection, tmp / "pr_curve.png")

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import csv
 import hashlib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
+from click.testing import CliRunner
 
+from cropline.cli import cli
 from cropline.datasets.formats import label_path_for_image, load_dataset_yaml, read_yolo_labels
 from cropline.datasets.images import read_image_bgr
 from cropline.datasets.recipe import build_dataset, maize_uav_recipe
@@ -15,6 +19,8 @@ from cropline.detect.base import Detections
 from cropline.detect.nms import cxcywh_to_xyxy
 from cropline.engine.plots import count_plots
 from cropline.errors import InputError
+from cropline.models import build_model
+from cropline.models.checkpoint import ModelSpec, save_checkpoint
 
 SAMPLE = Path(__file__).resolve().parents[2] / "datasets" / "maize_uav" / "sample"
 
@@ -57,3 +63,25 @@ def test_oracle_counts_each_plot_exactly(tiled):
         assert counts.mae == 0.0, (counts.true_counts, counts.predicted_counts)
     with pytest.raises(InputError, match="no tiles of split"):
         count_plots(oracle, tiled, "test", progress=False)
+
+
+def test_val_cli_reports_tile_and_plot_counts(tiled, tmp_path):
+    # An untrained model: the predicted counts are arbitrary, but the true counts must come from the points.
+    torch.manual_seed(0)
+    model = build_model("yolov5n", num_classes=1, img_size=64)
+    weights = save_checkpoint(tmp_path / "m.pt", ModelSpec("yolov5n", model.config, 1, 64, ("maize",)),
+                              model.state_dict())
+    result = CliRunner().invoke(cli, ["val", "--weights", str(weights), "--data", str(tiled), "--split", "train",
+                                      "--plots", "--out", str(tmp_path / "val"), "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert "per plot (2 plots" in result.output and "point hits" in result.output
+    with open(tmp_path / "val" / "plot_counts.csv", newline="") as fh:
+        plots = {r["plot"]: int(r["true_count"]) for r in csv.DictReader(fh)}
+    with open(tiled.parent / "counts.csv", newline="") as fh:
+        expected = {r["source"]: int(r["points"]) for r in csv.DictReader(fh) if r["split"] == "train"}
+    assert plots == expected
+    with open(tmp_path / "val" / "counts.csv", newline="") as fh:
+        tiles = {r["image"]: int(r["true_count"]) for r in csv.DictReader(fh)}
+    points_dir = tiled.parent / "points" / "train"
+    assert tiles == {p.stem: len(p.read_text().split()) for p in points_dir.glob("*.txt")}
+    assert sum(tiles.values()) == sum(expected.values())  # each point lies in exactly one tile
