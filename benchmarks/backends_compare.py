@@ -86,8 +86,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model-runs", type=int, default=10, help="timed model-only runs per round and backend")
     parser.add_argument("--frames", type=int, default=10, help="timed pipeline frames per round and backend")
     parser.add_argument("--warmup", type=int, default=3)
+    parser.add_argument("--no-spin", action="store_true",
+                        help="idle threads sleep instead of spinning, for torch (OMP_WAIT_POLICY=PASSIVE) and ONNX "
+                             "Runtime alike: on a CPU shared with other jobs spinning threads fight for the cores")
     parser.add_argument("--out", type=Path, default=REPO / "runs" / "bench" / "backends_compare.json")
     args = parser.parse_args(argv)
+    if args.no_spin:
+        import os
+
+        if "torch" in sys.modules:
+            parser.error("--no-spin must be set before torch is imported")
+        os.environ["OMP_WAIT_POLICY"] = "PASSIVE"  # read by the OpenMP runtime when torch loads it
 
     import torch
 
@@ -102,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     w, h = camera.intrinsics.size
     frames, frame_source = load_frames(args.frames, w, h)
     machine = machine_info()
-    print(f"machine: {machine.summary()}; threads {args.threads}; frames: {frame_source}", flush=True)
+    print(f"machine: {machine.summary()}; threads {args.threads}; spinning {'off' if args.no_spin else 'on'}; "
+          f"frames: {frame_source}", flush=True)
     rows = []
     with tempfile.TemporaryDirectory(prefix="cropline-compare-") as tmp:
         for name in args.models:
@@ -112,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
                 for backend in args.backends:
                     path = prepare_model(str(ckpt), backend, size, Path(tmp))
                     detectors[backend] = load_backend_detector(path, backend=backend, img_size=size,
-                                                               threads=args.threads)
+                                                               threads=args.threads, spin=not args.no_spin)
                 _, x = detectors[args.backends[0]].preprocess(frames[0])
                 for det in detectors.values():  # warm-up: first-run allocations, lazy kernels
                     time_model(det, x, args.warmup)
@@ -154,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     from cropline.fileio import atomic_open
 
     with atomic_open(args.out, "w", encoding="utf-8") as fh:
-        json.dump({"machine": machine.as_dict(), "threads": args.threads, "rounds": args.rounds,
+        json.dump({"machine": machine.as_dict(), "threads": args.threads, "spin": not args.no_spin,
+                   "rounds": args.rounds,
                    "frames": frame_source, "rows": rows}, fh, indent=2)
     print(f"\n-> {args.out}")
     return 0

@@ -21,13 +21,15 @@ import click
 @click.option("--warmup", default=10, show_default=True, help="Untimed runs first.")
 @click.option("--model-runs", default=100, show_default=True, help="Timed model-only runs (0: skip).")
 @click.option("--threads", type=int, default=None, help="CPU threads for the backend.")
+@click.option("--no-spin", is_flag=True,
+              help="ONNX Runtime threads sleep when idle (faster on a busy CPU; for torch set OMP_WAIT_POLICY=PASSIVE).")
 @click.option("--model-only", is_flag=True, help="Skip the pipeline; time the network alone.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="runs/bench", show_default=True,
               help="Writes bench.json and bench.png here.")
 @click.option("--force", is_flag=True, help="Replace an existing --out.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def bench(model, backend, img_size, source, camera_file, frames, warmup, model_runs, threads, model_only, out_dir,
-          force, quiet) -> None:
+def bench(model, backend, img_size, source, camera_file, frames, warmup, model_runs, threads, no_spin, model_only,
+          out_dir, force, quiet) -> None:
     """Time every stage of the offset pipeline (capture, preprocess, inference, NMS, projection, row fit,
     filter, hand-off) and the model alone; print p50/p90/p99/max and FPS with the machine's description.
 
@@ -44,7 +46,7 @@ def bench(model, backend, img_size, source, camera_file, frames, warmup, model_r
     check_writable(out_dir, force=force)
     camera = load_camera_file(camera_file).model()
     config = BenchConfig(backend=backend, img_size=img_size, frames=frames, warmup=warmup, model_runs=model_runs,
-                         threads=threads, pipeline=not model_only)
+                         threads=threads, pipeline=not model_only, spin=not no_spin)
     report = run_bench(model, camera, config, source=source, progress=not quiet)
     path = write_bench(report, out_dir, force=force)
     click.echo(f"{report.model} on {report.backend} at {report.img_size} px, {report.source}")

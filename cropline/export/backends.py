@@ -111,7 +111,7 @@ class OnnxRuntimeBackend:
     """An ONNX file in ONNX Runtime with one or more execution providers, run through an I/O binding."""
 
     def __init__(self, path: str | Path, *, providers: tuple[str, ...] = ("cpu",), threads: int | None = None,
-                 cache_dir: str | Path | None = None) -> None:
+                 spin: bool = True, cache_dir: str | Path | None = None) -> None:
         import onnxruntime as ort
 
         path = Path(path)
@@ -139,6 +139,8 @@ class OnnxRuntimeBackend:
         options.inter_op_num_threads = 1
         if threads:
             options.intra_op_num_threads = int(threads)
+        if not spin:  # idle pool threads sleep instead of spinning: faster on a CPU shared with other work
+            options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(str(path), sess_options=options, providers=chosen)
         except Exception as exc:  # ORT raises its own exception types; name the file and the reason
@@ -289,7 +291,8 @@ def resolve_backend_name(path: Path, backend: str | None) -> str:
 
 
 def open_backend(path: str | Path, backend: str | None = None, *, img_size: int | None = None,
-                 threads: int | None = None, device: str = "cpu") -> tuple[InferenceBackend, ExportMetadata]:
+                 threads: int | None = None, spin: bool = True, device: str = "cpu"
+                 ) -> tuple[InferenceBackend, ExportMetadata]:
     """Open ``path`` (``.pt``, ``.onnx`` or ``.engine``) with ``backend``; returns the backend and the model's metadata.
 
     A static graph accepts only its export size: an ``img_size`` that differs is an error (re-export instead).
@@ -334,7 +337,7 @@ def open_backend(path: str | Path, backend: str | None = None, *, img_size: int 
         import onnxruntime as ort
 
         providers = ("cuda",) if "CUDAExecutionProvider" in ort.get_available_providers() else ("cpu",)
-    ort_backend = OnnxRuntimeBackend(path, providers=providers, threads=threads)
+    ort_backend = OnnxRuntimeBackend(path, providers=providers, threads=threads, spin=spin)
     ort_backend.input_hw = meta.input_hw  # a dynamic graph runs at the size asked for
     return ort_backend, meta
 
@@ -347,7 +350,7 @@ def _check_size(meta: ExportMetadata, img_size: int | None, path: Path) -> None:
 
 def load_backend_detector(path: str | Path, backend: str | None = None, img_size: int | None = None,
                           conf_threshold: float = 0.25, *, iou_threshold: float = 0.45, max_det: int = 300,
-                          threads: int | None = None, device: str = "cpu") -> BackendDetector:
+                          threads: int | None = None, spin: bool = True, device: str = "cpu") -> BackendDetector:
     """A detector for an exported model (what :func:`cropline.detect.factory.build_detector` calls).
 
     Args:
@@ -356,7 +359,9 @@ def load_backend_detector(path: str | Path, backend: str | None = None, img_size
         img_size: input size; must match a static graph.
         conf_threshold, iou_threshold, max_det: host NMS (:class:`~cropline.detect.nms.NmsConfig`).
         threads: CPU threads for the backend (see the module docstring).
+        spin: let ONNX Runtime's idle threads spin (its default); ``False`` helps on a CPU shared with other work.
+            (torch's OpenMP pool has the same choice, only through ``OMP_WAIT_POLICY=PASSIVE`` set before start.)
     """
-    runtime, meta = open_backend(path, backend, img_size=img_size, threads=threads, device=device)
+    runtime, meta = open_backend(path, backend, img_size=img_size, threads=threads, spin=spin, device=device)
     nms = NmsConfig(conf_threshold=conf_threshold, iou_threshold=iou_threshold, max_det=max_det)
     return BackendDetector(runtime, meta, nms)

@@ -79,6 +79,7 @@ class BenchConfig:
         model_runs: timed model-only runs (0: skip).
         threads: CPU threads for the backend (``None``: the library default).
         pipeline: also time the full pipeline (``False``: model-only).
+        spin: ONNX Runtime's idle threads spin (see :func:`cropline.export.backends.load_backend_detector`).
     """
 
     backend: str | None = None
@@ -88,6 +89,7 @@ class BenchConfig:
     model_runs: int = 100
     threads: int | None = None
     pipeline: bool = True
+    spin: bool = True
 
     def __post_init__(self) -> None:
         if self.frames < 1 or self.warmup < 0 or self.model_runs < 0:
@@ -304,15 +306,16 @@ def run_bench(model: str, camera_model, config: BenchConfig | None = None, *, so
     with tempfile.TemporaryDirectory(prefix="cropline-bench-") as tmp:
         path = prepare_model(model, config.backend, config.img_size, Path(work_dir or tmp))
         detector = load_backend_detector(path, backend=config.backend, img_size=config.img_size,
-                                         conf_threshold=conf_threshold, threads=config.threads)
+                                         conf_threshold=conf_threshold, threads=config.threads, spin=config.spin)
         if source == "synthetic":
             if config.pipeline:
                 frames = pool_frames(synthetic_pool(camera_model))
+                source_name = f"synthetic forward-camera frames ({SYNTHETIC_POOL} cycled), {w}x{h}"
             else:  # model-only: one frame is enough, and a drone image is much cheaper to make than a field scene
                 from cropline.export.checked import synthetic_check_images
 
                 frames = pool_frames([fit_frame(synthetic_check_images(1)[0], w, h)])
-            source_name = f"synthetic forward-camera frames ({SYNTHETIC_POOL} cycled), {w}x{h}"
+                source_name = f"one synthetic drone image, {w}x{h}"
         else:
             frames = video_frames(Path(source), w, h)
             source_name = f"{Path(source).name}, fitted to {w}x{h}"
@@ -331,6 +334,7 @@ def run_bench(model: str, camera_model, config: BenchConfig | None = None, *, so
             try:
                 for k in range(config.warmup + config.frames):
                     image, capture_ms = next(frames)
+                    timed.last_ms, timed.last_count = (0.0, 0.0, 0.0), 0  # a black frame skips the detector
                     result = pipeline.process(image, k / 30.0, k, capture_ms)
                     t0 = time.perf_counter()
                     handoff(result)
