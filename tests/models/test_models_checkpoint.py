@@ -20,8 +20,8 @@ from cropline.models.checkpoint import (
 
 def test_round_trip_and_strip(tmp_path):
     torch.manual_seed(0)
-    model = build_model("tia-yolov5n", num_classes=1, img_size=64)
-    spec = ModelSpec("tia-yolov5n", model.config, 1, 64, ("maize",))
+    model = build_model("yolov5n", num_classes=1, img_size=64)
+    spec = ModelSpec("yolov5n", model.config, 1, 64, ("maize",))
     full = save_checkpoint(tmp_path / "last.pt", spec, model.state_dict(), training={"epoch": 3},
                            metrics={"mAP50": 0.5})
     loaded, spec2 = load_model(full)
@@ -40,4 +40,4 @@ def test_round_trip_and_strip(tmp_path):
     result = CliRunner().invoke(cli, ["model", "strip", str(full), str(tmp_path / "cli.pt")])
     assert result.exit_code == 0 and "MB" in result.output
     info = CliRunner().invoke(cli, ["model", "info", str(tmp_path / "cli.pt"), "--img", "64"])
-    assert info.exit_code == 0 and "tia-yolov5n" in info.output and "maize" in info.output
+    assert info.exit_code == 0 and "yolov5n" in info.output and "maize" in info.output
