@@ -21,16 +21,6 @@ from cropline.models.checkpoint import read_checkpoint
 SIZE = 64
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    # These tests run tiny convolutions; on a 2-core machine shared with other test processes, two OpenMP
-    # threads spin against each other and run 10-100x slower than one. Restored afterwards.
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture(scope="module")
 def toy_yaml(tmp_path_factory):
     return write_toy_dataset(tmp_path_factory.mktemp("toy") / "data", train=8, val=2, size=SIZE, seed=0)

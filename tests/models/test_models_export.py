@@ -17,14 +17,6 @@ SIZE = 64
 FORBIDDEN_OPS = {"ScatterND", "ScatterElements", "Im2Col", "Col2Im", "NonZero", "Loop"}
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.mark.parametrize("name", ["yolov5n", "tia-yolov5n"])
 def test_onnx_export_is_static_and_matches_torch(name):
     torch.manual_seed(0)
