@@ -92,7 +92,8 @@ def export(weights, fmt, out, img_size, opset, dynamic, half, simplify, nms_in_g
     for backend, m in summary.accuracy.items():
         click.echo(f"  mAP on {map_data} val, {backend}: mAP@0.5 {m['map50']:.4f}, mAP@0.5:0.95 {m['map50_95']:.4f}, "
                    f"P {m['precision']:.3f} R {m['recall']:.3f}")
-    # An FP32 graph must give PyTorch's boxes; FP16 graphs and engines are reported, not judged.
+    # An FP32 graph must give PyTorch's boxes (up to NMS near-tie swaps, which are reported above); FP16 graphs
+    # and engines are reported, not judged.
     exact = [r for r in summary.checks if r.reference == "torch"]
-    if not half and any(not r.identical_boxes for r in exact):
+    if not half and any(not r.identical_up_to_ties for r in exact):
         raise CroplineError("the exported model's boxes differ from PyTorch's (see above)", path=summary.path)

@@ -12,6 +12,11 @@ arithmetic. Reported per pair:
   (default 0.01 px in the original image — far below a pixel, far above float32 rounding), and the runs agree
   when every box has such a partner and none is left over. (An IoU threshold would not do: a sub-pixel box
   loses IoU 0.999 from a 0.0005 px shift.)
+* NMS near-ties: greedy NMS is discontinuous. Two overlapping candidates whose scores differ by less than the
+  backends' arithmetic noise (e.g. 0.2554726 vs 0.2554725) can swap rank, and then each backend keeps a different
+  one of the two. Left-over boxes that pair up as such a swap (same class, overlapping, scores within
+  ``tie_score_tol``) are counted as ``nms_tie_flips``: the boxes are *not* identical, but the difference is in the
+  NMS's tie-breaking, not in the exported network.
 """
 
 from __future__ import annotations
@@ -26,6 +31,9 @@ from cropline.detect.nms import box_iou
 
 #: Largest corner difference (original image px) at which two boxes from different backends are the same box.
 DEFAULT_CORNER_TOL_PX = 0.01
+#: Largest score difference of a left-over box pair for it to count as an NMS near-tie swap (about 3× the
+#: float32 score noise between backends measured on the shipped models, ~3e-6).
+DEFAULT_TIE_SCORE_TOL = 1e-5
 #: Columns of the raw output: box (cx, cy, w, h) then scores.
 BOX_COLUMNS = slice(0, 4)
 SCORE_COLUMNS = slice(4, None)
@@ -41,6 +49,7 @@ class BoxAgreement:
         min_iou: lowest IoU among the matched pairs of positive area (1.0 when there are none).
         max_corner_diff_px: largest corner difference among matched pairs, original image px.
         max_score_diff: largest score difference among matched pairs.
+        tie_flips: left-over pairs explained as NMS near-tie swaps (see the module docstring).
     """
 
     n_reference: int
@@ -49,14 +58,40 @@ class BoxAgreement:
     min_iou: float
     max_corner_diff_px: float
     max_score_diff: float
+    tie_flips: int = 0
 
     @property
     def identical(self) -> bool:
         return self.matched == self.n_reference == self.n_candidate
 
+    @property
+    def identical_up_to_ties(self) -> bool:
+        return self.matched + self.tie_flips == self.n_reference == self.n_candidate
 
-def match_boxes(reference: Detections, candidate: Detections, corner_tol_px: float = DEFAULT_CORNER_TOL_PX
-                ) -> BoxAgreement:
+
+def _tie_flips(reference: Detections, candidate: Detections, left_ref: list[int], left_cand: list[int],
+               tie_score_tol: float) -> int:
+    """Pairs of left-over boxes (same class, overlapping, near-equal scores): NMS kept a different one of two."""
+    if not left_ref or not left_cand:
+        return 0
+    r, c = np.array(left_ref), np.array(left_cand)
+    iou = box_iou(reference.xyxy_px[r], candidate.xyxy_px[c])
+    close = np.abs(reference.confidence[r][:, None] - candidate.confidence[c][None, :]) <= tie_score_tol
+    same = reference.class_id[r][:, None] == candidate.class_id[c][None, :]
+    ok = (iou > 0) & close & same
+    used: set[int] = set()
+    flips = 0
+    for i in range(len(r)):
+        for j in np.flatnonzero(ok[i]):
+            if int(j) not in used:
+                used.add(int(j))
+                flips += 1
+                break
+    return flips
+
+
+def match_boxes(reference: Detections, candidate: Detections, corner_tol_px: float = DEFAULT_CORNER_TOL_PX,
+                tie_score_tol: float = DEFAULT_TIE_SCORE_TOL) -> BoxAgreement:
     """Greedy one-to-one pairing within each class by the largest corner difference (see the module docstring)."""
     n_ref, n_cand = len(reference), len(candidate)
     if n_ref == 0 or n_cand == 0:
@@ -73,13 +108,17 @@ def match_boxes(reference: Detections, candidate: Detections, corner_tol_px: flo
         used_ref.add(i)
         used_cand.add(j)
         pairs.append((i, j))
+    left_ref = [i for i in range(n_ref) if i not in used_ref]
+    left_cand = [j for j in range(n_cand) if j not in used_cand]
+    flips = _tie_flips(reference, candidate, left_ref, left_cand, tie_score_tol)
     if not pairs:
-        return BoxAgreement(n_ref, n_cand, 0, 1.0, 0.0, 0.0)
+        return BoxAgreement(n_ref, n_cand, 0, 1.0, 0.0, 0.0, flips)
     ri, ci = np.array(pairs).T
     iou = box_iou(reference.xyxy_px[ri], candidate.xyxy_px[ci])[np.arange(len(ri)), np.arange(len(ri))]
     iou = iou[reference.area_px2[ri] > 0]  # boxes clipped to zero area at the image edge have no IoU
     score = np.abs(reference.confidence[ri] - candidate.confidence[ci]).max()
-    return BoxAgreement(n_ref, n_cand, len(pairs), float(iou.min()) if iou.size else 1.0, float(dist[ri, ci].max()), float(score))
+    return BoxAgreement(n_ref, n_cand, len(pairs), float(iou.min()) if iou.size else 1.0, float(dist[ri, ci].max()), float(score),
+                        flips)
 
 
 @dataclass(frozen=True)
@@ -95,6 +134,8 @@ class ParityReport:
         max_abs_diff_scores: over objectness and class probabilities.
         boxes_reference, boxes_candidate, boxes_matched: totals over the images.
         images_identical: images whose boxes agree completely (see :class:`BoxAgreement`).
+        nms_tie_flips: left-over box pairs explained as NMS near-tie swaps, over all images.
+        images_identical_up_to_ties: images whose only differences are such swaps (or none).
         nonfinite: NaN/inf values in the candidate's raw output (an FP16 graph that overflowed); the differences
             are then ``inf``.
         min_iou, max_corner_diff_px, max_score_diff: worst values over the matched pairs.
@@ -114,14 +155,25 @@ class ParityReport:
     min_iou: float
     max_corner_diff_px: float
     max_score_diff: float
+    nms_tie_flips: int = 0
+    images_identical_up_to_ties: int = 0
     nonfinite: int = 0
 
     @property
     def identical_boxes(self) -> bool:
         return self.images_identical == self.images and self.nonfinite == 0
 
+    @property
+    def identical_up_to_ties(self) -> bool:
+        """Every difference is an NMS near-tie swap: the network agrees, the tie-breaking does not."""
+        return self.images_identical_up_to_ties == self.images and self.nonfinite == 0
+
     def summary(self) -> str:
         verdict = "identical boxes" if self.identical_boxes else "boxes DIFFER"
+        if self.nms_tie_flips:
+            verdict += (f" ({self.nms_tie_flips} box(es) swapped by NMS near-ties, scores within "
+                        f"{DEFAULT_TIE_SCORE_TOL:g}; {self.images_identical_up_to_ties}/{self.images} images identical "
+                        "up to such ties)")
         if self.nonfinite:
             verdict += f"; {self.nonfinite} NaN/inf output values"
         return (f"{self.candidate} vs {self.reference} on {self.images} images: max |diff| {self.max_abs_diff:.3g} "
@@ -133,6 +185,7 @@ class ParityReport:
     def as_dict(self) -> dict:
         out = {k: getattr(self, k) for k in self.__dataclass_fields__}
         out["identical_boxes"] = self.identical_boxes
+        out["identical_up_to_ties"] = self.identical_up_to_ties
         return out
 
 
@@ -148,7 +201,7 @@ def compare_detectors(reference, candidate, images: Sequence[np.ndarray], *,
     diff = diff_box = diff_rel = diff_score = 0.0
     n_ref = n_cand = n_match = n_same = 0
     min_iou, corner, score = 1.0, 0.0, 0.0
-    nonfinite = 0
+    nonfinite = flips = n_same_ties = 0
     for image in images:
         lb, x = reference.preprocess(image)
         raw_ref = np.array(reference.infer(x), dtype=np.float32, copy=True)  # backends may reuse output buffers
@@ -165,8 +218,10 @@ def compare_detectors(reference, candidate, images: Sequence[np.ndarray], *,
         agree = match_boxes(reference.postprocess(raw_ref, lb), candidate.postprocess(raw_cand, lb), corner_tol_px)
         n_ref, n_cand, n_match = n_ref + agree.n_reference, n_cand + agree.n_candidate, n_match + agree.matched
         n_same += agree.identical
+        n_same_ties += agree.identical_up_to_ties
+        flips += agree.tie_flips
         if agree.matched:
             min_iou = min(min_iou, agree.min_iou)
             corner, score = max(corner, agree.max_corner_diff_px), max(score, agree.max_score_diff)
     return ParityReport(reference.name, candidate.name, len(images), diff, diff_box, diff_rel, diff_score, n_ref, n_cand,
-                        n_match, n_same, min_iou, corner, score, nonfinite)
+                        n_match, n_same, min_iou, corner, score, flips, n_same_ties, nonfinite)

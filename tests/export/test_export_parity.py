@@ -84,3 +84,14 @@ def test_box_matching_known_answers():
     relabelled = Detections(a.xyxy_px, a.confidence, np.array([0, 0, 0]))  # same boxes, one class differs
     assert match_boxes(a, relabelled).matched == 2
     assert not match_boxes(a, a[[0, 1]]).identical  # a box left over
+
+
+def test_nms_near_tie_swap_is_named_not_hidden():
+    """Two overlapping boxes with scores 1e-7 apart: each backend's NMS kept a different one."""
+    keep_a = Detections(np.array([[0, 0, 10, 10.0], [50, 50, 60, 60]]), np.array([0.2554726, 0.9]), np.array([0, 0]))
+    keep_b = Detections(np.array([[4, 0, 14, 10.0], [50, 50, 60, 60]]), np.array([0.2554725, 0.9]), np.array([0, 0]))
+    agree = match_boxes(keep_a, keep_b)
+    assert not agree.identical and agree.matched == 1 and agree.tie_flips == 1 and agree.identical_up_to_ties
+    far_apart = Detections(keep_b.xyxy_px, np.array([0.2454725, 0.9]), keep_b.class_id)  # 0.01 lower: a real change
+    other = match_boxes(keep_a, far_apart)
+    assert other.tie_flips == 0 and not other.identical_up_to_ties
