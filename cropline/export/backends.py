@@ -313,6 +313,10 @@ def open_backend(path: str | Path, backend: str | None = None, *, img_size: int 
                               source={"file": path.name})
         return tb, meta
     if name == "tensorrt":
+        if path.suffix != ".engine":
+            raise InputError("the tensorrt backend runs .engine files", path=path, field="--backend",
+                             hint="build one with `cropline export MODEL.onnx --format engine`, or use "
+                                  "--backend onnxruntime-tensorrt for an .onnx")
         from cropline.export.tensorrt import TensorRTBackend
 
         trt_backend = TensorRTBackend(path)

@@ -86,3 +86,5 @@ def test_unknown_backend_and_wrong_file_type(tia_onnx, tia_checkpoint):
         load_backend_detector(tia_onnx.path, backend="torch")
     with pytest.raises(InputError, match="runs .onnx files"):
         load_backend_detector(tia_checkpoint, backend="opencv")
+    with pytest.raises(InputError, match="runs .engine files"):
+        load_backend_detector(tia_onnx.path, backend="tensorrt")
