@@ -53,9 +53,10 @@ def responsive_checkpoint(name: str, path: Path, images: list[np.ndarray], size:
 
 
 @pytest.fixture(scope="session", autouse=True)
-def two_torch_threads():
+def one_torch_thread():
+    """One torch thread: two OpenMP threads stall 5-40× when the 2-core CI machine is busy with other tests."""
     before = torch.get_num_threads()
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
 

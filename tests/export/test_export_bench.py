@@ -46,7 +46,7 @@ def small_video(tmp_path_factory, drone_images) -> Path:
 def test_bench_times_every_stage(small_video, tmp_path, backend, model, request):
     model = request.getfixturevalue(model)
     camera = load_camera_file(CALIB).model()
-    config = BenchConfig(backend=backend, img_size=128, frames=6, warmup=1, model_runs=5, threads=2)
+    config = BenchConfig(backend=backend, img_size=128, frames=6, warmup=1, model_runs=5, threads=1)
     report = run_bench(str(getattr(model, "path", model)), camera, config, source=str(small_video),
                        progress=False, work_dir=tmp_path)
     assert tuple(report.stages) == STAGES
