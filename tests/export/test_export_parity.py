@@ -8,6 +8,8 @@ a fraction of the input size; the pixel difference is bounded separately.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -95,3 +97,24 @@ def test_nms_near_tie_swap_is_named_not_hidden():
     far_apart = Detections(keep_b.xyxy_px, np.array([0.2454725, 0.9]), keep_b.class_id)  # 0.01 lower: a real change
     other = match_boxes(keep_a, far_apart)
     assert other.tie_flips == 0 and not other.identical_up_to_ties
+
+
+SHIPPED = Path(__file__).resolve().parents[2] / "weights"
+
+
+@pytest.mark.parametrize("name", ["tia-yolov5n", "yolov5n"])
+def test_shipped_model_matches_torch_on_real_images(name, real_images, tmp_path):
+    """The trained weights in weights/: the exported graph scores and boxes like PyTorch on real drone crops."""
+    from cropline.export.onnx_export import export_onnx
+
+    weights = SHIPPED / f"{name}-maize.pt"
+    if not weights.is_file():
+        pytest.skip(f"no shipped weights at {weights}")
+    exported = export_onnx(weights, tmp_path / f"{name}.onnx")
+    assert exported.graph.problems() == [] and exported.graph.scatter_nd == ()
+    reference = load_backend_detector(weights, backend="torch", conf_threshold=CONF)
+    for backend in ("onnxruntime-cpu", "opencv"):
+        candidate = load_backend_detector(exported.path, backend=backend, conf_threshold=CONF)
+        report = compare_detectors(reference, candidate, real_images)
+        assert report.max_abs_diff_scores <= 1e-4 and report.max_abs_diff_boxes_rel <= 1e-4, report.summary()
+        assert report.boxes_reference >= 20 and report.identical_up_to_ties, report.summary()
