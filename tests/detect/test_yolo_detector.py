@@ -14,16 +14,6 @@ from cropline.models import build_model
 from cropline.models.checkpoint import ModelSpec, save_checkpoint
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    # On a busy 2-core machine two OpenMP threads wait on each other: inference measured 5-40x slower than
-    # with one. Restored afterwards.
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture
 def checkpoint(tmp_path):
     torch.manual_seed(0)

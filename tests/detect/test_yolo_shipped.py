@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from cropline.datasets.formats import read_points
 from cropline.datasets.images import read_image_bgr
@@ -20,15 +19,6 @@ DATA = REPO / ".." / "shared" / "data" / "maize_uav"
 #: Plots of the recipe's test split (seed 0), never seen in training.
 TEST_PLOTS = ("500012", "500019", "500020")
 
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    # On a busy 2-core machine two OpenMP threads wait on each other: inference measured 5-40x slower than
-    # with one. Restored afterwards.
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 @pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data/maize_uav is not present")

@@ -52,14 +52,6 @@ def responsive_checkpoint(name: str, path: Path, images: list[np.ndarray], size:
     return save_checkpoint(path, spec, model.state_dict())
 
 
-@pytest.fixture(scope="session", autouse=True)
-def one_torch_thread():
-    """One torch thread: two OpenMP threads stall 5-40× when the 2-core CI machine is busy with other tests."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
 
 @pytest.fixture(scope="session")
 def drone_images() -> list[np.ndarray]:

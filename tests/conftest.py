@@ -1,4 +1,4 @@
-"""Shared fixture for the detector's model/engine tests."""
+"""Suite-wide fixtures."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import torch
 def one_torch_thread():
     """Run each test with one torch thread, restoring the setting afterwards.
 
-    These tests run tiny convolutions. On a 2-core machine that is also running other processes, two OpenMP
+    The tests run tiny convolutions. On a 2-core machine that is also running other processes, two OpenMP
     threads wait on each other and the same forward pass was measured 5-40x slower than with one thread.
     """
     before = torch.get_num_threads()
