@@ -22,8 +22,9 @@ from cropline.rows.fit import FIT_METHODS
 @click.option("--anchor", type=click.Choice(["mask", "bottom", "center"]), default="mask", show_default=True,
               help="Plant point: the mask's thickest point (classical detector; else box bottom), box bottom-centre "
                    "on the ground, or box centre (the paper's Eq. 5-6) at --point-height-mm.")
-@click.option("--point-height-mm", default=60.0, show_default=True,
-              help="Height above the ground of the mask/centre plant point (about half the seedlings' height).")
+@click.option("--point-height-mm", type=float, default=None,
+              help="Height above the ground of the mask/centre plant point [default: half the plants' height, "
+                   "measured from their boxes].")
 @click.option("--row-spacing-mm", default=600.0, show_default=True, help="Distance between crop rows.")
 @click.option("--implement-forward-mm", type=float, default=None,
               help="Implement's forward position in the tractor frame (default: from the camera file, else 0).")
@@ -43,7 +44,7 @@ from cropline.rows.fit import FIT_METHODS
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
 @click.option("--no-video", is_flag=True, help="Skip the annotated video (faster).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_frac: float, detector_spec: str, fit_method: str, anchor: str, point_height_mm: float, row_spacing_mm: float,
+def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_frac: float, detector_spec: str, fit_method: str, anchor: str, point_height_mm: float | None, row_spacing_mm: float,
            implement_forward_mm: float | None, implement_lateral_mm: float | None, speed_kmh: float | None,
            fps: float | None, max_frames: int | None, conf: float | None, img_size: int | None,
            send_spec: str | None, delay_comp: bool, gt_csv: str | None, out_dir: str, force: bool, no_video: bool,

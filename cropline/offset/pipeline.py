@@ -18,7 +18,14 @@ from cropline.offset.filter import FilterConfig, FilterOutput, OffsetFilter
 from cropline.offset.measure import OffsetMeasurement, measure_offset
 from cropline.rows.fit import FitMethod, RowFit, RowFitConfig, fit_rows
 from cropline.rows.paper import PaperOffset, paper_offset
-from cropline.rows.points import DEFAULT_POINT_HEIGHT_MM, Anchor, PlantPoints, plant_points
+from cropline.rows.points import (
+    DEFAULT_POINT_HEIGHT_MM,
+    POINT_HEIGHT_FRACTION,
+    Anchor,
+    PlantPoints,
+    estimate_plant_height_mm,
+    plant_points,
+)
 
 STAGES = ("decode", "detect", "project", "fit", "filter")
 # frame status values (the CSV's ``status`` column): why a frame gave no measurement
@@ -35,7 +42,9 @@ class PipelineConfig:
         anchor: plant point — ``"mask"`` (the mask's thickest point when the detector has a mask, else the box
             bottom; default), ``"bottom"`` (box bottom on the ground) or ``"center"`` (the paper's box centre);
             see :mod:`cropline.rows.points`.
-        point_height_mm: height above the ground of the ``"mask"`` and ``"center"`` points.
+        point_height_mm: height above the ground of the ``"mask"`` and ``"center"`` points; ``None`` (default):
+            half the plants' measured height (:func:`~cropline.rows.points.estimate_plant_height_mm`), smoothed
+            over frames with weight ``height_smoothing``, starting from ``DEFAULT_POINT_HEIGHT_MM``.
         implement_xy_tractor_mm: where the offset is evaluated (the implement's reference point).
         speed_mps: forward speed for the filter's motion model (``None``: unknown).
         max_range_mm: ignore plants farther ahead than this.
@@ -43,7 +52,8 @@ class PipelineConfig:
 
     fit_method: FitMethod = "joint"
     anchor: Anchor = "mask"
-    point_height_mm: float = DEFAULT_POINT_HEIGHT_MM
+    point_height_mm: float | None = None
+    height_smoothing: float = 0.03
     row: RowFitConfig = field(default_factory=RowFitConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0)
@@ -77,11 +87,26 @@ class OffsetPipeline:
         self.model = model
         self.config = config or PipelineConfig()
         self.filter = OffsetFilter(self.config.filter, row_spacing_mm=self.config.row.row_spacing_mm)
+        self.plant_height_mm: float | None = None  # running estimate when point_height_mm is None
         intr = model.intrinsics
         centre = np.array([[intr.cx, intr.cy]])
         res = model.ground_resolution_mm_per_px(centre)[0, 0]
         # the paper's R (px/mm) at the image centre, where its Eq. 8 measures the row
         self.paper_resolution_px_per_mm = 1.0 / res if np.isfinite(res) and res > 0 else math.nan
+
+    def _point_height(self, dets: Detections) -> float:
+        """The plant point's height: fixed, or half the plants' height measured in this and earlier frames."""
+        cfg = self.config
+        if cfg.point_height_mm is not None:
+            return cfg.point_height_mm
+        measured = estimate_plant_height_mm(dets, self.model)
+        if measured is not None:
+            a = cfg.height_smoothing
+            self.plant_height_mm = measured if self.plant_height_mm is None else (
+                (1 - a) * self.plant_height_mm + a * measured)
+        if self.plant_height_mm is None:
+            return DEFAULT_POINT_HEIGHT_MM
+        return POINT_HEIGHT_FRACTION[cfg.anchor] * self.plant_height_mm
 
     def _reference(self) -> tuple[tuple[float, float], float | None]:
         imp_x, imp_y = self.config.implement_xy_tractor_mm
@@ -112,7 +137,7 @@ class OffsetPipeline:
         else:
             dets = self.detector(image_bgr)
         t1 = time.perf_counter()
-        pts = plant_points(dets, self.model, anchor=cfg.anchor, mask=mask, point_height_mm=cfg.point_height_mm,
+        pts = plant_points(dets, self.model, anchor=cfg.anchor, mask=mask, point_height_mm=self._point_height(dets),
                            max_range_mm=cfg.max_range_mm)
         t2 = time.perf_counter()
         lat["detect"], lat["project"] = (t1 - t0) * 1000, (t2 - t1) * 1000

@@ -30,8 +30,13 @@ from cropline.geometry.camera import CameraModel
 
 Anchor = Literal["center", "bottom", "mask"]
 ANCHORS: tuple[str, ...] = ("mask", "bottom", "center")
-#: Height above the ground of a V4 seedling's box centre / leaf whorl, mm (rendered and real seedlings: 40-80 mm).
+#: Height above the ground of a V4 seedling's box centre / leaf whorl, mm (rendered and real seedlings: 40-80 mm);
+#: used until the plants' own height has been measured (``point_height_mm=None`` in the pipeline).
 DEFAULT_POINT_HEIGHT_MM = 60.0
+#: Where each anchor sits, as a fraction of the measured plant height: the box centre at half the height; the mask's
+#: thickest point (the whorl, where the leaves leave the stem) lower, as the leaves arch up and out (0.35 measured
+#: best on rendered V2 and V4 maize: 30 of 83 mm and 60 of 171 mm).
+POINT_HEIGHT_FRACTION = {"center": 0.5, "mask": 0.35, "bottom": 0.0}
 
 
 @dataclass(frozen=True)
@@ -92,6 +97,38 @@ def anchor_points_uv(detections: Detections, anchor: Anchor, mask: np.ndarray | 
 def anchor_height_mm(anchor: Anchor, point_height_mm: float, has_mask: bool) -> float:
     """The height of the plane an anchor is projected onto (0 for box bottoms on the ground)."""
     return 0.0 if anchor == "bottom" or (anchor == "mask" and not has_mask) else point_height_mm
+
+
+def estimate_plant_height_mm(detections: Detections, model: CameraModel, *, max_range_mm: float = 8_000.0,
+                             min_boxes: int = 5) -> float | None:
+    """Median height of the detected plants above the ground (mm), from their boxes; ``None`` with too few.
+
+    An upright plant's box runs from its ground contact (bottom edge, ``Z = 0``) to its top. The bottom-centre
+    gives the ground point; the top-centre pixel's ray passes above it at the plant's height. Boxes cut by the
+    image border or farther than ``max_range_mm`` (too few pixels) are skipped. This lets the plant point's height
+    follow the crop's growth stage instead of a fixed guess.
+    """
+    if len(detections) < min_boxes:
+        return None
+    h, w = model.intrinsics.height_px, model.intrinsics.width_px
+    box = detections.xyxy_px
+    inside = (box[:, 1] > 1) & (box[:, 3] < h - 1) & (box[:, 0] > 1) & (box[:, 2] < w - 1)
+    if inside.sum() < min_boxes:
+        return None
+    bottom = detections.bottom_centers_uv_px[inside]
+    top = np.column_stack((bottom[:, 0], box[inside, 1]))
+    ground = model.pixel_to_ground(bottom)
+    ok = np.isfinite(ground[:, 0]) & ((ground[:, 1] - model.mount.forward_mm) <= max_range_mm)
+    if ok.sum() < min_boxes:
+        return None
+    rays = model.rays_tractor(top[ok])
+    centre = model.mount.position_tractor_mm
+    d_xy = rays[:, :2]
+    # where the top ray passes over the ground point (closest horizontal approach)
+    s = ((ground[ok] - centre[:2]) * d_xy).sum(axis=1) / np.maximum((d_xy * d_xy).sum(axis=1), 1e-12)
+    z = centre[2] + s * rays[:, 2]
+    z = z[(s > 0) & np.isfinite(z) & (z > 0)]
+    return float(np.median(z)) if len(z) >= min_boxes else None
 
 
 def plant_points(detections: Detections, model: CameraModel, *, anchor: Anchor = "bottom",

@@ -98,3 +98,17 @@ def test_black_and_bad_frames_are_marked_and_coast() -> None:
     det.plants = np.zeros((0, 2))
     none = pipe.process(grey, 12 / 30, 12)
     assert none.status == "no_plants" and len(none.detections) == 0
+
+
+def test_plant_height_is_measured_from_the_boxes() -> None:
+    """Boxes standing 120 mm tall on the ground: the estimate recovers the height the anchors are projected at."""
+    from cropline.rows.points import estimate_plant_height_mm
+
+    det = ProjectedPlants(_field(weeds=0), height_mm=120.0)
+    det.pose = (30.0, 1000.0, 1.0)
+    est = estimate_plant_height_mm(det(np.zeros((480, 640, 3), np.uint8)), MODEL)
+    assert est == pytest.approx(120.0, rel=0.03)
+    pipe = OffsetPipeline(det, MODEL, PipelineConfig(anchor="center"))  # point height measured, not given
+    for i in range(40):
+        pipe.process(np.full((480, 640, 3), 90, np.uint8), i / 30, i)
+    assert pipe.plant_height_mm == pytest.approx(120.0, rel=0.05)
