@@ -127,9 +127,10 @@ def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_f
     states = ", ".join(f"{k} {v}" for k, v in sorted(summary.states.items()))
     click.echo(f"{summary.frames} frames: {states}")
     if summary.offset_mean_mm == summary.offset_mean_mm:
+        heading = (f"heading mean {summary.heading_mean_deg:+.2f} deg" if summary.heading_mean_deg == summary.heading_mean_deg
+                   else "heading n/a (no calibration)")
         click.echo(f"offset mean {summary.offset_mean_mm:+.1f} mm, std {summary.offset_std_mm:.1f} mm, "
-                   f"frame-to-frame jitter {summary.offset_jitter_mm:.2f} mm; heading mean "
-                   f"{summary.heading_mean_deg:+.2f} deg")
+                   f"frame-to-frame jitter {summary.offset_jitter_mm:.2f} mm; {heading}")
     total = summary.latency_ms.get("total", {})
     if total:
         click.echo(f"latency per frame: p50 {total['p50']:.1f} ms, p99 {total['p99']:.1f} ms")
