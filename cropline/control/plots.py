@@ -43,12 +43,7 @@ def plot_field_run(run, path: str | Path) -> Path:
     for f in run.fault_checks:
         for a in axes:
             a.axvspan(f.fault.start_s, f.fault.end_s, color="red", alpha=0.12)
-    fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_step_test(traces: Sequence[tuple[str, np.ndarray, np.ndarray, float]], path: str | Path, title: str) -> Path:
@@ -62,6 +57,11 @@ def plot_step_test(traces: Sequence[tuple[str, np.ndarray, np.ndarray, float]], 
     ax.set_ylabel("hitch angle (deg from 90°)")
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7, ncol=2)
+    return _save(plt, fig, path)
+
+
+def _save(plt, fig, path: str | Path) -> Path:
+    """Lay out, write atomically (PNG by suffix), close; returns the path."""
     fig.tight_layout()
     path = Path(path)
     with atomic_path(path) as tmp:

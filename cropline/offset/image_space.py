@@ -26,14 +26,12 @@ from cropline.detect.base import Detections, Detector
 from cropline.offset.filter import FilterConfig, OffsetFilter
 from cropline.offset.measure import OffsetMeasurement
 from cropline.offset.pipeline import (
-    BAD_FRAME,
-    BLACK_FRAME,
-    BLACK_LEVEL,
     NO_PLANTS,
     NO_ROWS,
     OK,
     STAGES,
     FrameResult,
+    frame_problem,
 )
 from cropline.rows.image_rows import ImageRowDetector
 
@@ -87,10 +85,9 @@ class ImageSpacePipeline:
             lat["filter"] = (time.perf_counter() - t) * 1000
             return FrameResult(index, time_s, status, dets, None, None, None, out, None, lat, out.reason, rows)
 
-        if image_bgr is None or image_bgr.size == 0:
-            return no_measurement(BAD_FRAME, empty, error or "frame could not be decoded")
-        if float(image_bgr.mean()) < BLACK_LEVEL:
-            return no_measurement(BLACK_FRAME, empty, "black frame")
+        problem = frame_problem(image_bgr, error)
+        if problem is not None:
+            return no_measurement(problem[0], empty, problem[1])
         h, w = image_bgr.shape[:2]
         t0 = time.perf_counter()
         mask, dets = self._mask_and_detections(image_bgr)

@@ -33,6 +33,18 @@ OK, NO_PLANTS, NO_ROWS, BAD_FRAME, BLACK_FRAME = "ok", "no_plants", "no_rows", "
 BLACK_LEVEL = 12.0  # mean grey level below which a frame is treated as black (lens cap, tunnel, dead sensor)
 
 
+def frame_problem(image_bgr: np.ndarray | None, error: str = "") -> tuple[str, str] | None:
+    """``(status, reason)`` when a frame cannot be measured at all (undecodable, black), else ``None``.
+
+    Shared by the ground-plane and the image-space pipelines so both mark such frames the same way.
+    """
+    if image_bgr is None or image_bgr.size == 0:
+        return BAD_FRAME, error or "frame could not be decoded"
+    if float(image_bgr.mean()) < BLACK_LEVEL:
+        return BLACK_FRAME, "black frame"
+    return None
+
+
 @dataclass(frozen=True)
 class PipelineConfig:
     """How the pipeline runs (all units in names).
@@ -123,10 +135,9 @@ class OffsetPipeline:
         lat = dict.fromkeys(STAGES, 0.0)
         lat["decode"] = decode_ms
         empty = Detections.empty(getattr(self.detector, "names", ("maize",)))
-        if image_bgr is None or image_bgr.size == 0:
-            return self._no_measurement(index, time_s, BAD_FRAME, empty, lat, error or "frame could not be decoded")
-        if float(image_bgr.mean()) < BLACK_LEVEL:
-            return self._no_measurement(index, time_s, BLACK_FRAME, empty, lat, "black frame")
+        problem = frame_problem(image_bgr, error)
+        if problem is not None:
+            return self._no_measurement(index, time_s, problem[0], empty, lat, problem[1])
 
         t0 = time.perf_counter()
         mask = None
