@@ -1,20 +1,165 @@
-"""Safe output: atomic writes and no silent overwrites.
+"""Safe output: one rule for every file and folder cropline writes.
 
-Every output file is written to a temporary name in the same folder and renamed into place, so a
-killed run never leaves a half-written CSV, checkpoint or camera file that looks complete.
+* Atomic: every output file is written to a temporary name in the same folder and renamed into place, so a killed
+  run never leaves a half-written CSV, checkpoint or camera file that looks complete. Long runs that must keep
+  what they did when killed stream into their folder instead (:func:`stream_dir`) and mark it incomplete.
+* Inputs are sacred: the CLI registers every input path of the command (:func:`protect`); no write, replace or
+  ``--force`` may be, contain or lie inside one of them (:func:`check_output`, enforced again at every write).
+* ``--force`` replaces only what cropline wrote: every output folder carries a marker file (:data:`MARKER`); a
+  folder without it is a user's folder and is never deleted. A single output file may be replaced with ``force``.
+* No surprises in the path: a symlinked output is refused (it would be replaced, not followed); a parent that is
+  a file, read-only, a kernel filesystem or a name too long is an error before any work is done.
+* Temporary names carry the writer's pid; a rerun removes those whose writer is dead (a killed run's leftovers).
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import re
 import shutil
 import tempfile
-from collections.abc import Iterator
+import time
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import IO
 
 from cropline.errors import InputError
+
+MARKER = ".cropline-output"  # in every output folder: what wrote it, and whether it finished
+_PROTECTED: list[Path] = []  # the running command's inputs (set by the CLI)
+_KERNEL_FS = (Path("/proc"), Path("/sys"), Path("/dev"))
+
+
+def protect(paths: Iterable[str | Path]) -> None:
+    """Register the command's input paths: no output may be, contain or lie inside one of them."""
+    _PROTECTED.clear()
+    for p in paths:
+        with contextlib.suppress(OSError, ValueError):
+            _PROTECTED.append(Path(p).resolve())
+
+
+def protected() -> list[Path]:
+    return list(_PROTECTED)
+
+
+def _resolved(path: Path) -> Path:
+    return path.parent.resolve() / path.name if path.name else path.resolve()
+
+
+def _overlap(out: Path, inputs: Iterable[Path]) -> tuple[Path, str] | None:
+    for inp in inputs:
+        if out == inp:
+            return inp, "is"
+        if out in inp.parents:
+            return inp, "contains"
+        if inp in out.parents and inp.is_dir():
+            return inp, "lies inside"
+    return None
+
+
+def check_output(path: str | Path, *, inputs: Iterable[str | Path] = (), force: bool = False,
+                 option: str = "--out") -> Path:
+    """Check an output path before any work: the whole rule of this module, with the option named.
+
+    Returns the path (unchanged: the path printed is the path written). Raises :class:`InputError`.
+    """
+    path = Path(path)
+    if str(path) == "" or path.name in ("", ".", ".."):
+        raise InputError("not a usable output name", path=path, field=option)
+    if path.is_symlink():
+        raise InputError("is a symbolic link; give the real path (an output would replace the link)",
+                         path=path, field=option)
+    try:
+        real = _resolved(path)
+    except (OSError, RuntimeError) as exc:
+        raise InputError(f"cannot resolve this path ({exc.__class__.__name__})", path=path, field=option) from None
+    hit = _overlap(real, [*(Path(p).resolve() for p in inputs), *_PROTECTED])
+    if hit is not None:
+        inp, how = hit
+        raise InputError(f"{how} the input {inp}; refusing to write there (with or without --force)",
+                         path=path, field=option, hint="choose an output outside the inputs")
+    if any(real == k or k in real.parents for k in _KERNEL_FS):
+        raise InputError("is on a kernel filesystem; choose a normal folder", path=path, field=option)
+    for part in real.parts:
+        if len(part.encode()) > 255:
+            raise InputError(f"a path component is {len(part.encode())} bytes long (the limit is 255)",
+                             path=str(path)[:80] + "...", field=option)
+    ancestor = real.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise InputError(f"cannot create it: {ancestor} is a file, not a folder", path=path, field=option)
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise InputError(f"cannot write in {ancestor} (permission denied or read-only)", path=path, field=option)
+    if real.exists():
+        if real.is_dir() and any(real.iterdir()):
+            if not force:
+                raise InputError("already exists; refusing to overwrite it", path=path, field=option,
+                                 hint="pass --force to replace an earlier cropline output")
+            if not (real / MARKER).exists():
+                raise InputError("is a folder cropline did not write (no marker file); --force replaces only "
+                                 "cropline's own outputs", path=path, field=option, hint="choose a new folder")
+        elif real.is_file() and not force:
+            raise InputError("already exists; refusing to overwrite it", path=path, field=option,
+                             hint="pass --force to replace it")
+        if real.exists() and not os.access(real, os.W_OK):
+            raise InputError("exists and is not writable", path=path, field=option)
+    return path
+
+
+def _guard(path: Path) -> None:
+    """Refuse a write that would touch a registered input (the last line of defence)."""
+    hit = _overlap(_resolved(path), _PROTECTED)
+    if hit is not None:
+        raise InputError(f"{hit[1]} the input {hit[0]}; refusing to write there", path=path)
+
+
+def _tmp_prefix(name: str) -> str:
+    return f".{name}.{os.getpid()}."
+
+
+_TMP_RE = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[^.]+\.tmp(\.[^.]*)?$")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale_temps(folder: str | Path, name: str | None = None) -> list[Path]:
+    """Remove temporary outputs in ``folder`` left by killed runs (their writer's pid is gone)."""
+    folder = Path(folder)
+    removed = []
+    if not folder.is_dir():
+        return removed
+    with contextlib.suppress(OSError):
+        for entry in folder.iterdir():
+            m = _TMP_RE.match(entry.name)
+            if m is None or (name is not None and m.group("name") not in (name, Path(name).stem)):
+                continue
+            if _pid_alive(int(m.group("pid"))):
+                continue
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    entry.unlink()
+            removed.append(entry)
+    return removed
+
+
+def _write_marker(folder: Path, **fields) -> None:
+    info = {"written_by": "cropline", "time": time.strftime("%Y-%m-%dT%H:%M:%S"), **fields}
+    tmp = folder / f"{MARKER}.tmp"
+    tmp.write_text(json.dumps(info) + "\n")
+    os.replace(tmp, folder / MARKER)
 
 
 def _umask() -> int:
@@ -29,12 +174,22 @@ def _publish(tmp: str | Path, *, directory: bool = False) -> None:
 
 
 def check_writable(path: str | Path, *, force: bool) -> Path:
-    """Refuse to overwrite an existing file or non-empty folder unless ``force``."""
+    """Refuse to overwrite an existing file or non-empty folder unless ``force`` (and never an input).
+
+    With ``force`` a non-empty folder is replaced only if cropline wrote it (it holds :data:`MARKER`).
+    """
     path = Path(path)
-    if path.exists() and not force:
+    _guard(path)
+    if path.is_symlink():
+        raise InputError("is a symbolic link; give the real path (an output would replace the link)", path=path)
+    if path.exists():
         if path.is_dir() and not any(path.iterdir()):
             return path
-        raise InputError("already exists; refusing to overwrite it", path=path, hint="pass --force to replace it")
+        if not force:
+            raise InputError("already exists; refusing to overwrite it", path=path, hint="pass --force to replace it")
+        if path.is_dir() and not (path / MARKER).exists():
+            raise InputError("is a folder cropline did not write (no marker file); --force replaces only "
+                             "cropline's own outputs", path=path, hint="choose a new folder")
     return path
 
 
@@ -42,8 +197,10 @@ def check_writable(path: str | Path, *, force: bool) -> Path:
 def atomic_open(path: str | Path, mode: str = "w", **kwargs) -> Iterator[IO]:
     """Open ``path`` for writing through a temporary file that is renamed into place on success."""
     path = Path(path)
+    _guard(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    clean_stale_temps(path.parent, path.name)
+    fd, tmp = tempfile.mkstemp(prefix=_tmp_prefix(path.name), suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
         with open(tmp, mode, **kwargs) as fh:
@@ -66,8 +223,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     temporary name keeps the suffix so that writers which pick a format by extension still work.
     """
     path = Path(path)
+    _guard(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+    clean_stale_temps(path.parent, path.stem)
+    fd, tmp = tempfile.mkstemp(prefix=_tmp_prefix(path.stem), suffix=f".tmp{path.suffix}", dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -84,17 +243,20 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 def atomic_dir(path: str | Path, *, force: bool) -> Iterator[Path]:
     """Build a folder under a temporary name and move it into place on success.
 
-    An existing folder is replaced only with ``force``; on failure the old folder is untouched.
+    An existing folder is replaced only with ``force`` and only if cropline wrote it; on failure the old folder
+    is untouched.
     """
     path = Path(path)
     check_writable(path, force=force)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    clean_stale_temps(path.parent, path.name)
+    tmp = Path(tempfile.mkdtemp(prefix=_tmp_prefix(path.name), suffix=".tmp", dir=path.parent))
     try:
         yield tmp
+        _write_marker(tmp, complete=True)
         _publish(tmp, directory=True)
         if path.exists():
-            old = path.with_name(f".{path.name}.old")
+            old = path.with_name(f"{_tmp_prefix(path.name)}old.tmp")
             shutil.rmtree(old, ignore_errors=True)
             os.replace(path, old)
             os.replace(tmp, path)
@@ -104,3 +266,31 @@ def atomic_dir(path: str | Path, *, force: bool) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+@contextlib.contextmanager
+def stream_dir(path: str | Path, *, force: bool, command: str = "") -> Iterator[Path]:
+    """An output folder written in place as the run goes, so a killed run keeps every frame written so far.
+
+    The folder's :data:`MARKER` says ``"complete": false`` until the block ends normally; a reader (and a
+    person) can tell a partial run. An earlier cropline output is replaced with ``force`` (never a user's
+    folder). The caller flushes its files as it writes them.
+    """
+    path = Path(path)
+    check_writable(path, force=force)
+    if path.exists() and any(path.iterdir()):
+        shutil.rmtree(path)
+    path.mkdir(parents=True, exist_ok=True)
+    _write_marker(path, command=command, complete=False, pid=os.getpid())
+    _publish(path, directory=True)
+    yield path
+    _write_marker(path, command=command, complete=True)
+
+
+def output_complete(path: str | Path) -> bool | None:
+    """Whether a cropline output folder finished (``None``: not a cropline folder or no marker)."""
+    marker = Path(path) / MARKER
+    try:
+        return bool(json.loads(marker.read_text()).get("complete"))
+    except (OSError, ValueError, AttributeError):
+        return None

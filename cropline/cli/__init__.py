@@ -2,18 +2,29 @@
 
 Subcommands are imported lazily, so ``cropline --help`` stays fast and a command whose optional
 dependency is missing does not break the others. Library errors (:class:`cropline.errors.CroplineError`)
-become one line on stderr and the error's exit code, never a traceback.
+become one line on stderr and the error's exit code, never a traceback. Every loaded command is passed through
+:func:`cropline.cli.types.harden_command`, so no numeric option accepts NaN or infinity.
+
+Anything else that escapes a command is a bug: the safety net prints one line naming the command and a file
+holding the traceback, and exits with 70 (EX_SOFTWARE). An interrupt exits with 130 (SIGINT) / 143 (SIGTERM).
 """
 
 from __future__ import annotations
 
+import datetime
 import importlib
+import os
 import sys
+import tempfile
+import traceback
 
 import click
 
 from cropline import __version__
+from cropline.cli.boundary import harden_command
 from cropline.errors import CroplineError
+
+EXIT_INTERNAL = 70  # sysexits.h EX_SOFTWARE
 
 # command name -> "module:attribute"; each module is a thin layer over library functions.
 COMMANDS: dict[str, str] = {
@@ -55,7 +66,26 @@ class LazyGroup(click.Group):
             if exc.name == module_name:  # command not built yet; any other missing module is a real error
                 return None
             raise
-        return getattr(module, attr)
+        return harden_command(getattr(module, attr))
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        """Like click's, but a usage error is one line (``Error: ...; see cropline offset --help``)."""
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except click.UsageError as exc:
+            where = exc.ctx.command_path if exc.ctx is not None else "cropline"
+            where = "cropline" + where[len(where.split()[0]):] if where else "cropline"
+            click.echo(f"Error: {exc.format_message()} (see `{where} --help`)", err=True)
+            sys.exit(exc.exit_code)
+        except click.ClickException as exc:
+            click.echo(f"Error: {exc.format_message()}", err=True)
+            sys.exit(exc.exit_code)
+        except click.exceptions.Abort:
+            click.echo("interrupted", err=True)
+            sys.exit(130)
+        sys.exit(rv if isinstance(rv, int) else 0)
 
     def invoke(self, ctx: click.Context):
         try:
@@ -63,6 +93,35 @@ class LazyGroup(click.Group):
         except CroplineError as exc:
             click.echo(f"Error: {exc}", err=True)
             sys.exit(exc.exit_code)
+        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):
+            raise
+        except KeyboardInterrupt:
+            click.echo("interrupted", err=True)
+            sys.exit(130)
+        except BrokenPipeError:  # `cropline ... | head`: the reader left; nothing to report
+            sys.exit(141)
+        except Exception as exc:  # the safety net; each known case is fixed at its cause
+            report = _write_crash_report(ctx, exc)
+            command = " ".join(["cropline", *_command_path(ctx)])
+            click.echo(f"Error: internal error in `{command}`: {type(exc).__name__}: {str(exc)[:200]}; "
+                       f"details in {report}, please report it", err=True)
+            sys.exit(EXIT_INTERNAL)
+
+
+def _command_path(ctx: click.Context) -> list[str]:
+    args = list(ctx.protected_args) + list(ctx.args) if hasattr(ctx, "protected_args") else list(ctx.args)
+    return [a for a in args[:2] if not a.startswith("-")]
+
+
+def _write_crash_report(ctx: click.Context, exc: BaseException) -> str:
+    """The traceback, the command line and versions, in a temporary file whose path the user can send."""
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    fd, path = tempfile.mkstemp(prefix=f"cropline-error-{stamp}-", suffix=".log")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(f"cropline {__version__}, python {sys.version.split()[0]}\n")
+        fh.write("argv: " + " ".join(sys.argv) + "\n\n")
+        fh.write("".join(traceback.format_exception(type(exc), exc, exc.__traceback__)))
+    return path
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
