@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import torch
 
-    from cropline.export.backends import load_backend_detector
+    from cropline.detect.backends import load_backend_detector
     from cropline.export.bench import prepare_model
     from cropline.export.machine import machine_info
     from cropline.geometry import load_camera_file

@@ -14,9 +14,9 @@ import click
 @click.option("--img", "img_size", default=640, show_default=True, help="Network input size (px).")
 @click.option("--source", default="synthetic", show_default=True,
               help="A video file, or 'synthetic' (rendered forward-camera frames).")
-@click.option("--calib", "camera_file", type=click.Path(exists=True, dir_okay=False),
+@click.option("--calib", "camera_file", type=click.Path(dir_okay=False),
               default="calibration/d435_paper.yaml", show_default=True,
-              help="Camera file; frames are fitted to its image size.")
+              help="Camera file (or a shipped one by name, from any folder); frames are fitted to its image size.")
 @click.option("--frames", default=100, show_default=True, help="Timed pipeline frames.")
 @click.option("--warmup", default=10, show_default=True, help="Untimed runs first.")
 @click.option("--model-runs", default=100, show_default=True, help="Timed model-only runs (0: skip).")
@@ -44,7 +44,10 @@ def bench(model, backend, img_size, source, camera_file, frames, warmup, model_r
     from cropline.geometry import load_camera_file
 
     check_writable(out_dir, force=force)
-    camera = load_camera_file(camera_file).model()
+    from cropline.resources import find_shipped, resolve_shipped
+
+    camera = load_camera_file(resolve_shipped("calibration", camera_file, field="--calib")).model()
+    model = str(find_shipped("weights", model) or model)  # shipped weights by name; else a file or an architecture
     config = BenchConfig(backend=backend, img_size=img_size, frames=frames, warmup=warmup, model_runs=model_runs,
                          threads=threads, pipeline=not model_only, spin=not no_spin)
     report = run_bench(model, camera, config, source=source, progress=not quiet)

@@ -6,7 +6,7 @@ import click
 
 
 @click.command()
-@click.argument("weights", type=click.Path(exists=True, dir_okay=False))
+@click.argument("weights", type=click.Path(dir_okay=False))
 @click.option("--format", "fmt", type=click.Choice(["onnx", "engine"]), default="onnx", show_default=True,
               help="onnx, or a TensorRT engine (needs the tensorrt package: a Jetson or a CUDA machine).")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
@@ -59,7 +59,9 @@ def export(weights, fmt, out, img_size, opset, dynamic, half, simplify, nms_in_g
     from cropline.export.nms_plugin import EfficientNmsConfig
     from cropline.export.onnx_export import OnnxExportConfig
     from cropline.export.tensorrt import EngineBuildConfig
+    from cropline.resources import resolve_shipped
 
+    weights = resolve_shipped("weights", weights, field="WEIGHTS")  # a file, or shipped weights by name
     nms = EfficientNmsConfig(nms_conf, nms_iou, max_det) if nms_in_graph else None
     onnx_config = OnnxExportConfig(img_size=img_size, opset=opset, dynamic=dynamic, half=half, simplify=simplify,
                                    nms=nms, exporter=exporter)

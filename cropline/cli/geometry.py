@@ -16,7 +16,7 @@ def geometry() -> None:
 
 @geometry.command()
 @click.option("--calib", "calib_path", required=True, type=click.Path(dir_okay=False),
-              help="Camera file (OpenCV YAML or ROS camera_info) with mount_* keys.")
+              help="Camera file (OpenCV YAML or ROS camera_info) with mount_* keys, or a shipped one by name (d435_paper).")
 @click.option("--max-range-mm", default=DEFAULT_MAX_RANGE_MM, show_default=True,
               help="Cut the far side of the view here when the horizon is in the image.")
 @click.option("--paper-fov", default="85x58", show_default=True,
@@ -28,7 +28,9 @@ def footprint(calib_path: str, max_range_mm: float, paper_fov: str) -> None:
     Example:
       cropline geometry footprint --calib calibration/d435_paper.yaml
     """
-    cam = load_camera_file(calib_path)
+    from cropline.resources import find_shipped
+
+    cam = load_camera_file(find_shipped("calibration", calib_path) or calib_path)  # a file, or a shipped name
     model = cam.model()
     fp = exact_footprint(model, max_range_mm=max_range_mm)
     fov_h, fov_v = cam.intrinsics.fov_deg

@@ -7,7 +7,8 @@ import click
 
 @click.command()
 @click.argument("sources", nargs=-1, required=True, type=click.Path(exists=True))
-@click.option("--weights", required=True, type=click.Path(exists=True, dir_okay=False), help="Checkpoint (.pt).")
+@click.option("--weights", required=True, type=click.Path(dir_okay=False),
+              help="Checkpoint (.pt), or shipped weights by name (yolov5n-maize).")
 @click.option("--img", "img_size", type=int, default=None, help="Input size [default: the training size].")
 @click.option("--conf", "conf_threshold", default=0.25, show_default=True, help="Lowest score kept.")
 @click.option("--iou", "iou_threshold", default=0.45, show_default=True, help="NMS IoU (class-aware).")
@@ -35,6 +36,9 @@ def predict(sources, weights, img_size, conf_threshold, iou_threshold, max_det, 
 
     nms = NmsConfig(conf_threshold=conf_threshold, iou_threshold=iou_threshold, max_det=max_det,
                     classes=tuple(classes) or None, backend=nms_backend)
+    from cropline.resources import resolve_shipped
+
+    weights = resolve_shipped("weights", weights, field="--weights")
     detector = YoloDetector.from_checkpoint(weights, img_size=img_size, nms=nms, device=device)
     summary = predict_sources(detector, sources, out_dir, save_txt=save_txt, save_json=save_json,
                               save_images=save_images, force=force, progress=not quiet)

@@ -1,4 +1,5 @@
-"""Build a detector from a command-line spec: ``classical[:INDEX]`` or a weights file (``.pt``, ``.onnx``, ``.engine``)."""
+"""Build a detector from a command-line spec: ``classical[:INDEX]``, a weights file (``.pt``, ``.onnx``, ``.engine``)
+or the name of shipped weights (``yolov5n-maize`` → ``weights/yolov5n-maize.pt``, see :mod:`cropline.resources`)."""
 
 from __future__ import annotations
 
@@ -6,16 +7,18 @@ from pathlib import Path
 
 from cropline.detect.base import Detector
 from cropline.errors import InputError
+from cropline.resources import find_shipped, list_shipped
 
 CLASSICAL_INDICES = ("exg", "exgr", "hsv")
 
 
 def build_detector(spec: str, *, conf: float | None = None, img_size: int | None = None,
                    backend: str | None = None) -> Detector:
-    """``"classical"`` (ExG + Otsu), ``"classical:exgr"``, or a path to trained weights.
+    """``"classical"`` (ExG + Otsu), ``"classical:exgr"``, a path to trained weights, or shipped weights by name.
 
-    ``.pt`` runs through PyTorch; ``.onnx`` and ``.engine`` go through :mod:`cropline.export.backends`
-    (ONNX Runtime, OpenCV DNN or TensorRT, chosen by ``backend``).
+    A path that exists wins over a shipped file of the same name. ``.pt`` runs through PyTorch; ``.onnx`` and
+    ``.engine`` go through :mod:`cropline.detect.backends` (ONNX Runtime, OpenCV DNN or TensorRT, chosen by
+    ``backend``).
     """
     if spec == "classical" or spec.startswith("classical:"):
         from cropline.detect.classical import ClassicalDetector
@@ -25,20 +28,19 @@ def build_detector(spec: str, *, conf: float | None = None, img_size: int | None
             raise InputError(f"unknown vegetation index {index!r}; expected one of {', '.join(CLASSICAL_INDICES)}",
                              field="--detector")
         return ClassicalDetector(index=index)
-    path = Path(spec)
-    if not path.is_file():
-        raise InputError("no such weights file (or use --detector classical)", path=path, field="--detector")
+    path = find_shipped("weights", spec)
+    if path is None:
+        shipped = ", ".join(list_shipped("weights"))
+        raise InputError("no such weights file (or use --detector classical)", path=Path(spec), field="--detector",
+                         hint=f"shipped weights: {shipped}" if shipped else None)
     overrides = {} if conf is None else {"conf_threshold": conf}
     if path.suffix == ".pt":
         from cropline.detect.yolo import YoloDetector
 
         return YoloDetector.from_checkpoint(path, img_size=img_size, **overrides)
     if path.suffix in (".onnx", ".engine"):
-        try:
-            from cropline.export.backends import load_backend_detector
-        except ModuleNotFoundError:
-            raise InputError("ONNX/TensorRT detectors need cropline.export, which this install lacks",
-                             path=path) from None
+        from cropline.detect.backends import load_backend_detector
+
         return load_backend_detector(path, backend=backend, img_size=img_size, **overrides)
     raise InputError(f"unknown weights format {path.suffix!r}; expected .pt, .onnx or .engine", path=path,
                      field="--detector")

@@ -1,7 +1,7 @@
 """mAP of any backend on a dataset split, with the trainer's own evaluator — FP32 vs FP16/INT8 engines, ORT vs torch.
 
 :func:`cropline.engine.evaluate.validate` runs a torch module over a validation loader. :class:`BackendModule`
-makes any :class:`~cropline.export.backends.InferenceBackend` look like one (image by image, batch 1, as the static
+makes any :class:`~cropline.detect.backends.InferenceBackend` look like one (image by image, batch 1, as the static
 graphs need), so every backend is scored by the same data pipeline, NMS and COCO 101-point evaluator as
 ``cropline val``:
 
@@ -44,10 +44,10 @@ def backend_metrics(model_path: str | Path, data: str | Path, *, backend: str | 
     from torch.utils.data import DataLoader
 
     from cropline.datasets.layout import load_dataset_yaml
+    from cropline.detect.backends import open_backend
     from cropline.detect.nms import NmsConfig
     from cropline.engine.data import DetectionDataset, collate
     from cropline.engine.evaluate import validate
-    from cropline.export.backends import open_backend
 
     runtime, meta = open_backend(model_path, backend, img_size=img_size)
     if meta.output != "decoded":

@@ -12,7 +12,7 @@ Per frame, in the order the tractor runs them::
     filter      Kalman filter                                       ┘
     handoff     encode the offset frame and send it (in-memory transport: the cost of the host side)
 
-The detector's time is split by timing :class:`~cropline.export.backends.BackendDetector`'s three public steps
+The detector's time is split by timing :class:`~cropline.detect.backends.BackendDetector`'s three public steps
 from inside the real pipeline (the pipeline itself is unchanged). Model-only latency runs the backend on one fixed
 input. Both use ``warmup`` untimed runs first, then report p50/p90/p99/max/mean over the timed runs and FPS
 (``1000 / mean`` of the per-frame total).
@@ -72,14 +72,14 @@ class BenchConfig:
     """How to benchmark.
 
     Attributes:
-        backend: backend name (:data:`cropline.export.backends.BACKENDS`); ``None``: by file type.
+        backend: backend name (:data:`cropline.detect.backends.BACKENDS`); ``None``: by file type.
         img_size: network input size (px).
         frames: timed pipeline frames (after ``warmup``).
         warmup: untimed runs before timing (pipeline frames and model-only runs alike).
         model_runs: timed model-only runs (0: skip).
         threads: CPU threads for the backend (``None``: the library default).
         pipeline: also time the full pipeline (``False``: model-only).
-        spin: ONNX Runtime's idle threads spin (see :func:`cropline.export.backends.load_backend_detector`).
+        spin: ONNX Runtime's idle threads spin (see :func:`cropline.detect.backends.load_backend_detector`).
     """
 
     backend: str | None = None
@@ -219,7 +219,7 @@ def pool_frames(pool: list[np.ndarray]) -> Iterator[tuple[np.ndarray, float]]:
 def prepare_model(model: str, backend: str | None, img_size: int, work_dir: Path) -> Path:
     """A file the backend can open: ``model`` as is, a checkpoint exported to ONNX for an ONNX backend, or a
     registered architecture name (``yolov5n``, ``tia-yolov5n``, …) built with seeded random weights."""
-    from cropline.export.backends import resolve_backend_name
+    from cropline.detect.backends import resolve_backend_name
 
     path = Path(model)
     if not path.is_file():
@@ -297,7 +297,7 @@ def run_bench(model: str, camera_model, config: BenchConfig | None = None, *, so
     from tqdm import tqdm
 
     from cropline.control.transport import open_transport
-    from cropline.export.backends import load_backend_detector
+    from cropline.detect.backends import load_backend_detector
     from cropline.offset.handoff import HandOff
     from cropline.offset.pipeline import OffsetPipeline
 

@@ -105,7 +105,7 @@ def _load(paths: Sequence[Path]) -> list[np.ndarray]:
 def _parity_checks(weights: Path | None, onnx_path: Path, images: list[np.ndarray], img_size: int,
                    engine_path: Path | None) -> tuple[list[ParityReport], list[str]]:
     """ONNX Runtime and OpenCV DNN against PyTorch (given the checkpoint); TensorRT against ONNX Runtime."""
-    from cropline.export.backends import load_backend_detector
+    from cropline.detect.backends import load_backend_detector
 
     checks, skipped = [], []
     kw = {"conf_threshold": CHECK_CONF_THRESHOLD}
@@ -160,7 +160,8 @@ def export_model(weights: str | Path, request: ExportRequest | None = None, out:
     :func:`cropline.export.tensorrt.engine_file_name`). ``map_data`` (a dataset YAML) adds the mAP of the
     reference and of the export on its val split.
     """
-    from cropline.export.tensorrt import build_engine, import_tensorrt
+    from cropline.detect.backends.tensorrt_backend import import_tensorrt
+    from cropline.export.tensorrt import build_engine
 
     request = request or ExportRequest()
     weights = Path(weights)

@@ -11,7 +11,7 @@ What the file is (defaults):
 * **simplified** (:mod:`cropline.export.simplify`: constants folded, Identities removed) and **checked**: the ONNX
   checker with full shape inference, and :func:`cropline.export.inspect.inspect_graph` must find no ScatterND and
   no dynamic Resize/Range for a static export;
-* **metadata** (:class:`~cropline.export.metadata.ExportMetadata`): names, strides, input size, letterbox rule.
+* **metadata** (:class:`~cropline.detect.backends.metadata.ExportMetadata`): names, strides, input size, letterbox rule.
 
 Exporter choice. torch 2.13 offers two. The TorchScript exporter (``dynamo=False``, the default here) writes the
 requested opset directly and one self-contained file. The dynamo exporter always builds opset 18 and converts
@@ -33,9 +33,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from cropline.detect.backends.metadata import ExportMetadata
 from cropline.errors import ConfigError, InputError
 from cropline.export.inspect import GraphReport, inspect_graph
-from cropline.export.metadata import ExportMetadata, write_onnx_metadata
+from cropline.export.metadata import write_onnx_metadata
 from cropline.export.nms_plugin import EfficientNmsConfig, add_efficient_nms
 from cropline.export.simplify import SimplifyReport, simplify_model
 from cropline.fileio import atomic_path, check_writable

@@ -191,7 +191,7 @@ class ParityReport:
 
 def compare_detectors(reference, candidate, images: Sequence[np.ndarray], *,
                       corner_tol_px: float = DEFAULT_CORNER_TOL_PX) -> ParityReport:
-    """Run two :class:`~cropline.export.backends.BackendDetector` s on the same BGR images and compare them.
+    """Run two :class:`~cropline.detect.backends.BackendDetector` s on the same BGR images and compare them.
 
     The reference's preprocessing makes the input for both (they share it by construction); both use their own
     NMS settings, which should be the same.

@@ -1,4 +1,7 @@
-"""TensorRT engines: build from the FP32 ONNX (FP16, or INT8 with a calibration set), load, run.
+"""TensorRT engines: build from the FP32 ONNX (FP16, or INT8 with a calibration set).
+
+Loading and running an engine is the runtime's job: :mod:`cropline.detect.backends.tensorrt_backend` (which also
+owns the engine file format read here and :func:`~cropline.detect.backends.tensorrt_backend.read_engine_file`).
 
 Needs NVIDIA's ``tensorrt`` Python package (JetPack ships it on a Jetson; ``pip install tensorrt`` on an x86 CUDA
 machine) and a CUDA build of torch, whose CUDA tensors serve as the device buffers (no pycuda needed). TensorRT
@@ -22,7 +25,6 @@ for layers INT8 does not cover.
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,29 +32,16 @@ from typing import Literal
 
 import numpy as np
 
+from cropline.detect.backends.metadata import ExportMetadata
+from cropline.detect.backends.tensorrt_backend import ENGINE_HEADER_LEN, ENGINE_MAGIC, import_tensorrt
 from cropline.errors import ConfigError, CroplineError, DependencyError, InputError
-from cropline.export.metadata import ExportMetadata
 from cropline.fileio import atomic_path, check_writable
 
-ENGINE_MAGIC = b"CRPLTRT1"
-_LEN = struct.Struct("<I")
-TENSORRT_HINT = ("TensorRT comes with NVIDIA JetPack on a Jetson (`sudo apt install nvidia-jetpack`, then "
-                 "`python3 -c 'import tensorrt'`); on an x86 CUDA machine `pip install tensorrt` — "
-                 "see docs/jetson.md")
 EnginePrecision = Literal["fp32", "fp16", "int8"]
 #: Default builder workspace (GiB). The Xavier NX has 8 GB shared with the CPU; 2 GiB leaves room for the rest.
 DEFAULT_WORKSPACE_GIB = 2.0
 #: Images used for INT8 calibration when a set is given (TensorRT's guidance: about 500 representative images).
 DEFAULT_CALIBRATION_IMAGES = 500
-
-
-def import_tensorrt():
-    """``import tensorrt``, or a :class:`~cropline.errors.DependencyError` that says how to get it."""
-    try:
-        import tensorrt as trt
-    except ImportError:
-        raise DependencyError("the tensorrt Python package is not installed", hint=TENSORRT_HINT) from None
-    return trt
 
 
 @dataclass(frozen=True)
@@ -91,44 +80,9 @@ def write_engine_file(path: str | Path, metadata: ExportMetadata, engine: bytes)
     """Header + metadata + engine, written atomically."""
     meta = metadata.to_json().encode("utf-8")
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        fh.write(ENGINE_MAGIC + _LEN.pack(len(meta)) + meta)
+        fh.write(ENGINE_MAGIC + ENGINE_HEADER_LEN.pack(len(meta)) + meta)
         fh.write(engine)
     return Path(path)
-
-
-def read_engine_file(path: str | Path, *, allow_foreign: bool = False) -> tuple[ExportMetadata | None, bytes]:
-    """Split a cropline engine file into its metadata and the serialized engine.
-
-    A file without the cropline header is refused unless ``allow_foreign`` (then the metadata is ``None``).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("no such engine file", path=path)
-    data = path.read_bytes()
-    if not data.startswith(ENGINE_MAGIC):
-        if allow_foreign:
-            return None, data
-        raise InputError("not a cropline engine (no metadata header); its TensorRT version cannot be checked",
-                         path=path, hint="build it with `cropline export MODEL.onnx --format engine`")
-    start = len(ENGINE_MAGIC) + _LEN.size
-    if len(data) < start:
-        raise InputError("truncated engine file", path=path)
-    (n,) = _LEN.unpack_from(data, len(ENGINE_MAGIC))
-    if len(data) < start + n:
-        raise InputError("truncated engine file", path=path)
-    meta = ExportMetadata.from_json(data[start:start + n].decode("utf-8"), where=str(path))
-    return meta, data[start + n:]
-
-
-def check_engine_version(metadata: ExportMetadata, running_version: str, *, path: str | Path | None = None) -> None:
-    """Refuse an engine built by another TensorRT version (engines are not portable across versions)."""
-    built = metadata.versions.get("tensorrt")
-    if not built:
-        raise ConfigError("engine metadata has no TensorRT version", path=path, field="versions.tensorrt")
-    if built != running_version:
-        raise ConfigError(f"this engine was built by TensorRT {built} but this machine has TensorRT "
-                          f"{running_version}; engines only run on the version (and GPU) that built them",
-                          path=path, hint="rebuild it here: cropline export MODEL.onnx --format engine")
 
 
 def calibration_batches(images: Sequence[Path], input_hw: tuple[int, int], pad_value: int) -> Iterator[np.ndarray]:
@@ -186,7 +140,7 @@ def build_engine(onnx_path: str | Path, out_path: str | Path | None = None, conf
     """Build a TensorRT engine from a cropline FP32 ONNX; ``out_path`` defaults to :func:`engine_file_name`."""
     import time
 
-    from cropline.export.backends import onnx_metadata
+    from cropline.detect.backends.detector import onnx_metadata
 
     config = config or EngineBuildConfig()
     onnx_path = Path(onnx_path)
@@ -243,59 +197,3 @@ def build_engine(onnx_path: str | Path, out_path: str | Path | None = None, conf
                                source={**meta.source, "onnx": onnx_path.name})
     write_engine_file(out_path, engine_meta, bytes(serialized))
     return EngineBuild(out_path, engine_meta, time.perf_counter() - start)
-
-
-class TensorRTBackend:
-    """A cropline engine file, run with torch CUDA tensors as the I/O buffers."""
-
-    def __init__(self, path: str | Path) -> None:
-        path = Path(path)
-        meta, blob = read_engine_file(path)
-        trt = import_tensorrt()
-        check_engine_version(meta, trt.__version__, path=path)
-        import torch
-
-        if not torch.cuda.is_available():
-            raise DependencyError("TensorRT engines need a visible CUDA GPU and a CUDA build of torch",
-                                  hint=TENSORRT_HINT)
-        self.torch = torch
-        self.metadata = meta
-        logger = trt.Logger(trt.Logger.WARNING)
-        trt.init_libnvinfer_plugins(logger, "")
-        self.runtime = trt.Runtime(logger)
-        self.engine = self.runtime.deserialize_cuda_engine(blob)
-        if self.engine is None:
-            raise CroplineError("TensorRT could not deserialize this engine (another GPU?)", path=path,
-                                hint="rebuild it on this device")
-        self.context = self.engine.create_execution_context()
-        self.stream = torch.cuda.Stream()
-        self.buffers: dict[str, torch.Tensor] = {}
-        self.input_name = ""
-        self.output_names: list[str] = []
-        for i in range(self.engine.num_io_tensors):
-            name = self.engine.get_tensor_name(i)
-            shape = tuple(self.engine.get_tensor_shape(name))
-            dtype = torch.from_numpy(np.empty(0, dtype=trt.nptype(self.engine.get_tensor_dtype(name)))).dtype
-            self.buffers[name] = torch.empty(shape, dtype=dtype, device="cuda")
-            self.context.set_tensor_address(name, int(self.buffers[name].data_ptr()))
-            if self.engine.get_tensor_mode(name) == trt.TensorIOMode.INPUT:
-                self.input_name = name
-            else:
-                self.output_names.append(name)
-        self.input_hw = meta.input_hw
-        self.name = f"tensorrt-{meta.precision}"
-
-    def run(self, input_nchw: np.ndarray):
-        from cropline.export.backends import NmsGraphOutput
-
-        torch = self.torch
-        with torch.cuda.stream(self.stream):
-            self.buffers[self.input_name].copy_(torch.from_numpy(input_nchw), non_blocking=False)
-            self.context.execute_async_v3(self.stream.cuda_stream)
-            outs = {n: self.buffers[n].float().cpu().numpy() if self.buffers[n].is_floating_point()
-                    else self.buffers[n].cpu().numpy() for n in self.output_names}
-        self.stream.synchronize()
-        if self.metadata.output == "efficient_nms":
-            return NmsGraphOutput(int(outs["num_dets"].reshape(-1)[0]), outs["det_boxes"][0], outs["det_scores"][0],
-                                  outs["det_classes"][0])
-        return outs[self.output_names[0]]

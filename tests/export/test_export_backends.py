@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cropline.detect.backends import BackendDetector, load_backend_detector, onnx_metadata
+from cropline.detect.backends.onnxruntime_backend import OnnxRuntimeBackend
 from cropline.detect.base import Detector
 from cropline.detect.factory import build_detector
 from cropline.detect.nms import NmsConfig, letterbox, postprocess, to_input_array
 from cropline.errors import InputError
-from cropline.export.backends import BackendDetector, OnnxRuntimeBackend, load_backend_detector, onnx_metadata
 
 
 def test_factory_builds_an_onnx_detector_with_the_shared_steps(tia_onnx, drone_images):

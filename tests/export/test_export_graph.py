@@ -9,10 +9,10 @@ import onnxruntime as ort
 import pytest
 from onnx import TensorProto, helper, numpy_helper
 
+from cropline.detect.backends.metadata import ExportMetadata, read_onnx_metadata
 from cropline.detect.nms import PAD_VALUE
 from cropline.errors import ConfigError
 from cropline.export.inspect import inspect_graph
-from cropline.export.metadata import ExportMetadata, read_onnx_metadata
 from cropline.export.nms_plugin import NMS_OUTPUTS, PLUGIN_DOMAIN, PLUGIN_OP
 from cropline.export.onnx_export import OnnxExportConfig, export_onnx
 from cropline.export.simplify import simplify_model
@@ -118,7 +118,7 @@ def test_shape_of_a_static_tensor_counts_as_constant():
 
 
 def test_dynamic_export_is_flagged_and_runs_at_another_size(v5_checkpoint, v5_dynamic_onnx):
-    from cropline.export.backends import load_backend_detector
+    from cropline.detect.backends import load_backend_detector
 
     result = v5_dynamic_onnx
     report = result.graph

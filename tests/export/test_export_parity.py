@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cropline.detect.backends import load_backend_detector
 from cropline.detect.base import Detections
-from cropline.export.backends import load_backend_detector
 from cropline.export.parity import compare_detectors, match_boxes
 
 CONF = 0.1  # low, so that each image gives many boxes and the comparison has something to compare

@@ -10,16 +10,10 @@ import importlib.util
 
 import pytest
 
+from cropline.detect.backends.metadata import ExportMetadata
+from cropline.detect.backends.tensorrt_backend import ENGINE_MAGIC, check_engine_version, read_engine_file
 from cropline.errors import ConfigError, DependencyError, InputError
-from cropline.export.metadata import ExportMetadata
-from cropline.export.tensorrt import (
-    ENGINE_MAGIC,
-    EngineBuildConfig,
-    check_engine_version,
-    engine_file_name,
-    read_engine_file,
-    write_engine_file,
-)
+from cropline.export.tensorrt import EngineBuildConfig, engine_file_name, write_engine_file
 
 HAS_TRT = importlib.util.find_spec("tensorrt") is not None
 
@@ -75,7 +69,7 @@ def test_int8_needs_a_calibration_set():
 
 @pytest.mark.skipif(HAS_TRT, reason="tensorrt is installed here")
 def test_without_tensorrt_building_and_loading_say_how_to_get_it(tia_onnx, tmp_path):
-    from cropline.export.backends import load_backend_detector
+    from cropline.detect.backends import load_backend_detector
     from cropline.export.tensorrt import build_engine
 
     with pytest.raises(DependencyError, match="JetPack") as info:

@@ -1,0 +1,29 @@
+"""The PyTorch backend: a cropline checkpoint through :class:`~cropline.detect.yolo.YoloDetector`'s forward path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+class TorchBackend:
+    """The PyTorch model of a checkpoint, through :class:`~cropline.detect.yolo.YoloDetector`'s forward path."""
+
+    def __init__(self, weights: str | Path, img_size: int | None = None, *, device: str = "cpu",
+                 threads: int | None = None) -> None:
+        import torch
+
+        from cropline.detect.yolo import YoloDetector
+
+        if threads:
+            torch.set_num_threads(int(threads))
+        self.detector = YoloDetector.from_checkpoint(weights, img_size=img_size, device=device)
+        size = self.detector.img_size
+        self.input_hw = (size, size)
+        self.name = "torch" if device == "cpu" else f"torch-{device}"
+        self.names = self.detector.names
+        self.model_name = ""
+
+    def run(self, input_nchw: np.ndarray) -> np.ndarray:
+        return self.detector.forward_input(input_nchw)
