@@ -60,9 +60,9 @@ def test_reads_opencv_calibration_sample_output() -> None:
 BAD_CASES = {
     "missing": (None, "no such camera file"),
     "malformed": ("%YAML:1.0\n---\nimage_width: [640\n", "not a valid OpenCV YAML"),
-    "unknown_key": ("PAPER+camera_colour: 3\n", "camera_colour: unknown key"),
+    "unknown_mount_field": ("PAPER+mount_pitch_dg: 3\n", "mount_pitch_dg: unknown mount field"),
     "negative_height": ("PAPER:mount_height_mm: 2500.=mount_height_mm: -2500.", "mount_height_mm: must be positive"),
-    "horizon_below": ("PAPER:mount_pitch_deg: 30.=mount_pitch_deg: -45.", "mount_pitch_deg: pitch -45° puts the horizon"),
+    "pitch_negative": ("PAPER:mount_pitch_deg: 30.=mount_pitch_deg: -45.", "mount_pitch_deg: -45 is outside (0, 90]"),
     "not_yaml": ("image_width: [\n", "not valid YAML"),
 }
 
@@ -90,6 +90,15 @@ def test_bad_camera_file_one_clear_line_exit_2(tmp_path: Path, case: str) -> Non
     assert "Traceback" not in result.output
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and str(path) in lines[0] and expected in lines[0], result.output
+
+
+def test_unknown_key_warns_or_is_refused_when_strict(tmp_path: Path) -> None:
+    path = _write_case(tmp_path, "PAPER+camera_colour: 3\n")
+    with pytest.warns(UserWarning, match=r"bad\.yaml: camera_colour: unknown key"):
+        cam = load_camera_file(path)
+    assert cam.mount.pitch_deg == 30
+    with pytest.raises(ConfigError, match="camera_colour: unknown key"):
+        load_camera_file(path, strict=True)
 
 
 def test_footprint_cli_prints_both() -> None:
