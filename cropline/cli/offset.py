@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from cropline.cli.types import IMG_SIZE, Count, Number
 from cropline.rows.fit import FIT_METHODS
 
 
@@ -11,9 +12,9 @@ from cropline.rows.fit import FIT_METHODS
 @click.argument("source")
 @click.option("--calib", "calib_path", default=None, type=click.Path(dir_okay=False),
               help="Camera file with intrinsics and mount (see calibration/). Without it: image-space mode.")
-@click.option("--hfov-deg", type=float, default=None,
+@click.option("--hfov-deg", type=Number(1, 179, unit="deg"), default=None,
               help="Image-space mode: horizontal field of view, to report heading (else heading is NaN).")
-@click.option("--eval-v-frac", type=float, default=0.9, show_default=True,
+@click.option("--eval-v-frac", type=Number(0.05, 1.0), default=0.9, show_default=True,
               help="Image-space mode: image row (fraction of the height) where the offset is measured.")
 @click.option("--detector", "detector_spec", default="classical", show_default=True,
               help="classical[:exg|exgr|hsv] or trained weights (.pt, .onnx, .engine).")
@@ -22,18 +23,18 @@ from cropline.rows.fit import FIT_METHODS
 @click.option("--anchor", type=click.Choice(["mask", "bottom", "center"]), default="mask", show_default=True,
               help="Plant point: the mask's thickest point (classical detector; else box bottom), box bottom-centre "
                    "on the ground, or box centre (the paper's Eq. 5-6) at --point-height-mm.")
-@click.option("--point-height-mm", type=float, default=None,
+@click.option("--point-height-mm", type=Number(0, 2000, unit="mm"), default=None,
               help="Height above the ground of the mask/centre plant point [default: half the plants' height, "
                    "measured from their boxes].")
-@click.option("--row-spacing-mm", default=600.0, show_default=True, help="Distance between crop rows.")
-@click.option("--implement-forward-mm", type=float, default=None,
+@click.option("--row-spacing-mm", type=Number(100, 3000, unit="mm"), default=600.0, show_default=True, help="Distance between crop rows.")
+@click.option("--implement-forward-mm", type=Number(-50_000, 50_000, unit="mm"), default=None,
               help="Implement's forward position in the tractor frame (default: from the camera file, else 0).")
-@click.option("--implement-lateral-mm", type=float, default=None, help="Implement's lateral position.")
-@click.option("--speed-kmh", type=float, default=None, help="Forward speed, for the filter and delay compensation.")
-@click.option("--fps", type=float, default=None, help="Frame rate for image folders (or to override a video's).")
-@click.option("--max-frames", type=int, default=None, help="Stop after this many frames.")
-@click.option("--conf", type=float, default=None, help="Detection confidence threshold for YOLO detectors.")
-@click.option("--img-size", type=int, default=None, help="Network input size for YOLO detectors.")
+@click.option("--implement-lateral-mm", type=Number(-10_000, 10_000, unit="mm"), default=None, help="Implement's lateral position.")
+@click.option("--speed-kmh", type=Number(0, 60, unit="km/h"), default=None, help="Forward speed, for the filter and delay compensation.")
+@click.option("--fps", type=Number(0.1, 1000, unit="Hz"), default=None, help="Frame rate for image folders (or to override a video's).")
+@click.option("--max-frames", type=Count(1, 10**9), default=None, help="Stop after this many frames.")
+@click.option("--conf", type=Number(0, 1), default=None, help="Detection confidence threshold for YOLO detectors.")
+@click.option("--img", "--img-size", "img_size", type=IMG_SIZE, default=None, help="Network input size for YOLO detectors.")
 @click.option("--send", "send_spec", default=None,
               help="Hand offsets to the controller: serial:/dev/ttyUSB0@115200, udp:HOST:PORT.")
 @click.option("--delay-comp/--no-delay-comp", default=False, show_default=True,
@@ -43,12 +44,14 @@ from cropline.rows.fit import FIT_METHODS
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Output folder.")
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
 @click.option("--no-video", is_flag=True, help="Skip the annotated video (faster).")
+@click.option("--play-live", "play_fps", type=Number(0.1, 1000, unit="Hz"), default=None, metavar="FPS",
+              help="Play a video file as a live camera at FPS: newest frame first, late frames dropped and counted.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_frac: float, detector_spec: str, fit_method: str, anchor: str, point_height_mm: float | None, row_spacing_mm: float,
            implement_forward_mm: float | None, implement_lateral_mm: float | None, speed_kmh: float | None,
            fps: float | None, max_frames: int | None, conf: float | None, img_size: int | None,
            send_spec: str | None, delay_comp: bool, gt_csv: str | None, out_dir: str, force: bool, no_video: bool,
-           quiet: bool) -> None:
+           play_fps: float | None, quiet: bool) -> None:
     """Lateral offset of the implement from the centre crop row, frame by frame.
 
     SOURCE is a video file, a folder of images, a camera index (0) or realsense[:SERIAL].
@@ -118,7 +121,8 @@ def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_f
     try:
         summary = run_offset(src, factory, Path(out_dir), run_config=run_config, implement_xy_tractor_mm=implement,
                              force=force, write_video=not no_video, max_frames=max_frames, send=send,
-                             progress=not quiet, ground_truth_csv=Path(gt_csv) if gt_csv else None)
+                             progress=not quiet, ground_truth_csv=Path(gt_csv) if gt_csv else None,
+                             play_fps=play_fps)
     finally:
         if transport is not None:
             transport.close()
@@ -134,8 +138,16 @@ def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_f
     total = summary.latency_ms.get("total", {})
     if total:
         click.echo(f"latency per frame: p50 {total['p50']:.1f} ms, p99 {total['p99']:.1f} ms")
+    if summary.mode == "live":
+        click.echo(f"live: {summary.frames} frames processed, {summary.frames_dropped} dropped")
+    cap = summary.latency_ms.get("capture_to_handoff", {})
+    if cap:
+        click.echo(f"capture to hand-off: p50 {cap['p50']:.1f} ms, p99 {cap['p99']:.1f} ms")
     if send is not None:
-        s = transport.stats
-        click.echo(f"hand-off {send_spec}: sent {s.sent}, dropped {s.dropped}")
+        stats = summary.handoff or {"sent": transport.stats.sent, "dropped": transport.stats.dropped}
+        click.echo(f"hand-off {send_spec}: " + ", ".join(f"{k} {v}" for k, v in stats.items()
+                                                          if isinstance(v, (int, float))))
     for name, path in summary.outputs.items():
         click.echo(f"{name}: {path}")
+    if summary.exit_code:
+        raise SystemExit(summary.exit_code)

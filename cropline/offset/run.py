@@ -1,16 +1,26 @@
 """Run the offset pipeline over a frame source and write its outputs.
 
-Outputs in the run folder (built under a temporary name and moved into place when the run ends, so a crashed
-run never leaves a folder that looks complete): ``offsets.csv`` (one row per frame), ``annotated.mp4``,
-``offset_plot.png`` and ``summary.json``. A Ctrl-C on a live camera ends the run normally with what was seen.
+A field run lasts hours, so the run folder is written *as the run goes* and keeps every frame processed when the
+run is killed: ``offsets.csv`` gets a flushed row per frame (fsynced about once a second), ``summary.json`` says
+``"complete": false`` until the end, the annotated video is ``annotated.partial.mp4`` until it is closed and
+renamed ``annotated.mp4``. Ctrl-C and SIGTERM stop the run after the current frame and finish the folder
+(plot, summary); a second one aborts at once (the CSV is already on disk). An interrupted run reports the
+signal so the CLI exits with 130 / 143. An unexpected error in one frame is recorded for that frame (status
+``internal_error``, traceback in ``errors.log``) and the run goes on; a failure after the last frame (the plot)
+is a warning, never a lost run.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
+import os
+import signal
+import threading
 import time
+import traceback
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -21,13 +31,18 @@ import numpy as np
 
 from cropline.detect.base import Detector
 from cropline.errors import InputError
-from cropline.fileio import atomic_dir
+from cropline.fileio import atomic_open, stream_dir
 from cropline.geometry.camera import CameraModel
 from cropline.geometry.camfile import CameraFile
 from cropline.offset.draw import annotate
+from cropline.offset.filter import FilterOutput
 from cropline.offset.image_space import ImageSpaceConfig, ImageSpacePipeline
 from cropline.offset.pipeline import STAGES, FrameResult, OffsetPipeline, PipelineConfig
+from cropline.offset.stream import BackgroundWriter, FrameReader
 from cropline.sources import FrameSource
+
+INTERNAL_ERROR = "internal_error"  # frame status: the pipeline raised on this frame (see errors.log)
+MAX_CONSECUTIVE_ERRORS = 50  # then the run stops: something is broken for good
 
 # (width, height) of the first frame → (pipeline, camera model or None, warning or None)
 PipelineFactory = Callable[[int, int], tuple[object, CameraModel | None, str | None]]
@@ -35,7 +50,7 @@ PipelineFactory = Callable[[int, int], tuple[object, CameraModel | None, str | N
 CSV_COLUMNS = (
     "frame", "time_s", "offset_mm", "heading_deg", "plants", "rows", "confidence", "state", "status",
     "raw_offset_mm", "raw_heading_deg", "paper_offset_mm", "offset_std_mm", "message",
-    *(f"t_{s}_ms" for s in STAGES), "t_handoff_ms", "t_total_ms",
+    *(f"t_{s}_ms" for s in STAGES), "t_handoff_ms", "t_total_ms", "t_capture_to_handoff_ms",
 )
 
 
@@ -57,6 +72,12 @@ class RunSummary:
     outputs: dict[str, str] = field(default_factory=dict)
     config: dict = field(default_factory=dict)
     handoff: dict = field(default_factory=dict)
+    complete: bool = False
+    interrupted_by: str = ""  # "SIGINT" / "SIGTERM" when a signal stopped the run
+    exit_code: int = 0  # what the CLI should exit with (130/143 interrupted, 70 internal errors)
+    internal_errors: int = 0
+    frames_dropped: int = 0  # live sources: frames the pipeline was too busy to take
+    mode: str = "file"  # "file" (every frame) or "live" (newest frame)
 
 
 def match_resolution(camera: CameraFile, width: int, height: int) -> tuple[CameraModel, str | None]:
@@ -82,7 +103,7 @@ def _fmt(value: float, digits: int = 2) -> str:
     return "" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
-def _csv_row(r: FrameResult, handoff_ms: float) -> list:
+def _csv_row(r: FrameResult, handoff_ms: float, capture_to_handoff_ms: float = math.nan) -> list:
     m, o = r.measurement, r.output
     total = sum(r.latency_ms.values()) + handoff_ms
     return [
@@ -91,6 +112,7 @@ def _csv_row(r: FrameResult, handoff_ms: float) -> list:
         _fmt(m.offset_mm) if m else "", _fmt(m.heading_deg, 3) if m else "",
         _fmt(r.paper.offset_mm) if r.paper else "", _fmt(o.offset_std_mm), r.message,
         *(_fmt(r.latency_ms[s], 3) for s in STAGES), _fmt(handoff_ms, 3), _fmt(total, 3),
+        _fmt(capture_to_handoff_ms, 3),
     ]
 
 
@@ -170,85 +192,205 @@ def image_space_pipeline(detector: Detector, config: ImageSpaceConfig) -> Pipeli
     return make
 
 
+class _Signals:
+    """SIGINT/SIGTERM → finish after the current frame; a second signal aborts at once (KeyboardInterrupt)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict[int, object] = {}
+
+    def _handle(self, signum, _frame) -> None:
+        if self.signum is not None:
+            exc = KeyboardInterrupt(f"second {signal.Signals(signum).name}")
+            exc.exit_code = 128 + signum  # type: ignore[attr-defined]
+            raise exc
+        self.signum = signum
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+    @property
+    def name(self) -> str:
+        return "" if self.signum is None else signal.Signals(self.signum).name
+
+
+def _error_result(pipeline, frame, exc: BaseException) -> FrameResult:
+    """A frame on which the pipeline raised: no measurement, the filter coasts (or is left alone if it raised)."""
+    lat = dict.fromkeys(STAGES, 0.0)
+    lat["decode"] = frame.decode_ms
+    reason = f"internal error: {type(exc).__name__}: {str(exc)[:120]}"
+    try:
+        out = pipeline.filter.step(frame.time_s, None, reason_if_none=reason)
+    except Exception:  # noqa: BLE001 - the filter itself is broken: report "lost", never a number
+        out = FilterOutput("lost", math.nan, math.nan, math.nan, 0.0, False, reason)
+    from cropline.detect.base import Detections
+
+    return FrameResult(frame.index, frame.time_s, INTERNAL_ERROR, Detections.empty(("maize",)), None, None, None,
+                       out, None, lat, reason)
+
+
+def _write_summary(folder: Path, summary: RunSummary) -> None:
+    with atomic_open(folder / "summary.json") as fh:
+        json.dump(asdict(summary), fh, indent=2, default=float)
+
+
 def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Path, *, run_config: dict | None = None,
                implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0), force: bool = False, write_video: bool = True, max_frames: int | None = None,
                send: Callable[[FrameResult], None] | None = None, progress: bool = True,
-               ground_truth_csv: Path | None = None) -> RunSummary:
-    """Process every frame of ``source``; returns the summary (also written into ``out_dir``)."""
+               ground_truth_csv: Path | None = None, live: bool | None = None,
+               play_fps: float | None = None) -> RunSummary:
+    """Process ``source`` into ``out_dir``; returns the summary (also written there as ``summary.json``).
+
+    ``live`` (default: the source's own ``live`` attribute) processes the newest frame and counts dropped ones;
+    ``play_fps`` plays a file as a live source at that rate. See the module docstring for what a killed run keeps.
+    """
     from tqdm import tqdm
 
     summary = RunSummary(source=source.description, fps=source.fps, config=dict(run_config or {}))
     states, statuses = Counter(), Counter()
-    lat: dict[str, list[float]] = {s: [] for s in (*STAGES, "handoff", "total")}
+    lat: dict[str, list[float]] = {s: [] for s in (*STAGES, "handoff", "total", "capture_to_handoff")}
     offsets, headings = [], []
     total_frames = len(source) if max_frames is None else min(len(source) or max_frames, max_frames)
-    with atomic_dir(out_dir, force=force) as tmp:
-        csv_path = tmp / "offsets.csv"
-        video_path = tmp / "annotated.mp4"
-        writer = None
-        pipeline = None
-        model: CameraModel | None = None
-        frame_size = (0, 0)
-        with open(csv_path, "w", newline="") as fh:
-            out = csv.writer(fh)
-            out.writerow(CSV_COLUMNS)
-            bar = tqdm(total=total_frames or None, unit="frame", desc="offset", disable=not progress, leave=False)
-            try:
-                for frame in source:
-                    if max_frames is not None and frame.index >= max_frames:
-                        break
-                    if pipeline is None and frame.image_bgr is not None:
-                        h, w = frame.image_bgr.shape[:2]
-                        pipeline, model, warning = make_pipeline(w, h)
-                        frame_size = (w, h)
-                        if warning:
-                            summary.warnings.append(warning)
-                    if pipeline is None:  # undecodable frames before the first good one
-                        statuses["bad_frame"] += 1
-                        continue
-                    image = frame.image_bgr
-                    if image is not None and (image.shape[1], image.shape[0]) != frame_size:
-                        image, frame_error = None, f"frame size {image.shape[1]}x{image.shape[0]} changed mid-stream"
-                    else:
-                        frame_error = frame.error
+    reader = FrameReader(source, live=live, play_fps=play_fps, max_frames=max_frames)
+    summary.mode = "live" if reader.live else "file"
+    summary.warnings.extend(getattr(source, "warnings", []) or [])
+    pipeline = None
+    model: CameraModel | None = None
+    frame_size = (0, 0)
+    folder: Path | None = None
+    stack = contextlib.ExitStack()
+    fh = out = writer = video = None
+    consecutive_errors = 0
+    bar = tqdm(total=total_frames or None, unit="frame", desc="offset", disable=not progress, leave=False)
+    last_sync = time.monotonic()
+    signals = _Signals()
+
+    def open_outputs() -> None:
+        nonlocal folder, fh, out, writer
+        folder = stack.enter_context(stream_dir(out_dir, force=force, command="cropline offset"))
+        summary.outputs = {"csv": str(out_dir / "offsets.csv"), "summary": str(out_dir / "summary.json")}
+        _write_summary(folder, summary)
+        fh = stack.enter_context(open(folder / "offsets.csv", "w", newline=""))
+        out = csv.writer(fh)
+        out.writerow(CSV_COLUMNS)
+        if write_video:
+            writer = BackgroundWriter(draw_frame, max_pending=16, drop=reader.live)
+
+    def draw_frame(item) -> None:
+        nonlocal video
+        image, result = item
+        blank = np.zeros((frame_size[1], frame_size[0], 3), np.uint8)
+        canvas = annotate(image if image is not None else blank, result, model,
+                          implement_xy_tractor_mm=implement_xy_tractor_mm)
+        if video is None:
+            video = cv2.VideoWriter(str(folder / "annotated.partial.mp4"), cv2.VideoWriter_fourcc(*"mp4v"),
+                                    max(min(source.fps, 240.0), 1.0), (canvas.shape[1], canvas.shape[0]))
+            if not video.isOpened():
+                raise OSError("could not open an mp4v video writer")
+        video.write(canvas)
+
+    try:
+        with signals:
+            for item in reader:
+                frame = item.frame
+                if signals.signum is not None:
+                    break
+                if pipeline is None and frame.image_bgr is not None:
+                    h, w = frame.image_bgr.shape[:2]
+                    pipeline, model, warning = make_pipeline(w, h)
+                    frame_size = (w, h)
+                    if warning:
+                        summary.warnings.append(warning)
+                    open_outputs()
+                if pipeline is None:  # undecodable frames before the first good one
+                    statuses["bad_frame"] += 1
+                    continue
+                image = frame.image_bgr
+                if image is not None and (image.shape[1], image.shape[0]) != frame_size:
+                    image, frame_error = None, f"frame size {image.shape[1]}x{image.shape[0]} changed mid-stream"
+                else:
+                    frame_error = frame.error
+                try:
                     result = pipeline.process(image, frame.time_s, frame.index, frame.decode_ms, frame_error)
-                    t0 = time.perf_counter()
-                    if send is not None:
-                        send(result)
-                    handoff_ms = (time.perf_counter() - t0) * 1000
-                    out.writerow(_csv_row(result, handoff_ms))
-                    states[result.output.state] += 1
-                    statuses[result.status] += 1
-                    for s in STAGES:
-                        lat[s].append(result.latency_ms[s])
-                    lat["handoff"].append(handoff_ms)
-                    lat["total"].append(sum(result.latency_ms.values()) + handoff_ms)
-                    if result.output.state == "tracking":
-                        offsets.append(result.output.offset_mm)
-                        headings.append(result.output.heading_deg)
-                    if write_video:
-                        blank = np.zeros((frame_size[1], frame_size[0], 3), np.uint8)
-                        canvas = annotate(image if image is not None else blank, result, model,
-                                          implement_xy_tractor_mm=implement_xy_tractor_mm)
-                        if writer is None:
-                            writer = cv2.VideoWriter(str(video_path), cv2.VideoWriter_fourcc(*"mp4v"), source.fps,
-                                                     (canvas.shape[1], canvas.shape[0]))
-                            if not writer.isOpened():
-                                summary.warnings.append("could not open an mp4v video writer; no annotated video")
-                                write_video = False
-                        if writer is not None and write_video:
-                            writer.write(canvas)
-                    summary.frames += 1
-                    bar.update(1)
-            except KeyboardInterrupt:
-                summary.warnings.append(f"interrupted after {summary.frames} frames")
-            finally:
-                bar.close()
-                source.close()
+                    consecutive_errors = 0
+                except Exception as exc:  # noqa: BLE001 - recorded per frame; the run goes on
+                    summary.internal_errors += 1
+                    consecutive_errors += 1
+                    if summary.internal_errors <= 20:
+                        with open(folder / "errors.log", "a") as log:
+                            log.write(f"frame {frame.index}:\n{traceback.format_exc()}\n")
+                    result = _error_result(pipeline, frame, exc)
+                t0 = time.perf_counter()
+                if send is not None:
+                    send(result)
+                t1 = time.perf_counter()
+                handoff_ms = (t1 - t0) * 1000
+                capture_ms = (t1 - item.capture_s) * 1000
+                out.writerow(_csv_row(result, handoff_ms, capture_ms))
+                fh.flush()
+                if time.monotonic() - last_sync > 1.0:
+                    os.fsync(fh.fileno())
+                    last_sync = time.monotonic()
+                states[result.output.state] += 1
+                statuses[result.status] += 1
+                for s in STAGES:
+                    lat[s].append(result.latency_ms[s])
+                lat["handoff"].append(handoff_ms)
+                lat["total"].append(sum(result.latency_ms.values()) + handoff_ms)
+                lat["capture_to_handoff"].append(capture_ms)
+                if result.output.state == "tracking":
+                    offsets.append(result.output.offset_mm)
+                    headings.append(result.output.heading_deg)
                 if writer is not None:
-                    writer.release()
-        if summary.frames == 0:
-            raise InputError("no frame could be decoded from the source", path=source.description)
+                    writer.submit((image, result))
+                summary.frames += 1
+                bar.update(1)
+                if consecutive_errors >= MAX_CONSECUTIVE_ERRORS:
+                    summary.warnings.append(f"stopped after {consecutive_errors} frames in a row raised an internal "
+                                            f"error (see errors.log)")
+                    break
+        summary.interrupted_by = signals.name
+        if signals.signum is not None:
+            summary.warnings.append(f"interrupted by {signals.name} after {summary.frames} frames")
+            summary.exit_code = 128 + signals.signum
+    finally:
+        bar.close()
+        reader.stop()
+        with contextlib.suppress(Exception):
+            source.close()
+        if writer is not None:
+            writer.close()
+        if video is not None:
+            video.release()
+        if folder is not None and video is not None:
+            os.replace(folder / "annotated.partial.mp4", folder / "annotated.mp4")
+        if fh is not None:
+            fh.flush()
+            os.fsync(fh.fileno())
+        if folder is None:
+            stack.close()
+    if folder is None:
+        raise InputError("no frame could be decoded from the source", path=source.description)
+    with stack:
+        summary.frames_dropped = reader.dropped
+        if writer is not None and writer.error is not None:
+            summary.warnings.append(f"annotated video: {writer.error}; no annotated video")
+        if writer is not None and writer.dropped:
+            summary.warnings.append(f"annotated video skips {writer.dropped} frames (the writer fell behind)")
+        if summary.frames_dropped:
+            summary.warnings.append(f"live source: {summary.frames_dropped} frames dropped (the pipeline took "
+                                    f"the newest frame)")
+        if summary.internal_errors:
+            summary.warnings.append(f"{summary.internal_errors} frames raised an internal error (status "
+                                    f"{INTERNAL_ERROR}; tracebacks in errors.log) — please report it")
+            summary.exit_code = summary.exit_code or 70
         summary.states, summary.statuses = dict(states), dict(statuses)
         if offsets:
             a = np.asarray(offsets)
@@ -256,11 +398,18 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
             summary.offset_jitter_mm = float(np.std(np.diff(a))) if len(a) > 2 else math.nan
             summary.heading_mean_deg = float(np.mean(headings))
         summary.latency_ms = _latency_stats(lat)
-        plot_run(csv_path, tmp / "offset_plot.png", f"cropline offset: {source.description}", ground_truth_csv)
-        summary.outputs = {"csv": str(out_dir / "offsets.csv"), "plot": str(out_dir / "offset_plot.png"),
-                           "summary": str(out_dir / "summary.json")}
-        if write_video and writer is not None:
+        stats = getattr(send, "stats", None)
+        if callable(stats):
+            with contextlib.suppress(Exception):
+                summary.handoff = dict(stats())
+        try:
+            plot_run(folder / "offsets.csv", folder / "offset_plot.png", f"cropline offset: {source.description}",
+                     ground_truth_csv)
+            summary.outputs["plot"] = str(out_dir / "offset_plot.png")
+        except Exception as exc:  # noqa: BLE001 - the frames are kept; the plot is a convenience
+            summary.warnings.append(f"no offset plot: {type(exc).__name__}: {exc}")
+        if (folder / "annotated.mp4").exists():
             summary.outputs["video"] = str(out_dir / "annotated.mp4")
-        with open(tmp / "summary.json", "w") as fh:
-            json.dump(asdict(summary), fh, indent=2, default=float)
+        summary.complete = True
+        _write_summary(folder, summary)
     return summary

@@ -51,8 +51,14 @@ def test_existing_output_is_refused_without_force(tmp_path):
     result = run("dataset", "tile", str(SAMPLE), "--out", str(tmp_path / "tiles"))
     assert result.exit_code == 2 and "already exists" in result.output and "--force" in result.output
     assert "Traceback" not in result.output
+    # --force replaces only what cropline wrote: a user's folder of other files is never deleted
     result = run("dataset", "tile", str(SAMPLE), "--out", str(tmp_path / "tiles"), "--force")
-    assert result.exit_code == 0 and not (tmp_path / "tiles" / "mine.txt").exists()
+    assert result.exit_code == 2 and "did not write" in result.output
+    assert (tmp_path / "tiles" / "mine.txt").read_text() == "x"
+    result = run("dataset", "tile", str(SAMPLE), "--out", str(tmp_path / "tiles2"))
+    assert result.exit_code == 0
+    result = run("dataset", "tile", str(SAMPLE), "--out", str(tmp_path / "tiles2"), "--force")
+    assert result.exit_code == 0 and (tmp_path / "tiles2" / ".cropline-output").exists()
 
 
 def test_convert_voc_to_yolo_matches_the_generator_labels(tmp_path):

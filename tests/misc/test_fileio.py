@@ -37,8 +37,8 @@ def test_outputs_get_umask_permissions(tmp_path: Path) -> None:
 
 def test_atomic_dir_keeps_the_old_folder_on_failure_and_needs_force(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    out.mkdir()
-    (out / "old.txt").write_text("old")
+    with atomic_dir(out, force=False) as d:
+        (d / "old.txt").write_text("old")
     with pytest.raises(InputError, match="--force"), atomic_dir(out, force=False):
         pass
     with pytest.raises(RuntimeError), atomic_dir(out, force=True) as d:
@@ -47,4 +47,4 @@ def test_atomic_dir_keeps_the_old_folder_on_failure_and_needs_force(tmp_path: Pa
     assert (out / "old.txt").read_text() == "old" and not (out / "new.txt").exists()
     with atomic_dir(out, force=True) as d:
         (d / "new.txt").write_text("new")
-    assert sorted(p.name for p in out.iterdir()) == ["new.txt"]
+    assert sorted(p.name for p in out.iterdir()) == [".cropline-output", "new.txt"]
