@@ -6,6 +6,10 @@ otherwise. Measurements are gated: one more than ``gate_sigma`` standard deviati
 ``jump_fraction`` of a row spacing from the prediction (a jump to the neighbouring row), is rejected. Without an
 accepted measurement the filter *coasts* on its prediction for at most ``max_coast_s``, then declares the row
 **lost** and reports no offset — it never guesses silently.
+
+Garbage in does not poison the state: a measurement whose offset or confidence is not finite is ignored (reason
+``"measurement not finite"``), and a frame time that is not finite or runs backwards does not move the filter's
+clock (the frame is folded in at the last time; counted in :attr:`OffsetFilter.time_errors`).
 """
 
 from __future__ import annotations
@@ -71,6 +75,7 @@ class OffsetFilter:
         self.t_last: float | None = None
         self.t_last_update: float | None = None
         self.heading_known = False  # False while only heading-less (image-space) measurements came in
+        self.time_errors = 0  # frames whose time was not finite or earlier than the previous frame's
 
     @property
     def state(self) -> str:
@@ -103,9 +108,17 @@ class OffsetFilter:
              reason_if_none: str = "no measurement") -> FilterOutput:
         """Advance to time ``t_s`` and fold in one frame's measurement (or its absence)."""
         cfg = self.config
+        if not math.isfinite(t_s) or (self.t_last is not None and t_s < self.t_last):
+            self.time_errors += 1
+            t_s = self.t_last if self.t_last is not None else 0.0
+        if speed_mps is not None and not math.isfinite(speed_mps):
+            speed_mps = None
         self.predict(t_s, speed_mps)
         reason = reason_if_none if measurement is None else "ok"
         accepted = False
+        if measurement is not None and not (math.isfinite(measurement.offset_mm)
+                                            and math.isfinite(measurement.confidence)):
+            measurement, reason = None, "measurement not finite"
         if measurement is not None and measurement.confidence < cfg.min_confidence:
             measurement, reason = None, "low confidence"
         if measurement is not None:
@@ -114,7 +127,7 @@ class OffsetFilter:
             r = np.diag([(cfg.offset_meas_mm * scale) ** 2, (cfg.heading_meas_deg * scale) ** 2])
             if self.x is None:
                 if measurement.confidence >= cfg.acquire_confidence:
-                    self.x, self.p = np.nan_to_num(z), r.copy()
+                    self.x, self.p = np.where(np.isfinite(z), z, 0.0), r.copy()
                     self.t_last = self.t_last_update = t_s
                     accepted = True
                 else:

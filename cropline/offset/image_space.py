@@ -24,7 +24,7 @@ import numpy as np
 
 from cropline.detect.base import Detections, Detector
 from cropline.offset.filter import FilterConfig, OffsetFilter
-from cropline.offset.measure import OffsetMeasurement
+from cropline.offset.measure import OffsetMeasurement, evidence_confidence
 from cropline.offset.pipeline import (
     NO_PLANTS,
     NO_ROWS,
@@ -32,8 +32,38 @@ from cropline.offset.pipeline import (
     STAGES,
     FrameResult,
     frame_problem,
+    min_frame_side_px,
 )
-from cropline.rows.image_rows import ImageRowDetector
+from cropline.rows.image_rows import ImageRowDetector, ImageRows
+
+#: A plant is on row ``k`` when its centre lies within this fraction of the local spacing ``d(v)`` of the row.
+ROW_BAND_FRACTION = 0.35
+
+
+def plants_on_rows(rows: ImageRows, centers_uv_px: np.ndarray) -> tuple[int, int, float]:
+    """``(on row 0, on rows ±1, fraction on any row)`` of plant centres ``(N, 2)``, each compared with the fitted
+    rows at its own image row (within :data:`ROW_BAND_FRACTION` of the spacing there)."""
+    c = np.asarray(centers_uv_px, dtype=np.float64).reshape(-1, 2)
+    if len(c) == 0:
+        return 0, 0, 0.0
+    h = len(rows.center_u_px)
+    finite = np.isfinite(c).all(axis=1)
+    v = np.clip(np.where(finite, c[:, 1], 0).astype(np.int64), 0, h - 1)
+    d = rows.spacing_px[v]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = (c[:, 0] - rows.center_u_px[v]) / d
+    ok = finite & np.isfinite(r) & (d > 0)
+    k = np.round(np.where(ok, r, 0.0))
+    on = ok & (np.abs(r - k) < ROW_BAND_FRACTION)
+    return int(np.sum(on & (k == 0))), int(np.sum(on & (np.abs(k) == 1))), float(on.sum() / len(c))
+
+
+def image_rows_confidence(rows: ImageRows, centers_uv_px: np.ndarray) -> tuple[float, int]:
+    """``(confidence, plants on row 0)`` of an image-space measurement: :func:`~cropline.offset.measure.evidence_confidence`
+    with the rows' comb contrast as the quality, the plants on row 0 and on rows ±1 as the support, and the fraction
+    of plants lying on any fitted row as the spacing agreement."""
+    n0, n_nb, on_rows = plants_on_rows(rows, centers_uv_px)
+    return evidence_confidence(float(rows.confidence), n0, n_nb, on_rows), n0
 
 
 @dataclass(frozen=True)
@@ -44,7 +74,8 @@ class ImageSpaceConfig:
             tractor; 0.5 = the paper's horizontal centre line).
         implement_u_frac: image column of the implement's centre line, fraction of the width.
         hfov_deg: horizontal field of view, for heading; ``None`` = unknown.
-        min_confidence: row detections below this are not used.
+        min_confidence: row detections whose comb contrast is below this are not used (the measurement's own
+            confidence, :func:`image_rows_confidence`, is then judged by the filter).
     """
 
     row_spacing_mm: float = 600.0
@@ -63,6 +94,7 @@ class ImageSpacePipeline:
         self.detector = detector
         self.config = config or ImageSpaceConfig()
         self.filter = OffsetFilter(self.config.filter, row_spacing_mm=self.config.row_spacing_mm)
+        self.min_side_px = min_frame_side_px(detector)
 
     def _mask_and_detections(self, image_bgr: np.ndarray) -> tuple[np.ndarray, Detections]:
         analyse = getattr(self.detector, "analyse", None)
@@ -85,7 +117,7 @@ class ImageSpacePipeline:
             lat["filter"] = (time.perf_counter() - t) * 1000
             return FrameResult(index, time_s, status, dets, None, None, None, out, None, lat, out.reason, rows)
 
-        problem = frame_problem(image_bgr, error)
+        problem = frame_problem(image_bgr, error, min_side_px=self.min_side_px)
         if problem is not None:
             return no_measurement(problem[0], empty, problem[1])
         h, w = image_bgr.shape[:2]
@@ -119,7 +151,8 @@ class ImageSpacePipeline:
                     fx = (w / 2) / math.tan(math.radians(cfg.hfov_deg) / 2)
                     heading = math.degrees(math.atan((rows.vanishing_point_uv_px[0] - w / 2) / fx))
                 n_rows = int(np.sum(np.any(np.isfinite(rows.u_px), axis=0)))
-                meas = OffsetMeasurement(offset_mm, heading, float(rows.confidence), len(dets), n_rows, math.nan)
+                confidence, n_target = image_rows_confidence(rows, dets.centers_uv_px)
+                meas = OffsetMeasurement(offset_mm, heading, confidence, n_target, n_rows, math.nan)
         if meas is None:
             return no_measurement(NO_ROWS, dets, "no rows found in the image", rows)
         out = self.filter.step(time_s, meas)

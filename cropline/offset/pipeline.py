@@ -30,18 +30,72 @@ from cropline.rows.points import (
 STAGES = ("decode", "detect", "project", "fit", "filter")
 # frame status values (the CSV's ``status`` column): why a frame gave no measurement
 OK, NO_PLANTS, NO_ROWS, BAD_FRAME, BLACK_FRAME = "ok", "no_plants", "no_rows", "bad_frame", "black_frame"
+TOO_SMALL, NO_COLOUR = "too_small", "no_colour"
+#: Every status :func:`frame_problem` can return (a frame that cannot be measured at all).
+FRAME_PROBLEMS = (BAD_FRAME, TOO_SMALL, BLACK_FRAME, NO_COLOUR)
 BLACK_LEVEL = 12.0  # mean grey level below which a frame is treated as black (lens cap, tunnel, dead sensor)
+#: Smallest frame side that is measured. At 64 px the image-row detector still has 32 bands of 2 px and a comb
+#: period of at least 2 px (it rejects anything finer), three rows in view are ≥ 10 px apart, and a 640-px YOLO
+#: input is an upsampling of 10×; below that a detector sees interpolation blur, not plants (a 16×16 video gave
+#: "tracking" with a YOLO detector on pure noise).
+MIN_FRAME_SIDE_PX = 64
+#: A detector is not asked to upsample a frame more than this: its minimum side is ``img_size / MAX_UPSAMPLE``.
+MAX_UPSAMPLE = 10.0
+#: Colour test (on a subsample of about 160 × 120 pixels): a frame is colourless when at most 1 % of the pixels have
+#: a chroma ``max(B, G, R) − min(B, G, R)`` above ``NO_COLOUR_CHROMA`` grey levels (equal channels up to codec
+#: rounding: a grayscale video written by OpenCV decodes with 0–3), or when the colour is one uniform tint over a
+#: textured image (the std of both ``R − G`` and ``B − G`` below ``NO_COLOUR_TINT_STD`` while the grey level
+#: varies by more than ``NO_COLOUR_TEXTURE_STD``). Field frames measured 40–80 (p99 chroma) and 4–16 (tint std).
+NO_COLOUR_CHROMA = 6
+NO_COLOUR_TINT_STD = 0.5
+NO_COLOUR_TEXTURE_STD = 4.0
 
 
-def frame_problem(image_bgr: np.ndarray | None, error: str = "") -> tuple[str, str] | None:
-    """``(status, reason)`` when a frame cannot be measured at all (undecodable, black), else ``None``.
+def min_frame_side_px(detector: object | None = None) -> int:
+    """The smallest frame side measured for ``detector``: :data:`MIN_FRAME_SIDE_PX`, or more for a network whose
+    input (``img_size``) would upsample the frame by over :data:`MAX_UPSAMPLE`."""
+    img_size = getattr(detector, "img_size", None)
+    try:
+        need = math.ceil(float(img_size) / MAX_UPSAMPLE) if img_size else 0
+    except (TypeError, ValueError):
+        need = 0
+    return max(MIN_FRAME_SIDE_PX, need)
 
-    Shared by the ground-plane and the image-space pipelines so both mark such frames the same way.
+
+def _colourless(image_bgr: np.ndarray) -> bool:
+    h, w = image_bgr.shape[:2]
+    step = max(1, min(h // 120, w // 160))
+    s = image_bgr[::step, ::step].astype(np.int16)
+    chroma = s.max(axis=2) - s.min(axis=2)
+    if np.count_nonzero(chroma > NO_COLOUR_CHROMA) <= 0.01 * chroma.size:
+        return True
+    g = s[..., 1]
+    return bool(np.std(s[..., 2] - g) < NO_COLOUR_TINT_STD and np.std(s[..., 0] - g) < NO_COLOUR_TINT_STD
+                and np.std(g) > NO_COLOUR_TEXTURE_STD)
+
+
+def frame_problem(image_bgr: np.ndarray | None, error: str = "", *,
+                  min_side_px: int = MIN_FRAME_SIDE_PX) -> tuple[str, str] | None:
+    """``(status, reason)`` when a frame cannot be measured at all, else ``None``.
+
+    Statuses, checked in this order: ``bad_frame`` (undecodable, empty, or not an ``(H, W, 3)`` array),
+    ``too_small`` (a side below ``min_side_px``, see :data:`MIN_FRAME_SIDE_PX` and :func:`min_frame_side_px`),
+    ``black_frame`` (mean below :data:`BLACK_LEVEL`) and ``no_colour`` (grayscale: no vegetation index exists, and
+    the project's detectors are trained on colour; see :data:`NO_COLOUR_CHROMA`). A single-channel array is
+    ``no_colour`` too. Shared by the ground-plane and the image-space pipelines so both mark such frames the same
+    way; such a frame never reaches the detector, and the filter coasts, then reports the row lost.
     """
-    if image_bgr is None or image_bgr.size == 0:
+    if image_bgr is None or not isinstance(image_bgr, np.ndarray) or image_bgr.size == 0:
         return BAD_FRAME, error or "frame could not be decoded"
+    if image_bgr.ndim not in (2, 3) or (image_bgr.ndim == 3 and image_bgr.shape[2] not in (1, 3)):
+        return BAD_FRAME, f"frame has shape {image_bgr.shape}, expected (H, W, 3) BGR"
+    h, w = image_bgr.shape[:2]
+    if min(h, w) < min_side_px:
+        return TOO_SMALL, f"frame {w}x{h} is smaller than {min_side_px} px on a side: too small to find plants and rows"
     if float(image_bgr.mean()) < BLACK_LEVEL:
         return BLACK_FRAME, "black frame"
+    if image_bgr.ndim == 2 or image_bgr.shape[2] == 1 or _colourless(image_bgr):
+        return NO_COLOUR, "grayscale frame: no colour, so no vegetation index (the detectors need colour)"
     return None
 
 
@@ -100,6 +154,7 @@ class OffsetPipeline:
         self.config = config or PipelineConfig()
         self.filter = OffsetFilter(self.config.filter, row_spacing_mm=self.config.row.row_spacing_mm)
         self.plant_height_mm: float | None = None  # running estimate when point_height_mm is None
+        self.min_side_px = min_frame_side_px(detector)
         intr = model.intrinsics
         centre = np.array([[intr.cx, intr.cy]])
         res = model.ground_resolution_mm_per_px(centre)[0, 0]
@@ -135,7 +190,7 @@ class OffsetPipeline:
         lat = dict.fromkeys(STAGES, 0.0)
         lat["decode"] = decode_ms
         empty = Detections.empty(getattr(self.detector, "names", ("maize",)))
-        problem = frame_problem(image_bgr, error)
+        problem = frame_problem(image_bgr, error, min_side_px=self.min_side_px)
         if problem is not None:
             return self._no_measurement(index, time_s, problem[0], empty, lat, problem[1])
 

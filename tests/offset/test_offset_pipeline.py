@@ -21,6 +21,9 @@ from cropline.geometry import (
 )
 from cropline.offset.pipeline import OffsetPipeline, PipelineConfig
 
+#: A stand-in frame: plain soil colour (the fake detectors ignore the pixels, but a grey frame is refused as no_colour).
+SOIL = np.full((480, 640, 3), (60, 90, 120), np.uint8)
+
 MODEL = CameraModel(CameraIntrinsics.from_pinhole(421.5221, 411.4589, 332.4565, 249.8554, 640, 480),
                     CameraMount(height_mm=2500, pitch_deg=30))
 
@@ -64,7 +67,7 @@ def _field(seed: int = 0, missing: float = 0.1, weeds: int = 300) -> np.ndarray:
 def test_offset_tracks_sinusoidal_drive(anchor: str) -> None:
     det = ProjectedPlants(_field())
     pipe = OffsetPipeline(det, MODEL, PipelineConfig(anchor=anchor, speed_mps=0.625))
-    image = np.full((480, 640, 3), 90, np.uint8)
+    image = SOIL
     errs, herrs = [], []
     for i in range(150):
         t = i / 30
@@ -88,7 +91,7 @@ def test_offset_tracks_sinusoidal_drive(anchor: str) -> None:
 def test_black_and_bad_frames_are_marked_and_coast() -> None:
     det = ProjectedPlants(_field(weeds=0))
     pipe = OffsetPipeline(det, MODEL)
-    grey = np.full((480, 640, 3), 90, np.uint8)
+    grey = SOIL
     for i in range(10):
         pipe.process(grey, i / 30, i)
     black = pipe.process(np.zeros((480, 640, 3), np.uint8), 10 / 30, 10)
@@ -110,5 +113,5 @@ def test_plant_height_is_measured_from_the_boxes() -> None:
     assert est == pytest.approx(120.0, rel=0.03)
     pipe = OffsetPipeline(det, MODEL, PipelineConfig(anchor="center"))  # point height measured, not given
     for i in range(40):
-        pipe.process(np.full((480, 640, 3), 90, np.uint8), i / 30, i)
+        pipe.process(SOIL, i / 30, i)
     assert pipe.plant_height_mm == pytest.approx(120.0, rel=0.05)
