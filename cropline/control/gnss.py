@@ -6,7 +6,10 @@ receiver (the paper's R60: ±2.5 cm) that is an offset source of its own, or a p
 
 - :func:`parse_sentence` checks the ``*hh`` checksum (XOR of the bytes between ``$`` and ``*``) and parses GGA
   (position, fix quality, satellites, HDOP), RMC (position, validity, speed, course) and VTG (course, speed) from
-  any talker (GP, GN, GL, ...); other sentences are ignored.
+  any talker (GP, GN, GL, ...); other sentences are ignored. A line with non-ASCII bytes (line noise on a serial
+  port, a binary file) is refused, as is a sentence with a value out of range (latitude beyond 90°, longitude
+  beyond 180°, negative or absurd speed, ``nan``/``inf``/``1e308``) or a coordinate without its hemisphere:
+  :func:`read_fixes` counts and skips them.
 - :func:`read_fixes` merges the sentences of one epoch into :class:`GnssFix` records; :func:`open_nmea` reads a
   log file or a serial port (``serial:/dev/ttyUSB1@9600``).
 - :class:`ABLine` puts a local tangent plane (WGS-84, east-north-up at A) under the field; its
@@ -41,6 +44,22 @@ _E2 = _F * (2 - _F)
 
 class NmeaError(ValueError):
     """A sentence that cannot be used: bad checksum, malformed field."""
+
+
+class NmeaNonAsciiError(NmeaError):
+    """A line with bytes outside ASCII: line noise or binary data, not NMEA 0183."""
+
+
+class NmeaRangeError(NmeaError):
+    """A well-formed sentence with a value no receiver reports (latitude 95°, speed -3 kn, 1e308)."""
+
+
+#: Speeds above this many knots (about 1850 km/h) are no field vehicle's: the sentence is refused.
+MAX_SPEED_KNOTS = 1000.0
+#: Bytes at the start of an NMEA file that must hold at least one valid sentence.
+NMEA_SNIFF_BYTES = 64 * 1024
+#: Longer lines are cut here when reading (NMEA 0183 allows 82 characters).
+MAX_LINE_BYTES = 1024
 
 
 def nmea_checksum(body: str) -> int:
@@ -95,34 +114,56 @@ def _time_of_day(text: str) -> float:
         return math.nan
     if len(text) < 6 or not text[:6].isdigit():
         raise NmeaError(f"time {text!r} is not hhmmss[.ss]")
-    return int(text[:2]) * 3600 + int(text[2:4]) * 60 + float(text[4:])
+    try:
+        seconds = float(text[4:])
+    except ValueError:
+        raise NmeaError(f"time {text!r} is not hhmmss[.ss]") from None
+    hh, mm = int(text[:2]), int(text[2:4])
+    if hh > 23 or mm > 59 or not 0 <= seconds < 61:
+        raise NmeaRangeError(f"time {text!r} is not a time of day")
+    return hh * 3600 + mm * 60 + seconds
 
 
 def _coord(value: str, hemi: str, deg_digits: int) -> float:
     if not value:
         return math.nan
+    what = "latitude" if deg_digits == 2 else "longitude"
+    if len(value) < deg_digits + 2 or not value[:deg_digits].isdigit():
+        raise NmeaError(f"{what} {value!r} is not {'d' * deg_digits}mm.mmmm")
     try:
         deg = int(value[:deg_digits])
         minutes = float(value[deg_digits:])
     except ValueError:
         raise NmeaError(f"coordinate {value!r} is not (d)ddmm.mmmm") from None
-    if not 0 <= minutes < 60:
-        raise NmeaError(f"coordinate {value!r}: minutes out of range")
+    if not 0 <= minutes < 60:  # also refuses nan and inf
+        raise NmeaRangeError(f"coordinate {value!r}: minutes out of range")
     out = deg + minutes / 60.0
-    if hemi in ("S", "W"):
-        out = -out
-    elif hemi not in ("N", "E"):
-        raise NmeaError(f"hemisphere {hemi!r} is not N/S/E/W")
-    return out
+    limit = 90.0 if deg_digits == 2 else 180.0
+    if out > limit:
+        raise NmeaRangeError(f"{what} {out:.6f}° is beyond {limit:g}°")
+    allowed = ("N", "S") if deg_digits == 2 else ("E", "W")
+    if not hemi:
+        raise NmeaError(f"{what} {value!r} has an empty hemisphere field (expected {'/'.join(allowed)})")
+    if hemi not in allowed:
+        raise NmeaError(f"hemisphere {hemi!r} is not {'/'.join(allowed)}")
+    return -out if hemi in ("S", "W") else out
 
 
-def _num(text: str, kind=float):
+def _num(text: str, kind=float, *, name: str = "value", low: float = -math.inf, high: float = math.inf):
+    """A numeric field: empty is NaN (0 for int); ``nan``, ``inf``, a value outside ``[low, high]`` is refused."""
     if text == "":
         return math.nan if kind is float else 0
     try:
-        return kind(text)
+        value = kind(text)
     except ValueError:
-        raise NmeaError(f"{text!r} is not a number") from None
+        raise NmeaError(f"{name} {text!r} is not a number") from None
+    if not math.isfinite(value) or not low <= value <= high:
+        raise NmeaRangeError(f"{name} {text!r} is out of range [{low:g}, {high:g}]")
+    return value
+
+
+def _speed_knots(text: str) -> float:
+    return _num(text, name="speed (knots)", low=0.0, high=MAX_SPEED_KNOTS)
 
 
 def parse_sentence(line: str) -> Gga | Rmc | Vtg | None:
@@ -131,6 +172,8 @@ def parse_sentence(line: str) -> Gga | Rmc | Vtg | None:
     Raises:
         NmeaError: no ``$``, missing or wrong checksum, or a malformed field.
     """
+    if not line.isascii():
+        raise NmeaNonAsciiError("non-ASCII bytes in the line (noise or binary data)")
     line = line.strip()
     start = line.find("$")
     if start < 0:
@@ -151,17 +194,22 @@ def parse_sentence(line: str) -> Gga | Rmc | Vtg | None:
     try:
         if kind == "GGA":
             f = fields + [""] * (15 - len(fields))
-            return Gga(time_s=_time_of_day(f[1]), lat_deg=_coord(f[2], f[3] or "N", 2), lon_deg=_coord(f[4], f[5] or "E", 3),
-                       quality=_num(f[6], int), satellites=_num(f[7], int), hdop=_num(f[8]), altitude_m=_num(f[9]))
+            return Gga(time_s=_time_of_day(f[1]), lat_deg=_coord(f[2], f[3], 2), lon_deg=_coord(f[4], f[5], 3),
+                       quality=_num(f[6], int, name="fix quality", low=0, high=9),
+                       satellites=_num(f[7], int, name="satellites", low=0, high=999),
+                       hdop=_num(f[8], name="HDOP", low=0.0, high=100.0),
+                       altitude_m=_num(f[9], name="altitude (m)", low=-1e4, high=1e6))
         if kind == "RMC":
             f = fields + [""] * (13 - len(fields))
-            return Rmc(time_s=_time_of_day(f[1]), valid=f[2] == "A", lat_deg=_coord(f[3], f[4] or "N", 2),
-                       lon_deg=_coord(f[5], f[6] or "E", 3), speed_mps=_num(f[7]) * KNOT_MPS, course_deg=_num(f[8]))
+            return Rmc(time_s=_time_of_day(f[1]), valid=f[2] == "A", lat_deg=_coord(f[3], f[4], 2),
+                       lon_deg=_coord(f[5], f[6], 3), speed_mps=_speed_knots(f[7]) * KNOT_MPS,
+                       course_deg=_num(f[8], name="course (deg)", low=0.0, high=360.0))
         if kind == "VTG":
             f = fields + [""] * (10 - len(fields))
-            knots, kmh = _num(f[5]), _num(f[7])
+            knots = _speed_knots(f[5])
+            kmh = _num(f[7], name="speed (km/h)", low=0.0, high=MAX_SPEED_KNOTS * 1.852)
             speed = knots * KNOT_MPS if math.isfinite(knots) else kmh * KMH_MPS
-            return Vtg(course_deg=_num(f[1]), speed_mps=speed)
+            return Vtg(course_deg=_num(f[1], name="course (deg)", low=0.0, high=360.0), speed_mps=speed)
     except IndexError:
         raise NmeaError(f"{kind} sentence has too few fields") from None
     return None
@@ -182,10 +230,16 @@ class GnssFix:
 
 @dataclass
 class NmeaStats:
-    """Counts of what the reader met (the CLI prints them)."""
+    """Counts of what the reader met (the CLI prints them).
+
+    ``bad`` counts every refused line; ``non_ascii`` (noise, binary) and ``invalid`` (well-formed but a value out
+    of range, e.g. latitude 95° or speed -3 kn) say how many of those were of each kind.
+    """
 
     lines: int = 0
     bad: int = 0
+    non_ascii: int = 0
+    invalid: int = 0
     ignored: int = 0
     fixes: int = 0
     no_fix: int = 0
@@ -223,6 +277,8 @@ def read_fixes(lines: Iterable[str], *, stats: NmeaStats | None = None, strict: 
             s = parse_sentence(line)
         except NmeaError as exc:
             stats.bad += 1
+            stats.non_ascii += isinstance(exc, NmeaNonAsciiError)
+            stats.invalid += isinstance(exc, NmeaRangeError)
             if not stats.first_error:
                 stats.first_error = f"line {number}: {exc}"
             if strict:
@@ -260,12 +316,42 @@ def open_nmea(source: str | Path, *, timeout_s: float = 1.0) -> Iterator[str]:
     path = Path(source)
     if not path.is_file():
         raise InputError("no such NMEA log", path=path, hint="give a file or serial:/dev/ttyUSB1@9600")
+    check_nmea_file(path)
     return _file_lines(path)
 
 
+def check_nmea_file(path: str | Path, *, sniff_bytes: int = NMEA_SNIFF_BYTES) -> None:
+    """Refuse a file whose first ``sniff_bytes`` hold no valid NMEA sentence (a binary file, a CSV, a photo).
+
+    Raises :class:`~cropline.errors.InputError` naming the file.
+    """
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(sniff_bytes)
+    except OSError as exc:
+        raise InputError(f"cannot read NMEA log: {exc.strerror}", path=path) from None
+    if not head.strip():
+        raise InputError("is empty, not an NMEA text file", path=path)
+    for raw in head.splitlines():
+        try:
+            parse_sentence(raw.decode("ascii", errors="replace"))
+            return
+        except NmeaError:
+            continue
+    binary = b"\0" in head or sum(b > 127 for b in head) > len(head) // 10
+    raise InputError(f"not an NMEA text file: no valid NMEA sentence in its first {len(head) // 1024 or 1} KB"
+                     + (" (binary content)" if binary else ""), path=path,
+                     hint="expected lines like $GPGGA,...*hh from a GNSS receiver")
+
+
 def _file_lines(path: Path) -> Iterator[str]:
-    with path.open(encoding="ascii", errors="replace") as fh:
-        yield from fh
+    with path.open("rb") as fh:
+        while True:
+            raw = fh.readline(MAX_LINE_BYTES)
+            if not raw:
+                return
+            yield raw.decode("ascii", errors="replace")
 
 
 def _serial_lines(spec: str, timeout_s: float) -> Iterator[str]:
