@@ -29,11 +29,17 @@ Typical use on the host, once per video frame::
 
 Quantisation on the wire: offset 1 µm, heading 0.01°, confidence 1e-4, speed 1 mm/s, timestamp 1 µs, apply delay
 1 ms. A value that does not exist (NaN) has a reserved code and decodes back to NaN.
+
+``encode`` raises ValueError for a value the wire cannot carry. A sender that must never raise (the per-frame
+hand-off) builds its message with :func:`safe_offset_message` instead: every unsendable value is replaced (NaN or
+clamped) and the frame is flagged ``INVALID_VALUE | LOW_CONFIDENCE`` — "do not act" for any controller, including
+one that predates the ``INVALID_VALUE`` bit.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 import struct
 from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
@@ -66,7 +72,8 @@ class MessageType(IntEnum):
 
 
 class OffsetFlags(IntFlag):
-    """Host → controller flags. Any of ``ROW_LOST``, ``LOW_CONFIDENCE``, ``NEUTRAL`` tells the controller to hold."""
+    """Host → controller flags. Any of ``ROW_LOST``, ``LOW_CONFIDENCE``, ``OFFSET_INVALID``, ``NEUTRAL`` or
+    ``INVALID_VALUE`` tells the controller to hold (:data:`DO_NOT_ACT`)."""
 
     ROW_LOST = 0x0001  # the perception found no row in this frame
     LOW_CONFIDENCE = 0x0002  # a row was found, but the host does not trust it
@@ -76,6 +83,14 @@ class OffsetFlags(IntFlag):
     NEUTRAL = 0x0020  # operator or host asks for neutral (e.g. headland turn)
     SOURCE_GNSS = 0x0040  # the offset came from GNSS cross-track error, not vision
     SOURCE_FUSED = 0x0080  # the offset is a vision + GNSS blend
+    # the host replaced a value it could not send (NaN/inf/out of range); always sent with LOW_CONFIDENCE too,
+    # so a controller that predates this bit holds as well
+    INVALID_VALUE = 0x0100
+
+
+#: Flags on which a controller must not act on the frame's offset.
+DO_NOT_ACT = (OffsetFlags.ROW_LOST | OffsetFlags.LOW_CONFIDENCE | OffsetFlags.OFFSET_INVALID | OffsetFlags.NEUTRAL
+              | OffsetFlags.INVALID_VALUE)
 
 
 class FaultCode(IntFlag):
@@ -159,8 +174,7 @@ class OffsetMessage:
     @property
     def holds(self) -> bool:
         """True when the host itself says: do not act on this offset."""
-        return bool(self.flags & (OffsetFlags.ROW_LOST | OffsetFlags.LOW_CONFIDENCE | OffsetFlags.NEUTRAL
-                                  | OffsetFlags.OFFSET_INVALID))
+        return bool(self.flags & DO_NOT_ACT)
 
     def pack_payload(self) -> bytes:
         flags = self.flags
@@ -191,6 +205,95 @@ class OffsetMessage:
         return cls(offset_mm=_dq(off, 1e3, _I32_NAN), heading_deg=_dq(head, 1e2, _I16_NAN), confidence=conf / 1e4,
                    speed_mps=_dq(speed, 1e3, _U16_NAN), seq=seq, timestamp_s=ts / 1e6, flags=OffsetFlags(flags),
                    apply_delay_s=delay / 1e3)
+
+
+#: Largest |offset| a host sends, mm (the wire carries ±2147.483 m; no implement is 2 km off its row).
+MAX_OFFSET_MM = 2_000_000.0
+#: Largest |heading| a host sends, degrees: a tractor pointing across the row is not following it.
+MAX_HEADING_DEG = 90.0
+MAX_SPEED_MPS = 0xFFFE / 1e3  # 65.534 m/s, the wire's limit
+MAX_APPLY_DELAY_S = 0xFFFE / 1e3  # 65.534 s
+MAX_TIMESTAMP_S = 1e13  # s (317 000 years); the wire's u64 µs reaches 1.8e13 s
+
+
+def _real(value: object) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError, OverflowError):
+        return math.nan
+
+
+def safe_offset_message(offset_mm: float, heading_deg: float = math.nan, confidence: float = 0.0,
+                        speed_mps: float = math.nan, seq: int = 0, timestamp_s: float = 0.0,
+                        flags: OffsetFlags | int = OffsetFlags(0),
+                        apply_delay_s: float = 0.0) -> tuple[OffsetMessage, list[str]]:
+    """An :class:`OffsetMessage` that :func:`encode` always accepts, and the reasons for each value it replaced.
+
+    NaN stays a legal "none" for ``offset_mm`` (→ ``OFFSET_INVALID``, do not act), ``heading_deg`` (→
+    ``HEADING_INVALID``; the controller may still act on the offset, as in image-space mode) and ``speed_mps``
+    (→ ``SPEED_UNKNOWN``). These are *unsendable* and replaced, with the frame flagged
+    ``INVALID_VALUE | LOW_CONFIDENCE``:
+
+    ============== =========================================== ==========================
+    field          unsendable                                  sent instead
+    ============== =========================================== ==========================
+    offset_mm      ±inf, beyond ± :data:`MAX_OFFSET_MM`         NaN (``OFFSET_INVALID``)
+    heading_deg    ±inf, beyond ± :data:`MAX_HEADING_DEG`       NaN
+    confidence     NaN, ±inf, outside [0, 1]                   clamped to [0, 1], NaN → 0
+    speed_mps      ±inf, < 0, > :data:`MAX_SPEED_MPS`            NaN
+    seq            not an integer                              its value mod 2³² (else 0)
+    timestamp_s    NaN, ±inf, < 0, > :data:`MAX_TIMESTAMP_S`      clamped, NaN → 0
+    apply_delay_s  NaN, ±inf, < 0, > :data:`MAX_APPLY_DELAY_S`   clamped, NaN → 0
+    ============== =========================================== ==========================
+    """
+    reasons: list[str] = []
+    try:
+        out_flags = OffsetFlags(int(flags) & 0xFFFF)
+    except (TypeError, ValueError, OverflowError):
+        out_flags = OffsetFlags(0)
+        reasons.append(f"flags {flags!r} is not an integer")
+
+    def bad(name: str, value: object, why: str) -> None:
+        reasons.append(f"{name}={value!r} {why}")
+
+    off = _real(offset_mm)
+    if math.isinf(off) or (math.isfinite(off) and abs(off) > MAX_OFFSET_MM):
+        bad("offset_mm", offset_mm, f"is beyond ±{MAX_OFFSET_MM:g} mm")
+        off = math.nan
+    elif math.isnan(off) and not isinstance(offset_mm, numbers.Real):
+        bad("offset_mm", offset_mm, "is not a number")
+    head = _real(heading_deg)
+    if math.isinf(head) or (math.isfinite(head) and abs(head) > MAX_HEADING_DEG):
+        bad("heading_deg", heading_deg, f"is beyond ±{MAX_HEADING_DEG:g} deg")
+        head = math.nan
+    conf = _real(confidence)
+    if not 0.0 <= conf <= 1.0:
+        bad("confidence", confidence, "is not in [0, 1]")
+        conf = 0.0 if math.isnan(conf) else min(max(conf, 0.0), 1.0)
+    speed = _real(speed_mps)
+    if math.isinf(speed) or (math.isfinite(speed) and not 0.0 <= speed <= MAX_SPEED_MPS):
+        bad("speed_mps", speed_mps, f"is not in [0, {MAX_SPEED_MPS:g}] m/s")
+        speed = math.nan
+    try:
+        seq_out = int(seq) % 2**32
+        if seq_out != seq:
+            bad("seq", seq, "is outside 0 .. 2**32 - 1 (wrapped)")
+    except (TypeError, ValueError, OverflowError):
+        bad("seq", seq, "is not an integer")
+        seq_out = 0
+    ts = _real(timestamp_s)
+    if not 0.0 <= ts <= MAX_TIMESTAMP_S:
+        bad("timestamp_s", timestamp_s, "is not a time >= 0")
+        ts = 0.0 if math.isnan(ts) else min(max(ts, 0.0), MAX_TIMESTAMP_S)
+    delay = _real(apply_delay_s)
+    if not 0.0 <= delay <= MAX_APPLY_DELAY_S:
+        bad("apply_delay_s", apply_delay_s, f"is not in [0, {MAX_APPLY_DELAY_S:g}] s")
+        delay = 0.0 if math.isnan(delay) else min(max(delay, 0.0), MAX_APPLY_DELAY_S)
+    if reasons:
+        out_flags |= OffsetFlags.INVALID_VALUE | OffsetFlags.LOW_CONFIDENCE
+    msg = OffsetMessage(offset_mm=off, heading_deg=head, confidence=conf, speed_mps=speed, seq=seq_out,
+                        timestamp_s=ts, flags=out_flags, apply_delay_s=delay)
+    return msg, reasons
 
 
 @dataclass(frozen=True)
@@ -277,10 +380,12 @@ class DecoderStats:
     unknown_type: int = 0
     malformed: int = 0  # CRC fine but a field holds a reserved or impossible code
     discarded_bytes: int = 0
+    bad_input: int = 0  # feed() calls with something that is not bytes-like (str, None, a number): ignored
 
     @property
     def errors(self) -> int:
-        return self.crc_errors + self.bad_version + self.bad_length + self.unknown_type + self.malformed
+        return (self.crc_errors + self.bad_version + self.bad_length + self.unknown_type + self.malformed
+                + self.bad_input)
 
 
 class StreamDecoder:
@@ -305,9 +410,24 @@ class StreamDecoder:
         del self._buf[:n]
         self.stats.discarded_bytes += n
 
-    def feed(self, data: bytes) -> list[Message]:
-        """Append ``data`` and return every message completed by it, in stream order."""
-        self._buf += data
+    def feed(self, data: bytes | bytearray | memoryview) -> list[Message]:
+        """Append ``data`` and return every message completed by it, in stream order.
+
+        ``data`` is anything bytes-like (``bytes``, ``bytearray``, ``memoryview``, any buffer: its raw bytes). Any
+        other value — a ``str`` (bytes that someone decoded), ``None`` (a read that returned nothing), a number — is
+        not part of the stream: it is ignored, counted in ``stats.bad_input`` (and so in ``stats.errors``), and
+        ``[]`` is returned. A receiving loop therefore never dies on what its link layer hands it.
+        """
+        if isinstance(data, str) or data is None:
+            self.stats.bad_input += 1
+            return []
+        try:
+            with memoryview(data) as view:
+                chunk = view.tobytes()
+        except TypeError:
+            self.stats.bad_input += 1
+            return []
+        self._buf += chunk
         out: list[Message] = []
         buf = self._buf
         while True:
@@ -357,8 +477,12 @@ class StreamDecoder:
 
 def decode_frame(frame: bytes) -> Message:
     """Decode exactly one frame (for test vectors and tools); raises ValueError naming what is wrong."""
+    if isinstance(frame, str) or frame is None:
+        raise ValueError(f"decode_frame needs bytes, got {type(frame).__name__}")
     decoder = StreamDecoder()
-    messages = decoder.feed(bytes(frame))
+    messages = decoder.feed(frame)
+    if decoder.stats.bad_input:
+        raise ValueError(f"decode_frame needs bytes, got {type(frame).__name__}")
     if len(messages) != 1 or decoder.stats.discarded_bytes:
         s = decoder.stats
         raise ValueError(f"not one valid frame: {len(messages)} decoded, crc_errors={s.crc_errors}, "

@@ -12,7 +12,10 @@ Why ``send`` returns a bool and never raises for a link problem: a tractor's USB
 mid-run. The transport logs it once (logger ``cropline.control.transport``), drops frames while the link is down,
 retries every ``reconnect_interval_s`` and logs when it is back; the controller's watchdog puts the valve in
 neutral meanwhile. Only a bad spec or a port that cannot be opened at the start is an error
-(:class:`~cropline.errors.InputError`).
+(:class:`~cropline.errors.InputError`). ``send`` still raises ValueError for a message the wire cannot encode
+(a caller's bug); :meth:`Transport.send_frame` sends bytes that are already encoded, and
+:meth:`Transport.reconnect` brings a dropped link back on request without blocking (the hand-off,
+:class:`cropline.offset.handoff.HandOff`, calls it after a failed send).
 """
 
 from __future__ import annotations
@@ -68,13 +71,25 @@ class Transport:
 
     def send(self, message: Message) -> bool:
         """Encode and send one message; False (and counted in ``stats.dropped``) when the link is down."""
-        frame = encode(message)
-        ok = self._write(frame)
+        return self.send_frame(encode(message))
+
+    def send_frame(self, frame: bytes) -> bool:
+        """Send one encoded frame; False (and counted in ``stats.dropped``) when the link is down or the write
+        failed. An ``OSError`` from the link is caught here too (counted, ``stats.last_error``)."""
+        try:
+            ok = bool(self._write(bytes(frame)))
+        except OSError as exc:
+            self.stats.last_error = str(exc)
+            ok = False
         if ok:
             self.stats.sent += 1
         else:
             self.stats.dropped += 1
         return ok
+
+    def reconnect(self) -> bool:
+        """Try once, now, to bring a dropped link back (never blocks for long); True when the link is up."""
+        return self.connected
 
     def receive(self, timeout_s: float = 0.0) -> list[Message]:
         """Messages that arrived (waiting up to ``timeout_s`` for the first bytes); never raises for link errors."""
@@ -170,11 +185,38 @@ class UdpTransport(Transport):
             raise InputError(f"cannot resolve UDP host {host!r}: {exc}", field="--send", hint=SPEC_HELP) from None
         family, _, _, _, addr = infos[0]
         self._addr = addr
-        self._sock = socket.socket(family, socket.SOCK_DGRAM)
-        self._sock.setblocking(False)
+        self._family, self._bind = family, bind
+        self._closed = False
+        self._sock = self._new_socket()
         self._reply_to = None
-        if bind is not None:
-            self._sock.bind(bind)
+
+    def _new_socket(self) -> socket.socket:
+        sock = socket.socket(self._family, socket.SOCK_DGRAM)
+        sock.setblocking(False)
+        if self._bind is not None:
+            try:
+                sock.bind(self._bind)
+            except OSError:
+                sock.close()
+                raise
+        return sock
+
+    def reconnect(self) -> bool:
+        """Sender only: replace the socket (after e.g. ENETUNREACH or a closed descriptor); False when closed."""
+        if self._addr is None:
+            return not self._closed
+        if self._closed:
+            return False
+        try:
+            sock = self._new_socket()
+        except OSError as exc:
+            self.stats.last_error = str(exc)
+            return False
+        with contextlib.suppress(OSError):
+            self._sock.close()
+        self._sock = sock
+        self.stats.reconnects += 1
+        return True
 
     @classmethod
     def listen(cls, host: str, port: int) -> UdpTransport:
@@ -184,6 +226,7 @@ class UdpTransport(Transport):
         t.spec = f"udp-listen:{host}:{port}"
         t._addr = None
         t._reply_to = None
+        t._closed = False
         t._sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
         t._sock.setblocking(False)
         t._sock.bind((host, port))
@@ -232,6 +275,7 @@ class UdpTransport(Transport):
             return False
 
     def close(self) -> None:
+        self._closed = True
         self._sock.close()
 
 
@@ -256,6 +300,7 @@ class SerialTransport(Transport):
         self.reconnect_interval_s = reconnect_interval_s
         self.write_timeout_s = write_timeout_s
         self._ser = None
+        self._closed = False
         self._down_since: float | None = None
         self._next_try = 0.0
         try:
@@ -287,6 +332,8 @@ class SerialTransport(Transport):
     def _ensure_open(self) -> bool:
         if self._ser is not None:
             return True
+        if self._closed:  # close() is final: a send after it is dropped, not a silent reopen
+            return False
         now = time.monotonic()
         if now < self._next_try:
             return False
@@ -311,9 +358,17 @@ class SerialTransport(Transport):
         except self._serial_mod.SerialTimeoutException as exc:  # link up but nobody reads: drop this frame only
             self.stats.last_error = str(exc)
             return False
-        except (self._serial_mod.SerialException, OSError) as exc:
+        except (self._serial_mod.SerialException, OSError, TypeError, AttributeError) as exc:
+            # pyserial raises TypeError/AttributeError from a port object whose fd vanished mid-call
             self._lost(exc)
             return False
+
+    def reconnect(self) -> bool:
+        """Try to reopen the port now, ignoring the retry interval; True when it is open."""
+        if self._ser is not None:
+            return True
+        self._next_try = 0.0
+        return self._ensure_open()
 
     def _read(self, timeout_s: float) -> bytes:
         if not self._ensure_open():
@@ -331,6 +386,7 @@ class SerialTransport(Transport):
             return b""
 
     def close(self) -> None:
+        self._closed = True
         if self._ser is not None:
             try:
                 self._ser.close()
