@@ -22,7 +22,7 @@ import numpy as np
 from cropline.calib.board import Board
 from cropline.calib.mount import GroundBoardPlacement
 from cropline.geometry.camera import CameraModel
-from cropline.geometry.intrinsics import CameraIntrinsics
+from cropline.geometry.intrinsics import CameraIntrinsics, undistort_points_iter
 
 # Printed-board grey levels (0-255): real prints are never pure black/white, and a target that is not
 # saturated exercises the detectors' adaptive thresholds.
@@ -64,8 +64,8 @@ def _undistort_exact(intrinsics: CameraIntrinsics, uv_px: np.ndarray) -> tuple[n
     """Pixels ``(N, 2)`` → normalised coordinates ``(N, 2)`` and the distortion Jacobians ``(N, 2, 2)`` there."""
     uv = uv_px.reshape(-1, 1, 2).astype(np.float64)
     if intrinsics.dist_coeffs.size:
-        xy = cv2.undistortPointsIter(uv, intrinsics.camera_matrix, intrinsics.dist_coeffs, None, None,
-                                     _UNDISTORT_CRITERIA).reshape(-1, 2)
+        xy = undistort_points_iter(uv, intrinsics.camera_matrix, intrinsics.dist_coeffs,
+                                   _UNDISTORT_CRITERIA).reshape(-1, 2)
     else:
         xy = cv2.undistortPoints(uv, intrinsics.camera_matrix, None).reshape(-1, 2)
     h = 1e-6

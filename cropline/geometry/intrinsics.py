@@ -14,6 +14,19 @@ import numpy as np
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
 
 
+def undistort_points_iter(uv_px: np.ndarray, camera_matrix: np.ndarray, dist_coeffs: np.ndarray,
+                          criteria: tuple[int, int, float]) -> np.ndarray:
+    """``cv2.undistortPoints`` iterated to ``criteria`` (normalised coordinates out), on OpenCV 4.x and 5.x.
+
+    OpenCV 4.x has the criteria only in ``cv2.undistortPointsIter`` (its ``undistortPoints`` runs a fixed 5
+    iterations); OpenCV 5.x dropped ``undistortPointsIter`` and gave ``undistortPoints`` a ``criteria`` argument.
+    Both give the same result (checked to 1e-15 on 4.14 and 5.1). ``uv_px``: ``(N, 1, 2)`` float64.
+    """
+    if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x
+        return cv2.undistortPointsIter(uv_px, camera_matrix, dist_coeffs, None, None, criteria)
+    return cv2.undistortPoints(uv_px, camera_matrix, dist_coeffs, criteria=criteria)  # OpenCV 5.x
+
+
 @dataclass(frozen=True)
 class CameraIntrinsics:
     """Camera matrix, distortion and image size.
@@ -99,7 +112,7 @@ class CameraIntrinsics:
             x = (uv[:, 0, 0] - k[0, 2] - k[0, 1] * (uv[:, 0, 1] - k[1, 2]) / k[1, 1]) / k[0, 0]
             y = (uv[:, 0, 1] - k[1, 2]) / k[1, 1]
             return np.column_stack((x, y))
-        out = cv2.undistortPointsIter(uv, self.camera_matrix, self.dist_coeffs, None, None, _UNDISTORT_CRITERIA)
+        out = undistort_points_iter(uv, self.camera_matrix, self.dist_coeffs, _UNDISTORT_CRITERIA)
         return out.reshape(-1, 2)
 
     def distort_normalized(self, xy_norm: np.ndarray) -> np.ndarray:

@@ -62,7 +62,16 @@ def test_nms_graph_is_refused_by_onnx_backends_with_a_hint(v5_nms_onnx):
 
 
 def test_opencv_states_why_it_cannot_load_a_dynamic_graph(v5_dynamic_onnx):
+    import cv2
+
     path = v5_dynamic_onnx.path
+    if int(cv2.__version__.split(".")[0]) >= 5:  # OpenCV 5's new DNN engine runs symbolic shapes
+        image = np.random.default_rng(3).integers(0, 255, (128, 128, 3), dtype=np.uint8)
+        cv_det = load_backend_detector(path, backend="opencv", img_size=128)
+        ort_det = load_backend_detector(path, backend="onnxruntime", img_size=128)
+        lb, x = cv_det.preprocess(image)
+        assert np.allclose(cv_det.infer(x), ort_det.infer(x), rtol=1e-4, atol=1e-3)
+        return
     with pytest.raises(InputError, match="OpenCV DNN cannot load this graph") as info:
         load_backend_detector(path, backend="opencv", img_size=128)
     assert "static" in str(info.value)
