@@ -82,6 +82,11 @@ LINK_LATENCY_S = 33 * 10 / 115_200
 CORRECTION_THRESHOLD_MM = 5.0
 #: Confidence the perception model reports for a good frame.
 GOOD_CONFIDENCE = 0.9
+#: Longest field run simulated: 2 h of simulated time at the nominal speed (a 20 m run needs ≥ 10 m/h).
+MAX_SIM_DURATION_S = 7200.0
+#: Most plant steps (1 ms each) or perception frames one run may need; the time base is allocated up front for
+#: the slowest speed variation (twice the nominal duration), about 80 MB per 10 million steps.
+MAX_SIM_STEPS = 10_000_000
 
 
 DELAY_MODES = ("none", "eq12", "ground", "tracker")
@@ -337,6 +342,39 @@ def _host_sends(frames: list[_Frame], host: HostConfig, field_cfg: FieldConfig, 
     return sends
 
 
+def check_run_bounds(field_cfg: FieldConfig, perception: PerceptionConfig | None = None,
+                     run_length_m: float | None = None) -> None:
+    """Raise InputError when one run of ``field_cfg`` would exceed :data:`MAX_SIM_DURATION_S` of simulated time,
+    or :data:`MAX_SIM_STEPS` plant steps or perception frames (e.g. ``--speeds 0.0001``: 20 m at 0.1 m/h is 200 h).
+
+    ``run_length_m`` overrides the field's (a recorded run's length).
+    """
+    perception = perception or PerceptionConfig()
+    length = field_cfg.run_length_m if run_length_m is None else run_length_m
+    v = field_cfg.speed_mps
+    if not (math.isfinite(length) and length >= 0):
+        raise InputError(f"run length {length!r} m is not a finite distance >= 0", field="--run-length-m")
+    if not (math.isfinite(v) and v > 0):
+        raise InputError(f"speed {field_cfg.speed_kmh!r} km/h is not a finite speed > 0", field="--speeds")
+    duration = length / v
+    if duration > MAX_SIM_DURATION_S:
+        raise InputError(f"a {length:g} m run at {field_cfg.speed_kmh:g} km/h lasts {duration:.4g} s of simulated "
+                         f"time, more than the {MAX_SIM_DURATION_S:g} s (2 h) a run may last",
+                         field="--speeds", hint="raise the speed or shorten --run-length-m")
+    steps = (length / (v * 0.5) + 1.0) / PLANT_DT_S  # the time base run_field allocates
+    if steps > MAX_SIM_STEPS:
+        raise InputError(f"a {length:g} m run at {field_cfg.speed_kmh:g} km/h needs {steps:.4g} plant steps of "
+                         f"{PLANT_DT_S * 1000:g} ms, more than the {MAX_SIM_STEPS:g} a run may take",
+                         field="--speeds", hint="raise the speed or shorten --run-length-m")
+    rate = perception.frame_rate_hz
+    if not (math.isfinite(rate) and rate > 0):
+        raise InputError(f"perception frame rate {rate!r} Hz is not a finite rate > 0", field="--fps")
+    frames = rate * steps * PLANT_DT_S
+    if frames > MAX_SIM_STEPS:
+        raise InputError(f"{rate:g} Hz over {steps * PLANT_DT_S:.4g} s is {frames:.4g} perception frames, more than "
+                         f"the {MAX_SIM_STEPS:g} a run may take", field="--fps")
+
+
 def run_field(field_cfg: FieldConfig, loop: LoopConfig = PAPER_LOOP, *, perception: PerceptionConfig | None = None,
               cylinder: CylinderConfig | None = None, seed: int = 0, faults: Sequence[Fault] = (),
               measured: MeasuredOffsets | None = None, flow_scatter: float = 0.05,
@@ -345,15 +383,21 @@ def run_field(field_cfg: FieldConfig, loop: LoopConfig = PAPER_LOOP, *, percepti
 
     ``flow_scatter`` is the run-to-run relative spread of the cylinder's speed (oil temperature, engine rpm);
     ``path`` replaces the generated tractor path and row (it must reach ``run_length_m + D``).
+
+    Raises:
+        InputError: the run would exceed the bounds of :func:`check_run_bounds`.
     """
     perception = perception or PerceptionConfig()
     cylinder = cylinder or CylinderConfig()
+    if measured is None:  # a recorded run is checked once its length is known, below
+        check_run_bounds(field_cfg, perception)
     rng = np.random.default_rng(seed)
     if path is None:
         path = path_from_measured(measured, field_cfg) if measured is not None else make_path(field_cfg, rng)
     run_length = field_cfg.run_length_m
     if measured is not None:
         run_length = min(float(measured.time_s[-1]) * field_cfg.speed_mps, path.x_m[-1] - field_cfg.lookahead_mm / 1000)
+        check_run_bounds(field_cfg, perception, run_length)
     # time base long enough to cover the run at the slowest speed variation
     max_duration = run_length / (field_cfg.speed_mps * 0.5) + 1.0
     speed = speed_profile(field_cfg, max_duration, PLANT_DT_S, rng)
@@ -520,7 +564,12 @@ class SweepResult:
 def sweep(speeds_kmh: Sequence[float], loops: Sequence[LoopConfig], *, runs: int, base: FieldConfig,
           perception: PerceptionConfig | None = None, cylinder: CylinderConfig | None = None, seed: int = 0,
           faults: Sequence[Fault] = (), measured: MeasuredOffsets | None = None, progress: bool = False) -> SweepResult:
-    """Run every loop at every speed ``runs`` times (seeds ``seed .. seed+runs−1``: same worlds for each loop)."""
+    """Run every loop at every speed ``runs`` times (seeds ``seed .. seed+runs−1``: same worlds for each loop).
+
+    Every speed is checked against :func:`check_run_bounds` before the first run starts.
+    """
+    for v in speeds_kmh if measured is None else ():
+        check_run_bounds(replace(base, speed_kmh=v), perception)
     jobs = [(loop, v, s) for loop in loops for v in speeds_kmh for s in range(seed, seed + runs)]
     it = jobs
     if progress:
