@@ -89,8 +89,9 @@ def parse_board(text: str, *, square_mm: float = 1.0) -> Board:
     if not found:
         raise InputError(f"expected inner corners as COLSxROWS like 9x6, got {text!r}", field="--board")
     cols, rows = int(found.group(1)), int(found.group(2))
-    if cols < 2 or rows < 2:
-        raise InputError(f"a board needs at least 2x2 inner corners, got {cols}x{rows}", field="--board",
+    if cols < 3 or rows < 3 or cols > 100 or rows > 100:
+        # OpenCV's corner finders need more than 2 corners each way
+        raise InputError(f"a board needs 3x3 to 100x100 inner corners, got {cols}x{rows}", field="--board",
                          hint="count the inner corners where four squares meet, not the squares")
     return Board(cols, rows, square_mm)
 
@@ -105,6 +106,6 @@ def parse_length_mm(text: str | float) -> float:
             raise InputError(f"expected a length like 25mm, 2.5cm or 0.025m, got {text!r}", field="--square")
         value, unit = float(found.group(1)), found.group(2) or "mm"
     mm = value * _LENGTH_UNITS_MM[unit]
-    if not mm > 0:
+    if not 0 < mm < 1e5:
         raise InputError(f"must be positive, got {text!r}", field="--square")
     return mm

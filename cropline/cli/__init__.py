@@ -102,15 +102,12 @@ class LazyGroup(click.Group):
             sys.exit(141)
         except Exception as exc:  # the safety net; each known case is fixed at its cause
             report = _write_crash_report(ctx, exc)
-            command = " ".join(["cropline", *_command_path(ctx)])
+            from cropline.cli.boundary import CURRENT
+
+            command = "cropline" + (CURRENT[0][len(CURRENT[0].split()[0]):] if CURRENT else "")
             click.echo(f"Error: internal error in `{command}`: {type(exc).__name__}: {str(exc)[:200]}; "
                        f"details in {report}, please report it", err=True)
             sys.exit(EXIT_INTERNAL)
-
-
-def _command_path(ctx: click.Context) -> list[str]:
-    args = list(ctx.protected_args) + list(ctx.args) if hasattr(ctx, "protected_args") else list(ctx.args)
-    return [a for a in args[:2] if not a.startswith("-")]
 
 
 def _write_crash_report(ctx: click.Context, exc: BaseException) -> str:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from cropline.cli.types import IMG_SIZE, Count
+
 
 @click.command()
 @click.option("--model", "model", required=True,
@@ -11,16 +13,16 @@ import click
 @click.option("--backend", type=click.Choice(["torch", "onnxruntime", "onnxruntime-cpu", "onnxruntime-cuda",
                                               "onnxruntime-tensorrt", "opencv", "tensorrt"]), default=None,
               help="Inference backend [default: by file type; .pt exported to ONNX on the fly for ONNX backends].")
-@click.option("--img", "img_size", default=640, show_default=True, help="Network input size (px).")
+@click.option("--img", "img_size", type=IMG_SIZE, default=640, show_default=True, help="Network input size (px).")
 @click.option("--source", default="synthetic", show_default=True,
               help="A video file, or 'synthetic' (rendered forward-camera frames).")
 @click.option("--calib", "camera_file", type=click.Path(dir_okay=False),
               default="calibration/d435_paper.yaml", show_default=True,
               help="Camera file (or a shipped one by name, from any folder); frames are fitted to its image size.")
-@click.option("--frames", default=100, show_default=True, help="Timed pipeline frames.")
-@click.option("--warmup", default=10, show_default=True, help="Untimed runs first.")
-@click.option("--model-runs", default=100, show_default=True, help="Timed model-only runs (0: skip).")
-@click.option("--threads", type=int, default=None, help="CPU threads for the backend.")
+@click.option("--frames", type=Count(1, 1_000_000), default=100, show_default=True, help="Timed pipeline frames.")
+@click.option("--warmup", type=Count(0, 100_000), default=10, show_default=True, help="Untimed runs first.")
+@click.option("--model-runs", type=Count(0, 1_000_000), default=100, show_default=True, help="Timed model-only runs (0: skip).")
+@click.option("--threads", type=Count(1, 1024), default=None, help="CPU threads for the backend.")
 @click.option("--no-spin", is_flag=True,
               help="ONNX Runtime threads sleep when idle (faster on a busy CPU; for torch set OMP_WAIT_POLICY=PASSIVE).")
 @click.option("--model-only", is_flag=True, help="Skip the pipeline; time the network alone.")

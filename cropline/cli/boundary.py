@@ -64,9 +64,13 @@ def input_paths(command: click.Command, params: dict) -> list[str]:
     return found
 
 
+CURRENT: list[str] = []  # the running command's path, for the safety net's message
+
+
 def _check_io(command: click.Command, ctx: click.Context) -> None:
     from cropline.fileio import check_output, protect
 
+    CURRENT[:] = [ctx.command_path]
     params = ctx.params
     inputs = input_paths(command, params)
     protect(inputs)

@@ -12,6 +12,7 @@ from cropline.calib.board import Board, parse_board, parse_length_mm
 from cropline.calib.corners import METHODS, DetectorOptions
 from cropline.calib.images import DEFAULT_VIDEO_EVERY
 from cropline.calib.intrinsics import DIST_MODELS, ModelOptions, OutlierOptions
+from cropline.cli.types import Count, Length, Number, Pair
 from cropline.errors import InputError
 
 
@@ -22,7 +23,8 @@ def _board(board: str, square: str) -> Board:
 def board_options(square_default: str | None):
     """``--board`` and ``--square``; ``square_default`` None makes the square size required."""
     def deco(fn):
-        fn = click.option("--square", default=square_default, required=square_default is None,
+        fn = click.option("--square", type=Length(max_mm=10_000), default=square_default,
+                          required=square_default is None,
                           show_default=square_default is not None,
                           help="Square side: 25mm, 2.5cm, 0.025m (a bare number is mm; 1 gives board squares).")(fn)
         return click.option("--board", required=True, help="Inner corners, COLSxROWS, e.g. 9x6.")(fn)
@@ -32,10 +34,10 @@ def board_options(square_default: str | None):
 def detector_options(fn):
     @click.option("--detector", type=click.Choice(METHODS), default="auto", show_default=True,
                   help="classic: findChessboardCorners; sb: the sector-based detector; auto: classic, then sb.")
-    @click.option("--subpix-window", type=int, default=None,
+    @click.option("--subpix-window", type=Count(1, 100), default=None,
                   help="Fixed cornerSubPix half-window (px); default adapts to the corner spacing. "
                        "11 reproduces OpenCV's calibration sample.")
-    @click.option("--max-blur-px", type=float, default=DetectorOptions.max_edge_width_px, show_default=True,
+    @click.option("--max-blur-px", type=Number(0, 1000, min_open=True, unit="px"), default=DetectorOptions.max_edge_width_px, show_default=True,
                   help="Reject views whose mean edge width exceeds this (px).")
     @functools.wraps(fn)
     def wrapper(*args, detector, subpix_window, max_blur_px, **kwargs):
@@ -147,7 +149,7 @@ def stereo(left, right, board, square, out_dir, joint, same_focal, force, quiet,
     result = calibrate_stereo(left, right, b, detector=detector_opts, model=model, outliers=outliers, joint=joint,
                               same_focal=same_focal, progress=not quiet)
     written = write_stereo_outputs(result, out_dir, force=force)
-    unit = "squares" if square.strip() in ("1", "1.0") else "mm"
+    unit = "squares" if square == 1.0 else "mm"
     click.echo(f"pairs: {len(result.pairs)} used")
     for rej in result.rejected:
         click.echo(f"  left out {rej.name}: {rej.reason}")
@@ -181,25 +183,25 @@ def _xy(text: str | None, name: str) -> tuple[float, float] | None:
 @calibrate.command()
 @click.option("--calib", "calib_path", required=True, type=click.Path(exists=True, dir_okay=False),
               help="Camera file with the intrinsics (from `calibrate intrinsics`).")
-@click.option("--out", "out_path", type=click.Path(dir_okay=False),
-              help="Write here; without it the mount goes into --calib itself (needs --force).")
-@click.option("--height-mm", type=float, help="Measured: optical centre above the ground.")
-@click.option("--pitch-deg", type=float, help="Measured: down-tilt, positive looks down.")
-@click.option("--roll-deg", type=float, default=0.0, show_default=True, help="Measured: roll about the optical axis.")
-@click.option("--yaw-deg", type=float, default=0.0, show_default=True, help="Measured: yaw, positive to the left.")
-@click.option("--lateral-mm", type=float, default=0.0, show_default=True, help="Measured: right of the centre line.")
-@click.option("--forward-mm", type=float, default=0.0, show_default=True,
+@click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False),
+              help="New camera file (.yaml/.yml); --calib, an input, is never overwritten.")
+@click.option("--height-mm", type=Number(0, 20_000, min_open=True, unit="mm"), help="Measured: optical centre above the ground.")
+@click.option("--pitch-deg", type=Number(0, 90, min_open=True, unit="deg"), help="Measured: down-tilt, positive looks down.")
+@click.option("--roll-deg", type=Number(-45, 45, unit="deg"), default=0.0, show_default=True, help="Measured: roll about the optical axis.")
+@click.option("--yaw-deg", type=Number(-45, 45, unit="deg"), default=0.0, show_default=True, help="Measured: yaw, positive to the left.")
+@click.option("--lateral-mm", type=Number(-10_000, 10_000, unit="mm"), default=0.0, show_default=True, help="Measured: right of the centre line.")
+@click.option("--forward-mm", type=Number(-50_000, 50_000, unit="mm"), default=0.0, show_default=True,
               help="Measured: ahead of the tractor's reference point.")
 @click.option("--ground-image", "ground_images", multiple=True, type=click.Path(exists=True, dir_okay=False),
               help="Image(s) of a board lying flat on the ground, tractor standing still (repeat to average).")
 @click.option("--board", help="Ground board's inner corners, COLSxROWS (one odd, one even count).")
-@click.option("--square", help="Ground board's square side, e.g. 200mm.")
-@click.option("--board-origin-mm", help="Tractor-frame X,Y (mm) of the board's origin corner (far left, next to the "
+@click.option("--square", type=Length(max_mm=10_000), help="Ground board's square side, e.g. 200mm.")
+@click.option("--board-origin-mm", type=Pair(-1e6, 1e6, unit="mm"), help="Tractor-frame X,Y (mm) of the board's origin corner (far left, next to the "
                                         "black corner squares).")
-@click.option("--board-centre-mm", help="Or: tractor-frame X,Y (mm) of the centre of the board's corner grid.")
-@click.option("--board-heading-deg", type=float, default=0.0, show_default=True,
+@click.option("--board-centre-mm", type=Pair(-1e6, 1e6, unit="mm"), help="Or: tractor-frame X,Y (mm) of the centre of the board's corner grid.")
+@click.option("--board-heading-deg", type=Number(-360, 360, unit="deg"), default=0.0, show_default=True,
               help="Angle of the board's X axis from the tractor's X (right), counter-clockwise from above.")
-@click.option("--max-range-mm", type=float, default=20_000.0, show_default=True, help="Cut the footprint here.")
+@click.option("--max-range-mm", type=Number(0, 1e6, min_open=True, unit="mm"), default=20_000.0, show_default=True, help="Cut the footprint here.")
 @click.option("--force", is_flag=True, help="Overwrite the output camera file.")
 def mount(calib_path, out_path, height_mm, pitch_deg, roll_deg, yaw_deg, lateral_mm, forward_mm, ground_images, board,
           square, board_origin_mm, board_centre_mm, board_heading_deg, max_range_mm, force) -> None:
@@ -218,17 +220,19 @@ def mount(calib_path, out_path, height_mm, pitch_deg, roll_deg, yaw_deg, lateral
 
     camera = load_camera_file(calib_path, validate_view=False)
     fmt = "opencv" if Path(calib_path).read_bytes()[:5] == b"%YAML" else "ros"
-    target = Path(out_path) if out_path else Path(calib_path)
+    target = Path(out_path)
+    if target.suffix.lower() not in (".yaml", ".yml"):
+        raise InputError("a camera file is YAML: give a name ending in .yaml or .yml", path=target, field="--out")
     if target.exists() and not force:
         raise InputError("already exists; refusing to overwrite it", path=target,
-                         hint="pass --force to update it in place, or --out NEW.yaml")
+                         hint="pass --force to replace it, or --out NEW.yaml")
     std = None
     if ground_images:
         if height_mm is not None or pitch_deg is not None:
             raise click.UsageError("give either measured values (--height-mm/--pitch-deg) or --ground-image, not both")
         if not board or not square:
             raise click.UsageError("--ground-image needs --board and --square")
-        origin, centre = _xy(board_origin_mm, "--board-origin-mm"), _xy(board_centre_mm, "--board-centre-mm")
+        origin, centre = board_origin_mm, board_centre_mm
         if (origin is None) == (centre is None):
             raise click.UsageError("give exactly one of --board-origin-mm and --board-centre-mm")
         b = _board(board, square)

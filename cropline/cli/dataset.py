@@ -13,15 +13,8 @@ from pathlib import Path
 
 import click
 
+from cropline.cli.types import Count, Grid, Number, Ratios
 from cropline.datasets.issues import ERROR, Issue
-
-
-def _grid(_ctx, _param, value: str) -> tuple[int, int]:
-    try:
-        rows, cols = (int(v) for v in value.lower().split("x"))
-    except ValueError:
-        raise click.BadParameter(f"expected ROWSxCOLS like 3x3, got {value!r}") from None
-    return rows, cols
 
 
 def _names(_ctx, _param, value: str | None) -> tuple[str, ...] | None:
@@ -70,8 +63,8 @@ def dataset() -> None:
 @dataset.command()
 @click.argument("src", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="New folder for the tiles.")
-@click.option("--grid", default="3x3", show_default=True, callback=_grid, help="ROWSxCOLS.")
-@click.option("--overlap-px", default=0, show_default=True, type=click.IntRange(min=0),
+@click.option("--grid", default="3x3", show_default=True, type=Grid(1, 100, metavar="ROWSxCOLS"), help="ROWSxCOLS.")
+@click.option("--overlap-px", default=0, show_default=True, type=Count(0, 100_000),
               help="Overlap between neighbouring tiles, pixels.")
 @click.option("--overlap-fraction", default=0.0, show_default=True, type=click.FloatRange(0, 1, max_open=True),
               help="Overlap as a fraction of the tile size (instead of --overlap-px).")
@@ -106,8 +99,8 @@ def tile(src: Path, out: Path, grid, overlap_px, overlap_fraction, min_visible, 
 @dataset.command()
 @click.argument("src", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="New folder for the split dataset.")
-@click.option("--ratios", default="7:2:1", show_default=True, help="train:val:test.")
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--ratios", type=Ratios(), default="7:2:1", show_default=True, help="train:val:test.")
+@click.option("--seed", default=0, show_default=True, type=Count(0, 2**31))
 @click.option("--group/--no-group", default=True, show_default=True,
               help="Keep all tiles of a source photo in one split; --no-group is the paper's plain split.")
 @click.option("--stratify", is_flag=True, help="Spread box-count quartiles evenly over the splits.")
@@ -268,13 +261,13 @@ def convert(src: Path, out: Path, target, from_format, names, force, progress) -
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="New dataset folder.")
 @click.option("--rule", "method", type=click.Choice(["exg", "fixed-px", "fixed-mm"]), default="exg",
               show_default=True, help="exg: the plant's vegetation extent; fixed-px / fixed-mm: a square.")
-@click.option("--size-px", default=32.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
+@click.option("--size-px", default=32.0, show_default=True, type=Number(0, 10_000, min_open=True, unit="px"),
               help="Square side for fixed-px (and the exg fallback).")
-@click.option("--size-mm", default=100.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
+@click.option("--size-mm", default=100.0, show_default=True, type=Number(0, 10_000, min_open=True, unit="mm"),
               help="Square side on the ground for fixed-mm.")
-@click.option("--gsd-mm-per-px", type=click.FloatRange(min=0, min_open=True),
+@click.option("--gsd-mm-per-px", type=Number(0, 1000, min_open=True),
               help="Ground sampling distance for fixed-mm.")
-@click.option("--search-radius-px", default=32.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
+@click.option("--search-radius-px", default=32.0, show_default=True, type=Number(0, 10_000, min_open=True, unit="px"),
               help="exg: vegetation farther than this from the point is ignored.")
 @click.option("--to", "target", type=click.Choice(["yolo", "voc", "both"]), default="yolo", show_default=True)
 @names_option

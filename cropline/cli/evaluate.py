@@ -6,6 +6,8 @@ import json
 
 import click
 
+from cropline.cli.types import Count
+
 
 @click.group()
 def evaluate() -> None:
@@ -26,7 +28,7 @@ def evaluate() -> None:
               help="Write crda.csv, summary.json, annotated/*.png (and tmg/*.tmg for ours) here.")
 @click.option("--index", type=click.Choice(["exg", "exgr", "hsv"]), default="exg", show_default=True,
               help="Vegetation index of our method's mask.")
-@click.option("--annotate", default=6, show_default=True, help="How many annotated PNGs (best to worst).")
+@click.option("--annotate", type=Count(0, 10_000), default=6, show_default=True, help="How many annotated PNGs (best to worst).")
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def crbd(folder, method, out_dir, index, annotate, force, quiet) -> None:

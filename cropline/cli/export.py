@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from cropline.cli.types import IMG_SIZE, Count, Number
+
 
 @click.command()
 @click.argument("weights", type=click.Path(dir_okay=False))
@@ -11,27 +13,27 @@ import click
               help="onnx, or a TensorRT engine (needs the tensorrt package: a Jetson or a CUDA machine).")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="Output file [default: beside WEIGHTS; engines get the TensorRT version in the name].")
-@click.option("--img", "img_size", type=int, default=None, help="Square input size [default: the training size].")
-@click.option("--opset", default=17, show_default=True, help="ONNX opset (>= 13).")
+@click.option("--img", "img_size", type=IMG_SIZE, default=None, help="Square input size [default: the training size].")
+@click.option("--opset", type=Count(13, 30), default=17, show_default=True, help="ONNX opset (>= 13).")
 @click.option("--dynamic", is_flag=True, help="Symbolic batch/height/width (ONNX Runtime; not for static engines).")
 @click.option("--half", is_flag=True, help="FP16 ONNX graph (engines are always built from the FP32 graph).")
 @click.option("--simplify/--no-simplify", default=True, show_default=True, help="Fold constants, drop Identities.")
 @click.option("--nms", "nms_in_graph", is_flag=True, help="Put TensorRT's EfficientNMS plugin in the graph.")
-@click.option("--nms-conf", default=0.25, show_default=True, help="Score threshold of the in-graph NMS.")
-@click.option("--nms-iou", default=0.45, show_default=True, help="IoU threshold of the in-graph NMS.")
-@click.option("--max-det", default=300, show_default=True, help="Boxes kept by the in-graph NMS.")
+@click.option("--nms-conf", type=Number(0, 1), default=0.25, show_default=True, help="Score threshold of the in-graph NMS.")
+@click.option("--nms-iou", type=Number(0, 1, min_open=True), default=0.45, show_default=True, help="IoU threshold of the in-graph NMS.")
+@click.option("--max-det", type=Count(1, 100_000), default=300, show_default=True, help="Boxes kept by the in-graph NMS.")
 @click.option("--exporter", type=click.Choice(["torchscript", "dynamo"]), default="torchscript", show_default=True,
               help="torch.onnx exporter (dynamo needs --opset 18).")
 @click.option("--precision", type=click.Choice(["fp16", "fp32", "int8"]), default="fp16", show_default=True,
               help="Engine precision.")
 @click.option("--calib-data", type=click.Path(exists=True), multiple=True,
               help="INT8 calibration images: a dataset YAML (val split), folders or files.")
-@click.option("--calib-count", default=500, show_default=True, help="INT8 calibration images used.")
-@click.option("--workspace", default=2.0, show_default=True, help="TensorRT builder workspace (GiB).")
-@click.option("--dla", "dla_core", type=int, default=None, help="Build for this DLA core (Xavier/Orin).")
+@click.option("--calib-count", type=Count(1, 1_000_000), default=500, show_default=True, help="INT8 calibration images used.")
+@click.option("--workspace", type=Number(0, 1024, min_open=True, unit="GiB"), default=2.0, show_default=True, help="TensorRT builder workspace (GiB).")
+@click.option("--dla", "dla_core", type=Count(0, 7), default=None, help="Build for this DLA core (Xavier/Orin).")
 @click.option("--check-images", type=click.Path(exists=True), multiple=True,
               help="Compare backends on these (files, folders, dataset YAML) [default: synthetic drone images].")
-@click.option("--check-count", default=8, show_default=True, help="Images used by the check.")
+@click.option("--check-count", type=Count(1, 100_000), default=8, show_default=True, help="Images used by the check.")
 @click.option("--no-check", is_flag=True, help="Skip the comparison against PyTorch.")
 @click.option("--map-data", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Dataset YAML: also report mAP of PyTorch, ONNX Runtime (and the engine) on its val split.")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 import numpy as np
 
+from cropline.cli.types import Grid, Number, OrKeyword
 from cropline.geometry import exact_footprint, load_camera_file, paper_footprint
 from cropline.geometry.footprint import DEFAULT_MAX_RANGE_MM, width_at
 
@@ -17,9 +18,9 @@ def geometry() -> None:
 @geometry.command()
 @click.option("--calib", "calib_path", required=True, type=click.Path(dir_okay=False),
               help="Camera file (OpenCV YAML or ROS camera_info) with mount_* keys, or a shipped one by name (d435_paper).")
-@click.option("--max-range-mm", default=DEFAULT_MAX_RANGE_MM, show_default=True,
+@click.option("--max-range-mm", type=Number(0, 1e6, min_open=True, unit="mm"), default=DEFAULT_MAX_RANGE_MM, show_default=True,
               help="Cut the far side of the view here when the horizon is in the image.")
-@click.option("--paper-fov", default="85x58", show_default=True,
+@click.option("--paper-fov", type=OrKeyword(Grid(1, 179, metavar="HxV"), "intrinsics"), default="85x58", show_default=True,
               help="Horizontal×vertical FOV (deg) for the paper's Eq. 1–3; 'intrinsics' to use the camera's own.")
 def footprint(calib_path: str, max_range_mm: float, paper_fov: str) -> None:
     """Print the exact ground footprint of the view next to the paper's Eq. 1–3.
@@ -35,10 +36,7 @@ def footprint(calib_path: str, max_range_mm: float, paper_fov: str) -> None:
     fp = exact_footprint(model, max_range_mm=max_range_mm)
     fov_h, fov_v = cam.intrinsics.fov_deg
     if paper_fov != "intrinsics":
-        try:
-            fov_h, fov_v = (float(x) for x in paper_fov.lower().split("x"))
-        except ValueError:
-            raise click.BadParameter(f"expected HxV like 85x58, got {paper_fov!r}", param_hint="--paper-fov") from None
+        fov_h, fov_v = paper_fov
     paper = paper_footprint(model.mount.height_mm, model.mount.pitch_deg, fov_h, fov_v)
     m = model.mount
     click.echo(f"camera {cam.camera_name}: {cam.intrinsics.width_px}x{cam.intrinsics.height_px}, "

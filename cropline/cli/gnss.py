@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from cropline.cli.types import Number
+
 
 @click.group()
 def gnss() -> None:
@@ -14,7 +16,7 @@ def gnss() -> None:
 @click.argument("source")
 @click.option("--a", "a_text", required=True, metavar="LAT,LON", help="Point A of the line, decimal degrees.")
 @click.option("--b", "b_text", required=True, metavar="LAT,LON", help="Point B of the line, decimal degrees.")
-@click.option("--line-offset-mm", default=0.0, show_default=True,
+@click.option("--line-offset-mm", type=Number(-1e7, 1e7, unit="mm"), default=0.0, show_default=True,
               help="The target path lies this far right of A→B (e.g. a seed row 150 mm from the stubble row).")
 @click.option("--strict", is_flag=True, help="Stop at the first bad NMEA sentence instead of skipping it.")
 @click.option("--out", "out_csv", type=click.Path(dir_okay=False), help="Write time_s, xte_mm, along_m, speed_mps, ... CSV.")

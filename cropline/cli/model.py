@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from cropline.cli.types import IMG_SIZE, Count
+
 
 @click.group()
 def model() -> None:
@@ -28,8 +30,8 @@ def list_() -> None:
 
 @model.command()
 @click.argument("name_or_weights")
-@click.option("--img", "img_size", default=640, show_default=True, help="Square input size (px) for GFLOPs.")
-@click.option("--nc", "num_classes", default=1, show_default=True,
+@click.option("--img", "img_size", type=IMG_SIZE, default=640, show_default=True, help="Square input size (px) for GFLOPs.")
+@click.option("--nc", "num_classes", type=Count(1, 10_000), default=1, show_default=True,
               help="Classes, for a model name (a checkpoint has its own).")
 def info(name_or_weights: str, img_size: int, num_classes: int) -> None:
     """Parameters and GFLOPs of a model name or a trained checkpoint (.pt).

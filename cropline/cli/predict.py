@@ -4,18 +4,20 @@ from __future__ import annotations
 
 import click
 
+from cropline.cli.types import IMG_SIZE, Count, Device, Number
+
 
 @click.command()
 @click.argument("sources", nargs=-1, required=True, type=click.Path(exists=True))
 @click.option("--weights", required=True, type=click.Path(dir_okay=False),
               help="Checkpoint (.pt), or shipped weights by name (yolov5n-maize).")
-@click.option("--img", "img_size", type=int, default=None, help="Input size [default: the training size].")
-@click.option("--conf", "conf_threshold", default=0.25, show_default=True, help="Lowest score kept.")
-@click.option("--iou", "iou_threshold", default=0.45, show_default=True, help="NMS IoU (class-aware).")
-@click.option("--max-det", default=300, show_default=True, help="At most this many boxes per image.")
-@click.option("--classes", type=int, multiple=True, help="Keep only these class ids (repeatable).")
+@click.option("--img", "img_size", type=IMG_SIZE, default=None, help="Input size [default: the training size].")
+@click.option("--conf", "conf_threshold", type=Number(0, 1), default=0.25, show_default=True, help="Lowest score kept.")
+@click.option("--iou", "iou_threshold", type=Number(0, 1, min_open=True), default=0.45, show_default=True, help="NMS IoU (class-aware).")
+@click.option("--max-det", type=Count(1, 100_000), default=300, show_default=True, help="At most this many boxes per image.")
+@click.option("--classes", type=Count(0, 10_000), multiple=True, help="Keep only these class ids (repeatable).")
 @click.option("--nms", "nms_backend", type=click.Choice(["opencv", "torch"]), default="opencv", show_default=True)
-@click.option("--device", default="cpu", show_default=True)
+@click.option("--device", type=Device(), default="cpu", show_default=True)
 @click.option("--save-txt/--no-save-txt", default=True, show_default=True, help="YOLO txt per image (+ conf).")
 @click.option("--save-json/--no-save-json", default=True, show_default=True, help="One detections.json.")
 @click.option("--save-images/--no-save-images", default=True, show_default=True, help="Annotated images/videos.")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from cropline.cli.types import Count, Number, NumberList
 from cropline.errors import InputError
 
 
@@ -17,13 +18,16 @@ def _floats(text: str, option: str) -> list[float]:
     return values
 
 
+_MPS = Number(0.05, 20, unit="m/s")
+
+
 @click.group()
 def simulate() -> None:
     """Simulate the offset → valve → cylinder loop (the papers' protocols, faults, recorded offsets)."""
 
 
 @simulate.command("run")
-@click.option("--speeds", default="0.63,1.56,2.25", show_default=True, help="Forward speeds, km/h, comma-separated.")
+@click.option("--speeds", type=NumberList(Number(0.1, 60, unit="km/h"), max_items=50), default="0.63,1.56,2.25", metavar="KMH,...", show_default=True, help="Forward speeds, km/h, comma-separated.")
 @click.option("--loop", "loops", multiple=True, default=("paper", "best"), show_default=True,
               type=click.Choice(["paper", "ground", "best"]),
               help="paper: the paper's PID + relay + Eq. 12; ground: odometry scheduling + ground window; "
@@ -31,17 +35,17 @@ def simulate() -> None:
 @click.option("--scenario", "scenario_name", default="paper", show_default=True, type=click.Choice(["paper", "drift"]),
               help="paper: parallel start with an initial offset; drift: adds sinusoidal drift and steering wander.")
 @click.option("--runs", default=3, show_default=True, type=click.IntRange(1, 1000), help="Runs (seeds) per speed.")
-@click.option("--seed", default=0, show_default=True, help="First seed; the same seeds are used for every loop.")
-@click.option("--run-length-m", default=20.0, show_default=True, help="Distance of each run (the paper: 20 m).")
-@click.option("--initial-offset-mm", default=None, type=float, help="Offset before the run, d in Eq. 13 [50; drift 40].")
-@click.option("--lookahead-mm", default=6330.0, show_default=True, help="D: camera-view centre to implement.")
-@click.option("--fps", default=10.0, show_default=True, help="Perception frame rate, Hz.")
-@click.option("--latency-s", default=0.15, show_default=True, help="Perception latency, capture to offset ready.")
-@click.option("--noise-mm", default=5.0, show_default=True, help="Offset noise at standstill, mm (1 sigma).")
-@click.option("--vibration-mm-per-mps", default=2.0, show_default=True, help="Extra offset noise per m/s of speed.")
+@click.option("--seed", type=Count(0, 2**31), default=0, show_default=True, help="First seed; the same seeds are used for every loop.")
+@click.option("--run-length-m", type=Number(1, 10_000, unit="m"), default=20.0, show_default=True, help="Distance of each run (the paper: 20 m).")
+@click.option("--initial-offset-mm", default=None, type=Number(-2000, 2000, unit="mm"), help="Offset before the run, d in Eq. 13 [50; drift 40].")
+@click.option("--lookahead-mm", type=Number(0, 50_000, unit="mm"), default=6330.0, show_default=True, help="D: camera-view centre to implement.")
+@click.option("--fps", type=Number(0.5, 1000, unit="Hz"), default=10.0, show_default=True, help="Perception frame rate, Hz.")
+@click.option("--latency-s", type=Number(0, 10, unit="s"), default=0.15, show_default=True, help="Perception latency, capture to offset ready.")
+@click.option("--noise-mm", type=Number(0, 1000, unit="mm"), default=5.0, show_default=True, help="Offset noise at standstill, mm (1 sigma).")
+@click.option("--vibration-mm-per-mps", type=Number(0, 1000, unit="mm per m/s"), default=2.0, show_default=True, help="Extra offset noise per m/s of speed.")
 @click.option("--offsets", "offsets_csv", type=click.Path(dir_okay=False),
               help="A `cropline offset` CSV (offset_mm, timestamp_s ...) to use instead of the perception model.")
-@click.option("--offsets-fps", type=float, default=None, help="Frame rate of --offsets when it has no time column.")
+@click.option("--offsets-fps", type=Number(0.1, 1000, unit="Hz"), default=None, help="Frame rate of --offsets when it has no time column.")
 @click.option("--fault", "faults", multiple=True, metavar="KIND@START[-END]",
               help="Inject a fault: stop, nan, unplug, rowlost, beyond (e.g. stop@8-10, nan@5, beyond@6-9:250).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), help="Write summary.csv, runs.csv, events.log, PNGs.")
@@ -69,7 +73,7 @@ def run(speeds, loops, scenario_name, runs, seed, run_length_m, initial_offset_m
         from cropline.fileio import check_writable
 
         check_writable(out_dir, force=force)
-    speed_list = _floats(speeds, "--speeds")
+    speed_list = list(speeds)
     overrides = {"run_length_m": run_length_m, "lookahead_mm": lookahead_mm}
     if initial_offset_mm is not None:
         overrides["initial_offset_mm"] = initial_offset_mm
@@ -97,8 +101,8 @@ def run(speeds, loops, scenario_name, runs, seed, run_length_m, initial_offset_m
               type=click.Choice(["nnpid", "pid"]), help="Single-neuron adaptive PID and/or a fixed PID.")
 @click.option("--speeds-mps", default="none,0.7,1.0,1.3", show_default=True,
               help="Tractor speeds for the paper's rate rule, m/s; 'none' = step straight to the target.")
-@click.option("--targets", default="-30,-20,-10,10,20,30", show_default=True, help="Target hitch angles, degrees.")
-@click.option("--duration-s", default=15.0, show_default=True, help="Length of each step.")
+@click.option("--targets", type=NumberList(Number(-60, 60, unit="deg"), max_items=50), default="-30,-20,-10,10,20,30", show_default=True, help="Target hitch angles, degrees.")
+@click.option("--duration-s", type=Number(0.5, 3600, unit="s"), default=15.0, show_default=True, help="Length of each step.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), help="Write steps.csv and PNG plots here.")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG plots.")
 @click.option("--force", is_flag=True, help="Replace an existing --out folder.")
@@ -118,8 +122,8 @@ def step(controllers, speeds_mps, targets, duration_s, out_dir, no_plots, force)
 
         check_writable(out_dir, force=force)
     speeds = [None if s.strip().lower() == "none" else s for s in speeds_mps.split(",") if s.strip()]
-    speeds = [None if s is None else _floats(s, "--speeds-mps")[0] for s in speeds]
-    target_list = _floats(targets, "--targets")
+    speeds = [None if s is None else _MPS.convert(s, None, None) for s in speeds]
+    target_list = list(targets)
     if any(t == 0 for t in target_list):
         raise InputError("a target of 0° is no step from the 0° start", field="--targets")
     results = [run_step_test(c, speed_mps=v, targets_deg=target_list, duration_s=duration_s)

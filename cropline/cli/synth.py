@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 import cv2
 
+from cropline.cli.types import Count, Number
 from cropline.errors import InputError
 from cropline.fileio import atomic_path, check_writable
 
@@ -23,29 +24,29 @@ def _field_options(f):
         click.option("--calib", "calib_path", type=click.Path(exists=True, dir_okay=False),
                      help="Camera file with mount_* keys [default: the paper's D435, 2.5 m, 30° pitch]."),
         click.option("--stage", default="V4", show_default=True, help="Maize growth stage, V1 … V6."),
-        click.option("--row-spacing-mm", default=600.0, show_default=True, type=click.FloatRange(min=1)),
-        click.option("--plant-spacing-mm", default=300.0, show_default=True, type=click.FloatRange(min=1)),
+        click.option("--row-spacing-mm", default=600.0, show_default=True, type=Number(100, 3000, unit="mm")),
+        click.option("--plant-spacing-mm", default=300.0, show_default=True, type=Number(10, 5000, unit="mm")),
         click.option("--missing", default=0.1, show_default=True, type=click.FloatRange(0, 1, max_open=True),
                      help="Fraction of seed positions without a plant."),
-        click.option("--weeds", default=1.0, show_default=True, type=click.FloatRange(min=0),
+        click.option("--weeds", default=1.0, show_default=True, type=Number(0, 1000, unit="per m²"),
                      help="Weeds per square metre between the rows."),
-        click.option("--rows", "n_rows", type=click.IntRange(min=1),
+        click.option("--rows", "n_rows", type=Count(1, 100),
                      help="Planted rows [default: enough to fill the view]."),
-        click.option("--brightness", default=1.0, show_default=True, type=click.FloatRange(min=0.05)),
+        click.option("--brightness", default=1.0, show_default=True, type=Number(0.05, 20)),
         click.option("--colour-temperature", default=0.0, show_default=True, type=click.FloatRange(-1, 1),
                      help="-1 cool … +1 warm."),
         click.option("--sun-elevation-deg", default=50.0, show_default=True, type=click.FloatRange(1, 90)),
-        click.option("--sun-azimuth-deg", default=200.0, show_default=True,
+        click.option("--sun-azimuth-deg", type=Number(-360, 360, unit="deg"), default=200.0, show_default=True,
                      help="Clockwise from the row direction; 180 = behind the tractor."),
         click.option("--cloud-shadow", default=0.0, show_default=True, type=click.FloatRange(0, 1)),
         click.option("--tractor-shadow", default=0.0, show_default=True, type=click.FloatRange(0, 1)),
-        click.option("--plant-range-m", default=15.0, show_default=True, type=click.FloatRange(min=1),
+        click.option("--plant-range-m", default=15.0, show_default=True, type=Number(1, 200, unit="m"),
                      help="Plants farther than this are not drawn (the rows go on as a green tint)."),
         click.option("--texel-mm", default=2.0, show_default=True, type=click.FloatRange(0.5, 20),
                      help="Ground texture resolution; coarser starts faster (a quick preview)."),
-        click.option("--noise", "noise_dn", default=2.0, show_default=True, type=click.FloatRange(min=0),
+        click.option("--noise", "noise_dn", default=2.0, show_default=True, type=Number(0, 255),
                      help="Sensor noise sigma at mid grey, 8-bit counts."),
-        click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+        click.option("--seed", default=0, show_default=True, type=Count(0, 2**31),
                      help="Fixes the field, the random walk and the noise."),
     ]
     for option in reversed(options):
@@ -90,27 +91,27 @@ def _trajectory_kinds(values: tuple[str, ...]) -> tuple[str, ...]:
 @click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="New folder for drive.mp4, ground_truth.csv, plants.csv, boxes.csv, camera.yaml, drive.json.")
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
-@click.option("--speed-kmh", default=1.56, show_default=True, type=click.FloatRange(min=0, min_open=True))
-@click.option("--fps", default=30.0, show_default=True, type=click.FloatRange(min=0, min_open=True))
-@click.option("--duration-s", default=10.0, show_default=True, type=click.FloatRange(min=0, min_open=True))
-@click.option("--distance-m", type=click.FloatRange(min=0, min_open=True),
+@click.option("--speed-kmh", default=1.56, show_default=True, type=Number(0, 60, min_open=True, unit="km/h"))
+@click.option("--fps", default=30.0, show_default=True, type=Number(0.5, 240, unit="Hz"))
+@click.option("--duration-s", default=10.0, show_default=True, type=Number(0, 600, min_open=True, unit="s"))
+@click.option("--distance-m", type=Number(0, 10_000, min_open=True, unit="m"),
               help="Drive this far along the rows instead of --duration-s.")
 @click.option("--trajectory", "trajectory_kinds", multiple=True, default=("constant",), show_default=True,
               help="constant, step, sine, random_walk; combine with + (e.g. step+sine) or repeat the option.")
-@click.option("--initial-mm", default=0.0, show_default=True, help="Constant lateral offset of the tractor.")
-@click.option("--step-mm", default=40.0, show_default=True)
-@click.option("--step-at-m", default=3.0, show_default=True, help="Where the step starts, along the rows.")
-@click.option("--step-ramp-m", default=1.0, show_default=True, type=click.FloatRange(min=0),
+@click.option("--initial-mm", type=Number(-5000, 5000, unit="mm"), default=0.0, show_default=True, help="Constant lateral offset of the tractor.")
+@click.option("--step-mm", type=Number(-5000, 5000, unit="mm"), default=40.0, show_default=True)
+@click.option("--step-at-m", type=Number(0, 10_000, unit="m"), default=3.0, show_default=True, help="Where the step starts, along the rows.")
+@click.option("--step-ramp-m", default=1.0, show_default=True, type=Number(0, 1000, unit="m"),
               help="Length of the step's transition; 0 (instant) needs --heading fixed.")
-@click.option("--amplitude-mm", default=80.0, show_default=True)
-@click.option("--period-m", default=8.0, show_default=True, type=click.FloatRange(min=0, min_open=True))
-@click.option("--walk-mm", default=30.0, show_default=True, type=click.FloatRange(min=0),
+@click.option("--amplitude-mm", type=Number(-5000, 5000, unit="mm"), default=80.0, show_default=True)
+@click.option("--period-m", default=8.0, show_default=True, type=Number(0, 10_000, min_open=True, unit="m"))
+@click.option("--walk-mm", default=30.0, show_default=True, type=Number(0, 2000, unit="mm"),
               help="Random walk: standard deviation after 1 m of travel.")
 @click.option("--heading", "heading_mode", default="follow", show_default=True,
               type=click.Choice(["follow", "fixed"]),
               help="follow: point along the path; fixed: constant --heading-deg.")
 @click.option("--heading-deg", default=0.0, show_default=True, type=click.FloatRange(-44.9, 44.9))
-@click.option("--exposure-ms", default=0.0, show_default=True, type=click.FloatRange(min=0),
+@click.option("--exposure-ms", default=0.0, show_default=True, type=Number(0, 1000, unit="ms"),
               help="Exposure time for motion blur (0: sharp).")
 @_field_options
 @click.option("--boxes/--no-boxes", default=True, show_default=True,
@@ -153,11 +154,11 @@ def video(out: Path, force: bool, speed_kmh: float, fps: float, duration_s: floa
 @synth.command()
 @click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="PNG or JPEG file.")
 @click.option("--force", is_flag=True, help="Replace an existing file.")
-@click.option("--lateral-mm", default=0.0, show_default=True, help="Tractor origin right of the centre row.")
-@click.option("--forward-mm", default=0.0, show_default=True, help="Tractor origin along the rows.")
+@click.option("--lateral-mm", type=Number(-10_000, 10_000, unit="mm"), default=0.0, show_default=True, help="Tractor origin right of the centre row.")
+@click.option("--forward-mm", type=Number(-1e6, 1e6, unit="mm"), default=0.0, show_default=True, help="Tractor origin along the rows.")
 @click.option("--heading-deg", default=0.0, show_default=True, type=click.FloatRange(-44.9, 44.9),
               help="Positive: pointing right of the rows.")
-@click.option("--motion-blur-mm", default=0.0, show_default=True, type=click.FloatRange(min=0),
+@click.option("--motion-blur-mm", default=0.0, show_default=True, type=Number(0, 1000, unit="mm"),
               help="Ground travel during the exposure.")
 @_field_options
 def frame(out: Path, force: bool, lateral_mm: float, forward_mm: float, heading_deg: float, motion_blur_mm: float,

@@ -9,27 +9,21 @@ from pathlib import Path
 
 import click
 
-
-def _size(_ctx, _param, value: str) -> tuple[int, int]:
-    try:
-        width, height = (int(v) for v in value.lower().split("x"))
-    except ValueError:
-        raise click.BadParameter(f"expected WIDTHxHEIGHT like 768x576, got {value!r}") from None
-    return width, height
+from cropline.cli.types import Count, Grid, Number
 
 
 @click.command("drone")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="New folder for the images.")
-@click.option("-n", "count", default=400, show_default=True, type=click.IntRange(min=1), help="Number of images.")
-@click.option("--seed", default=0, show_default=True, type=int, help="Image i depends only on (seed, i).")
-@click.option("--size", default="768x576", show_default=True, callback=_size, help="WIDTHxHEIGHT in pixels.")
-@click.option("--row-spacing-px", default=120.0, show_default=True, type=click.FloatRange(min=1))
-@click.option("--plant-spacing-px", default=46.0, show_default=True, type=click.FloatRange(min=1))
-@click.option("--leaf-length-px", default=(8.0, 18.0), show_default=True, type=(float, float),
+@click.option("-n", "count", default=400, show_default=True, type=Count(1, 100_000), help="Number of images.")
+@click.option("--seed", default=0, show_default=True, type=Count(0, 2**31), help="Image i depends only on (seed, i).")
+@click.option("--size", default="768x576", show_default=True, type=Grid(32, 8192, metavar="WIDTHxHEIGHT"), help="WIDTHxHEIGHT in pixels.")
+@click.option("--row-spacing-px", default=120.0, show_default=True, type=Number(1, 10_000, unit="px"))
+@click.option("--plant-spacing-px", default=46.0, show_default=True, type=Number(1, 10_000, unit="px"))
+@click.option("--leaf-length-px", default=(8.0, 18.0), show_default=True, type=click.Tuple([Number(1, 1000), Number(1, 1000)]),
               help="Range of the seedlings' leaf length (growth stage).")
-@click.option("--row-angle-deg", default=(-90.0, 90.0), show_default=True, type=(float, float),
+@click.option("--row-angle-deg", default=(-90.0, 90.0), show_default=True, type=click.Tuple([Number(-90, 90), Number(-90, 90)]),
               help="Range of the random row direction; 0 0 for rows along the image width.")
-@click.option("--weeds-per-mpx", default=40.0, show_default=True, type=click.FloatRange(min=0),
+@click.option("--weeds-per-mpx", default=40.0, show_default=True, type=Number(0, 100_000),
               help="Weeds per million pixels.")
 @click.option("--label-weeds", is_flag=True, help="Label weeds as class 1 'weed' (default: unlabelled).")
 @click.option("--no-voc", is_flag=True, help="Skip the LabelImg VOC XML files.")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from cropline.cli.types import IMG_SIZE, Count, Device, Number
 from cropline.engine.augment import AugmentConfig
 
 
@@ -14,26 +15,26 @@ from cropline.engine.augment import AugmentConfig
 @click.option("--data", type=click.Path(exists=True, dir_okay=False), help="Dataset YAML (YOLOv5 layout).")
 @click.option("--model", "model_name", default="tia-yolov5n", show_default=True,
               help="Model name (see `cropline model list`).")
-@click.option("--img", "img_size", default=640, show_default=True, help="Square training size (px, multiple of 32).")
-@click.option("--epochs", default=100, show_default=True)
-@click.option("--batch", "batch_size", default=16, show_default=True, help="Images per step over all ranks.")
-@click.option("--nominal-batch", default=64, show_default=True, help="Accumulate gradients to this many images.")
+@click.option("--img", "img_size", type=IMG_SIZE, default=640, show_default=True, help="Square training size (px, multiple of 32).")
+@click.option("--epochs", type=Count(1, 100_000), default=100, show_default=True)
+@click.option("--batch", "batch_size", type=Count(1, 4096), default=16, show_default=True, help="Images per step over all ranks.")
+@click.option("--nominal-batch", type=Count(1, 65_536), default=64, show_default=True, help="Accumulate gradients to this many images.")
 @click.option("--optimizer", type=click.Choice(["SGD", "AdamW"]), default="SGD", show_default=True)
-@click.option("--lr0", type=float, default=None, help="Initial learning rate [default: 0.01 SGD, 0.001 AdamW].")
-@click.option("--lrf", default=0.01, show_default=True, help="Final learning rate as a fraction of lr0.")
+@click.option("--lr0", type=Number(0, 1, min_open=True), default=None, help="Initial learning rate [default: 0.01 SGD, 0.001 AdamW].")
+@click.option("--lrf", type=Number(0, 1, min_open=True), default=0.01, show_default=True, help="Final learning rate as a fraction of lr0.")
 @click.option("--schedule", type=click.Choice(["linear", "cosine"]), default="linear", show_default=True)
-@click.option("--warmup-epochs", default=3.0, show_default=True)
-@click.option("--seed", default=0, show_default=True)
-@click.option("--workers", default=2, show_default=True, help="Data-loading processes per rank.")
-@click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda.")
-@click.option("--val-every", default=1, show_default=True, help="Validate every N epochs (and after the last).")
-@click.option("--checkpoint-every", default=50, show_default=True,
+@click.option("--warmup-epochs", type=Number(0, 1000), default=3.0, show_default=True)
+@click.option("--seed", type=Count(0, 2**31), default=0, show_default=True)
+@click.option("--workers", type=Count(0, 64), default=2, show_default=True, help="Data-loading processes per rank.")
+@click.option("--device", type=Device(allow_auto=True), default="auto", show_default=True, help="auto, cpu, cuda or cuda:N.")
+@click.option("--val-every", type=Count(1, 100_000), default=1, show_default=True, help="Validate every N epochs (and after the last).")
+@click.option("--checkpoint-every", type=Count(1, 100_000), default=50, show_default=True,
               help="Also save last.pt every N optimizer steps inside an epoch (0: at epoch ends only).")
 @click.option("--cache/--no-cache", default=None, help="Keep resized images in RAM [default: if under 4 GiB].")
-@click.option("--mosaic", default=AugmentConfig.mosaic, show_default=True, help="Mosaic probability.")
-@click.option("--copy-paste", default=AugmentConfig.copy_paste, show_default=True,
+@click.option("--mosaic", type=Number(0, 1), default=AugmentConfig.mosaic, show_default=True, help="Mosaic probability.")
+@click.option("--copy-paste", type=Number(0, 1), default=AugmentConfig.copy_paste, show_default=True,
               help="Probability of pasting plant pixels from another image.")
-@click.option("--flipud", default=AugmentConfig.flipud, show_default=True, help="Vertical flip probability.")
+@click.option("--flipud", type=Number(0, 1), default=AugmentConfig.flipud, show_default=True, help="Vertical flip probability.")
 @click.option("--no-augment", is_flag=True, help="Turn every augmentation off.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="runs/train", show_default=True)
 @click.option("--force", is_flag=True, help="Replace the contents of a non-empty --out.")

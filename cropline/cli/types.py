@@ -154,15 +154,21 @@ def Pair(min: float | None = None, max: float | None = None, unit: str = "", met
 
 
 class Device(click.ParamType):
-    """``cpu``, ``cuda``, ``cuda:N`` or ``mps``; a GPU that this machine does not have is refused here."""
+    """``cpu``, ``cuda``, ``cuda:N`` or ``mps`` (and ``auto`` if allowed); a GPU this machine lacks is refused."""
 
     name = "device"
     PATTERN = re.compile(r"^(cpu|mps|cuda(:\d{1,2})?)$")
 
+    def __init__(self, allow_auto: bool = False) -> None:
+        self.allow_auto = allow_auto
+
     def convert(self, value, param, ctx):
         text = str(value).strip().lower()
+        if self.allow_auto and text == "auto":
+            return text
         if not self.PATTERN.match(text):
-            self.fail(f"{value!r} is not a device; use cpu, cuda, cuda:N or mps", param, ctx)
+            choices = "auto, " if self.allow_auto else ""
+            self.fail(f"{value!r} is not a device; use {choices}cpu, cuda, cuda:N or mps", param, ctx)
         if text == "cpu":
             return text
         import torch
@@ -208,3 +214,19 @@ class Length(click.ParamType):
             click.echo(f"warning: {name} {text} is read as {number:g} mm; write {text}m if you meant metres",
                        err=True)
         return self.number.convert(number * self.UNITS[unit or "mm"], param, ctx)
+
+
+class OrKeyword(click.ParamType):
+    """A keyword (e.g. ``intrinsics``) or a value of ``other``."""
+
+    def __init__(self, other: click.ParamType, *keywords: str) -> None:
+        self.other, self.keywords = other, keywords
+        self.name = "|".join(keywords) + "|" + other.name
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, str) and value.strip().lower() in self.keywords:
+            return value.strip().lower()
+        return self.other.convert(value, param, ctx)
+
+
+IMG_SIZE = Number(32, 4096, integer=True, multiple_of=32, unit="px")  # a network input side (stride 32)

@@ -4,21 +4,23 @@ from __future__ import annotations
 
 import click
 
+from cropline.cli.types import IMG_SIZE, Count, Device, Number
+
 
 @click.command()
 @click.option("--weights", required=True, type=click.Path(exists=True, dir_okay=False), help="Checkpoint (.pt).")
 @click.option("--data", required=True, type=click.Path(exists=True, dir_okay=False), help="Dataset YAML.")
 @click.option("--split", default="val", show_default=True, help="Split to evaluate (train, val, test, …).")
-@click.option("--img", "img_size", type=int, default=None, help="Input size [default: the training size].")
-@click.option("--batch", "batch_size", default=16, show_default=True)
-@click.option("--conf", "conf_threshold", default=0.001, show_default=True, help="Lowest score kept for mAP.")
-@click.option("--iou", "iou_threshold", default=0.6, show_default=True, help="NMS IoU.")
-@click.option("--max-det", default=300, show_default=True)
-@click.option("--count-conf", default=0.25, show_default=True, help="Score above which a box counts as a plant.")
-@click.option("--count-iou", default=0.45, show_default=True, help="NMS IoU for counting (as in predict).")
+@click.option("--img", "img_size", type=IMG_SIZE, default=None, help="Input size [default: the training size].")
+@click.option("--batch", "batch_size", type=Count(1, 4096), default=16, show_default=True)
+@click.option("--conf", "conf_threshold", type=Number(0, 1), default=0.001, show_default=True, help="Lowest score kept for mAP.")
+@click.option("--iou", "iou_threshold", type=Number(0, 1, min_open=True), default=0.6, show_default=True, help="NMS IoU.")
+@click.option("--max-det", type=Count(1, 100_000), default=300, show_default=True)
+@click.option("--count-conf", type=Number(0, 1), default=0.25, show_default=True, help="Score above which a box counts as a plant.")
+@click.option("--count-iou", type=Number(0, 1, min_open=True), default=0.45, show_default=True, help="NMS IoU for counting (as in predict).")
 @click.option("--plots", is_flag=True,
               help="Also count plants per source plot, tiles stitched back (needs tiles.csv + counts.csv).")
-@click.option("--device", default="cpu", show_default=True)
+@click.option("--device", type=Device(), default="cpu", show_default=True)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Write metrics.json, pr_curve.png and counts CSVs here.")
 @click.option("--force", is_flag=True, help="Replace an existing --out.")

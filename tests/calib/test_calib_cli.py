@@ -37,28 +37,34 @@ def test_intrinsics_writes_camera_files_and_report(tmp_path, board_folder):
 
 
 def test_folder_without_boards(tmp_path):
+    imgs = tmp_path / "imgs"
+    imgs.mkdir()
     for i in range(3):
-        cv2.imwrite(str(tmp_path / f"blank{i}.png"), np.full((120, 160), 128, np.uint8))
-    res = _run("intrinsics", tmp_path, "--board", "9x6", "--out", tmp_path / "o", "--quiet")
+        cv2.imwrite(str(imgs / f"blank{i}.png"), np.full((120, 160), 128, np.uint8))
+    res = _run("intrinsics", imgs, "--board", "9x6", "--out", tmp_path / "o", "--quiet")
     assert res.exit_code == 2
     assert "no 9x6 board found in any of the 3 images" in res.output and "blank0.png" in res.output
     assert "Traceback" not in res.output and not (tmp_path / "o").exists()
 
 
 def test_wrong_board_size_suggests_the_right_one(tmp_path, rendered_views):
+    imgs = tmp_path / "imgs"
+    imgs.mkdir()
     for i, view in enumerate(rendered_views[:3]):
-        cv2.imwrite(str(tmp_path / f"v{i}.png"), view.image)
-    res = _run("intrinsics", tmp_path, "--board", "7x5", "--out", tmp_path / "o", "--quiet")
+        cv2.imwrite(str(imgs / f"v{i}.png"), view.image)
+    res = _run("intrinsics", imgs, "--board", "7x5", "--out", tmp_path / "o", "--quiet")
     assert res.exit_code == 2
     assert "no 7x5 board found" in res.output and "try --board 9x6" in res.output
     assert not (tmp_path / "o").exists()
 
 
 def test_fewer_than_three_usable_views_names_them(tmp_path, rendered_views):
+    imgs = tmp_path / "imgs"
+    imgs.mkdir()
     for i, view in enumerate(rendered_views[:2]):
-        cv2.imwrite(str(tmp_path / f"good{i}.png"), view.image)
-    cv2.imwrite(str(tmp_path / "empty.png"), np.full((480, 640), 90, np.uint8))
-    res = _run("intrinsics", tmp_path, "--board", "9x6", "--out", tmp_path / "o", "--quiet")
+        cv2.imwrite(str(imgs / f"good{i}.png"), view.image)
+    cv2.imwrite(str(imgs / "empty.png"), np.full((480, 640), 90, np.uint8))
+    res = _run("intrinsics", imgs, "--board", "9x6", "--out", tmp_path / "o", "--quiet")
     assert res.exit_code == 2
     assert "only 2 usable view(s) of 3" in res.output and "empty.png (no 9x6 board found)" in res.output
     assert not (tmp_path / "o").exists()
@@ -97,7 +103,11 @@ def test_mount_measured_and_from_ground_board(tmp_path):
     calib = tmp_path / "cam.yaml"
     save_camera_file(CameraFile(intr, camera_name="d435"), calib)
     res = _run("mount", "--calib", calib, "--height-mm", 2500, "--pitch-deg", 30)
-    assert res.exit_code == 2 and "--force" in res.output  # would overwrite the input
+    assert res.exit_code == 2 and "--out" in res.output  # the input is never updated in place
+    res = _run("mount", "--calib", calib, "--height-mm", 2500, "--pitch-deg", 30, "--out", calib, "--force")
+    assert res.exit_code == 2 and "is the input" in res.output
+    res = _run("mount", "--calib", calib, "--height-mm", 2500, "--pitch-deg", 30, "--out", tmp_path / "m.txt")
+    assert res.exit_code == 2 and ".yaml" in res.output and not (tmp_path / "m.yaml").exists()
     res = _run("mount", "--calib", calib, "--height-mm", 2500, "--pitch-deg", 30, "--out", tmp_path / "m.yaml")
     assert res.exit_code == 0, res.output
     assert "mm/px across" in res.output and "near" in res.output and "far" in res.output
@@ -135,9 +145,11 @@ def test_stereo_on_opencv_sample(tmp_path):
 
 def test_board_size_one_too_small_is_caught(tmp_path, rendered_views):
     """OpenCV's classic detector matches an 8x6 patch of a 9x6 board; that must not be calibrated."""
+    imgs = tmp_path / "imgs"
+    imgs.mkdir()
     for i, view in enumerate(rendered_views[:3]):
-        cv2.imwrite(str(tmp_path / f"v{i}.png"), view.image)
-    res = _run("intrinsics", tmp_path, "--board", "8x6", "--out", tmp_path / "o", "--quiet")
+        cv2.imwrite(str(imgs / f"v{i}.png"), view.image)
+    res = _run("intrinsics", imgs, "--board", "8x6", "--out", tmp_path / "o", "--quiet")
     assert res.exit_code == 2
     assert "9x6" in res.output and "Traceback" not in res.output
     assert not (tmp_path / "o").exists()
