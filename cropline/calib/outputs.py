@@ -17,7 +17,8 @@ from cropline.calib.images import load_view_grey
 from cropline.calib.intrinsics import IntrinsicsResult
 from cropline.calib.report import write_intrinsics_report
 from cropline.calib.stereo import StereoResult
-from cropline.calib.verdict import Verdict
+from cropline.calib.verdict import Verdict, judge_stereo
+from cropline.errors import InputError
 from cropline.fileio import atomic_dir
 from cropline.geometry.camfile import CameraFile, save_camera_file
 
@@ -141,8 +142,16 @@ def _rectified_preview(result: StereoResult, maps: dict[str, np.ndarray]) -> np.
 
 def write_stereo_outputs(result: StereoResult, out_dir: str | Path, *, force: bool = False) -> WrittenOutputs:
     """Write ``stereo.yaml``, ``left.yaml``/``right.yaml`` camera files, ``rectify_maps.npz``, ``rectified.png``
-    and ``pairs.csv`` into ``out_dir`` atomically."""
+    and ``pairs.csv`` into ``out_dir`` atomically.
+
+    A pair whose :func:`~cropline.calib.verdict.judge_stereo` verdict is ``redo`` (a degenerate baseline: the same
+    images for both cameras) is not written: :class:`~cropline.errors.InputError` says why and nothing appears.
+    """
     import cv2
+
+    verdict = judge_stereo(result)
+    if not verdict.ok:
+        raise InputError(f"stereo calibration not written: verdict {verdict.line()}", path=out_dir)
 
     maps = result.rectification.maps(result.left, result.right)
     files = [STEREO_FILE, "left.yaml", "right.yaml", MAPS_FILE, RECTIFIED_FILE, PAIRS_FILE]

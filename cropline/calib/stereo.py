@@ -93,6 +93,13 @@ class StereoResult:
         """Distance between the optical centres, in the board's unit."""
         return float(np.linalg.norm(self.translation_right_from_left_mm))
 
+    @property
+    def verdict(self):
+        """:func:`cropline.calib.verdict.judge_stereo` of this pair (``redo`` for a degenerate baseline)."""
+        from cropline.calib.verdict import judge_stereo
+
+        return judge_stereo(self)
+
 
 def _key(path: Path) -> str:
     return "-".join(re.findall(r"\d+", path.stem))

@@ -11,13 +11,24 @@ Default thresholds, and why:
   observable near the edges and corners; a board kept in the middle fits any ``k1`` there and extrapolates badly.
 * At least 10 views good (the paper used 12), fewer is acceptable down to :data:`~cropline.calib.intrinsics.MIN_VIEWS`.
 * Focal-length standard deviation ≤ 0.5 % of ``fx`` good, > 2 % redo: a loose focal length means too little tilt.
+
+A stereo pair (:func:`judge_stereo`) is ``redo`` when its baseline is degenerate — under 1 % of the board's width,
+which is what the same images given for both cameras (baseline 0) or two views of one camera give — or when any
+result is not a finite number; its stereo RMS and rectified vertical disparity are graded like the RMS above.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
 
 from cropline.calib.intrinsics import IntrinsicsResult
+
+if TYPE_CHECKING:
+    from cropline.calib.stereo import StereoResult
 
 LEVELS = ("good", "acceptable", "redo")
 
@@ -90,4 +101,51 @@ def judge(result: IntrinsicsResult, thresholds: VerdictThresholds = VerdictThres
     if level:
         advice.append("Tilt the board more (30-45° in different directions): the focal length is only "
                       "observable from foreshortening.")
+    return Verdict(LEVELS[max(levels)], tuple(findings), tuple(advice))
+
+
+@dataclass(frozen=True)
+class StereoThresholds:
+    """The numbers behind the stereo verdict (module doc)."""
+
+    min_baseline_board_widths: float = 0.01
+    rms_good_px: float = 0.5
+    rms_acceptable_px: float = 1.0
+    epipolar_good_px: float = 0.5
+    epipolar_acceptable_px: float = 1.0
+
+
+def judge_stereo(result: StereoResult, thresholds: StereoThresholds = StereoThresholds()) -> Verdict:
+    """Grade a stereo calibration: a degenerate baseline or a non-finite result is ``redo``."""
+    t = thresholds
+    levels: list[int] = []
+    findings: list[str] = []
+    advice: list[str] = []
+    arrays = (result.rotation_right_from_left, result.translation_right_from_left_mm, result.rectification.q,
+              result.rectification.p_left, result.rectification.p_right)
+    if not all(np.all(np.isfinite(a)) for a in arrays) or not all(
+            math.isfinite(v) for v in (result.rms_px, result.epipolar_rms_px)):
+        levels.append(2)
+        findings.append("the solution has non-finite values")
+        advice.append("Check that the two image sets come from two different cameras of one rigid rig.")
+    board_width = result.board.square_mm * max(result.board.cols - 1, 1)
+    baseline = result.baseline_mm
+    if not baseline >= t.min_baseline_board_widths * board_width:
+        levels.append(2)
+        findings.append(f"baseline {baseline:.3g} (board units) is degenerate: under "
+                        f"{t.min_baseline_board_widths:.0%} of the board's width {board_width:g}")
+        advice.append("The left and right images are the same or from one camera: give each camera's own images.")
+    else:
+        levels.append(0)
+        findings.append(f"baseline {baseline:.4g} (board units)")
+    for label, value, good, ok in (("stereo RMS", result.rms_px, t.rms_good_px, t.rms_acceptable_px),
+                                   ("rectified vertical disparity RMS", result.epipolar_rms_px,
+                                    t.epipolar_good_px, t.epipolar_acceptable_px)):
+        if not math.isfinite(value):
+            continue
+        level = 0 if value < good else 1
+        levels.append(level)
+        findings.append(f"{label} {value:.3f} px (good < {good:g})")
+        if level and value > ok and "Re-shoot" not in " ".join(advice):
+            advice.append("Re-shoot the pairs with both cameras triggered together and the board held still.")
     return Verdict(LEVELS[max(levels)], tuple(findings), tuple(advice))

@@ -269,7 +269,8 @@ def measured_offsets_from_csv(path: str | Path, *, frame_rate_hz: float | None =
     path = Path(path)
     if not path.is_file():
         raise InputError("no such offsets CSV", path=path, field="--offsets")
-    with path.open(newline="") as fh:
+    _check_text_csv(path)
+    with path.open(newline="", encoding="utf-8-sig") as fh:
         reader = csv.DictReader(fh)
         cols = [c.strip() for c in (reader.fieldnames or [])]
         if "offset_mm" not in cols:
@@ -284,14 +285,14 @@ def measured_offsets_from_csv(path: str | Path, *, frame_rate_hz: float | None =
         for i, row in enumerate(reader):
             row = {k.strip(): (v or "").strip() for k, v in row.items() if k is not None}
             line = i + 2
-            try:
-                tt = float(row[time_col]) if time_col else (float(row["frame"]) if "frame" in row else i) / frame_rate_hz
-                value = float(row["offset_mm"]) if row["offset_mm"] not in ("", "nan", "NaN") else math.nan
-                c = float(row["confidence"]) if row.get("confidence", "") not in ("", "nan") else 1.0
-                h = float(row["heading_deg"]) if row.get("heading_deg", "") not in ("", "nan", "NaN") else math.nan
-                lt = float(row["t_total_ms"]) / 1000.0 if row.get("t_total_ms", "") not in ("", "nan") else math.nan
-            except ValueError as exc:
-                raise InputError(f"cannot read a number: {exc}", path=path, line=line) from None
+            if time_col:
+                tt = _offsets_cell(row, time_col, path, line, missing=None)
+            else:
+                tt = (_offsets_cell(row, "frame", path, line, missing=None) if "frame" in row else i) / frame_rate_hz
+            value = _offsets_cell(row, "offset_mm", path, line, missing=math.nan)
+            c = _offsets_cell(row, "confidence", path, line, missing=1.0)
+            h = _offsets_cell(row, "heading_deg", path, line, missing=math.nan)
+            lt = _offsets_cell(row, "t_total_ms", path, line, missing=math.nan) / 1000.0
             if lost_col and row.get(lost_col, "").lower() in ("1", "true", "yes"):
                 value = math.nan
             if row.get("state", "").lower() in _LOST_STATES:
@@ -309,6 +310,38 @@ def measured_offsets_from_csv(path: str | Path, *, frame_rate_hz: float | None =
         raise InputError("time does not increase", path=path, line=bad)
     return MeasuredOffsets(time_s=time - time[0], offset_mm=np.asarray(off), heading_deg=np.asarray(head),
                            confidence=np.asarray(conf), latency_s=np.asarray(lat))
+
+
+def _check_text_csv(path: Path, sniff_bytes: int = 64 * 1024) -> None:
+    """Refuse a binary file given as a CSV, naming the file and the line of the first binary byte."""
+    with path.open("rb") as fh:
+        head = fh.read(sniff_bytes)
+    bad = head.find(b"\0")
+    if bad < 0:
+        try:
+            head.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            bad = exc.start if exc.start < len(head) - 4 else -1  # a multibyte character cut by the sniff is fine
+    if bad >= 0:
+        raise InputError("not a text CSV file (binary content)", path=path, line=head[:bad].count(b"\n") + 1,
+                         field="--offsets")
+
+
+def _offsets_cell(row: dict[str, str], column: str, path: Path, line: int, *, missing: float | None) -> float:
+    """A number from ``column``: empty or ``nan`` is ``missing`` (refused where ``None``), infinity is refused."""
+    text = row.get(column) or ""
+    if text.lower() in ("", "nan"):
+        if missing is None:
+            raise InputError("empty cell; a time is needed on every row", path=path, line=line, field=column)
+        return missing
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"{text[:30]!r} is not a number", path=path, line=line, field=column) from None
+    if not math.isfinite(value):
+        raise InputError(f"{text!r} is not a finite number (leave the cell empty for no value)", path=path,
+                         line=line, field=column)
+    return value
 
 
 def path_from_measured(measured: MeasuredOffsets, field: FieldConfig, smooth_s: float = 1.0) -> FieldPath:

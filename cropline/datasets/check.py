@@ -109,6 +109,9 @@ def check_dataset(data: str | Path, *, label_format: str | None = None, names: S
             raise InputError("no images in any split", path=data)
     elif data.is_dir():
         groups = [("all", find_images(data))]
+        if not groups[0][1]:
+            raise InputError("no images found in the folder (nor in its images/ subfolder)", path=data,
+                             hint="check the path; images are .jpg, .png, .tif, …")
         label_format = label_format or detect_label_format(data)
         label_root = data / _LABEL_FOLDERS[label_format][0]
         names_used, names_from = resolve_names(data, names)

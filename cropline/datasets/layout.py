@@ -2,13 +2,19 @@
 
 .. code-block:: yaml
 
-    path: .                 # dataset root; relative paths resolve against this file's folder
+    path: .                 # dataset root (see below)
     train: images/train     # a folder of images (searched recursively), a .txt list of images, or a list of either
     val: images/val
     test: images/test       # optional
     nc: 1
     names: [maize]          # or {0: maize}
     counts: {train: {images: 2520, boxes: 31000}, ...}   # informational, written by `cropline dataset split`
+
+The root is resolved as Ultralytics resolves it: no ``path`` (or ``path: .``, what cropline writes) is the YAML's
+folder; another relative ``path`` is looked up under the working directory first, then beside the YAML. A split
+entry that does not exist and starts with ``../`` is also tried without it, so a Roboflow export's ``data.yaml``
+(``train: ../train/images`` beside ``train/``, ``valid/``) reads where it lies. Other keys with a string value
+name extra splits (e.g. ``holdout``) when that folder or list exists.
 
 Labels are found per image with :func:`cropline.datasets.formats.label_path_for_image` (last ``images`` folder →
 ``labels``, suffix → ``.txt``). In a ``.txt`` list, a line starting with ``./`` is relative to the list's
@@ -17,6 +23,7 @@ folder (ultralytics' rule); any other relative line is relative to the dataset r
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,30 +70,81 @@ def load_dataset_yaml(path: str | Path) -> DatasetSpec:
     from cropline.datasets.images import is_image
 
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError("is a folder; expected a dataset YAML (path/train/val/names)", path=path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        raw = path.read_bytes()
     except OSError as exc:
         raise ConfigError(f"cannot read dataset YAML: {exc.strerror}", path=path) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError("not a text YAML file (binary content)", path=path,
+                          line=raw[:exc.start].count(b"\n") + 1) from None
+    if "\0" in text:
+        raise ConfigError("not a text YAML file (binary content: NUL bytes)", path=path,
+                          line=text[:text.index("\0")].count("\n") + 1)
+    try:
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         line = getattr(getattr(exc, "problem_mark", None), "line", None)
         raise ConfigError(f"not valid YAML: {getattr(exc, 'problem', exc)}", path=path,
                           line=None if line is None else line + 1) from None
     if not isinstance(data, dict):
         raise ConfigError("expected a mapping with path/train/val/names", path=path)
-    root = Path(data.get("path") or ".")
-    root = (path.parent / root).resolve() if not root.is_absolute() else root
+    root = _dataset_root(data.get("path"), path)
     names = _names(data, path)
-    if "train" not in data:
+    if data.get("train") in (None, ""):
         raise ConfigError("missing key", path=path, field="train", hint="e.g. train: images/train")
     splits: dict[str, tuple[Path, ...]] = {}
     for split in SPLITS:
         entry = data.get(split)
         splits[split] = () if entry in (None, "") else tuple(sorted(_list_split(entry, root, path, split, is_image)))
-    for key, entry in data.items():  # extra splits (e.g. 'holdout') are kept too
-        if key not in splits and key not in ("path", "nc", "names", "counts", "download") and isinstance(entry, str):
-            splits[key] = tuple(sorted(_list_split(entry, root, path, key, is_image)))
+    for key, entry in data.items():  # extra splits (e.g. 'holdout') are kept too, when they exist
+        if (key not in splits and key not in _NOT_SPLITS and isinstance(entry, str) and entry
+                and _split_target(entry, root).exists()):
+            splits[str(key)] = tuple(sorted(_list_split(entry, root, path, str(key), is_image)))
     counts = data.get("counts") or {}
+    if not isinstance(counts, dict):
+        raise ConfigError(f"expected a mapping split → counts, got {type(counts).__name__}", path=path, field="counts")
     return DatasetSpec(root=root, splits=splits, names=names, counts=counts, yaml_path=path.resolve())
+
+
+#: Top-level keys of dataset YAMLs (cropline's, Ultralytics', Roboflow's) that never name a split.
+_NOT_SPLITS = frozenset({"path", "nc", "names", "counts", "download", "yaml_file", "license", "url", "roboflow",
+                         "channels", "kpt_shape", "flip_idx", "author", "description", "version"})
+
+
+def _dataset_root(raw, yaml_path: Path) -> Path:
+    """The dataset root, as Ultralytics resolves it (module docstring)."""
+    here = yaml_path.parent
+    if raw is None or (isinstance(raw, str) and raw.strip() in ("", ".", "./")):
+        return here.resolve()
+    if not isinstance(raw, str):
+        raise ConfigError(f"expected a folder, got {raw!r}", path=yaml_path, field="path")
+    root = Path(raw).expanduser()
+    if root.is_absolute():
+        if not root.is_dir():
+            raise ConfigError(f"{root} is not a folder", path=yaml_path, field="path")
+        return root
+    for candidate in (Path.cwd() / root, here / root):
+        if candidate.is_dir():
+            return candidate.resolve()
+    raise ConfigError(f"{raw!r} is a folder neither under the working directory ({Path.cwd()}) nor beside the "
+                      f"YAML ({here})", path=yaml_path, field="path")
+
+
+def _split_target(item: str, root: Path) -> Path:
+    """Where a split entry points; Ultralytics' rule for Roboflow exports: ``../x`` that is missing tries ``x``."""
+    target = Path(item).expanduser()
+    if target.is_absolute():
+        return target
+    full = root / target
+    if not full.exists() and item.startswith("../"):
+        alt = root / item[3:]
+        if alt.exists():
+            return alt.resolve()
+    return full
 
 
 def _names(data: dict, path: Path) -> tuple[str, ...]:
@@ -105,21 +163,40 @@ def _names(data: dict, path: Path) -> tuple[str, ...]:
         names = tuple(str(n) for n in raw)
     else:
         raise ConfigError(f"expected a list or mapping, got {type(raw).__name__}", path=path, field="names")
+    if not names:
+        raise ConfigError("is empty; a dataset needs at least one class name", path=path, field="names",
+                          hint="e.g. names: [maize]")
+    items = raw.values() if isinstance(raw, dict) else raw
+    for i, n in enumerate(items):
+        if isinstance(n, dict | list | tuple | bool) or n is None or str(n).strip() == "":
+            raise ConfigError(f"class {i} has no usable name ({n!r})", path=path, field="names")
     nc = data.get("nc")
-    if nc is not None and int(nc) != len(names):
-        raise ConfigError(f"nc is {nc} but {len(names)} names are given", path=path, field="nc")
+    if nc is not None:
+        if isinstance(nc, bool) or not isinstance(nc, int | float) or not math.isfinite(nc) or nc != int(nc):
+            raise ConfigError(f"expected an integer, got {nc!r}", path=path, field="nc")
+        if int(nc) != len(names):
+            raise ConfigError(f"nc is {nc} but {len(names)} names are given", path=path, field="nc")
     return names
 
 
 def _list_split(entry: str | Sequence[str], root: Path, yaml_path: Path, split: str, is_image) -> list[Path]:
+    if not isinstance(entry, str | list | tuple):
+        raise ConfigError(f"expected a folder, a .txt image list or a list of them, got {entry!r}", path=yaml_path,
+                          field=split)
     entries = [entry] if isinstance(entry, str) else list(entry)
     images: list[Path] = []
     for item in entries:
-        target = Path(item) if Path(item).is_absolute() else root / item
+        if not isinstance(item, str) or not item:
+            raise ConfigError(f"expected a folder or a .txt image list, got {item!r}", path=yaml_path, field=split)
+        target = _split_target(item, root)
         if target.is_dir():
             images += [p for p in target.rglob("*") if p.is_file() and is_image(p)]
         elif target.suffix == ".txt" and target.is_file():
-            for line in target.read_text(encoding="utf-8").splitlines():
+            try:
+                listing = target.read_text(encoding="utf-8")
+            except UnicodeDecodeError:
+                raise ConfigError(f"image list {target} is not a text file", path=yaml_path, field=split) from None
+            for line in listing.splitlines():
                 line = line.strip()
                 if not line:
                     continue

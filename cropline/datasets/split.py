@@ -140,7 +140,8 @@ def split_dataset(src: str | Path, out: str | Path, *, ratios: Sequence[float] |
     """Split the images of ``src`` (``images/`` + ``labels/``, e.g. from ``tile_dataset``) into a new folder.
 
     ``out`` gets ``images/{train,val,test}/``, the same for ``labels/`` (and ``points/``, ``annotations/``
-    when present), ``split.csv`` (image, group, split, boxes), ``dataset.yaml``, and ``counts.csv`` /
+    when present) — every one of them, empty when its ratio gives it no images (ratios that leave *train* empty
+    are refused), ``split.csv`` (image, group, split, boxes), ``dataset.yaml``, and ``counts.csv`` /
     ``tiles.csv`` with a split column when ``src`` has them. ``mode``: ``copy``, ``link`` (hard links, copies
     where linking fails) or ``move`` (for pipelines that built ``src`` themselves).
     """
@@ -179,7 +180,16 @@ def split_into(src: str | Path, out_dir: Path, *, ratios: Sequence[float] | str 
     strata = box_count_strata(group_boxes, n_strata) if stratify else None
     group_split = assign_splits(group_names, sizes, fractions, seed, strata)
     image_split = group_split[member]
+    if not np.any(image_split == 0):
+        raise ConfigError(f"ratios {':'.join(f'{r:g}' for r in fractions)} leave the train split without images "
+                          f"({len(images)} image(s) in {len(group_names)} source group(s))", field="ratios",
+                          hint="give train a share, e.g. 7:2:1")
 
+    # every split the YAML names gets its folders, empty or not, so that the YAML always loads
+    companions = [folder for folder, _ in COMPANION_FOLDERS if (src / folder).is_dir()]
+    for split in SPLITS:
+        for folder in ("images", "labels", *companions):
+            (out_dir / folder / split).mkdir(parents=True, exist_ok=True)
     for rel, k in tqdm(list(zip(rel_images, image_split, strict=True)), desc="split", unit="img",
                        disable=not progress):
         split = SPLITS[k]

@@ -251,6 +251,9 @@ class _Run:
             raise ConfigError(f"batch size {config.batch_size} does not split over {self.env.world_size} ranks",
                               field="batch_size")
         spec = load_dataset_yaml(config.data)
+        if not spec.images("train"):
+            raise InputError("the train split lists no images", path=config.data, field="train",
+                             hint="check the folder or list it names")
         self.names = spec.names
         torch.manual_seed(config.seed)
         model = build_model(config.model, num_classes=len(self.names), img_size=config.img_size).to(self.device)
@@ -378,6 +381,7 @@ class _Run:
                     with torch.autocast(self.device.type, dtype=torch.float16, enabled=self.amp):
                         pred = self.model(x)
                     loss, items = self.loss_fn(pred, batch.targets)
+                    _check_finite_loss(items, epoch, bi)
                     if env.distributed:
                         loss = loss * env.world_size
                     self.scaler.scale(loss).backward()
@@ -417,6 +421,7 @@ class _Run:
                "epoch_seconds": self.epoch_seconds}
         metrics: dict[str, float] = {}
         last_epoch = epoch + 1 == cfg.epochs
+        _check_finite_weights(self.ema.module, epoch)
         if env.is_main and self.val_set is not None and ((epoch + 1) % cfg.val_every == 0 or last_epoch):
             val_loader = DataLoader(self.val_set, batch_size=max(self.per_rank_batch * 2, 1), shuffle=False,
                                     collate_fn=collate, num_workers=0)
@@ -443,6 +448,24 @@ class _Run:
         if env.distributed:
             torch.distributed.barrier()
         return metrics
+
+
+def _check_finite_loss(items, epoch: int, batch: int) -> None:
+    """Stop the run the moment the loss stops being a number: NaN weights must never become ``best.pt``."""
+    total = float(items.box) + float(items.obj) + float(items.cls)
+    if not math.isfinite(total):
+        kind = "NaN" if math.isnan(total) else "infinite"
+        raise InputError(f"loss became {kind} at epoch {epoch + 1}, iteration {batch + 1} (box {items.box:.4g}, "
+                         f"obj {items.obj:.4g}, cls {items.cls:.4g}); lower --lr0", field="--lr0",
+                         hint="also check the labels with `cropline dataset check`; no weights were written for "
+                              "this epoch")
+
+
+def _check_finite_weights(model: nn.Module, epoch: int) -> None:
+    for name, tensor in model.state_dict().items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            raise InputError(f"weights became non-finite by the end of epoch {epoch + 1} ({name}); lower --lr0",
+                             field="--lr0", hint="no weights were written for this epoch")
 
 
 def _write_config(config: TrainConfig, out_dir: Path) -> None:

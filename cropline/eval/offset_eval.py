@@ -15,6 +15,7 @@ whether or not an offset was reported. Heading errors are wrapped to ``(−180°
 from __future__ import annotations
 
 import csv
+import io
 import math
 from collections import Counter
 from dataclasses import asdict, dataclass
@@ -24,6 +25,8 @@ import numpy as np
 
 from cropline.errors import InputError
 
+#: The ground-truth columns :func:`read_ground_truth_csv` requires by default (what a plot of the truth needs).
+GROUND_TRUTH_COLUMNS: tuple[str, ...] = ("frame", "time_s", "offset_mm", "heading_deg")
 STATES: tuple[str, ...] = ("tracking", "coasting", "lost", "no_plants", "bad_frame")
 TRACKING = "tracking"
 #: Percentile reported beside RMSE and max.
@@ -108,24 +111,24 @@ def evaluate_offset(run_csv: str | Path, truth_csv: str | Path, *, offset_column
     measurement; ``paper_offset_mm``, the paper's image-space method) to score it the same way.
     """
     run = _read_csv(run_csv, ("frame", "state", offset_column, heading_column))
-    truth = _read_csv(truth_csv, ("frame", truth_offset_column, truth_heading_column))
+    truth = read_ground_truth_csv(truth_csv, columns=("frame", truth_offset_column, truth_heading_column))
     run_frames = _frames(run, run_csv)
-    truth_frames = _frames(truth, truth_csv)
+    truth_frames = {int(f): i for i, f in enumerate(truth["frame"])}
     joined = sorted(set(run_frames) & set(truth_frames))
     if not joined:
         raise InputError("no frame number in common with the ground truth", path=run_csv,
                          hint=f"is {truth_csv} the ground truth of this drive?")
     r_rows = [run[run_frames[f]] for f in joined]
-    t_rows = [truth[truth_frames[f]] for f in joined]
+    t_index = np.array([truth_frames[f] for f in joined], dtype=np.int64)
     off_run = _numbers(r_rows, offset_column, run_csv, run_frames, joined)
-    off_truth = _numbers(t_rows, truth_offset_column, truth_csv, truth_frames, joined)
+    off_truth = truth[truth_offset_column][t_index]
     head_run = _numbers(r_rows, heading_column, run_csv, run_frames, joined)
-    head_truth = _numbers(t_rows, truth_heading_column, truth_csv, truth_frames, joined)
+    head_truth = truth[truth_heading_column][t_index]
     states = Counter(row["state"].strip() for row in r_rows)
     reported = np.isfinite(off_run)
     heading_error = np.where(reported, _wrap_deg(head_run - head_truth), np.nan)
     return OffsetEvaluation(
-        frames_run=len(run), frames_truth=len(truth), frames_joined=len(joined),
+        frames_run=len(run), frames_truth=len(truth["frame"]), frames_joined=len(joined),
         frames_with_offset=int(reported.sum()),
         lost_row_frames=int(sum(n for s, n in states.items() if s != TRACKING)),
         states={**{s: states.get(s, 0) for s in STATES}, **{s: n for s, n in states.items() if s not in STATES}},
@@ -133,16 +136,64 @@ def evaluate_offset(run_csv: str | Path, truth_csv: str | Path, *, offset_column
         offset_column=offset_column, heading_column=heading_column)
 
 
+def read_ground_truth_csv(path: str | Path, *, columns: tuple[str, ...] = GROUND_TRUTH_COLUMNS
+                          ) -> dict[str, np.ndarray]:
+    """Read and validate a ground-truth CSV (``cropline synth video``'s ``ground_truth.csv``, ``--gt``).
+
+    Returns ``columns`` as arrays (``frame`` int64, the others float64), one entry per row. Every cell of those
+    columns must be a finite number and every ``frame`` a unique integer: a truth with a gap is not a truth.
+
+    Raises:
+        InputError: naming the file, and the line and column where it applies: not found, binary or not CSV,
+            a missing column, an empty, non-numeric, NaN or infinite cell, a repeated frame, no rows.
+    """
+    rows = _read_csv(path, columns)
+    if not rows:
+        raise InputError("has a header but no rows", path=path, line=2)
+    out: dict[str, np.ndarray] = {}
+    for name in columns:
+        if name == "frame":
+            index = _frames(rows, path)
+            out[name] = np.fromiter(index, dtype=np.int64, count=len(index))
+            continue
+        values = np.empty(len(rows))
+        for i, row in enumerate(rows):
+            text = row[name].strip()
+            try:
+                values[i] = float(text)
+            except ValueError:
+                shown = "an empty cell" if not text else repr(text[:30])
+                raise InputError(f"{shown} is not a number", path=path, line=i + 2, field=name) from None
+            if not math.isfinite(values[i]):
+                raise InputError(f"{text!r} is not a finite number (the ground truth has a value in every frame)",
+                                 path=path, line=i + 2, field=name)
+        out[name] = values
+    return out
+
+
 def _read_csv(path: str | Path, required: tuple[str, ...]) -> list[dict[str, str]]:
     path = Path(path)
     try:
-        with open(path, newline="") as fh:
-            reader = csv.DictReader(fh)
-            fields = reader.fieldnames or []
-            rows = list(reader)
+        data = path.read_bytes()
     except FileNotFoundError:
         raise InputError("file not found", path=path) from None
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+    except IsADirectoryError:
+        raise InputError("is a folder, not a CSV file", path=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot read it: {exc.strerror}", path=path) from None
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise InputError("not a text CSV file (binary content)", path=path, line=line) from None
+    if "\0" in text:
+        raise InputError("not a text CSV file (binary content: NUL bytes)", path=path,
+                         line=text[:text.index("\0")].count("\n") + 1)
+    try:
+        reader = csv.DictReader(io.StringIO(text, newline=""))
+        fields = reader.fieldnames or []
+        rows = list(reader)
+    except csv.Error as exc:
         raise InputError(f"cannot read it as CSV: {exc}", path=path) from None
     fields = [f.strip() for f in fields]
     for name in required:
@@ -182,6 +233,9 @@ def _numbers(rows: list[dict[str, str]], column: str, path: str | Path, frames: 
         except ValueError:
             raise InputError(f"{text!r} is not a number", path=path, line=frames[joined[i]] + 2,
                              field=column) from None
+        if math.isinf(out[i]):
+            raise InputError(f"{text!r} is not a finite number (leave the cell empty for no value)", path=path,
+                             line=frames[joined[i]] + 2, field=column)
     return out
 
 

@@ -22,6 +22,8 @@ from cropline.fileio import atomic_path
 from cropline.models.yolo import YoloConfig, YoloV5
 
 CHECKPOINT_FORMAT = "cropline-yolo/1"
+#: Image sizes a checkpoint may declare: a multiple of the largest stride (32), at most 8192.
+MIN_IMG_SIZE, MAX_IMG_SIZE = 32, 8192
 
 
 @dataclass(frozen=True)
@@ -64,15 +66,53 @@ def read_checkpoint(path: str | Path) -> tuple[ModelSpec, dict]:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # a truncated or foreign file: say which, not a pickle traceback
-        raise InputError(f"not a readable checkpoint ({type(exc).__name__}: {exc})", path=path) from None
+        first = (str(exc).strip().splitlines() or [""])[0][:160]
+        raise InputError(f"not a readable checkpoint ({type(exc).__name__}: {first})", path=path,
+                         hint="expected a .pt file written by `cropline train`") from None
+    if isinstance(payload, dict) and payload and all(isinstance(v, torch.Tensor) for v in payload.values()):
+        raise ConfigError("is a bare state dict (weights without the model), not a cropline checkpoint", path=path,
+                          hint="train one with `cropline train`")
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise ConfigError(f"not a cropline checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})",
                           path=path, hint="train one with `cropline train`")
-    m = payload["model"]
-    spec = ModelSpec(name=m["name"], config=YoloConfig.from_dict(m["config"]), num_classes=int(m["num_classes"]),
-                     img_size=int(m["img_size"]), names=tuple(payload["names"]))
-    return spec, payload
+    return _validated_spec(payload, path), payload
+
+
+def _validated_spec(payload: dict, path: Path) -> ModelSpec:
+    """The :class:`ModelSpec` of a checkpoint payload; ConfigError naming the file and field when it is unusable."""
+    m = payload.get("model")
+    if not isinstance(m, dict) or not {"name", "config", "num_classes", "img_size"} <= set(m):
+        raise ConfigError("missing or incomplete (needs name, config, num_classes, img_size)", path=path,
+                          field="model")
+    names = payload.get("names")
+    if (not isinstance(names, list | tuple) or not names
+            or not all(isinstance(n, str) and n.strip() for n in names)):
+        raise ConfigError(f"expected a non-empty list of class names, got {names!r:.60}", path=path, field="names")
+    for key in ("num_classes", "img_size"):
+        if isinstance(m[key], bool) or not isinstance(m[key], int):
+            raise ConfigError(f"expected an integer, got {m[key]!r:.40}", path=path, field=f"model.{key}")
+    if m["num_classes"] != len(names):
+        raise ConfigError(f"is {m['num_classes']} but the checkpoint names {len(names)} classes", path=path,
+                          field="model.num_classes")
+    if not MIN_IMG_SIZE <= m["img_size"] <= MAX_IMG_SIZE or m["img_size"] % MIN_IMG_SIZE:
+        raise ConfigError(f"expected a multiple of {MIN_IMG_SIZE} in [{MIN_IMG_SIZE}, {MAX_IMG_SIZE}], got "
+                          f"{m['img_size']}", path=path, field="model.img_size")
+    if not isinstance(m["name"], str) or not isinstance(m["config"], dict):
+        raise ConfigError("expected a name and a config mapping", path=path, field="model")
+    try:
+        config = YoloConfig.from_dict(m["config"])
+    except (ConfigError, TypeError, ValueError) as exc:
+        raise ConfigError(getattr(exc, "detail", str(exc)), path=path, field="model.config") from None
+    state = payload.get("state_dict")
+    if not isinstance(state, dict) or not state or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise ConfigError("missing, empty or not a mapping of tensors", path=path, field="state_dict")
+    bad = next((k for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())), None)
+    if bad is not None:
+        raise ConfigError(f"weight {bad!r} holds NaN or infinite values", path=path, field="state_dict",
+                          hint="the run diverged; retrain with a lower --lr0")
+    return ModelSpec(name=m["name"], config=config, num_classes=m["num_classes"], img_size=m["img_size"],
+                     names=tuple(names))
 
 
 def load_model(path: str | Path, img_size: int | None = None) -> tuple[YoloV5, ModelSpec]:
