@@ -78,6 +78,7 @@ class RunSummary:
     internal_errors: int = 0
     frames_dropped: int = 0  # live sources: frames the pipeline was too busy to take
     mode: str = "file"  # "file" (every frame) or "live" (newest frame)
+    extra: dict = field(default_factory=dict)  # observers' results (mount check, log files ...)
 
 
 def match_resolution(camera: CameraFile, width: int, height: int) -> tuple[CameraModel, str | None]:
@@ -236,6 +237,28 @@ def _error_result(pipeline, frame, exc: BaseException) -> FrameResult:
                        out, None, lat, reason)
 
 
+class RunObserver:
+    """Something that watches a run as it goes (an MCAP log, a live viewer, the mount drift check).
+
+    Observers are called from the pipeline's thread and must be quick: anything slow belongs in their own thread
+    (drop frames for a viewer, never for the controller). Every method has a default, so an observer implements
+    only what it needs. An observer that raises is switched off for the rest of the run, with a warning: watching
+    a run never breaks it.
+    """
+
+    name = "observer"
+
+    def start(self, info: dict) -> None:
+        """Once, before the first frame: ``info`` has ``folder``, ``width``, ``height``, ``fps``, ``camera``
+        (:class:`~cropline.geometry.camera.CameraModel` or ``None``), ``config`` (the run config), ``source``."""
+
+    def frame(self, image_bgr: np.ndarray | None, result: FrameResult, row: dict) -> None:
+        """Every processed frame: the image, the pipeline's result and the CSV row as a dict (same keys)."""
+
+    def close(self, summary: RunSummary) -> None:
+        """Once, at the end (also after an interrupt); may add to ``summary.warnings`` / ``summary.extra``."""
+
+
 def _write_summary(folder: Path, summary: RunSummary) -> None:
     with atomic_open(folder / "summary.json") as fh:
         json.dump(asdict(summary), fh, indent=2, default=float)
@@ -245,11 +268,12 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0), force: bool = False, write_video: bool = True, max_frames: int | None = None,
                send: Callable[[FrameResult], None] | None = None, progress: bool = True,
                ground_truth_csv: Path | None = None, live: bool | None = None,
-               play_fps: float | None = None) -> RunSummary:
+               play_fps: float | None = None, observers: list[RunObserver] | None = None) -> RunSummary:
     """Process ``source`` into ``out_dir``; returns the summary (also written there as ``summary.json``).
 
     ``live`` (default: the source's own ``live`` attribute) processes the newest frame and counts dropped ones;
-    ``play_fps`` plays a file as a live source at that rate. See the module docstring for what a killed run keeps.
+    ``play_fps`` plays a file as a live source at that rate. ``observers`` watch the run (:class:`RunObserver`).
+    See the module docstring for what a killed run keeps.
     """
     from tqdm import tqdm
 
@@ -271,6 +295,16 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
     bar = tqdm(total=total_frames or None, unit="frame", desc="offset", disable=not progress, leave=False)
     last_sync = time.monotonic()
     signals = _Signals()
+    watchers = list(observers or [])
+
+    def notify(method: str, *args) -> None:
+        for obs in list(watchers):
+            try:
+                getattr(obs, method)(*args)
+            except Exception as exc:  # noqa: BLE001 - watching a run never breaks it
+                watchers.remove(obs)
+                summary.warnings.append(f"{getattr(obs, 'name', type(obs).__name__)} switched off: "
+                                        f"{type(exc).__name__}: {exc}")
 
     def open_outputs() -> None:
         nonlocal folder, fh, out, writer
@@ -309,6 +343,8 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                     if warning:
                         summary.warnings.append(warning)
                     open_outputs()
+                    notify("start", {"folder": folder, "width": w, "height": h, "fps": source.fps,
+                                     "camera": model, "config": summary.config, "source": source.description})
                 if pipeline is None:  # undecodable frames before the first good one
                     statuses["bad_frame"] += 1
                     continue
@@ -333,7 +369,8 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                 t1 = time.perf_counter()
                 handoff_ms = (t1 - t0) * 1000
                 capture_ms = (t1 - item.capture_s) * 1000
-                out.writerow(_csv_row(result, handoff_ms, capture_ms))
+                row = _csv_row(result, handoff_ms, capture_ms)
+                out.writerow(row)
                 fh.flush()
                 if time.monotonic() - last_sync > 1.0:
                     os.fsync(fh.fileno())
@@ -350,6 +387,8 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                     headings.append(result.output.heading_deg)
                 if writer is not None:
                     writer.submit((image, result))
+                if watchers:
+                    notify("frame", image, result, dict(zip(CSV_COLUMNS, row, strict=True)))
                 summary.frames += 1
                 bar.update(1)
                 if consecutive_errors >= MAX_CONSECUTIVE_ERRORS:
@@ -411,5 +450,6 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
         if (folder / "annotated.mp4").exists():
             summary.outputs["video"] = str(out_dir / "annotated.mp4")
         summary.complete = True
+        notify("close", summary)
         _write_summary(folder, summary)
     return summary
