@@ -27,8 +27,8 @@ How it is found, on a vegetation mask (or rasterised plant points) reduced to ``
    bands' phase agreement ``Σ w_b cos(2π (c(v_b) − φ_b) / d_b)``.
 5. **Curves.** Each band's phase is unwrapped to the comb tooth nearest the current ``c(v)``, bands further than
    ``inlier_frac·d`` are dropped, and ``c(v)`` is refitted (degree 1, then ``center_degree``). Finally ``c(v)``
-   and ``d(v)`` are polished together (:func:`_refine_joint`); the polish is kept only if its rows sit on more
-   vegetation (comb contrast) than the unpolished ones.
+   and ``d(v)`` are polished together (:func:`_refine_joint`, or :func:`_polish_newton` when tracking); the
+   polish is kept only if its rows sit on more vegetation (comb contrast) than the unpolished ones.
 
 Above the highest band that supported the fit, ``c(v)`` and ``d(v)`` continue along their tangents (a polynomial
 extrapolates badly); above the horizon (``d < min_spacing_px``) there are no rows and ``u`` is NaN. Row 0 is the
@@ -39,17 +39,27 @@ on the fitted rows, clipped at 0, summed over the bands that agree with the fit 
 that hold vegetation. Bare gaps between clean rows, found all the way up, give ≈ 1; weeds everywhere or no rows,
 ≈ 0. :meth:`ImageRowDetector.__call__` returns ``None`` when no band shows rows at all (no silent guessing).
 
+**Tracking (video).** The detector object remembers its last fit. On the next image of the same size it does not
+search again (steps 2–4 cost most of the time: a Fourier grid over ~240 periods, a spacing-line search and a
+Hough search): it starts from the previous ``c(v)``, ``d(v)``, re-wraps the bands' phases onto it (step 5) and
+polishes with a few damped Newton steps (:func:`_polish_newton`). Consecutive video frames differ by a few pixels,
+well inside the basin of the polish, so this lands on the optimum the full search would polish to. It is
+checked, not trusted: the fit is searched afresh (*re-acquisition*) when the tracked one loses its rows — its
+confidence falls below :attr:`ImageRowDetector.track_min_ratio` of the recent confidence, too few bands agree
+with it, its spacing jumps, or a comb of twice its spacing fits better (it slid onto a harmonic). A single image
+(CRBD) is fitted cold with ``warm_start=False`` so that its result never depends on the image before it.
+
 All coordinates are image pixels in the frame of :mod:`cropline.detect.base`: ``u`` right, ``v`` down, origin at
 the top-left corner of the top-left pixel; a value for image row ``v`` (0-based) is taken at ``v + 0.5``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from numpy.polynomial import Polynomial
 from scipy.ndimage import gaussian_filter1d
 from scipy.optimize import minimize
 
@@ -99,9 +109,61 @@ class ImageRows:
         return np.column_stack([self.row_u_px(k) for k in range(-half, half + 1)])
 
 
+@dataclass
+class _Bands:
+    """One image reduced to band profiles (work pixels), the input of both the cold fit and the tracked one."""
+
+    height: int
+    width: int
+    band: int
+    v_band: np.ndarray  # (B,) band centres, bottom band first
+    mass: np.ndarray  # (B,) mean vegetation per band
+    smooth: np.ndarray  # (B, w) profiles smoothed for comb sampling
+    centred: np.ndarray  # (B, w) mean-free, Hann-windowed profiles for the Fourier phases and the polish
+    u: np.ndarray  # (w,) pixel centres
+    periods: np.ndarray  # (P,) candidate spacings
+
+
+@dataclass
+class _Grid:
+    """What depends only on the work image size: band layout, window, period grid and its Fourier basis.
+
+    Built once per image size (a video keeps one size), instead of a (w, P) complex exponential every frame.
+    """
+
+    band: int
+    bottoms: np.ndarray
+    v_band: np.ndarray
+    window: np.ndarray
+    u: np.ndarray
+    periods: np.ndarray
+    basis_cos: np.ndarray  # (w, P) cos(2π u / period)
+    basis_sin: np.ndarray  # (w, P) sin(2π u / period)
+    cos_rows: np.ndarray  # (P, w) the same, one period per row, for gathering a few periods per band
+    sin_rows: np.ndarray
+
+
+class _TrackState:
+    """The detector's memory between calls: the last fit (work pixels) and the size it was made at, a running
+    confidence to judge the next tracked fit against, the size-dependent grids, and how the last call went."""
+
+    def __init__(self) -> None:
+        self.fit: _Fit | None = None
+        self.shape: tuple[int, int] | None = None
+        self.confidence: float = 0.0
+        self.grids: dict[tuple[int, int], _Grid] = {}
+        self.last_path: str | None = None
+
+    def forget(self) -> None:
+        self.fit, self.shape, self.confidence = None, None, 0.0
+
+
 @dataclass(frozen=True)
 class ImageRowDetector:
     """Finds perspective crop rows in a vegetation mask; see the module docstring for the method.
+
+    The object is stateful when ``track`` is on: it keeps its last fit to warm-start the next image of the same
+    size (a video). Use one detector per video; :meth:`reset` (or ``warm_start=False``) for unrelated images.
 
     Attributes:
         work_width_px: the mask is reduced (area averaging) to at most this width first; results are in the
@@ -128,6 +190,14 @@ class ImageRowDetector:
         max_center_slope, slope_step: the straight-row search's range and step of ``du/dv`` of the centre row.
         offset_step_px: the straight-row search's step of the centre row's bottom position (reduced pixels).
         refine_iterations: re-wrap/refit rounds per polynomial degree.
+        track: warm-start each call from the previous call's fit when the image size is the same (video).
+        track_iterations: at most this many damped Newton steps polish a tracked fit.
+        track_min_ratio: a tracked fit whose confidence is below this fraction of the running confidence (an
+            average over the recent frames) has lost its rows: the image is searched afresh.
+        track_min_bands: a tracked fit needs at least this fraction of the bands that supported the previous fit.
+        track_max_spacing_change: a tracked fit whose bottom spacing moved by more than this fraction in one frame
+            is not trusted: the image is searched afresh.
+        track_spacing_window: a tracked frame searches row spacings within ± this fraction of the previous ones.
     """
 
     work_width_px: int = 320
@@ -151,6 +221,13 @@ class ImageRowDetector:
     polish_check: bool = True
     polish_iterations: int = 60
     spacing_degree: int = 2
+    track: bool = True
+    track_iterations: int = 4
+    track_min_ratio: float = 0.6
+    track_min_bands: float = 0.6
+    track_max_spacing_change: float = 0.15
+    track_spacing_window: float = 0.12
+    _state: _TrackState = field(default_factory=_TrackState, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.center_degree not in (1, 2, 3):
@@ -160,9 +237,11 @@ class ImageRowDetector:
         if self.work_width_px < 32:
             raise InputError(f"work_width_px must be at least 32, got {self.work_width_px}", field="work_width_px")
 
-    def __call__(self, vegetation: np.ndarray) -> ImageRows | None:
+    def __call__(self, vegetation: np.ndarray, *, warm_start: bool | None = None) -> ImageRows | None:
         """Rows in a vegetation mask: bool ``(H, W)`` or float weights ``(H, W)`` in ``[0, 1]``.
 
+        ``warm_start``: start from the previous call's fit (``None``: as :attr:`track` says). ``False`` fits
+        this image on its own, as if it were the first, and leaves the remembered fit alone — for single images.
         Returns ``None`` when no band of the image shows periodic rows.
         """
         weights = np.asarray(vegetation)
@@ -176,16 +255,18 @@ class ImageRowDetector:
             work = cv2.resize(work, (max(32, round(width * scale)), max(8, round(height * scale))),
                               interpolation=cv2.INTER_AREA)
         sx, sy = work.shape[1] / width, work.shape[0] / height  # input px → work px
-        fit = self._fit(work)
+        warm = self.track if warm_start is None else warm_start
+        fit = self._fit_tracked(work) if warm else self._fit(work)
         if fit is None:
             return None
         return _to_image_rows(fit, width, height, sx, sy, self.min_spacing_px)
 
     def from_points(self, points_uv_px: np.ndarray, image_size_wh: tuple[int, int], *,
-                    weights: np.ndarray | None = None, radius_px: float | None = None) -> ImageRows | None:
+                    weights: np.ndarray | None = None, radius_px: float | None = None,
+                    warm_start: bool | None = None) -> ImageRows | None:
         """Rows through plant points (e.g. detection centres), by drawing them as discs and running the mask
         method. ``points_uv_px`` shape ``(N, 2)``; ``weights`` shape ``(N,)`` (e.g. confidences), default 1;
-        ``radius_px`` defaults to 1 % of the image width."""
+        ``radius_px`` defaults to 1 % of the image width; ``warm_start`` as in :meth:`__call__`."""
         width, height = int(image_size_wh[0]), int(image_size_wh[1])
         pts = np.asarray(points_uv_px, dtype=np.float64).reshape(-1, 2)
         w = np.ones(len(pts)) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
@@ -196,30 +277,69 @@ class ImageRowDetector:
         for (u, v), wt in zip(pts, w, strict=True):
             if np.isfinite(u) and np.isfinite(v):
                 cv2.circle(canvas, (int(u), int(v)), radius, float(np.clip(wt, 0, 1)), -1)
-        return self(canvas)
+        return self(canvas, warm_start=warm_start)
+
+    def reset(self) -> None:
+        """Forget the remembered fit: the next call searches the whole image (e.g. a new video)."""
+        self._state.forget()
+
+    @property
+    def last_path(self) -> str | None:
+        """How the last call was answered: ``"cold"`` (full search, no usable previous fit), ``"warm"`` (tracked
+        from the previous fit), ``"reacquired"`` (the tracked fit was rejected and the image searched afresh),
+        or ``None`` before the first call."""
+        return self._state.last_path
 
     # -- the method ------------------------------------------------------------------------------------------
 
-    def _fit(self, work: np.ndarray) -> _Fit | None:
+    def _grid(self, h: int, w: int) -> _Grid:
+        """The size-dependent constants of :meth:`_bands` and the period search, cached per work size."""
+        key = (h, w)
+        grid = self._state.grids.get(key)
+        if grid is None:
+            band = max(2, round(h * self.band_frac))
+            n_bands = h // band
+            bottoms = h - band * np.arange(n_bands)  # band b covers rows [bottom - band, bottom)
+            periods = np.exp(np.arange(np.log(self.min_period_frac * w), np.log(self.max_period_frac * w),
+                                       np.log1p(self.period_step)))
+            periods = periods[periods >= 2.0]
+            u = np.arange(w) + 0.5
+            arg = 2 * np.pi * u[:, None] / periods[None, :]
+            cos, sin = np.cos(arg), np.sin(arg)
+            grid = _Grid(band, bottoms, bottoms - band / 2.0, np.hanning(w), u, periods, cos, sin,
+                         np.ascontiguousarray(cos.T), np.ascontiguousarray(sin.T))
+            self._state.grids[key] = grid
+        return grid
+
+    def _bands(self, work: np.ndarray) -> _Bands:
+        """Band profiles of the work image (step 1), smoothed for the comb and windowed for the phases."""
         h, w = work.shape
-        band = max(2, round(h * self.band_frac))
-        n_bands = h // band
-        bottoms = h - band * np.arange(n_bands)  # band b covers rows [bottom - band, bottom)
-        profiles = np.stack([work[b - band:b].mean(axis=0) for b in bottoms])  # (B, w), bottom band first
-        v_band = bottoms - band / 2.0  # band centres, work px
+        g = self._grid(h, w)
+        n_bands = len(g.bottoms)
+        # bands are consecutive blocks of rows from the bottom: one reshape instead of a mean per band
+        stacked = work[h - g.band * n_bands:].reshape(n_bands, g.band, w)[::-1]
+        profiles = stacked.mean(axis=1, dtype=np.float64)  # (B, w), bottom band first
         mass = profiles.mean(axis=1)
-        active = mass >= self.min_band_vegetation
+        smooth = gaussian_filter1d(profiles, self.smooth_px, axis=1, mode="nearest") if self.smooth_px else profiles
+        centred = (profiles - mass[:, None]) * g.window[None, :]
+        return _Bands(h, w, g.band, g.v_band, mass, smooth, centred, g.u, g.periods)
+
+    def _fit(self, work: np.ndarray) -> _Fit | None:
+        """The full search of one image (steps 1–5), independent of any earlier call."""
+        return self._fit_cold(self._bands(work))
+
+    def _fit_cold(self, b: _Bands) -> _Fit | None:
+        h, w = b.height, b.width
+        v_band, periods, centred, smooth = b.v_band, b.periods, b.centred, b.smooth
+        active = b.mass >= self.min_band_vegetation
         if not active.any():
             return None
-        periods = np.exp(np.arange(np.log(self.min_period_frac * w), np.log(self.max_period_frac * w),
-                                   np.log1p(self.period_step)))
-        periods = periods[periods >= 2.0]
-        smooth = gaussian_filter1d(profiles, self.smooth_px, axis=1, mode="nearest") if self.smooth_px else profiles
-        centred = (profiles - mass[:, None]) * np.hanning(w)[None, :]
-        u = np.arange(w) + 0.5
-        # (B, P); einsum, not @: these products are small, and a threaded BLAS on a busy machine makes them 15× slower
-        grid_coeff = np.einsum("bw,wp->bp", centred, np.exp(-2j * np.pi * u[:, None] / periods[None, :]))
-        phase_grid = np.mod(-np.angle(grid_coeff) / (2 * np.pi) * periods[None, :], periods[None, :])
+        g = self._grid(h, w)
+        # (B, P) through the cached real bases: einsum, not @ — these products are small, and a threaded BLAS on a
+        # busy machine makes them 15× slower
+        grid_re = np.einsum("bw,wp->bp", centred, g.basis_cos)
+        grid_im = -np.einsum("bw,wp->bp", centred, g.basis_sin)
+        phase_grid = np.mod(-np.arctan2(grid_im, grid_re) / (2 * np.pi) * periods[None, :], periods[None, :])
         diff, _, teeth = _comb_contrast(smooth, phase_grid, np.broadcast_to(periods, phase_grid.shape))
         score = diff * np.sqrt(teeth)  # a contrast over n teeth is √n-fold better evidence, as a t-score
         score[~active] = 0.0
@@ -227,53 +347,167 @@ class ImageRowDetector:
         if spacing is None:
             return None
         d_band = np.polyval(spacing, v_band)
-        resolved = d_band >= periods[0]  # above that the rows are closer than the finest comb (or past the horizon)
+        prior = self._band_phases(b, d_band, active)
+        if prior is None:
+            return None
+        active, d_band, coeff, phase, weight = prior
+        straight = self._fit_straight(coeff, d_band, v_band, weight, w)
+        coeffs, inliers = self._refine_center(straight, phase, d_band, v_band, weight)
+        return self._finish(b, coeffs, spacing, inliers & (weight > 0), active, polish="bfgs")
+
+    def _band_phases(self, b: _Bands, d_band: np.ndarray, active: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """Each band's row phase at the spacing ``d_band`` and its weight (comb contrast × √teeth);
+        returns ``(active, d_band, coeff, phase, weight)`` or ``None`` when no band shows rows."""
+        resolved = d_band >= b.periods[0]  # above that the rows are closer than the finest comb (or past the horizon)
         active = active & resolved
-        d_band = np.maximum(d_band, periods[0])
-        coeff = _fourier(centred, u, d_band)
+        d_band = np.maximum(d_band, b.periods[0])
+        coeff = _fourier(b.centred, b.u, d_band)
         phase = np.mod(-np.angle(coeff) / (2 * np.pi) * d_band, d_band)
-        band_diff, _, teeth = (x[:, 0] for x in _comb_contrast(smooth, phase[:, None], d_band[:, None]))
+        band_diff, _, teeth = (x[:, 0] for x in _comb_contrast(b.smooth, phase[:, None], d_band[:, None]))
         weight = np.where(active, np.clip(band_diff * np.sqrt(teeth), 0.0, None), 0.0)
         if not (weight > 0).any():
             return None
-        straight = self._fit_straight(coeff, d_band, v_band, weight, w)
-        coeffs, inliers = self._refine_center(straight, phase, d_band, v_band, weight)
-        used = inliers & (weight > 0)
+        return active, d_band, coeff, phase, weight
+
+    def _finish(self, b: _Bands, coeffs: np.ndarray, spacing: np.ndarray, used: np.ndarray,
+                active: np.ndarray, *, polish: str) -> _Fit | None:
+        """Polish (``"bfgs"``: :func:`_refine_joint`; ``"newton"``: :func:`_polish_newton`), number the rows and
+        score the fit. ``coeffs``, ``spacing``: ``c(v)``, ``d(v)`` as ``np.polyval`` coefficients (work px);
+        ``used``: the bands that agree with ``c(v)``."""
         if not used.any():
             return None
-        top = float(v_band[used].min() - band / 2)
-        bottom = float(v_band[used].max() + band / 2)
-        domain = [top, bottom]
-        center = Polynomial(coeffs[::-1]).convert(domain=domain)
-        spacing_poly = Polynomial(spacing[::-1]).convert(domain=domain)
+        v_band, smooth, h, w = b.v_band, b.smooth, b.height, b.width
+        top = float(v_band[used].min() - b.band / 2)
+        bottom = float(v_band[used].max() + b.band / 2)
+        domain = (top, bottom)
+        center, spacing_poly = np.asarray(coeffs, dtype=np.float64), np.asarray(spacing, dtype=np.float64)
         if self.refine_joint:
-            polished = _refine_joint(centred, u, v_band, active, center, spacing_poly, self.center_degree,
-                                     self.spacing_degree, self.polish_iterations)
+            if polish == "bfgs":
+                polished = _refine_joint(b.centred, b.u, v_band, active, center, spacing_poly, domain,
+                                         self.center_degree, self.spacing_degree, self.polish_iterations)
+            else:
+                polished = _polish_newton(b.centred, b.u, v_band, active, center, spacing_poly, domain,
+                                          self.center_degree, self.spacing_degree, self.track_iterations)
             # keep the polish only if its rows sit on more vegetation than before: a cosine fit can trade the
             # rows' alignment for a better match of a weedy band
             if not self.polish_check or (_rows_contrast(smooth[used], v_band[used], *polished)
                                          >= _rows_contrast(smooth[used], v_band[used], center, spacing_poly)):
                 center, spacing_poly = polished
         # row 0 is the one nearest the image centre at the bottom
-        shift = np.round((w / 2 - center(h)) / spacing_poly(h))
-        center = center + shift * spacing_poly
-        d_used = spacing_poly(v_band[used])
+        shift = np.round((w / 2 - np.polyval(center, h)) / np.polyval(spacing_poly, h))
+        center = np.polyadd(center, shift * spacing_poly)
+        d_used = np.polyval(spacing_poly, v_band[used])
         if np.any(d_used <= 0):
             return None
         # contrast of the profiles sampled on the fitted rows themselves
-        c_used = np.mod(center(v_band[used]), d_used)
+        c_used = np.mod(np.polyval(center, v_band[used]), d_used)
         michelson = _comb_contrast(smooth[used], c_used[:, None], d_used[:, None])[1][:, 0]
         confidence = float(np.sum(np.clip(michelson, 0, 1)) / int(active.sum()))
-        return _Fit(center, spacing_poly, (top, bottom), float(np.clip(confidence, 0.0, 1.0)))
+        return _Fit(center, spacing_poly, (top, bottom), float(np.clip(confidence, 0.0, 1.0)), int(used.sum()))
+
+    def _fit_tracked(self, work: np.ndarray) -> _Fit | None:
+        """Warm-started fit of the next video frame, falling back to the full search (and remembering the result).
+
+        The warm path skips the Fourier grid, the spacing-line search and the Hough search: the previous
+        ``d(v)`` gives each band's phase directly, the previous ``c(v)`` unwraps them (step 5), and a few Newton
+        steps polish both. :meth:`_tracked_fit_ok` decides whether to trust it.
+        """
+        state = self._state
+        b = self._bands(work)
+        prev = state.fit if state.shape == work.shape else None
+        fit = None
+        if prev is not None:
+            fit = self._fit_warm(b, prev)
+            if fit is not None and not self._tracked_fit_ok(b, fit, prev):
+                fit = None
+            state.last_path = "warm" if fit is not None else "reacquired"
+        else:
+            state.last_path = "cold"
+        if fit is None:
+            fit = self._fit_cold(b)
+            state.confidence = fit.confidence if fit is not None else 0.0
+        else:
+            # a slow average: a fit that drifts off its rows loses confidence faster than this follows
+            state.confidence = 0.8 * state.confidence + 0.2 * fit.confidence
+        state.fit, state.shape = (fit, work.shape) if fit is not None else (None, None)
+        return fit
+
+    def _fit_warm(self, b: _Bands, prev: _Fit) -> _Fit | None:
+        """Step 5 and the polish, started from the previous frame's ``c(v)`` and ``d(v)`` (work pixels)."""
+        active = b.mass >= self.min_band_vegetation
+        if not active.any():
+            return None
+        prev_d = prev.spacing
+        score = self._local_scores(b, np.polyval(prev_d, b.v_band), active)
+        spacing = self._fit_spacing(score, b.periods, b.v_band, active, b.height, near=prev_d)
+        if spacing is None:
+            return None
+        prior = self._band_phases(b, np.polyval(spacing, b.v_band), active)
+        if prior is None:
+            return None
+        active, d_band, _, phase, weight = prior
+        coeffs, inliers = self._refine_center(prev.center, phase, d_band, b.v_band, weight, degrees=(self.center_degree,))
+        return self._finish(b, coeffs, spacing, inliers & (weight > 0), active, polish="newton")
+
+    def _local_scores(self, b: _Bands, d_prev: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """The band scores of step 2, shape ``(B, P)``, but only at the periods within
+        :attr:`track_spacing_window` of each band's previous spacing ``d_prev`` (0 elsewhere): the Fourier phases
+        there from the cached basis columns, then the comb contrast × √teeth."""
+        g = self._grid(b.height, b.width)
+        periods = b.periods
+        step = float(np.log(periods[1] / periods[0])) if len(periods) > 1 else 1.0
+        n = max(1, int(np.ceil(np.log1p(self.track_spacing_window) / step)))
+        centre = np.round((np.log(np.maximum(d_prev, periods[0])) - np.log(periods[0])) / step).astype(np.int64)
+        idx = np.clip(centre[:, None] + np.arange(-n, n + 1)[None, :], 0, len(periods) - 1)  # (B, J)
+        re = np.einsum("bw,bjw->bj", b.centred, g.cos_rows[idx])
+        im = -np.einsum("bw,bjw->bj", b.centred, g.sin_rows[idx])
+        d = periods[idx]
+        phase = np.mod(-np.arctan2(im, re) / (2 * np.pi) * d, d)
+        diff, _, teeth = _comb_contrast(b.smooth, phase, d)
+        score = np.zeros((len(d_prev), len(periods)))
+        rows = np.broadcast_to(np.arange(len(d_prev))[:, None], idx.shape)
+        score[rows, idx] = np.where(active[:, None], diff * np.sqrt(teeth), 0.0)
+        return score
+
+    def _tracked_fit_ok(self, b: _Bands, fit: _Fit, prev: _Fit) -> bool:
+        """Whether a warm-started fit still sits on the rows; otherwise the image is searched afresh.
+
+        Lost rows show as a confidence well below the running one, or as fewer bands agreeing with the fit; a
+        jump (a cut, a bump, a turn) as a spacing that moved too far for one frame. The polish is local and
+        cannot tell a period from its harmonic ``d/2``: there a comb of twice the spacing (on either half of the
+        rows) has more contrast than the fit's own, so that is checked too.
+        """
+        if fit.confidence < self.track_min_ratio * self._state.confidence:
+            return False
+        if fit.bands < self.track_min_bands * prev.bands:
+            return False
+        v_bottom = fit.observed_v[1]
+        d_new, d_old = float(np.polyval(fit.spacing, v_bottom)), float(np.polyval(prev.spacing, v_bottom))
+        if not (d_old > 0 and abs(d_new / d_old - 1.0) <= self.track_max_spacing_change):
+            return False
+        top, bottom = fit.observed_v
+        used = (b.v_band >= top) & (b.v_band <= bottom) & (b.mass >= self.min_band_vegetation)
+        d = np.polyval(fit.spacing, b.v_band[used])
+        c = np.polyval(fit.center, b.v_band[used])
+        if not used.any() or np.any(d <= 1.0):
+            return False
+        own = float(np.sum(_comb_contrast(b.smooth[used], np.mod(c, d)[:, None], d[:, None])[0]))
+        double = np.stack([np.mod(c, 2 * d), np.mod(c + d, 2 * d)], axis=1)
+        twice = _comb_contrast(b.smooth[used], double, np.stack([2 * d, 2 * d], axis=1))[0].sum(axis=0)
+        return bool(own > 0 and np.max(twice) < own)
 
     def _fit_spacing(self, score: np.ndarray, periods: np.ndarray, v_band: np.ndarray,
-                     active: np.ndarray, height: int) -> np.ndarray | None:
+                     active: np.ndarray, height: int, near: np.ndarray | None = None) -> np.ndarray | None:
         """``d(v)`` as ``np.polyval`` coefficients (work px): the line maximising the summed band scores.
 
         The line is ``d(v) = d_b · (1 − q·(v_b − v))`` with ``d_b`` the spacing in the lowest active band ``v_b``
         and ``q = 1 / (v_b − horizon)``, searched over the period grid × a grid of ``q`` from "wider at the top
         by ``max_spacing_growth``" through parallel (``q = 0``) to a horizon ``min_horizon_gap_frac`` of the
         image above ``v_b``. Bands above the horizon, or where the spacing leaves the period grid, add nothing.
+
+        ``near`` (tracking): the previous frame's ``d(v)`` as ``np.polyval`` coefficients; then only lines whose
+        band spacings stay within :attr:`track_spacing_window` of it are searched (one fine grid, no coarse one).
         """
         v_lo = float(v_band[active].max())
         dv = v_lo - v_band[active]  # (B,) ≥ 0
@@ -295,6 +529,27 @@ class ImageRowDetector:
 
         q_min = -(self.max_spacing_growth - 1.0) / max(v_lo, 1.0)
         q_max = 1.0 / (self.min_horizon_gap_frac * height)
+        if near is not None:
+            # the line through the previous d(v) over today's active bands, and a window of lines around it: the
+            # bottom spacing ±half the window, the horizon so that the top band moves by at most the other half
+            line = np.polyfit(v_band[active], np.polyval(near, v_band[active]), 1) if active.sum() > 1 else None
+            d_b0 = float(np.polyval(line, v_lo)) if line is not None else 0.0
+            if d_b0 < periods[0]:
+                return None
+            q0 = float(line[0]) / d_b0
+            half = 0.5 * self.track_spacing_window
+            top_factor = max(1.0 - q0 * float(dv.max()), 0.05)
+            dq = half * top_factor / max(float(dv.max()), 1.0)
+            n_db = max(1, int(np.ceil(np.log1p(half) / step)))
+            i_b = int(np.clip(round((np.log(d_b0) - log_p0) / step), 0, len(periods) - 1))
+            db, qq = np.meshgrid(periods[max(0, i_b - n_db):i_b + n_db + 1],
+                                 np.clip(np.linspace(q0 - dq, q0 + dq, 17), q_min, q_max), indexing="ij")
+            scores = total(db.ravel(), qq.ravel())
+            best = int(np.argmax(scores))
+            if scores[best] <= 0:
+                return None
+            d_b, q_best = float(db.ravel()[best]), float(qq.ravel()[best])
+            return np.array([d_b * q_best, d_b * (1.0 - q_best * v_lo)])
         # coarse grid (every other period, half the q steps), then the fine grid around its best
         q_coarse = np.linspace(q_min, q_max, max(2, self.horizon_steps // 2))
         db, qq = np.meshgrid(periods[::2], q_coarse, indexing="ij")
@@ -334,12 +589,13 @@ class ImageRowDetector:
         return np.array([a, c_b - a * v_ref])
 
     def _refine_center(self, coeffs: np.ndarray, phase: np.ndarray, d_band: np.ndarray, v_band: np.ndarray,
-                       weight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                       weight: np.ndarray, degrees: tuple[int, ...] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Re-wrap each band's phase to the comb tooth nearest the current fit and refit ``c(v)`` on the bands
-        within ``inlier_frac·d``, raising the degree to :attr:`center_degree`; returns ``(coeffs, inliers)``."""
+        within ``inlier_frac·d``, raising the degree to :attr:`center_degree` (``degrees``: the degrees to go
+        through; a tracked fit starts curved already); returns ``(coeffs, inliers)``."""
         good = weight > 0
         inliers = np.zeros(len(phase), bool)
-        for degree in sorted({1, self.center_degree}):
+        for degree in (sorted({1, self.center_degree}) if degrees is None else degrees):
             for _ in range(self.refine_iterations):
                 predicted = np.polyval(coeffs, v_band)
                 c_band = phase + np.round((predicted - phase) / d_band) * d_band
@@ -357,12 +613,15 @@ class ImageRowDetector:
 
 @dataclass(frozen=True)
 class _Fit:
-    """The fitted model in reduced ("work") pixels: ``c(v)`` and ``d(v)`` as polynomials in ``v``."""
+    """The fitted model in reduced ("work") pixels: ``c(v)`` and ``d(v)`` as ``np.polyval`` coefficients in ``v``
+    (plain arrays, not :class:`~numpy.polynomial.Polynomial`: its per-call overhead was a third of a tracked
+    frame)."""
 
-    center: Polynomial
-    spacing: Polynomial
+    center: np.ndarray
+    spacing: np.ndarray
     observed_v: tuple[float, float]
     confidence: float
+    bands: int = 0  # bands that supported the fit
 
 
 def _fourier(centred: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -388,11 +647,10 @@ def _comb_contrast(profiles: np.ndarray, phase: np.ndarray, periods: np.ndarray
         n_teeth = int(np.ceil(w / dg.min())) + 2
         k = np.arange(-1, n_teeth - 1, dtype=np.float64)
         rows = pg[..., None] + k * dg[..., None]  # (B, G, K)
-        on = _sample(profiles, rows)
-        off = _sample(profiles, rows + dg[..., None] / 2)
-        n_on, n_off = np.sum(~np.isnan(on), axis=-1), np.sum(~np.isnan(off), axis=-1)
-        on_mean = np.nansum(on, axis=-1) / np.maximum(n_on, 1)
-        off_mean = np.nansum(off, axis=-1) / np.maximum(n_off, 1)
+        on_sum, n_on = _sample_sum(profiles, rows)
+        off_sum, n_off = _sample_sum(profiles, rows + dg[..., None] / 2)
+        on_mean = on_sum / np.maximum(n_on, 1)
+        off_mean = off_sum / np.maximum(n_off, 1)
         diff = np.where((n_on > 0) & (n_off > 0), on_mean - off_mean, 0.0)
         total = on_mean + off_mean
         out[0][:, group] = diff
@@ -401,9 +659,11 @@ def _comb_contrast(profiles: np.ndarray, phase: np.ndarray, periods: np.ndarray
     return out[0], out[1], out[2]
 
 
-def _sample(profiles: np.ndarray, u: np.ndarray) -> np.ndarray:
+def _sample_sum(profiles: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Linear interpolation of each band's profile at ``u`` (continuous px, pixel ``i`` centred at
-    ``i + 0.5``); NaN outside the image. ``profiles`` ``(B, w)``, ``u`` ``(B, ...)``."""
+    ``i + 0.5``), summed over the last axis of ``u`` for the points inside the image, and how many those are.
+    ``profiles`` ``(B, w)``, ``u`` ``(B, ..., K)``; returns two arrays of shape ``(B, ...)``. (A mask instead of
+    NaN for the points outside: ``nansum`` cost more than the sampling itself.)"""
     n_bands, w = profiles.shape
     x = u - 0.5
     i0 = np.floor(x).astype(np.int64)
@@ -413,36 +673,37 @@ def _sample(profiles: np.ndarray, u: np.ndarray) -> np.ndarray:
     base = (np.arange(n_bands) * w).reshape((n_bands,) + (1,) * (u.ndim - 1))
     a = flat[base + np.clip(i0, 0, w - 1)]
     b = flat[base + np.clip(i0 + 1, 0, w - 1)]
-    return np.where(inside, (1 - f) * a + f * b, np.nan)
+    value = (1 - f) * a + f * b
+    return np.where(inside, value, 0.0).sum(axis=-1), inside.sum(axis=-1)
 
 
-def _rows_contrast(profiles: np.ndarray, v_band: np.ndarray, center: Polynomial, spacing: Polynomial) -> float:
+def _rows_contrast(profiles: np.ndarray, v_band: np.ndarray, center: np.ndarray, spacing: np.ndarray) -> float:
     """Summed comb contrast (rows − gaps) of band profiles ``(B, w)`` at ``v_band`` ``(B,)``, sampled on the
-    rows of a model; ``−inf`` where the model's spacing collapses."""
-    d = spacing(v_band)
+    rows of a model (``np.polyval`` coefficients); ``−inf`` where the model's spacing collapses."""
+    d = np.polyval(spacing, v_band)
     if np.any(d <= 1.0):
         return -np.inf
-    phase = np.mod(center(v_band), d)
+    phase = np.mod(np.polyval(center, v_band), d)
     return float(np.sum(_comb_contrast(profiles, phase[:, None], d[:, None])[0]))
 
 
 def _refine_joint(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active: np.ndarray,
-                  center: Polynomial, spacing: Polynomial, center_degree: int, spacing_degree: int,
-                  max_iterations: int) -> tuple[Polynomial, Polynomial]:
+                  center: np.ndarray, spacing: np.ndarray, domain: tuple[float, float], center_degree: int,
+                  spacing_degree: int, max_iterations: int) -> tuple[np.ndarray, np.ndarray]:
     """Polish ``c(v)`` and ``d(v)`` together, raising them to their full degrees, by maximising the profiles'
     agreement with the rows: ``Σ_b Σ_u p̃_b(u) · cos(2π (u − c(v_b)) / d(v_b))`` (``p̃`` the windowed, mean-free
     band profiles). Started from the comb fit, this local optimum is the right one; the cosine objective alone
     would not tell a period from its harmonics, which is why the comb search comes first.
+
+    ``center``, ``spacing``: ``np.polyval`` coefficients; the search runs on coefficients in the window
+    ``[−1, 1]`` of ``domain`` (the observed rows), where they are of similar size.
     """
-    domain = center.domain
     x = (2 * v_band[active] - domain[0] - domain[1]) / (domain[1] - domain[0])  # in the polynomials' window
     prof = centred[active]
     basis_c = np.vander(x, center_degree + 1, increasing=True)  # (B, nc)
     basis_d = np.vander(x, spacing_degree + 1, increasing=True)
-    c0 = np.zeros(center_degree + 1)
-    c0[:min(len(center.coef), center_degree + 1)] = center.coef[:center_degree + 1]
-    d0 = np.zeros(spacing_degree + 1)
-    d0[:min(len(spacing.coef), spacing_degree + 1)] = spacing.coef[:spacing_degree + 1]
+    c0 = _to_window(center, domain, center_degree + 1)
+    d0 = _to_window(spacing, domain, spacing_degree + 1)
     scale = max(float(np.abs(prof).sum()), 1e-12)
     d_floor = 2.0
 
@@ -463,9 +724,105 @@ def _refine_joint(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active
     start = np.concatenate([c0, d0])
     result = minimize(negative_agreement, start, jac=True, method="BFGS", options={"maxiter": max_iterations, "gtol": 1e-4})
     best = result.x if result.fun <= negative_agreement(start)[0] else start
-    window = center.window
-    return (Polynomial(best[:len(c0)], domain=domain, window=window),
-            Polynomial(best[len(c0):], domain=domain, window=window))
+    return _from_window(best[:len(c0)], domain), _from_window(best[len(c0):], domain)
+
+
+def _polish_newton(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active: np.ndarray,
+                   center: np.ndarray, spacing: np.ndarray, domain: tuple[float, float], center_degree: int,
+                   spacing_degree: int, max_iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """The polish of :func:`_refine_joint` (same objective, same degrees) by damped Newton steps, for tracking.
+
+    The objective ``F = Σ_b Σ_u p̃_b(u) cos θ_bu``, ``θ = 2π (u − c_b) / d_b``, depends on the parameters only
+    through each band's ``(c_b, d_b)``, which are linear in them; so its exact Hessian is a sum of 2×2 blocks,
+    one per band, and costs hardly more than the gradient. Started at the previous frame's optimum, a couple of
+    Newton steps reach this frame's one, where BFGS needs ~60 gradient steps. Levenberg–Marquardt damping keeps
+    every step uphill (a step is taken only if it raises ``F``), so the result is never worse than the start.
+    """
+    prof = centred[active]
+    if len(prof) == 0 or max_iterations <= 0:
+        return center, spacing
+    x = (2 * v_band[active] - domain[0] - domain[1]) / (domain[1] - domain[0])  # in the polynomials' window
+    nc, nd = center_degree + 1, spacing_degree + 1
+    basis_c = np.vander(x, nc, increasing=True)  # (B, nc)
+    basis_d = np.vander(x, nd, increasing=True)
+    params = np.concatenate([_to_window(center, domain, nc), _to_window(spacing, domain, nd)])
+    two_pi, d_floor = 2 * np.pi, 2.0
+    uu = u[None, :]
+
+    def evaluate(p: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        c = (basis_c * p[:nc]).sum(axis=1)
+        d = (basis_d * p[nc:]).sum(axis=1)
+        if np.any(d < d_floor):
+            return -np.inf, np.zeros(0), np.zeros(0)
+        theta = (two_pi / d)[:, None] * (uu - c[:, None])
+        pc, ps = prof * np.cos(theta), prof * np.sin(theta)
+        s0, s1 = pc.sum(axis=1), ps.sum(axis=1)
+        s2, s3 = (ps * theta).sum(axis=1), (pc * theta).sum(axis=1)
+        s4 = (pc * theta * theta).sum(axis=1)
+        k = two_pi / d
+        g_c, g_d = k * s1, s2 / d  # ∂F/∂c_b, ∂F/∂d_b
+        h_cc, h_cd, h_dd = -k * k * s0, -(k / d) * (s1 + s3), -(2 * s2 + s4) / (d * d)
+        grad = np.concatenate([np.einsum("bi,b->i", basis_c, g_c), np.einsum("bi,b->i", basis_d, g_d)])
+        hess = np.empty((nc + nd, nc + nd))
+        hess[:nc, :nc] = np.einsum("bi,b,bj->ij", basis_c, h_cc, basis_c)
+        hess[:nc, nc:] = np.einsum("bi,b,bj->ij", basis_c, h_cd, basis_d)
+        hess[nc:, :nc] = hess[:nc, nc:].T
+        hess[nc:, nc:] = np.einsum("bi,b,bj->ij", basis_d, h_dd, basis_d)
+        return float(s0.sum()), grad, hess
+
+    value, grad, hess = evaluate(params)
+    if not np.isfinite(value):
+        return center, spacing
+    damping = 1e-3
+    for _ in range(max_iterations):
+        curvature = -hess
+        scale = np.abs(np.diag(curvature)) + 1e-12
+        improved = False
+        for _attempt in range(8):
+            try:
+                step = np.linalg.solve(curvature + damping * np.diag(scale), grad)
+            except np.linalg.LinAlgError:
+                damping *= 10.0
+                continue
+            if not np.all(np.isfinite(step)) or step @ grad <= 0:  # not uphill: damp towards gradient ascent
+                damping *= 10.0
+                continue
+            new_value, new_grad, new_hess = evaluate(params + step)
+            if new_value > value:
+                params, value, grad, hess = params + step, new_value, new_grad, new_hess
+                damping = max(damping / 10.0, 1e-6)
+                improved = True
+                break
+            damping *= 10.0
+        # converged: the centre moved by less than a thousandth of a pixel (work px)
+        if not improved or np.max(np.abs(step)) < 1e-3:
+            break
+    return _from_window(params[:nc], domain), _from_window(params[nc:], domain)
+
+
+def _substitute(coef: np.ndarray, alpha: float, beta: float) -> np.ndarray:
+    """Coefficients (lowest first) of ``g(s) = f(α + β·s)`` from those of ``f`` (lowest first)."""
+    out = np.zeros(len(coef))
+    for k, a in enumerate(coef):
+        for m in range(k + 1):
+            out[m] += a * math.comb(k, m) * alpha ** (k - m) * beta ** m
+    return out
+
+
+def _to_window(coeffs: np.ndarray, domain: tuple[float, float], n: int) -> np.ndarray:
+    """``np.polyval`` coefficients in ``v`` → ``n`` coefficients (lowest first, zero-padded) in
+    ``x = (2v − a − b) / (b − a)``, as :class:`numpy.polynomial.Polynomial` with ``domain=(a, b)`` holds them."""
+    low = np.asarray(coeffs, dtype=np.float64)[::-1]
+    off, scl = (domain[0] + domain[1]) / 2, (domain[1] - domain[0]) / 2
+    out = np.zeros(max(n, len(low)))
+    out[:len(low)] = _substitute(low, off, scl)
+    return out[:n]
+
+
+def _from_window(coef: np.ndarray, domain: tuple[float, float]) -> np.ndarray:
+    """The inverse of :func:`_to_window`: window coefficients (lowest first) → ``np.polyval`` coefficients in ``v``."""
+    off, scl = (domain[0] + domain[1]) / 2, (domain[1] - domain[0]) / 2
+    return _substitute(np.asarray(coef, dtype=np.float64), -off / scl, 1.0 / scl)[::-1]
 
 
 def _to_image_rows(fit: _Fit, width: int, height: int, sx: float, sy: float, min_spacing_px: float) -> ImageRows:
@@ -473,14 +830,14 @@ def _to_image_rows(fit: _Fit, width: int, height: int, sx: float, sy: float, min
     v_in = np.arange(height) + 0.5
     v_work = v_in * sy
     top_work = fit.observed_v[0]
-    c_top = float(fit.center(top_work))
-    slope_top = float(fit.center.deriv()(top_work))
-    d_top = float(fit.spacing(top_work))
-    d_slope_top = float(fit.spacing.deriv()(top_work))
+    c_top = float(np.polyval(fit.center, top_work))
+    slope_top = float(np.polyval(np.polyder(fit.center), top_work))
+    d_top = float(np.polyval(fit.spacing, top_work))
+    d_slope_top = float(np.polyval(np.polyder(fit.spacing), top_work))
     above = v_work < top_work
     # above the observed rows both curves continue along their tangents: a polynomial extrapolates badly
-    c_work = np.where(above, c_top + slope_top * (v_work - top_work), fit.center(v_work))
-    d_work = np.where(above, d_top + d_slope_top * (v_work - top_work), fit.spacing(v_work))
+    c_work = np.where(above, c_top + slope_top * (v_work - top_work), np.polyval(fit.center, v_work))
+    d_work = np.where(above, d_top + d_slope_top * (v_work - top_work), np.polyval(fit.spacing, v_work))
     center = c_work / sx
     spacing = d_work / sx
     sky = ~(spacing >= min_spacing_px)
