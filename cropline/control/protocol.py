@@ -216,11 +216,14 @@ MAX_APPLY_DELAY_S = 0xFFFE / 1e3  # 65.534 s
 MAX_TIMESTAMP_S = 1e13  # s (317 000 years); the wire's u64 µs reaches 1.8e13 s
 
 
-def _real(value: object) -> float:
+def _real(value: object) -> float | None:
+    """``float(value)`` for a real number (``bool`` excluded), else ``None``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return None
     try:
         return float(value)
     except (TypeError, ValueError, OverflowError):
-        return math.nan
+        return None
 
 
 def safe_offset_message(offset_mm: float, heading_deg: float = math.nan, confidence: float = 0.0,
@@ -242,6 +245,7 @@ def safe_offset_message(offset_mm: float, heading_deg: float = math.nan, confide
     confidence     NaN, ±inf, outside [0, 1]                   clamped to [0, 1], NaN → 0
     speed_mps      ±inf, < 0, > :data:`MAX_SPEED_MPS`            NaN
     seq            not an integer                              its value mod 2³² (else 0)
+    any            not a real number (a str, None, a bool)     NaN, then as above
     timestamp_s    NaN, ±inf, < 0, > :data:`MAX_TIMESTAMP_S`      clamped, NaN → 0
     apply_delay_s  NaN, ±inf, < 0, > :data:`MAX_APPLY_DELAY_S`   clamped, NaN → 0
     ============== =========================================== ==========================
@@ -256,21 +260,26 @@ def safe_offset_message(offset_mm: float, heading_deg: float = math.nan, confide
     def bad(name: str, value: object, why: str) -> None:
         reasons.append(f"{name}={value!r} {why}")
 
-    off = _real(offset_mm)
+    def real(name: str, value: object) -> float:
+        v = _real(value)
+        if v is None:
+            bad(name, value, "is not a number")
+            return math.nan
+        return v
+
+    off = real("offset_mm", offset_mm)
     if math.isinf(off) or (math.isfinite(off) and abs(off) > MAX_OFFSET_MM):
         bad("offset_mm", offset_mm, f"is beyond ±{MAX_OFFSET_MM:g} mm")
         off = math.nan
-    elif math.isnan(off) and not isinstance(offset_mm, numbers.Real):
-        bad("offset_mm", offset_mm, "is not a number")
-    head = _real(heading_deg)
+    head = real("heading_deg", heading_deg)
     if math.isinf(head) or (math.isfinite(head) and abs(head) > MAX_HEADING_DEG):
         bad("heading_deg", heading_deg, f"is beyond ±{MAX_HEADING_DEG:g} deg")
         head = math.nan
-    conf = _real(confidence)
+    conf = real("confidence", confidence)
     if not 0.0 <= conf <= 1.0:
         bad("confidence", confidence, "is not in [0, 1]")
         conf = 0.0 if math.isnan(conf) else min(max(conf, 0.0), 1.0)
-    speed = _real(speed_mps)
+    speed = real("speed_mps", speed_mps)
     if math.isinf(speed) or (math.isfinite(speed) and not 0.0 <= speed <= MAX_SPEED_MPS):
         bad("speed_mps", speed_mps, f"is not in [0, {MAX_SPEED_MPS:g}] m/s")
         speed = math.nan
@@ -281,11 +290,11 @@ def safe_offset_message(offset_mm: float, heading_deg: float = math.nan, confide
     except (TypeError, ValueError, OverflowError):
         bad("seq", seq, "is not an integer")
         seq_out = 0
-    ts = _real(timestamp_s)
+    ts = real("timestamp_s", timestamp_s)
     if not 0.0 <= ts <= MAX_TIMESTAMP_S:
         bad("timestamp_s", timestamp_s, "is not a time >= 0")
         ts = 0.0 if math.isnan(ts) else min(max(ts, 0.0), MAX_TIMESTAMP_S)
-    delay = _real(apply_delay_s)
+    delay = real("apply_delay_s", apply_delay_s)
     if not 0.0 <= delay <= MAX_APPLY_DELAY_S:
         bad("apply_delay_s", apply_delay_s, f"is not in [0, {MAX_APPLY_DELAY_S:g}] s")
         delay = 0.0 if math.isnan(delay) else min(max(delay, 0.0), MAX_APPLY_DELAY_S)
