@@ -222,3 +222,56 @@ def test_reserved_codes_are_malformed_not_crashes() -> None:
     d = StreamDecoder()
     assert d.feed(bytes(frame)) == []
     assert d.stats.malformed == 1
+
+
+any_value = st.one_of(st.floats(), st.integers(-(2**70), 2**70), st.none(), st.text(max_size=3), st.booleans())
+
+
+@settings(max_examples=400, deadline=None)
+@given(offset=any_value, heading=any_value, confidence=any_value, speed=any_value, seq=any_value, t=any_value,
+       delay=any_value)
+def test_safe_offset_message_always_encodes(offset, heading, confidence, speed, seq, t, delay) -> None:
+    from cropline.control.protocol import safe_offset_message
+
+    msg, reasons = safe_offset_message(offset_mm=offset, heading_deg=heading, confidence=confidence,
+                                       speed_mps=speed, seq=seq, timestamp_s=t, apply_delay_s=delay)
+    got = decode_frame(encode(msg))  # never raises
+    if reasons:
+        assert got.holds and got.flags & OffsetFlags.INVALID_VALUE and got.flags & OffsetFlags.LOW_CONFIDENCE
+
+
+def test_safe_offset_message_keeps_good_values_and_legal_nans() -> None:
+    from cropline.control.protocol import safe_offset_message
+
+    msg, reasons = safe_offset_message(offset_mm=-23.5, heading_deg=math.nan, confidence=0.9, speed_mps=math.nan,
+                                       seq=7, timestamp_s=12.5, apply_delay_s=0.25)
+    assert reasons == [] and not msg.holds and msg.offset_mm == -23.5 and msg.apply_delay_s == 0.25
+    msg, reasons = safe_offset_message(offset_mm=2_000_001.0, confidence=0.9)
+    assert math.isnan(msg.offset_mm) and msg.holds and "offset_mm" in reasons[0]
+
+
+def test_invalid_value_flag_means_hold_and_is_documented() -> None:
+    from cropline.control.protocol import DO_NOT_ACT
+
+    assert OffsetMessage(offset_mm=1.0, flags=OffsetFlags.INVALID_VALUE).holds
+    assert DO_NOT_ACT & OffsetFlags.LOW_CONFIDENCE and DO_NOT_ACT & OffsetFlags.INVALID_VALUE
+    assert not OffsetMessage(offset_mm=1.0, flags=OffsetFlags.HEADING_INVALID | OffsetFlags.SPEED_UNKNOWN).holds
+    assert "`0x0100` INVALID_VALUE" in DOC.read_text()
+
+
+@pytest.mark.parametrize("junk", ["a5 5a", None, 17, 1.5, [0xA5, 0x5A], object()])
+def test_feed_ignores_and_counts_what_is_not_bytes(junk) -> None:
+    frame = encode(OffsetMessage(offset_mm=3.0, seq=9))
+    d = StreamDecoder()
+    assert d.feed(frame[:10]) == []
+    assert d.feed(junk) == []  # the receiving loop goes on
+    assert [m.seq for m in d.feed(bytearray(frame[10:]))] == [9]
+    assert d.stats.bad_input == 1 and d.stats.errors == 1
+    assert [m.seq for m in d.feed(memoryview(frame))] == [9]
+
+
+def test_decode_frame_rejects_non_bytes_with_a_value_error() -> None:
+    with pytest.raises(ValueError, match="bytes"):
+        decode_frame("a55a")
+    with pytest.raises(ValueError, match="bytes"):
+        decode_frame(None)

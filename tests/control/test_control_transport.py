@@ -165,3 +165,39 @@ def test_serial_loop_url() -> None:
         assert [(m.seq, m.offset_mm) for m in got] == [(42, -7.25)]
     finally:
         tx.close()
+
+
+def test_send_frame_counts_an_oserror_instead_of_raising() -> None:
+    class Broken(MemoryTransport):
+        def _write(self, frame: bytes) -> bool:
+            raise OSError(19, "No such device")
+
+    tx = Broken()
+    assert tx.send(OffsetMessage(offset_mm=1.0)) is False
+    assert tx.stats.dropped == 1 and "No such device" in tx.stats.last_error
+
+
+def test_udp_reconnect_replaces_a_dead_socket_but_not_after_close() -> None:
+    rx = UdpTransport.listen("127.0.0.1", 0)
+    tx = open_transport(f"udp:127.0.0.1:{rx.local_address[1]}")
+    try:
+        tx._sock.close()
+        assert tx.send(OffsetMessage(offset_mm=1.0, seq=1)) is False
+        assert tx.reconnect() is True and tx.stats.reconnects == 1
+        assert tx.send(OffsetMessage(offset_mm=2.0, seq=2)) is True
+        deadline = time.monotonic() + 2.0
+        got = []
+        while not got and time.monotonic() < deadline:
+            got = rx.receive(0.05)
+        assert [m.seq for m in got] == [2]
+    finally:
+        tx.close()
+        rx.close()
+    assert tx.reconnect() is False
+
+
+def test_serial_after_close_stays_closed() -> None:
+    tx = open_transport("serial:loop://@9600")
+    tx.close()
+    assert tx.send(OffsetMessage(offset_mm=1.0)) is False
+    assert tx.reconnect() is False and not tx.connected
