@@ -70,7 +70,7 @@ def calibrate() -> None:
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
               help="Output folder: camera.yaml, camera_info.yaml (ROS), report.png, views.csv.")
 @click.option("--name", "camera_name", default="camera", show_default=True, help="camera_name in the files.")
-@click.option("--every", "video_every", default=DEFAULT_VIDEO_EVERY, show_default=True,
+@click.option("--every", "video_every", type=Count(1, 100_000), default=DEFAULT_VIDEO_EVERY, show_default=True,
               help="From a video, try every Nth frame.")
 @click.option("--accept-poor", is_flag=True, help="Write the camera files even when the verdict is REDO.")
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")

@@ -107,7 +107,14 @@ def exact_footprint(model: CameraModel, *, max_range_mm: float = DEFAULT_MAX_RAN
     pts = np.array([_clip_down(model, u, v, max_range_mm) for u, v in border])
     pts = pts[np.isfinite(pts[:, 0])]
     if len(pts) < 3:
-        raise ValueError("the camera does not see the ground: the horizon lies below the image bottom")
+        from cropline.errors import InputError
+
+        bottom = model.pixel_to_ground(np.array([[w / 2, h - 0.5]]))[0]
+        if np.isfinite(bottom[0]) and np.hypot(*(bottom - model.mount.forward_mm * np.array([0, 1]))) > max_range_mm:
+            raise InputError(f"no ground lies within the range limit {max_range_mm:g} mm (the nearest ground in "
+                             f"view is {bottom[1] / 1000:.2f} m ahead)", field="max_range_mm")
+        raise InputError("the camera does not see the ground: the horizon lies below the image bottom",
+                         field="mount_pitch_deg")
     keep = np.ones(len(pts), dtype=bool)
     keep[1:] = np.any(np.abs(np.diff(pts, axis=0)) > 1e-6, axis=1)
     polygon = pts[keep]
