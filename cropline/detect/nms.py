@@ -6,6 +6,13 @@ image becomes a network input and a network output becomes :class:`~cropline.det
 
     letterbox → to_input_array → (any backend) → postprocess (decode + class-aware NMS + undo letterbox)
 
+Speed (measured on the 2-core dev CPU, ``benchmarks/yolo_speed.py``): ``to_input_array`` splits the planes with
+OpenCV and scales each contiguous plane once (about 3× faster than a strided numpy transpose, bit-identical);
+``decode_candidates`` filters on objectness in float32 before anything is copied; :func:`nms` is a vectorised
+sort-and-sweep (about 0.1–0.3 ms for 300 boxes instead of 8 ms for the old N × N torch matrix).
+``letterbox(..., stride=32)`` is Ultralytics' rectangular ("auto") letterbox: minimal padding to a multiple of the
+stride (a 640 × 480 frame at 640 becomes 640 × 480, not 640 × 640) for backends that accept any shape.
+
 Frames: ``uv_px`` image pixels of the original image; ``*_input_px`` pixels of the letterboxed network input.
 """
 
@@ -22,7 +29,9 @@ from cropline.detect.base import Detections
 #: Grey that YOLOv5 pads with; the network was trained on it, so padding with anything else shifts scores.
 PAD_VALUE = 114
 
-NmsBackend = Literal["opencv", "torch"]
+#: ``"numpy"``: the vectorised sort-and-sweep (default); ``"opencv"``: ``cv2.dnn.NMSBoxesBatched``; ``"torch"``: kept
+#: as an alias of ``"numpy"`` (the old torch backend built an N × N IoU matrix, 1.2 GB at 4,032 candidates).
+NmsBackend = Literal["numpy", "opencv", "torch"]
 
 
 @dataclass(frozen=True)
@@ -52,11 +61,12 @@ class Letterbox:
 
 
 def letterbox(image: np.ndarray, new_hw: tuple[int, int] | int = 640, *, scale_up: bool = True,
-              pad_value: int = PAD_VALUE) -> Letterbox:
+              pad_value: int = PAD_VALUE, stride: int | None = None) -> Letterbox:
     """Resize ``image`` (keeping its aspect ratio) to fit ``new_hw`` and pad the rest, centred.
 
-    The output always has exactly ``new_hw`` (static shape, as the exported engines need). ``scale_up=False``
-    never enlarges a small image (only pads it).
+    Without ``stride`` the output has exactly ``new_hw`` (static shape, as the exported engines need). With
+    ``stride`` (rectangular letterbox, Ultralytics' ``auto=True``) each side is padded only up to the next
+    multiple of ``stride``, so the output is at most ``new_hw``. ``scale_up=False`` never enlarges a small image.
     """
     if isinstance(new_hw, int):
         new_hw = (new_hw, new_hw)
@@ -69,16 +79,29 @@ def letterbox(image: np.ndarray, new_hw: tuple[int, int] | int = 640, *, scale_u
         interp = cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA
         image = cv2.resize(image, (new_w, new_h), interpolation=interp)
     dw, dh = (new_hw[1] - new_w) / 2, (new_hw[0] - new_h) / 2
+    if stride:
+        new_hw = (new_h + (new_hw[0] - new_h) % stride, new_w + (new_hw[1] - new_w) % stride)
+        dw, dh = (new_hw[1] - new_w) / 2, (new_hw[0] - new_h) / 2
     top, left = round(dh - 0.1), round(dw - 0.1)
     bottom, right = new_hw[0] - new_h - top, new_hw[1] - new_w - left
     padded = cv2.copyMakeBorder(image, top, bottom, left, right, cv2.BORDER_CONSTANT, value=(pad_value,) * 3)
     return Letterbox(padded, scale, np.array([left, top], dtype=np.float64), (h, w))
 
 
-def to_input_array(letterboxed_bgr: np.ndarray) -> np.ndarray:
-    """BGR uint8 ``(H, W, 3)`` → the network input: ``(1, 3, H, W)`` float32 RGB in ``[0, 1]``, contiguous."""
-    rgb = letterboxed_bgr[:, :, ::-1].transpose(2, 0, 1)
-    return np.ascontiguousarray(rgb, dtype=np.float32)[None] / 255.0
+def to_input_array(letterboxed_bgr: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """BGR uint8 ``(H, W, 3)`` → the network input: ``(1, 3, H, W)`` float32 RGB in ``[0, 1]``, contiguous.
+
+    One OpenCV split into contiguous planes, then one ``uint8 / 255`` per plane straight into the output (the
+    same float32 values as ``rgb.astype(float32) / 255``). ``out``: a preallocated ``(1, 3, H, W)`` float32 buffer
+    to fill (and return) instead of a new array.
+    """
+    h, w = letterboxed_bgr.shape[:2]
+    if out is None or out.shape != (1, 3, h, w) or out.dtype != np.float32 or not out.flags.c_contiguous:
+        out = np.empty((1, 3, h, w), dtype=np.float32)
+    planes = cv2.split(np.ascontiguousarray(letterboxed_bgr))
+    for c in range(3):
+        np.divide(planes[2 - c], np.float32(255.0), out=out[0, c], casting="unsafe")
+    return out
 
 
 def cxcywh_to_xyxy(cxcywh: np.ndarray) -> np.ndarray:
@@ -103,10 +126,11 @@ def decode_candidates(prediction: np.ndarray, conf_threshold: float, *, multi_la
 
     Returns ``(xyxy_input_px (M, 4) float64, score (M,) float64, class_id (M,) int64)``.
     """
-    pred = np.asarray(prediction, dtype=np.float64)
+    pred = np.asarray(prediction)
     if pred.ndim != 2 or pred.shape[1] < 6:
         raise ValueError(f"decode_candidates: expected (N, 5 + nc) with nc >= 1, got shape {pred.shape}")
-    pred = pred[pred[:, 4] > conf_threshold]
+    # Filter on objectness before any copy (float32 → float64 is exact, so the comparison is unchanged).
+    pred = pred[pred[:, 4].astype(np.float64) > conf_threshold].astype(np.float64)
     scores = pred[:, 5:] * pred[:, 4:5]
     if multi_label:
         rows, cls = np.nonzero(scores > conf_threshold)
@@ -142,39 +166,78 @@ def _nms_opencv(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_t
     return np.asarray(keep, dtype=np.int64).reshape(-1)
 
 
-def _nms_torch(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_threshold: float) -> np.ndarray:
-    import torch
+def _overlapping_pairs(xyxy: np.ndarray, iou_threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs ``(i, j)`` of boxes with IoU above ``iou_threshold``, by sort-and-sweep on ``x1``.
 
-    boxes = torch.from_numpy(xyxy)
-    # Class-aware in one pass: shift each class's boxes by a multiple of the data's own extent so that boxes of
-    # different classes can never overlap (the extent comes from the boxes, not a fixed 'max_wh' constant).
-    span = float(boxes.max() - boxes.min()) + 1.0 if len(boxes) else 1.0
-    boxes = boxes - boxes.min() + torch.from_numpy(class_id).double()[:, None] * span
-    order = torch.argsort(torch.from_numpy(score), descending=True, stable=True)
-    boxes = boxes[order]
-    area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
-    lt = torch.maximum(boxes[:, None, :2], boxes[None, :, :2])
-    rb = torch.minimum(boxes[:, None, 2:], boxes[None, :, 2:])
-    inter = (rb - lt).clamp(min=0).prod(dim=2)
-    iou = inter / (area[:, None] + area[None, :] - inter).clamp(min=1e-12)
-    suppressed = torch.zeros(len(boxes), dtype=torch.bool)
-    keep = []
-    for i in range(len(boxes)):
-        if suppressed[i]:
-            continue
-        keep.append(i)
-        suppressed |= iou[i] > iou_threshold
-    return order[keep].numpy().astype(np.int64)
+    After sorting by ``x1`` only boxes ``j`` whose ``x1`` lies before box ``i``'s ``x2`` can overlap it, so IoUs are
+    computed for those pairs only (a few per box for detections) instead of all ``N²``.
+    """
+    n = len(xyxy)
+    order = np.argsort(xyxy[:, 0], kind="stable")
+    b = xyxy[order]
+    end = np.searchsorted(b[:, 0], b[:, 2], side="left")  # boxes [i + 1, end) start before box i ends
+    counts = np.maximum(end - np.arange(n) - 1, 0)
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    first = np.repeat(np.arange(n), counts)
+    offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    second = first + 1 + offsets
+    bi, bj = b[first], b[second]
+    iw = np.minimum(bi[:, 2], bj[:, 2]) - bj[:, 0]  # bj starts after bi (sorted), so max(x1) = bj's x1
+    ih = np.minimum(bi[:, 3], bj[:, 3]) - np.maximum(bi[:, 1], bj[:, 1])
+    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
+    area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    union = area[first] + area[second] - inter
+    iou = np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+    hit = iou > iou_threshold
+    return order[first[hit]], order[second[hit]]
+
+
+def _nms_sweep(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_threshold: float) -> np.ndarray:
+    """Greedy class-aware NMS, exactly, without an ``N × N`` matrix.
+
+    Boxes of different classes are moved apart on ``x`` (a multiple of the data's own extent) so they never
+    overlap; :func:`_overlapping_pairs` lists the overlapping pairs, each oriented from the better-ranked box to the
+    worse one. Greedy NMS keeps box ``i`` iff no *kept* better-ranked box overlaps it; that rule has one solution
+    (it depends on better ranks only) and iterating ``keep ← not any(keep[better] for overlapping better)`` from
+    "keep all" reaches it in as many rounds as the longest suppression chain (2–4 for detections).
+    """
+    n = len(xyxy)
+    boxes = xyxy
+    if n and class_id.max() != class_id.min():
+        span = float(boxes[:, 2].max() - boxes[:, 0].min()) + 1.0
+        boxes = boxes.copy()
+        shift = (class_id - class_id.min()).astype(np.float64) * span
+        boxes[:, 0] += shift
+        boxes[:, 2] += shift
+    order = np.argsort(-score, kind="stable")
+    rank = np.empty(n, np.int64)
+    rank[order] = np.arange(n)
+    a, b = _overlapping_pairs(boxes, iou_threshold)
+    if len(a) == 0:
+        return order
+    better = np.where(rank[a] < rank[b], a, b)
+    worse = np.where(rank[a] < rank[b], b, a)
+    keep = np.ones(n, dtype=bool)
+    for _ in range(n + 1):
+        suppressed = np.zeros(n, dtype=bool)
+        suppressed[worse[keep[better]]] = True
+        new_keep = ~suppressed
+        if np.array_equal(new_keep, keep):
+            break
+        keep = new_keep
+    return order[keep[order]]
 
 
 def nms(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_threshold: float, *,
-        max_det: int = 300, backend: NmsBackend = "opencv") -> np.ndarray:
+        max_det: int = 300, backend: NmsBackend = "numpy") -> np.ndarray:
     """Class-aware greedy non-maximum suppression.
 
     A box is dropped when a higher-scoring box *of the same class* overlaps it with IoU above
-    ``iou_threshold``. Returns indices of kept boxes, highest score first, at most ``max_det`` of them. Both
-    backends give the same result; ``"torch"`` builds an ``N × N`` IoU matrix (fine for the few thousand
-    candidates a 640 px image gives at YOLO's thresholds), ``"opencv"`` calls ``cv2.dnn.NMSBoxesBatched``.
+    ``iou_threshold``. Returns indices of kept boxes, highest score first, at most ``max_det`` of them. The
+    backends give the same result: ``"numpy"`` (and its alias ``"torch"``) is the sort-and-sweep of
+    :func:`_nms_sweep` (memory linear in the overlapping pairs), ``"opencv"`` calls ``cv2.dnn.NMSBoxesBatched``.
     """
     xyxy = np.asarray(xyxy, dtype=np.float64).reshape(-1, 4)
     score = np.asarray(score, dtype=np.float64).reshape(-1)
@@ -183,10 +246,10 @@ def nms(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_threshold
         return np.zeros(0, dtype=np.int64)
     if backend == "opencv":
         keep = _nms_opencv(xyxy, score, class_id, iou_threshold)
-    elif backend == "torch":
-        keep = _nms_torch(xyxy, score, class_id, iou_threshold)
+    elif backend in ("numpy", "torch"):
+        keep = _nms_sweep(xyxy, score, class_id, iou_threshold)
     else:
-        raise ValueError(f"nms: unknown backend {backend!r}; expected 'opencv' or 'torch'")
+        raise ValueError(f"nms: unknown backend {backend!r}; expected 'numpy', 'opencv' or 'torch'")
     keep = keep[np.argsort(-score[keep], kind="stable")]
     return keep[:max_det]
 
@@ -201,7 +264,7 @@ class NmsConfig:
         max_det: at most this many boxes per image, best first.
         multi_label: allow several classes per box (used for mAP with ``nc > 1``).
         classes: keep only these class ids (``None``: all).
-        backend: ``"opencv"`` or ``"torch"``.
+        backend: ``"numpy"`` (sort-and-sweep, default), ``"opencv"`` or ``"torch"`` (alias of ``"numpy"``).
     """
 
     conf_threshold: float = 0.25
@@ -209,7 +272,7 @@ class NmsConfig:
     max_det: int = 300
     multi_label: bool = False
     classes: tuple[int, ...] | None = None
-    backend: NmsBackend = "opencv"
+    backend: NmsBackend = "numpy"
 
 
 def postprocess_input_px(prediction: np.ndarray, config: NmsConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -3,15 +3,38 @@
     detector = YoloDetector.from_checkpoint("weights/tia-yolov5n-maize.pt")
     detections = detector(image_bgr)          # Detections in original image pixels
 
-Pipeline: :func:`~cropline.detect.nms.letterbox` → torch model (CPU: float32 in ``channels_last``, which
-measured about 1.5× faster on these CPUs) → :func:`~cropline.detect.nms.postprocess`. The ONNX/TensorRT backends
-reuse the same two functions, so all backends give the same boxes for the same network output.
+Pipeline: :func:`~cropline.detect.nms.letterbox` → :func:`~cropline.detect.nms.to_input_array` (into a buffer
+reused across frames) → torch model → :func:`~cropline.detect.nms.postprocess`. The ONNX/TensorRT backends reuse
+the same functions, so all backends give the same boxes for the same network output.
+
+What makes the torch path fast on a small CPU (ratios measured by ``benchmarks/yolo_speed.py``, see
+docs/performance.md):
+
+* **BatchNorm folded** into the convolutions at load (:func:`cropline.models.fuse.fuse_model`): same outputs to
+  float rounding, one pass over the activations less per layer.
+* **channels_last** on CPU (oneDNN's preferred layout for these convolutions).
+* **Rectangular letterbox** (``rect=True``): the input is padded only to a multiple of the stride, as
+  Ultralytics' ``predict`` does, so a 640 × 480 frame runs at 640 × 480 instead of 640 × 640 (exported ONNX and
+  TensorRT graphs keep their static square shape; this is the torch path only).
+* **Threads**: see :data:`DEFAULT_THREADS_POLICY`.
+
+Thread policy. ``threads="auto"`` (the default) sets torch's intra-op pool to :func:`default_torch_threads`: half
+the CPUs this process may use, at least 1 and at most 4 — so a 2-core machine runs the network on one thread and
+leaves the other core to capture, row fitting and everything else. Measured on the busy 2-core dev machine, two
+intra-op threads whose idle OpenMP workers spin (libgomp's default ``OMP_WAIT_POLICY=ACTIVE`` behaviour) made
+single calls take 2–15× the median when other processes ran; one thread had no such stalls. When you do run several
+threads on a CPU shared with other work, start Python with ``OMP_WAIT_POLICY=PASSIVE`` (it must be set before
+torch is imported; cropline does not change the environment for you). ``threads=None`` leaves torch's setting
+alone; an integer sets it (process-wide: torch has no per-model pool).
 """
 
 from __future__ import annotations
 
+import copy
+import os
 from dataclasses import replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -19,49 +42,95 @@ import torch
 from cropline.detect.base import Detections
 from cropline.detect.nms import NmsConfig, letterbox, postprocess, to_input_array
 from cropline.models.checkpoint import ModelSpec, load_model
+from cropline.models.fuse import fuse_model
 from cropline.models.yolo import YoloV5
+
+#: See the module docstring ("Thread policy").
+DEFAULT_THREADS_POLICY = "auto: half the usable CPUs, 1 to 4 intra-op threads"
+
+
+def default_torch_threads() -> int:
+    """Intra-op threads for inference: half the CPUs this process may run on, clamped to ``[1, 4]``."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cpus = os.cpu_count() or 1
+    return max(1, min(4, cpus // 2))
+
+
+def apply_thread_policy(threads: int | Literal["auto"] | None) -> None:
+    """Set torch's intra-op threads per the policy above (``None``: leave them)."""
+    if threads is None:
+        return
+    n = default_torch_threads() if threads == "auto" else int(threads)
+    if n >= 1 and torch.get_num_threads() != n:
+        torch.set_num_threads(n)
 
 
 class YoloDetector:
     """Run a YOLOv5/TIA-YOLOv5 model on BGR ``uint8 (H, W, 3)`` images.
 
     Args:
-        model: the network (eval mode is set here).
+        model: the network (eval mode is set here; with ``fuse`` a folded copy is used, ``model`` is untouched).
         names: class names.
-        img_size: square network input size in pixels (a multiple of 32).
+        img_size: network input size in pixels (a multiple of 32): the longest side after letterboxing.
         nms: thresholds (:class:`~cropline.detect.nms.NmsConfig`).
         device: ``"cpu"`` or a CUDA device.
+        rect: rectangular letterbox (pad to a multiple of the stride only); ``False``: a square ``img_size`` input.
+        fuse: fold BatchNorm into the convolutions.
+        channels_last: ``None``: on CPU only.
+        threads: ``"auto"`` (see the module docstring), an integer, or ``None`` (leave torch's setting).
     """
 
     def __init__(self, model: YoloV5, names: tuple[str, ...], img_size: int = 640, nms: NmsConfig | None = None,
-                 device: str | torch.device = "cpu") -> None:
+                 device: str | torch.device = "cpu", *, rect: bool = True, fuse: bool = True,
+                 channels_last: bool | None = None, threads: int | Literal["auto"] | None = "auto") -> None:
         self.device = torch.device(device)
-        self.memory_format = torch.channels_last if self.device.type == "cpu" else torch.contiguous_format
+        if channels_last is None:
+            channels_last = self.device.type == "cpu"
+        self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
+        if fuse and not getattr(model, "fused", False):
+            model = fuse_model(copy.deepcopy(model))
         self.model = model.eval().to(self.device, memory_format=self.memory_format)
         self.names = tuple(names)
         self.img_size = int(img_size)
         self.nms = nms or NmsConfig()
+        self.rect = bool(rect)
+        self.stride = int(max(getattr(getattr(model, "detect", None), "strides", (32,))))
+        self._buffer: np.ndarray | None = None
+        apply_thread_policy(threads)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, img_size: int | None = None, nms: NmsConfig | None = None,
-                        device: str | torch.device = "cpu", **nms_overrides) -> YoloDetector:
+                        device: str | torch.device = "cpu", *, rect: bool = True, fuse: bool = True,
+                        channels_last: bool | None = None, threads: int | Literal["auto"] | None = "auto",
+                        **nms_overrides) -> YoloDetector:
         """Load ``path`` (a ``.pt`` from ``cropline train``); ``img_size`` defaults to the training size."""
         model, spec = load_model(path, img_size)
+        if fuse:
+            model = fuse_model(model)  # our own copy: fold in place
         nms = replace(nms or NmsConfig(), **nms_overrides)
-        return cls(model, spec.names, img_size or spec.img_size, nms, device)
+        return cls(model, spec.names, img_size or spec.img_size, nms, device, rect=rect, fuse=fuse,
+                   channels_last=channels_last, threads=threads)
 
     def forward_input(self, input_nchw: np.ndarray) -> np.ndarray:
-        """The raw decoded head output ``(B, N, 5 + nc)`` float32 for a ``(B, 3, S, S)`` float input in [0, 1]."""
+        """The raw decoded head output ``(B, N, 5 + nc)`` float32 for a ``(B, 3, H, W)`` float input in [0, 1]."""
         x = torch.from_numpy(input_nchw).to(self.device).contiguous(memory_format=self.memory_format)
         with torch.inference_mode():
             return self.model(x).float().cpu().numpy()
 
-    def __call__(self, image_bgr: np.ndarray) -> Detections:
+    def preprocess(self, image_bgr: np.ndarray):
+        """The letterbox and the network input (a buffer reused by the next call) for one BGR image."""
         if image_bgr.ndim != 3 or image_bgr.shape[2] != 3 or image_bgr.dtype != np.uint8:
             raise ValueError(f"YoloDetector: expected a BGR uint8 (H, W, 3) image, got {image_bgr.dtype} "
                              f"{image_bgr.shape}")
-        lb = letterbox(image_bgr, self.img_size)
-        prediction = self.forward_input(to_input_array(lb.image))
+        lb = letterbox(image_bgr, self.img_size, stride=self.stride if self.rect else None)
+        self._buffer = to_input_array(lb.image, out=self._buffer)
+        return lb, self._buffer
+
+    def __call__(self, image_bgr: np.ndarray) -> Detections:
+        lb, x = self.preprocess(image_bgr)
+        prediction = self.forward_input(x)
         return postprocess(prediction[0], lb, self.nms, self.names)
 
 
@@ -70,4 +139,5 @@ def load_detector(path: str | Path, **kwargs) -> YoloDetector:
     return YoloDetector.from_checkpoint(path, **kwargs)
 
 
-__all__ = ["ModelSpec", "YoloDetector", "load_detector"]
+__all__ = ["DEFAULT_THREADS_POLICY", "ModelSpec", "YoloDetector", "apply_thread_policy", "default_torch_threads",
+           "load_detector"]

@@ -172,6 +172,7 @@ def export_onnx(weights: str | Path, out_path: str | Path, config: OnnxExportCon
     from cropline import __version__
     from cropline.errors import CroplineError
     from cropline.models.checkpoint import load_model
+    from cropline.models.fuse import fuse_model
 
     config = config or OnnxExportConfig()
     out_path = Path(out_path)
@@ -180,7 +181,7 @@ def export_onnx(weights: str | Path, out_path: str | Path, config: OnnxExportCon
     check_writable(out_path, force=force)
     model, spec = load_model(weights, config.img_size)
     size = config.img_size or spec.img_size
-    model = model.float().eval()
+    model = fuse_model(model.float().eval())  # BatchNorm folded into the convolutions: fewer nodes, same outputs
     if config.dynamic:
         model = _dynamic_grid_model(model)
     example = torch.zeros(1, 3, size, size)

@@ -75,8 +75,14 @@ class Detect(nn.Module):
 
     def _grid(self, level: int, ny: int, nx: int, like: torch.Tensor) -> torch.Tensor:
         grid = getattr(self, f"grid_{level}")
-        if grid.shape[0] != ny or grid.shape[1] != nx:  # another input size: rebuild (eager use only)
-            grid = make_grid(ny, nx, like.dtype).to(like.device)
+        if grid.shape[0] != ny or grid.shape[1] != nx:  # another input size (a rect letterbox): eager use only
+            key = (level, ny, nx, like.dtype, like.device)
+            cache = self.__dict__.setdefault("_other_grids", {})  # plain dict: not state, not traced
+            if key not in cache:
+                if len(cache) > 32:
+                    cache.clear()
+                cache[key] = make_grid(ny, nx, like.dtype).to(like.device)
+            grid = cache[key]
         return grid.to(like.dtype).view(1, 1, ny, nx, 2)
 
     def forward(self, xs: list[torch.Tensor]) -> list[torch.Tensor] | torch.Tensor:

@@ -32,11 +32,37 @@ def test_detector_protocol_and_original_pixel_frame(checkpoint):
     assert np.all(det.xyxy_px >= 0) and np.all(det.xyxy_px[:, [0, 2]] <= 128) and np.all(det.xyxy_px[:, [1, 3]] <= 40)
     # The same numbers through the plain numpy path that the ONNX/TensorRT backends use (fp16 weights
     # reloaded as float32, so compare against the checkpoint's own model).
-    lb = letterbox(image, 64)
+    lb = letterbox(image, 64, stride=32)  # the torch path's rectangular letterbox: 64 x 20 → 64 x 32
+    assert lb.image.shape == (32, 64, 3)
     with torch.no_grad():
         raw = detector.model(torch.from_numpy(to_input_array(lb.image))).numpy()
     again = postprocess(raw, lb, detector.nms, detector.names)
     assert np.allclose(again.xyxy_px, det.xyxy_px) and np.array_equal(again.class_id, det.class_id)
+
+
+def test_folded_batchnorm_and_channels_last_give_the_same_boxes(checkpoint):
+    """BN folding and memory format change float rounding only; the square path is the old path."""
+    from cropline.models.fuse import count_batchnorms
+
+    path, _ = checkpoint
+    image = np.random.default_rng(1).integers(0, 255, (48, 96, 3), dtype=np.uint8)
+    plain = YoloDetector.from_checkpoint(path, conf_threshold=0.0, fuse=False, channels_last=False, rect=False)
+    fast = YoloDetector.from_checkpoint(path, conf_threshold=0.0, rect=False)
+    assert count_batchnorms(plain.model) > 0 and count_batchnorms(fast.model) == 0
+    lb, x = plain.preprocess(image)
+    a, b = plain.forward_input(x.copy()), fast.forward_input(x.copy())
+    assert np.allclose(a, b, rtol=1e-4, atol=1e-3)
+    da, db = plain(image), fast(image)
+    assert 0 < len(da) == len(db) and np.abs(da.xyxy_px - db.xyxy_px).max() < 1e-3
+
+
+def test_wrapping_a_model_does_not_fold_the_callers_copy(checkpoint):
+    from cropline.models.fuse import count_batchnorms
+
+    _, model = checkpoint
+    before = count_batchnorms(model)
+    detector = YoloDetector(model, ("maize", "weed"), 64)
+    assert count_batchnorms(model) == before and count_batchnorms(detector.model) == 0
 
 
 def test_bad_checkpoints_fail_with_a_message(tmp_path):

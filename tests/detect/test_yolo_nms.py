@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cropline.detect.nms import NmsConfig, box_iou, decode_candidates, letterbox, nms, postprocess
+from cropline.detect.nms import NmsConfig, box_iou, decode_candidates, letterbox, nms, postprocess, to_input_array
 
 
 def test_letterbox_shape_and_round_trip():
@@ -55,3 +55,56 @@ def test_decode_and_postprocess_to_original_pixels():
     assert np.allclose(det.xyxy_px, [[54, 22, 74, 42]])  # (27 - 0) / 0.5, (27 - 16) / 0.5
     multi = decode_candidates(pred, 0.15, multi_label=True)
     assert sorted(multi[2].tolist()) == [0, 1, 1]
+
+
+def _greedy_reference(xyxy, score, cls, thr):
+    order = np.argsort(-score, kind="stable")
+    keep = []
+    for i in order:
+        if all(cls[k] != cls[i] or box_iou(xyxy[k], xyxy[i])[0, 0] <= thr for k in keep):
+            keep.append(i)
+    return np.array(keep, dtype=np.int64)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_sweep_nms_is_exactly_greedy_nms(seed):
+    """Clustered, heavily overlapping boxes (long suppression chains), several classes, ties in x."""
+    rng = np.random.default_rng(seed)
+    n = 400
+    centres = rng.uniform(0, 640, (12, 2))[rng.integers(0, 12, n)] + rng.normal(0, 6, (n, 2))
+    wh = rng.uniform(8, 40, (n, 2))
+    boxes = np.column_stack((centres - wh / 2, centres + wh / 2))
+    boxes[::17, 0::2] += (boxes[0, 0] - boxes[::17, 0])[:, None]  # equal x1 values (shifted boxes)
+    score, cls = rng.uniform(0, 1, n), rng.integers(0, 1 + seed % 3, n)
+    ref = _greedy_reference(boxes, score, cls, 0.45)
+    for backend in ("numpy", "opencv"):
+        assert nms(boxes, score, cls, 0.45, max_det=n, backend=backend).tolist() == ref.tolist(), backend
+
+
+def test_sweep_nms_handles_thousands_of_candidates_without_a_matrix():
+    rng = np.random.default_rng(0)
+    n = 4032
+    xy = rng.uniform(0, 640, (n, 2))
+    boxes = np.column_stack((xy, xy + rng.uniform(4, 64, (n, 2))))
+    score = rng.uniform(0, 1, n)
+    keep = nms(boxes, score, np.zeros(n, np.int64), 0.45, max_det=n)
+    assert keep.tolist() == nms(boxes, score, np.zeros(n, np.int64), 0.45, max_det=n, backend="opencv").tolist()
+    assert nms(np.zeros((0, 4)), np.zeros(0), np.zeros(0, np.int64), 0.45).tolist() == []
+
+
+def test_rect_letterbox_pads_to_the_stride_only():
+    image = np.zeros((480, 640, 3), np.uint8)
+    lb = letterbox(image, 640, stride=32)
+    assert lb.image.shape == (480, 640, 3) and lb.pad_input_px.tolist() == [0, 0]
+    lb = letterbox(image, 416, stride=32)  # 416 x 312 → 416 x 320, 4 px above and below
+    assert lb.image.shape == (320, 416, 3) and lb.pad_input_px.tolist() == [0, 4]
+    assert letterbox(image, 416).image.shape == (416, 416, 3)  # static shape without a stride
+
+
+def test_to_input_array_matches_the_plain_numpy_conversion():
+    image = np.random.default_rng(0).integers(0, 256, (64, 96, 3), dtype=np.uint8)
+    expected = np.ascontiguousarray(image[:, :, ::-1].transpose(2, 0, 1), dtype=np.float32)[None] / 255.0
+    out = to_input_array(image)
+    assert out.dtype == np.float32 and out.flags.c_contiguous and np.array_equal(out, expected)
+    buf = np.empty((1, 3, 64, 96), np.float32)
+    assert to_input_array(image, out=buf) is buf and np.array_equal(buf, expected)

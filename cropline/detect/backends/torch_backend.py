@@ -12,13 +12,12 @@ class TorchBackend:
 
     def __init__(self, weights: str | Path, img_size: int | None = None, *, device: str = "cpu",
                  threads: int | None = None) -> None:
-        import torch
 
         from cropline.detect.yolo import YoloDetector
 
-        if threads:
-            torch.set_num_threads(int(threads))
-        self.detector = YoloDetector.from_checkpoint(weights, img_size=img_size, device=device)
+        # square input (the exported graphs' shape), BatchNorm folded, threads: the given number or cropline's policy
+        self.detector = YoloDetector.from_checkpoint(weights, img_size=img_size, device=device, rect=False,
+                                                     threads=int(threads) if threads else "auto")
         size = self.detector.img_size
         self.input_hw = (size, size)
         self.name = "torch" if device == "cpu" else f"torch-{device}"
