@@ -68,6 +68,12 @@ def check_output(path: str | Path, *, inputs: Iterable[str | Path] = (), force: 
     path = Path(path)
     if str(path) == "" or path.name in ("", ".", ".."):
         raise InputError("not a usable output name", path=path, field=option)
+    for part in path.parts:
+        if len(part.encode()) > 255:
+            raise InputError(f"a path component is {len(part.encode())} bytes long (the limit is 255)",
+                             path=str(path)[:80] + "...", field=option)
+    if len(str(path).encode()) > 4000:
+        raise InputError("the path is longer than 4000 bytes", path=str(path)[:80] + "...", field=option)
     if path.is_symlink():
         raise InputError("is a symbolic link; give the real path (an output would replace the link)",
                          path=path, field=option)
@@ -82,10 +88,6 @@ def check_output(path: str | Path, *, inputs: Iterable[str | Path] = (), force: 
                          path=path, field=option, hint="choose an output outside the inputs")
     if any(real == k or k in real.parents for k in _KERNEL_FS):
         raise InputError("is on a kernel filesystem; choose a normal folder", path=path, field=option)
-    for part in real.parts:
-        if len(part.encode()) > 255:
-            raise InputError(f"a path component is {len(part.encode())} bytes long (the limit is 255)",
-                             path=str(path)[:80] + "...", field=option)
     ancestor = real.parent
     while not ancestor.exists():
         ancestor = ancestor.parent
