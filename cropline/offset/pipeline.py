@@ -62,15 +62,20 @@ def min_frame_side_px(detector: object | None = None) -> int:
     return max(MIN_FRAME_SIDE_PX, need)
 
 
-def _colourless(image_bgr: np.ndarray) -> bool:
-    h, w = image_bgr.shape[:2]
+def _subsample(image: np.ndarray) -> np.ndarray:
+    """About 160 × 120 pixels of ``image`` (every ``step``-th row and column): the frame checks cost ~0.3 ms at
+    1080p instead of 5 ms, and a mean or a 1 % fraction over 19 000 pixels is as telling as over 2 million."""
+    h, w = image.shape[:2]
     step = max(1, min(h // 120, w // 160))
-    s = image_bgr[::step, ::step].astype(np.int16)
-    chroma = s.max(axis=2) - s.min(axis=2)
+    return image[::step, ::step]
+
+
+def _colourless(sample: np.ndarray) -> bool:
+    b, g, r = (sample[..., k].astype(np.int16) for k in range(3))
+    chroma = np.maximum(np.maximum(b, g), r) - np.minimum(np.minimum(b, g), r)
     if np.count_nonzero(chroma > NO_COLOUR_CHROMA) <= 0.01 * chroma.size:
         return True
-    g = s[..., 1]
-    return bool(np.std(s[..., 2] - g) < NO_COLOUR_TINT_STD and np.std(s[..., 0] - g) < NO_COLOUR_TINT_STD
+    return bool(np.std(r - g) < NO_COLOUR_TINT_STD and np.std(b - g) < NO_COLOUR_TINT_STD
                 and np.std(g) > NO_COLOUR_TEXTURE_STD)
 
 
@@ -80,7 +85,7 @@ def frame_problem(image_bgr: np.ndarray | None, error: str = "", *,
 
     Statuses, checked in this order: ``bad_frame`` (undecodable, empty, or not an ``(H, W, 3)`` array),
     ``too_small`` (a side below ``min_side_px``, see :data:`MIN_FRAME_SIDE_PX` and :func:`min_frame_side_px`),
-    ``black_frame`` (mean below :data:`BLACK_LEVEL`) and ``no_colour`` (grayscale: no vegetation index exists, and
+    ``black_frame`` (mean below :data:`BLACK_LEVEL`, on the subsample) and ``no_colour`` (grayscale: no vegetation index exists, and
     the project's detectors are trained on colour; see :data:`NO_COLOUR_CHROMA`). A single-channel array is
     ``no_colour`` too. Shared by the ground-plane and the image-space pipelines so both mark such frames the same
     way; such a frame never reaches the detector, and the filter coasts, then reports the row lost.
@@ -92,9 +97,10 @@ def frame_problem(image_bgr: np.ndarray | None, error: str = "", *,
     h, w = image_bgr.shape[:2]
     if min(h, w) < min_side_px:
         return TOO_SMALL, f"frame {w}x{h} is smaller than {min_side_px} px on a side: too small to find plants and rows"
-    if float(image_bgr.mean()) < BLACK_LEVEL:
+    sample = _subsample(image_bgr)
+    if float(sample.mean()) < BLACK_LEVEL:
         return BLACK_FRAME, "black frame"
-    if image_bgr.ndim == 2 or image_bgr.shape[2] == 1 or _colourless(image_bgr):
+    if image_bgr.ndim == 2 or image_bgr.shape[2] == 1 or _colourless(sample):
         return NO_COLOUR, "grayscale frame: no colour, so no vegetation index (the detectors need colour)"
     return None
 
