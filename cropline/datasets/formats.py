@@ -97,6 +97,8 @@ def read_class_names(path: str | Path) -> tuple[str, ...]:
         lines = Path(path).read_text(encoding="utf-8").splitlines()
     except OSError as exc:
         raise InputError(f"cannot read class names: {exc.strerror}", path=path) from None
+    except UnicodeDecodeError:
+        raise InputError("not a text file of class names (binary content)", path=path) from None
     names = tuple(line.strip() for line in lines if line.strip())
     if not names:
         raise InputError("no class names in file", path=path)
@@ -467,6 +469,9 @@ def parse_points(path: str | Path) -> tuple[np.ndarray, list[Issue]]:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         return np.zeros((0, 2)), [make_issue("unreadable-label", f"cannot read: {exc.strerror}", path)]
+    except UnicodeDecodeError:
+        return np.zeros((0, 2)), [make_issue("unreadable-label", "cannot read: not a text file (binary content)",
+                                             path)]
     rows: list[tuple[float, float]] = []
     issues: list[Issue] = []
     for line_no, raw in enumerate(text.splitlines(), start=1):

@@ -87,6 +87,8 @@ class Recipe:
             data = yaml.safe_load(path.read_text(encoding="utf-8"))
         except OSError as exc:
             raise ConfigError(f"cannot read recipe: {exc.strerror}", path=path) from None
+        except UnicodeDecodeError:
+            raise ConfigError("not a text YAML file (binary content)", path=path) from None
         except yaml.YAMLError as exc:
             raise ConfigError(f"not valid YAML: {exc}", path=path) from None
         if not isinstance(data, dict):

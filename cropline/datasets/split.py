@@ -226,7 +226,7 @@ def _source_of(src: Path, rel_images: Sequence[Path]) -> list[str]:
     """The source photo of each image: from ``tiles.csv``, else from the tile name, else the image itself."""
     manifest: dict[str, str] = {}
     if (src / TILES_CSV).is_file():
-        manifest = {row["tile"]: row["source"] for row in read_csv(src / TILES_CSV)}
+        manifest = {row["tile"]: row["source"] for row in read_csv(src / TILES_CSV, ("tile", "source"))}
     sources = []
     for rel in rel_images:
         key = rel.as_posix()
@@ -244,13 +244,14 @@ def _carry_tables(src: Path, out_dir: Path, rel_images: Sequence[Path], image_sp
     split_of_image = {r.as_posix(): SPLITS[k] for r, k in zip(rel_images, image_split, strict=True)}
     if (src / TILES_CSV).is_file():
         rows = [dict(row, tile=f"{split_of_image[row['tile']]}/{row['tile']}")
-                for row in read_csv(src / TILES_CSV) if row["tile"] in split_of_image]
+                for row in read_csv(src / TILES_CSV, ("tile",)) if row["tile"] in split_of_image]
         write_csv(out_dir / TILES_CSV, TILES_FIELDS, rows)
     if (src / COUNTS_CSV).is_file():
         split_of_source: dict[str, str] = {}
         for s, k in zip(sources, image_split, strict=True):
             split_of_source.setdefault(s, SPLITS[k])  # grouped: one split per source
-        rows = [dict(row, split=split_of_source.get(row["source"], "")) for row in read_csv(src / COUNTS_CSV)]
+        rows = [dict(row, split=split_of_source.get(row["source"], ""))
+                for row in read_csv(src / COUNTS_CSV, ("source",))]
         write_csv(out_dir / COUNTS_CSV, COUNTS_FIELDS, rows)
     if (src / "classes.txt").is_file():
         shutil.copy2(src / "classes.txt", out_dir / "classes.txt")

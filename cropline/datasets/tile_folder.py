@@ -186,6 +186,23 @@ def write_csv(path: Path, fieldnames: Sequence[str], rows: Sequence[dict]) -> No
         writer.writerows(rows)
 
 
-def read_csv(path: Path) -> list[dict[str, str]]:
-    with open(path, encoding="utf-8", newline="") as fh:
-        return list(csv.DictReader(fh))
+def read_csv(path: Path, required: tuple[str, ...] = ()) -> list[dict[str, str]]:
+    """Rows of a ``tiles.csv`` / ``counts.csv``; InputError naming the file (and line, column) when unreadable."""
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            fields = [f.strip() for f in reader.fieldnames or []]
+    except UnicodeDecodeError:
+        raise InputError("not a text CSV file (binary content)", path=path) from None
+    except csv.Error as exc:
+        raise InputError(f"cannot read it as CSV: {exc}", path=path) from None
+    for name in required:
+        if name not in fields:
+            raise InputError(f"no column {name!r} (columns: {', '.join(fields) or 'none'})", path=path, line=1,
+                             field=name)
+    for i, row in enumerate(rows, start=2):
+        for name in required:
+            if not (row.get(name) or "").strip():
+                raise InputError("empty cell", path=path, line=i, field=name)
+    return rows

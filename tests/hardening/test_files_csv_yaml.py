@@ -244,3 +244,30 @@ def test_split_writes_every_split_and_train_reads_it(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="ratios: ratios 0:1:0 leave the train split without images"):
         split_dataset(src, tmp_path / "ds2", ratios="0:1:0", progress=False)
     assert not (tmp_path / "ds2").exists()
+
+
+def test_split_refuses_a_binary_or_incomplete_tiles_csv(tmp_path: Path) -> None:
+    from cropline.datasets.split import split_dataset
+
+    src = tmp_path / "src"
+    _image(src / "images" / "p0.png")
+    _label(src / "labels" / "p0.txt")
+    (src / "tiles.csv").write_bytes(b"tile,source\n" + bytes(range(128, 256)))
+    with pytest.raises(InputError, match=r"tiles\.csv: not a text CSV file \(binary content\)"):
+        split_dataset(src, tmp_path / "ds", progress=False)
+    (src / "tiles.csv").write_text("tile,photo\np0.png,a\n")
+    with pytest.raises(InputError, match=r"tiles\.csv:1: source: no column 'source'"):
+        split_dataset(src, tmp_path / "ds", progress=False)
+    assert not (tmp_path / "ds").exists()
+
+
+def test_binary_recipe_and_class_names(tmp_path: Path) -> None:
+    from cropline.datasets.formats import read_class_names
+    from cropline.datasets.recipe import Recipe
+
+    path = tmp_path / "recipe.yaml"
+    path.write_bytes(bytes(range(128, 256)))
+    with pytest.raises(InputError, match=r"recipe\.yaml: not a text YAML file"):
+        Recipe.from_yaml(path)
+    with pytest.raises(InputError, match=r"recipe\.yaml: not a text file of class names"):
+        read_class_names(path)
