@@ -64,6 +64,14 @@ class DatasetSpec:
             raise ConfigError(f"no split {split!r}; the dataset has {sorted(self.splits)}", path=self.yaml_path)
         return self.splits[split]
 
+    def require_images(self, split: str) -> tuple[Path, ...]:
+        """:meth:`images`, refusing a split that lists none (ConfigError naming the YAML and the split)."""
+        images = self.images(split)
+        if not images:
+            raise ConfigError(f"the {split} split lists no images", path=self.yaml_path, field=split,
+                              hint="check the folder or list it names")
+        return images
+
 
 def load_dataset_yaml(path: str | Path) -> DatasetSpec:
     """Read a dataset YAML and list the images of each split (see the module docstring for the layout)."""

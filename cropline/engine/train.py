@@ -55,7 +55,7 @@ from cropline.engine.evaluate import plot_pr_curve, validate
 from cropline.engine.history import plot_curves, write_csv
 from cropline.engine.loss import LossConfig, YoloLoss
 from cropline.errors import ConfigError, InputError
-from cropline.fileio import atomic_open, check_writable
+from cropline.fileio import MARKER, atomic_open, check_writable, write_marker
 from cropline.models.checkpoint import ModelSpec, read_checkpoint, save_checkpoint
 from cropline.models.yolo import build_model, model_config
 
@@ -251,9 +251,7 @@ class _Run:
             raise ConfigError(f"batch size {config.batch_size} does not split over {self.env.world_size} ranks",
                               field="batch_size")
         spec = load_dataset_yaml(config.data)
-        if not spec.images("train"):
-            raise InputError("the train split lists no images", path=config.data, field="train",
-                             hint="check the folder or list it names")
+        spec.require_images("train")
         self.names = spec.names
         torch.manual_seed(config.seed)
         model = build_model(config.model, num_classes=len(self.names), img_size=config.img_size).to(self.device)
@@ -406,6 +404,8 @@ class _Run:
             last_val = self._end_epoch(epoch, nb)
         if env.is_main and not last_val and self.history:
             last_val = {k[4:]: v for k, v in self.history[-1].items() if k.startswith("val_")}
+        if env.is_main:
+            write_marker(self.out_dir, command="cropline train", complete=True)
         return TrainResult(self.out_dir, self.out_dir / "last.pt", self.out_dir / "best.pt", self.epoch,
                            self.best_fitness, last_val, tuple(self.history), env.rank)
 
@@ -483,8 +483,12 @@ def train(config: TrainConfig, out_dir: str | Path, *, force: bool = False, prog
     out_dir = Path(out_dir)
     env = distributed_env()
     if env.is_main:
-        check_writable(out_dir, force=force)
+        # a run killed before its first checkpoint left only its marker and config: start it again in place
+        restartable = (out_dir / MARKER).exists() and not (out_dir / "last.pt").exists()
+        if not restartable:
+            check_writable(out_dir, force=force)
         out_dir.mkdir(parents=True, exist_ok=True)
+        write_marker(out_dir, command="cropline train", complete=False)
         for stale in ("last.pt", "best.pt", "metrics.csv", "curves.png", "pr_curve.png"):
             (out_dir / stale).unlink(missing_ok=True)
         _write_config(config, out_dir)
