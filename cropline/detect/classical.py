@@ -63,6 +63,8 @@ DEFAULT_CONTRAST_SCALE: dict[str, float] = {"exg": 0.2, "exgr": 0.3, "hsv": 0.4}
 HSV_GREEN_HUE = (30, 90)
 #: Bins of the histogram Otsu runs on.
 OTSU_BINS = 256
+#: Percentiles spanning Otsu's histogram (a few extreme pixels must not squash it).
+OTSU_PERCENTILES = (0.1, 99.9)
 
 
 @dataclass(frozen=True)
@@ -87,6 +89,11 @@ class PlantComponents:
 def vegetation_index(image_bgr: np.ndarray, index: VegetationIndex = "exg", *, min_brightness: float = 30.0) -> np.ndarray:
     """Per-pixel vegetation index, float32 ``(H, W)``; see the module docstring for each index's range.
 
+    ``"exg"`` and ``"exgr"`` are computed with OpenCV's per-channel float32 arithmetic in exactly the order (and
+    so with exactly the rounding) of the plain NumPy formula ``2 g − r − b``, ``r, g, b = R, G, B / (R + G + B)``:
+    the values are bit-identical to it, only several times faster (one pass per operation instead of NumPy's
+    strided per-channel views and temporaries).
+
     Args:
         image_bgr: ``(H, W, 3)`` uint8 BGR image.
         index: ``"exg"``, ``"exgr"`` or ``"hsv"``.
@@ -95,39 +102,146 @@ def vegetation_index(image_bgr: np.ndarray, index: VegetationIndex = "exg", *, m
     image = _check_image(image_bgr)
     if index not in INDICES:
         raise InputError(f"unknown vegetation index {index!r}; expected one of {', '.join(INDICES)}", field="index")
-    bgr = image.astype(np.float32)
-    total = bgr.sum(axis=2)
-    dark = total < min_brightness
     if index == "hsv":
+        total = image.astype(np.float32).sum(axis=2)
+        dark = total < min_brightness
         hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
         hue = hsv[..., 0]
         green = (hue >= HSV_GREEN_HUE[0]) & (hue <= HSV_GREEN_HUE[1]) & ~dark
         return np.where(green, hsv[..., 1].astype(np.float32) / 255.0, np.float32(0.0))
-    safe_total = np.where(dark, np.float32(1.0), total)
-    b, g, r = (bgr[..., i] / safe_total for i in range(3))
-    exg = 2.0 * g - r - b
-    value = exg if index == "exg" else exg - (1.4 * r - g)
-    return np.where(dark, np.float32(0.0), value).astype(np.float32)
+    b, g, r = (np.asarray(c, dtype=np.float32) for c in cv2.split(image))
+    total = cv2.add(cv2.add(b, g), r)  # exact: sums of three integers
+    darkest = cv2.minMaxLoc(total)[0]
+    any_dark = darkest < np.float32(min_brightness)
+    # dark pixels get 0 below; a zero total must not divide (the value is discarded)
+    safe = cv2.max(total, 1.0) if darkest < 1.0 else total
+    bn, gn, rn = cv2.divide(b, safe), cv2.divide(g, safe), cv2.divide(r, safe)
+    value = cv2.subtract(cv2.subtract(cv2.add(gn, gn), rn), bn)  # (2g − r) − b, rounded as NumPy rounds it
+    if index == "exgr":
+        value = value - (1.4 * rn - gn)
+    if any_dark:
+        value[total < np.float32(min_brightness)] = 0.0
+    return value
 
 
 def otsu_threshold(values: np.ndarray, *, bins: int = OTSU_BINS) -> float:
     """Otsu's threshold of a float array (any shape): the split maximising the between-class variance.
 
     The histogram spans the 0.1 … 99.9 percentiles, so a few extreme pixels do not squash it.
+
+    A float32 array (a vegetation index) takes a fast path that gives the same threshold as the plain NumPy
+    computation (``np.percentile`` + ``np.histogram``, kept for other dtypes and as a fallback) without sorting or
+    histogramming the image in float64: the two percentiles are *exact* order statistics, found by locating them
+    in an 8-bit histogram and then partitioning only the few pixels in a window around each; the 256-bin histogram
+    is an 8-bit quantisation on ``[lo, hi]`` (OpenCV, one pass) with the pixels outside the range, counted exactly
+    in the first step, taken out of the end bins. The quantisation is float32 arithmetic, so a pixel within about
+    1e-5 of a bin's width from a bin edge may land in the neighbouring bin; that moves Otsu's argmax only when two
+    splits tie to that precision (not seen on the benchmark frames).
     """
+    arr = np.asarray(values)
+    if arr.dtype == np.float32 and 2 <= arr.size < 2**24:
+        fast = _otsu_float32(np.ascontiguousarray(arr).reshape(1, -1) if arr.ndim != 2 else arr, bins)
+        if fast is not None:
+            return fast
+    return _otsu_reference(arr, bins)
+
+
+def _otsu_reference(values: np.ndarray, bins: int) -> float:
+    """The plain NumPy Otsu threshold (float64 percentiles and histogram); see :func:`otsu_threshold`."""
     flat = np.asarray(values, dtype=np.float64).reshape(-1)
-    lo, hi = np.percentile(flat, [0.1, 99.9])
+    lo, hi = np.percentile(flat, OTSU_PERCENTILES)
     if not hi > lo:
         return float(hi)
     counts, edges = np.histogram(flat, bins=bins, range=(lo, hi))
+    return _otsu_split(counts.astype(np.float64), edges)
+
+
+def _otsu_split(counts: np.ndarray, edges: np.ndarray) -> float:
+    """Otsu's split of a histogram (``counts`` float64, ``edges`` its ``len(counts) + 1`` bin edges)."""
     centres = (edges[:-1] + edges[1:]) / 2
-    w0 = np.cumsum(counts).astype(np.float64)
+    w0 = np.cumsum(counts)
     w1 = w0[-1] - w0
     m0 = np.cumsum(counts * centres)
     mu0 = m0 / np.maximum(w0, 1)
     mu1 = (m0[-1] - m0) / np.maximum(w1, 1)
     between = w0 * w1 * (mu0 - mu1) ** 2
     return float(edges[int(np.argmax(between)) + 1])
+
+
+def _otsu_float32(img: np.ndarray, bins: int) -> float | None:
+    """Fast path of :func:`otsu_threshold` for a 2-D float32 array; ``None`` where it cannot be sure (NaN, inf,
+    a window that misses its order statistic), and the caller falls back to NumPy."""
+    if not cv2.checkRange(img):
+        return None
+    n = img.size
+    vmin, vmax, _, _ = cv2.minMaxLoc(img)
+    if not vmax > vmin:
+        return float(vmax)
+    quantiles = np.true_divide(np.asarray(OTSU_PERCENTILES), 100)
+    virtual = (n - 1) * quantiles  # np.percentile's "linear" method, bit for bit
+    previous = np.floor(virtual)
+    gamma = virtual - previous
+    # coarse 8-bit histogram over [vmin, vmax] to locate the order statistics
+    scale = 255.0 / (vmax - vmin)
+    coarse_u8 = cv2.addWeighted(img, scale, img, 0.0, -vmin * scale, dtype=cv2.CV_8U)
+    coarse = np.cumsum(cv2.calcHist([coarse_u8], [0], None, [256], [0, 256]).ravel().astype(np.int64))
+    result: list[float] = []
+    outside: list[int] = []  # pixels below lo, pixels above hi
+    for k in range(2):
+        r0 = min(int(previous[k]), n - 1)
+        r1 = min(r0 + 1, n - 1)
+        window = _order_window(img, coarse, (r0, r1), vmin, scale)
+        if window is None:
+            return None
+        below, part = window
+        a, b = float(part[r0 - below]), float(part[r1 - below])
+        value = _lerp(a, b, float(gamma[k]))
+        result.append(value)
+        # exact counts of the pixels outside [lo, hi], from the window around the percentile
+        if k == 0:
+            outside.append(below + int(np.count_nonzero(part.astype(np.float64) < value)))
+        else:
+            outside.append(n - below - int(np.count_nonzero(part.astype(np.float64) <= value)))
+    lo, hi = result
+    if not hi > lo:
+        return float(hi)
+    t = bins / (hi - lo)
+    if bins != 256 or abs(lo) * t > 1024:  # 8-bit bins only; and float32 x = v·t − lo·t must not cancel badly
+        return None
+    edges = np.linspace(lo, hi, bins + 1)  # np.histogram's edges
+    # round(x − 0.5) = floor(x), the bin index; pixels outside [lo, hi] saturate into the end bins
+    q = cv2.addWeighted(img, t, img, 0.0, -lo * t - 0.5, dtype=cv2.CV_8U)
+    counts = cv2.calcHist([q], [0], None, [256], [0, 256]).ravel().astype(np.float64)
+    counts[0] -= outside[0]
+    counts[-1] -= outside[1]
+    if counts[0] < 0 or counts[-1] < 0:
+        return None
+    return _otsu_split(counts, edges)
+
+
+def _order_window(img: np.ndarray, coarse_cum: np.ndarray, ranks: tuple[int, int], vmin: float,
+                  scale: float) -> tuple[int, np.ndarray] | None:
+    """The pixels of a value window holding the order statistics ``ranks`` (0-based, ascending), partitioned so
+    that they sit at ``ranks − below``; ``(below, partitioned values)`` with ``below`` the exact number of pixels
+    under the window, or ``None`` if the window (one coarse bin wider than needed on each side) misses them."""
+    b0, b1 = np.searchsorted(coarse_cum, ranks, side="right")
+    lo_edge = np.float32(vmin + (int(b0) - 1.5) / scale)
+    hi_edge = np.float32(vmin + (int(b1) + 1.5) / scale)
+    below = cv2.countNonZero(cv2.compare(img, float(lo_edge), cv2.CMP_LT))
+    inside = cv2.findNonZero(cv2.inRange(img, float(lo_edge), float(hi_edge)))
+    if inside is None:
+        return None
+    values = img[inside[:, 0, 1], inside[:, 0, 0]]
+    k0, k1 = ranks[0] - below, ranks[1] - below
+    if k0 < 0 or k1 >= len(values):
+        return None
+    return below, np.partition(values, (k0, k1))
+
+
+def _lerp(a: float, b: float, t: float) -> float:
+    """NumPy's percentile interpolation (``numpy.lib._function_base_impl._lerp``) for float64 scalars."""
+    diff = b - a
+    return b - diff * (1 - t) if t >= 0.5 else a + diff * t
 
 
 def vegetation_mask(
@@ -151,7 +265,7 @@ def vegetation_mask(
         open_px, close_px: morphology kernel sizes (opening removes specks, closing fills leaf gaps);
             ``None`` = relative to the image size (see :func:`default_morphology_px`); 0 or 1 = none.
     """
-    return _segment(image_bgr, index, threshold, min_index, adaptive_window_frac, open_px, close_px)[0]
+    return _segment(image_bgr, index, threshold, min_index, adaptive_window_frac, open_px, close_px)[0].view(bool)
 
 
 def default_morphology_px(image_shape: tuple[int, ...]) -> tuple[int, int]:
@@ -222,92 +336,304 @@ class ClassicalDetector:
 
     def mask(self, image_bgr: np.ndarray) -> np.ndarray:
         """The cleaned vegetation mask this detector works on, bool ``(H, W)``."""
-        return self._mask(image_bgr)[0]
+        return self._mask(image_bgr)[0].view(bool)
 
     def analyse(self, image_bgr: np.ndarray) -> PlantComponents:
-        """Detections plus the mask, threshold and split flags behind them."""
-        mask, thr, index_img = self._mask(image_bgr)
+        """Detections plus the mask, threshold and split flags behind them.
+
+        No Python loop over components or pieces, and almost no per-pixel work: the mask is read once into its
+        horizontal runs (about a tenth as many as its pixels), and every per-component quantity comes from them,
+        for all components at once — areas and boxes, centroids and second moments (closed-form sums over each
+        run, exact integers, so the centroid is bit-identical to the mean of the pixel coordinates), the major
+        axis in closed form, the extent along it from the runs' end pixels (the projection is monotonic along a
+        run), only for components whose box allows them to be elongated at all; per-piece boxes and sums from
+        the runs of split components, cut into pixels only where a piece boundary crosses a run; the mean
+        index per detection from an integral image. Result: the same detections as cutting each component's
+        pixel list (the previous implementation), several times faster.
+        """
+        mask_u8, thr, index_img = self._mask(image_bgr)
+        mask = mask_u8.view(bool)
         h, w = mask.shape
         min_area = max(self.min_area_px_floor, self.min_area_frac * h * w)
         max_area = self.max_area_frac * h * w
-        _, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-        areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64)
-        keep = np.flatnonzero(areas >= min_area) + 1  # label ids
+        empty = PlantComponents(mask, thr, float("nan"), Detections.empty(self.names), np.zeros(0, bool))
+        n_labels, labels = cv2.connectedComponents(mask_u8, connectivity=8)
+        runs = _Runs.of(mask_u8, labels)
+        if runs is None:
+            return empty
+        comps = _Components(runs, n_labels)
+        keep = np.flatnonzero(comps.area >= min_area)  # label ids, ascending
         if len(keep) == 0:
-            return PlantComponents(mask, thr, float("nan"), Detections.empty(self.names), np.zeros(0, bool))
-        pixels = _pixels_by_label(labels, keep)
-        axes = [_major_axis(p) for p in pixels]
-        lengths = np.array([_extent_along_px(p, centre, axis) for p, (centre, axis) in zip(pixels, axes, strict=True)])
-        thickness = areas[keep - 1] / lengths  # mean width of a strip of that length and area
-        elongated = lengths > self.split_length_ratio * thickness
+            return empty
+        area = comps.area[keep]
+        length, cand = comps.lengths(keep, self.split_length_ratio)
+        thickness = area / length  # mean width of a strip of that length and area
+        elongated = cand & (length > self.split_length_ratio * thickness)
         plant_size = self.plant_size_px
         if plant_size is None:
-            sizes = np.maximum(stats[keep, cv2.CC_STAT_WIDTH], stats[keep, cv2.CC_STAT_HEIGHT]).astype(np.float64)
+            sizes = np.maximum(comps.right[keep] - comps.left[keep], comps.bottom[keep] - comps.top[keep]) + 1.0
             compact = ~elongated if (~elongated).any() else np.ones(len(keep), bool)
             # area-weighted: the size of the component a typical vegetation pixel is in, so that a crowd of
             # soil specks does not make the plants look long
-            plant_size = _weighted_median(sizes[compact], areas[keep - 1][compact])
+            plant_size = _weighted_median(sizes[compact], area[compact])
         plant_size = max(plant_size, 1.0)
+        piece_px = np.maximum(thickness, plant_size)
+        split = elongated & (length > self.split_length_ratio * piece_px)
+        n_pieces = np.where(split, np.maximum(1, np.rint(length / piece_px)).astype(np.int64), 1)
+        units = comps.units(keep, split, n_pieces, length, cv2.integral(index_img, sdepth=cv2.CV_64F))
+        ok = (units.count >= min_area) & (units.count <= max_area)
+        ok &= ~units.split | (units.across <= self.max_piece_aspect * np.repeat(piece_px, n_pieces))
         contrast = self.contrast_scale or DEFAULT_CONTRAST_SCALE[self.index]
-        boxes: list[np.ndarray] = []
-        conf: list[float] = []
-        split: list[bool] = []
-        for pts_vu, (centre, axis), length, thick in zip(pixels, axes, lengths, thickness, strict=True):
-            piece_px = max(float(thick), plant_size)
-            pieces = _split_along(pts_vu, centre, axis, piece_px) if length > self.split_length_ratio * piece_px \
-                else [pts_vu]
-            for piece in pieces:
-                if len(piece) < min_area or len(piece) > max_area:
-                    continue
-                if len(pieces) > 1 and _extent_across_px(piece, axis) > self.max_piece_aspect * piece_px:
-                    continue  # a slice across a wide mat, not a piece of a row
-                v, u = piece[:, 0], piece[:, 1]
-                greenness = np.clip((float(index_img[v, u].mean()) - thr) / contrast, 0.0, 1.0)
-                size = min(1.0, len(piece) / (self.size_saturation * min_area))
-                if greenness * size < self.min_confidence:
-                    continue
-                boxes.append(np.array([u.min(), v.min(), u.max() + 1, v.max() + 1], dtype=np.float64))
-                conf.append(float(greenness * size))
-                split.append(len(pieces) > 1)
-        if not boxes:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean_index = units.index_sum / units.count
+        greenness = np.clip((mean_index - thr) / contrast, 0.0, 1.0)
+        size = np.minimum(1.0, units.count / (self.size_saturation * min_area))
+        conf = greenness * size
+        ok &= conf >= self.min_confidence
+        if not ok.any():
             return PlantComponents(mask, thr, plant_size, Detections.empty(self.names), np.zeros(0, bool))
-        det = Detections(np.stack(boxes), np.asarray(conf), np.zeros(len(boxes), np.int64), self.names)
-        return PlantComponents(mask, thr, plant_size, det, np.asarray(split))
+        det = Detections(units.xyxy[ok], conf[ok], np.zeros(int(ok.sum()), np.int64), self.names)
+        return PlantComponents(mask, thr, plant_size, det, units.split[ok])
 
     def _mask(self, image_bgr: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
         return _segment(image_bgr, self.index, self.threshold, self.min_index, self.adaptive_window_frac,
                         self.open_px, self.close_px, self.min_brightness)
 
 
+@dataclass(frozen=True)
+class _Runs:
+    """Horizontal runs of a binary mask: row ``v``, columns ``a`` … ``b − 1``, component label ``lab``; ``(R,)``
+    int64 each, in raster order. A run lies in one 8-connected component, so one label read per run suffices."""
+
+    v: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    lab: np.ndarray
+
+    @classmethod
+    def of(cls, mask_u8: np.ndarray, labels: np.ndarray) -> _Runs | None:
+        """The runs of ``mask_u8`` (uint8, nonzero = set) labelled from ``labels``; ``None`` for an empty mask."""
+        h, w = mask_u8.shape
+        padded = cv2.copyMakeBorder(mask_u8, 0, 0, 1, 1, cv2.BORDER_CONSTANT, value=0)
+        # a change between neighbours: every row starts and ends at 0, so changes pair up as (start, end)
+        change = cv2.compare(padded[:, 1:], padded[:, :-1], cv2.CMP_NE)
+        xy = cv2.findNonZero(change)
+        if xy is None:
+            return None
+        xy = xy.reshape(-1, 2).astype(np.int64)
+        v, a, b = xy[0::2, 1], xy[0::2, 0], xy[1::2, 0]
+        return cls(v, a, b, labels.reshape(-1)[v * w + a].astype(np.int64))
+
+    def sums(self, integral: np.ndarray, v: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Sums over row segments ``v, a … b − 1`` of the image whose (float64) integral image is given."""
+        return integral[v + 1, b] - integral[v, b] - integral[v + 1, a] + integral[v, a]
+
+
+@dataclass(frozen=True)
+class _Units:
+    """Detection candidates (whole components and pieces of split ones) in output order, as parallel arrays."""
+
+    count: np.ndarray  # (U,) pixels
+    xyxy: np.ndarray  # (U, 4) box, float64
+    index_sum: np.ndarray  # (U,) sum of the vegetation index over the pixels
+    split: np.ndarray  # (U,) bool, a piece of a split component
+    across: np.ndarray  # (U,) extent across the major axis (pieces only; 0 elsewhere)
+
+
+class _Components:
+    """Per-component geometry of all components at once, from the mask's runs (see
+    :meth:`ClassicalDetector.analyse`); arrays indexed by label."""
+
+    def __init__(self, runs: _Runs, n_labels: int) -> None:
+        self.runs = runs
+        self.n_labels = n_labels
+        lab, v, a, b = runs.lab, runs.v, runs.a, runs.b
+        n = b - a
+        big = np.iinfo(np.int64).max
+        self.left, self.top = np.full(n_labels, big), np.full(n_labels, big)
+        self.right, self.bottom = np.full(n_labels, -1), np.full(n_labels, -1)
+        np.minimum.at(self.left, lab, a)
+        np.maximum.at(self.right, lab, b - 1)
+        np.minimum.at(self.top, lab, v)
+        np.maximum.at(self.bottom, lab, v)
+        # raw moments per run in closed form (sums of consecutive integers and their squares), exact in int64
+        su = n * (a + b - 1) // 2
+        suu = _sum_squares_to(b - 1) - _sum_squares_to(a - 1)
+
+        def per_label(x: np.ndarray) -> np.ndarray:
+            return np.bincount(lab, weights=x, minlength=n_labels).astype(np.int64)  # exact below 2**53
+
+        cnt, sv, su, svv, suu, suv = (per_label(x) for x in (n, v * n, su, v * v * n, suu, v * su))
+        self.area = cnt.astype(np.float64)
+        nf = np.maximum(cnt, 1).astype(np.float64)
+        self.centre_v, self.centre_u = sv / nf, su / nf  # = the mean of the pixel coordinates, bit for bit
+        # n² × covariance, exact in int64; its main eigenvector in closed form
+        cvv, cuu, cvu = cnt * svv - sv * sv, cnt * suu - su * su, cnt * suv - sv * su
+        angle = 0.5 * np.arctan2((2 * cvu).astype(np.float64), (cvv - cuu).astype(np.float64))
+        self.axis_v, self.axis_u = np.cos(angle), np.sin(angle)
+        # set by lengths(): the runs of the possibly elongated components and their end pixels' projections
+        self._cand_runs = np.zeros(0, np.int64)
+        self._t_ends = (np.zeros(0), np.zeros(0))
+        self._tmin = np.zeros(n_labels)
+
+    def _along(self, lab: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Projection of pixels onto their component's major axis (through its centroid)."""
+        return (v - self.centre_v[lab]) * self.axis_v[lab] + (u - self.centre_u[lab]) * self.axis_u[lab]
+
+    def lengths(self, keep: np.ndarray, ratio: float) -> tuple[np.ndarray, np.ndarray]:
+        """Extent along the major axis of each kept component (``(K,)`` px), and which were measured exactly.
+
+        A component can only be elongated (``L² > ratio × area``) if its bounding box, projected onto the axis,
+        is long enough; for the others (most plants) the bound itself stands in, as it never makes them elongated
+        or split, and the projection is skipped.
+        """
+        av, au = self.axis_v[keep], self.axis_u[keep]
+        height, width = self.bottom[keep] - self.top[keep], self.right[keep] - self.left[keep]
+        bound = height * np.abs(av) + width * np.abs(au) + 1.0
+        cand = bound * bound * (1 + 1e-9) > ratio * self.area[keep]
+        length = bound.copy()
+        if not cand.any():
+            return length, cand
+        is_cand = np.zeros(self.n_labels, bool)
+        is_cand[keep[cand]] = True
+        r = self.runs
+        idx = np.flatnonzero(is_cand[r.lab])
+        lab, v = r.lab[idx], r.v[idx]
+        ta, tb = self._along(lab, v, r.a[idx]), self._along(lab, v, r.b[idx] - 1)
+        tmin = np.full(self.n_labels, np.inf)
+        tmax = np.full(self.n_labels, -np.inf)
+        np.minimum.at(tmin, lab, np.minimum(ta, tb))
+        np.maximum.at(tmax, lab, np.maximum(ta, tb))
+        self._cand_runs, self._t_ends, self._tmin = idx, (ta, tb), tmin
+        ids = keep[cand]
+        length[cand] = tmax[ids] - tmin[ids] + 1.0
+        return length, cand
+
+    def units(self, keep: np.ndarray, split: np.ndarray, n_pieces: np.ndarray, length: np.ndarray,
+              integral: np.ndarray) -> _Units:
+        """Whole components and the pieces of the split ones, in label order (pieces in order along the axis)."""
+        r = self.runs
+        first = np.zeros(len(keep), np.int64)
+        first[1:] = np.cumsum(n_pieces)[:-1]
+        total = int(n_pieces.sum())
+        whole_ids, whole = keep[~split], first[~split]
+        count = np.zeros(total)
+        xyxy = np.zeros((total, 4))
+        across = np.zeros(total)
+        is_piece = np.repeat(split, n_pieces)
+        count[whole] = self.area[whole_ids]
+        xyxy[whole] = np.column_stack((self.left[whole_ids], self.top[whole_ids], self.right[whole_ids] + 1,
+                                       self.bottom[whole_ids] + 1))
+        unit_of_label = np.full(self.n_labels, -1, np.int64)
+        unit_of_label[whole_ids] = whole
+        run_unit = unit_of_label[r.lab]
+        whole_runs = np.flatnonzero(run_unit >= 0)
+        index_sum = np.bincount(run_unit[whole_runs], minlength=total,
+                                weights=r.sums(integral, r.v[whole_runs], r.a[whole_runs], r.b[whole_runs]))
+        if split.any():
+            seg_unit, seg_lab, seg_v, seg_a, seg_b = self._pieces(keep, split, n_pieces, first, length)
+            n = seg_b - seg_a
+            count += np.bincount(seg_unit, weights=n, minlength=total)
+            index_sum += np.bincount(seg_unit, weights=r.sums(integral, seg_v, seg_a, seg_b), minlength=total)
+            big = np.iinfo(np.int64).max
+            lo_u, lo_v = np.full(total, big), np.full(total, big)
+            hi_u, hi_v = np.full(total, -1), np.full(total, -1)
+            np.minimum.at(lo_u, seg_unit, seg_a)
+            np.maximum.at(hi_u, seg_unit, seg_b - 1)
+            np.minimum.at(lo_v, seg_unit, seg_v)
+            np.maximum.at(hi_v, seg_unit, seg_v)
+            # across the axis: u·dv − v·du, monotonic along a segment, so its extremes are at the end pixels
+            av, au = self.axis_v[seg_lab], self.axis_u[seg_lab]
+            c_a, c_b = seg_a * av - seg_v * au, (seg_b - 1) * av - seg_v * au
+            lo_c, hi_c = np.full(total, np.inf), np.full(total, -np.inf)
+            np.minimum.at(lo_c, seg_unit, np.minimum(c_a, c_b))
+            np.maximum.at(hi_c, seg_unit, np.maximum(c_a, c_b))
+            p = is_piece
+            xyxy[p] = np.column_stack((lo_u[p], lo_v[p], hi_u[p] + 1, hi_v[p] + 1))
+            across[p] = hi_c[p] - lo_c[p] + 1.0
+        return _Units(count, xyxy, index_sum, is_piece, across)
+
+    def _pieces(self, keep: np.ndarray, split: np.ndarray, n_pieces: np.ndarray, first: np.ndarray,
+                length: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Row segments of the split components, each inside one piece: ``(unit, label, v, a, b)``.
+
+        Piece ``k`` of ``n`` holds the pixels with ``floor((t − t_min) / L × n) = k`` (``t`` the projection on
+        the axis, ``L`` the extent). That is monotonic along a run, so a run whose two end pixels fall in the
+        same piece lies in it whole; only the runs that a piece boundary crosses are cut into single pixels.
+        """
+        r = self.runs
+        ids = keep[split]
+        span = np.zeros(self.n_labels)
+        span[ids] = length[split]
+        npc = np.zeros(self.n_labels, np.int64)
+        npc[ids] = n_pieces[split]
+        base = np.zeros(self.n_labels, np.int64)
+        base[ids] = first[split]
+        in_split = npc[r.lab[self._cand_runs]] > 0
+        idx = self._cand_runs[in_split]
+        ta, tb = self._t_ends[0][in_split], self._t_ends[1][in_split]
+        lab = r.lab[idx]
+
+        def piece(t: np.ndarray, lab: np.ndarray) -> np.ndarray:
+            return np.minimum(((t - self._tmin[lab]) / span[lab] * npc[lab]).astype(np.int64), npc[lab] - 1)
+
+        wa, wb = piece(ta, lab), piece(tb, lab)
+        whole = wa == wb
+        cut = np.flatnonzero(~whole)
+        unit = [base[lab[whole]] + wa[whole]]
+        labs, vs, a_s, b_s = [lab[whole]], [r.v[idx[whole]]], [r.a[idx[whole]]], [r.b[idx[whole]]]
+        if len(cut):
+            ci = idx[cut]
+            n = r.b[ci] - r.a[ci]
+            start = np.repeat(np.cumsum(n) - n, n)
+            which_run = np.repeat(np.arange(len(ci)), n)
+            u = r.a[ci][which_run] + (np.arange(int(n.sum())) - start)
+            pl, pv = lab[cut][which_run], r.v[ci][which_run]
+            unit.append(base[pl] + piece(self._along(pl, pv, u), pl))
+            labs.append(pl)
+            vs.append(pv)
+            a_s.append(u)
+            b_s.append(u + 1)
+        return tuple(np.concatenate(x) for x in (unit, labs, vs, a_s, b_s))
+
+
+def _sum_squares_to(m: np.ndarray) -> np.ndarray:
+    """``0² + 1² + … + m²`` (0 for ``m < 1``), exact int64."""
+    return m * (m + 1) * (2 * m + 1) // 6
+
+
 def _segment(image_bgr: np.ndarray, index: VegetationIndex, threshold: ThresholdMethod | float,
              min_index: float | None, adaptive_window_frac: float, open_px: int | None, close_px: int | None,
              min_brightness: float = 30.0) -> tuple[np.ndarray, float, np.ndarray]:
-    """Shared body of :func:`vegetation_mask` and the detector: ``(mask (H, W) bool, threshold, index (H, W))``."""
+    """Shared body of :func:`vegetation_mask` and the detector: ``(mask (H, W) uint8 0/1, threshold, index (H, W))``.
+
+    The mask stays uint8 (what OpenCV's morphology and labelling take) and is 0/1, so that ``mask.view(bool)`` is
+    the bool mask without another pass.
+    """
     values = vegetation_index(image_bgr, index, min_brightness=min_brightness)
     floor = DEFAULT_MIN_INDEX[index] if min_index is None else float(min_index)
     if threshold == "otsu":
         thr = max(otsu_threshold(values), floor)
-        mask = values > thr
+        mask_u8 = cv2.compare(values, thr, cv2.CMP_GT)  # = values > thr, compared in float32 like NumPy
     elif threshold == "adaptive":
         window = _odd(adaptive_window_frac * min(values.shape), minimum=3)
         local = cv2.blur(values, (window, window), borderType=cv2.BORDER_REFLECT)
         thr = floor
-        mask = (values > local) & (values > floor)
+        mask_u8 = ((values > local) & (values > floor)).astype(np.uint8)
     elif isinstance(threshold, (int, float)) and not isinstance(threshold, bool):
         # A fixed threshold is the user's number; the floor applies only if they also set one.
         thr = float(threshold) if min_index is None else max(float(threshold), floor)
-        mask = values > thr
+        mask_u8 = cv2.compare(values, thr, cv2.CMP_GT)
     else:
         raise InputError(f"unknown threshold {threshold!r}; expected one of {', '.join(THRESHOLDS)} or a number",
                          field="threshold")
     auto_open, auto_close = default_morphology_px(values.shape)
-    mask_u8 = mask.astype(np.uint8)
     for size, op in ((auto_open if open_px is None else open_px, cv2.MORPH_OPEN),
                      (auto_close if close_px is None else close_px, cv2.MORPH_CLOSE)):
         if size and size > 1:
             kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(size), int(size)))
             mask_u8 = cv2.morphologyEx(mask_u8, op, kernel)
-    return mask_u8.astype(bool), thr, values
+    return cv2.bitwise_and(mask_u8, 1), thr, values
 
 
 def _check_image(image_bgr: np.ndarray) -> np.ndarray:
@@ -327,52 +653,3 @@ def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
 def _odd(value: float, minimum: int = 1) -> int:
     n = max(minimum, int(round(value)))
     return n if n % 2 else n + 1
-
-
-def _pixels_by_label(labels: np.ndarray, label_ids: np.ndarray) -> list[np.ndarray]:
-    """The ``(v, u)`` int pixel coordinates of each listed label, one ``(n_i, 2)`` array each, in one pass."""
-    v, u = np.nonzero(labels)
-    lab = labels[v, u]
-    order = np.argsort(lab, kind="stable")
-    lab, v, u = lab[order], v[order], u[order]
-    starts = np.searchsorted(lab, label_ids, side="left")
-    ends = np.searchsorted(lab, label_ids, side="right")
-    vu = np.column_stack((v, u))
-    return [vu[s:e] for s, e in zip(starts, ends, strict=True)]
-
-
-def _major_axis(pts_vu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centroid and unit major-axis direction ``(dv, du)`` of a pixel set (its covariance's main eigenvector)."""
-    pts = pts_vu.astype(np.float64)
-    centre = pts.mean(axis=0)
-    if len(pts) < 2:
-        return centre, np.array([1.0, 0.0])
-    dv, du = pts[:, 0] - centre[0], pts[:, 1] - centre[1]
-    svv, suu, svu = float(np.mean(dv * dv)), float(np.mean(du * du)), float(np.mean(dv * du))
-    # main eigenvector of [[svv, svu], [svu, suu]] in closed form (no BLAS call per component)
-    angle = 0.5 * np.arctan2(2 * svu, svv - suu)
-    return centre, np.array([np.cos(angle), np.sin(angle)])
-
-
-def _extent_along_px(pts_vu: np.ndarray, centre_vu: np.ndarray, axis_vu: np.ndarray) -> float:
-    """Extent of a pixel set along the direction ``axis_vu`` through ``centre_vu``, pixels."""
-    t = (pts_vu[:, 0] - centre_vu[0]) * axis_vu[0] + (pts_vu[:, 1] - centre_vu[1]) * axis_vu[1]
-    return float(t.max() - t.min() + 1.0)
-
-
-def _extent_across_px(piece_vu: np.ndarray, axis_vu: np.ndarray) -> float:
-    """Extent of a pixel set across the direction ``axis_vu`` (unit ``(dv, du)``), pixels."""
-    t = piece_vu[:, 1] * axis_vu[0] - piece_vu[:, 0] * axis_vu[1]
-    return float(t.max() - t.min() + 1.0)
-
-
-def _split_along(pts_vu: np.ndarray, centre_vu: np.ndarray, axis_vu: np.ndarray,
-                 piece_length_px: float) -> list[np.ndarray]:
-    """Cut a pixel set into consecutive slices about ``piece_length_px`` long along ``axis_vu``."""
-    t = (pts_vu[:, 0] - centre_vu[0]) * axis_vu[0] + (pts_vu[:, 1] - centre_vu[1]) * axis_vu[1]
-    span = t.max() - t.min() + 1.0
-    n = max(1, int(round(span / piece_length_px)))
-    which = np.minimum(((t - t.min()) / span * n).astype(np.int64), n - 1)
-    order = np.argsort(which, kind="stable")
-    bounds = np.searchsorted(which[order], np.arange(n + 1))
-    return [pts_vu[order[bounds[i]:bounds[i + 1]]] for i in range(n)]
