@@ -42,6 +42,7 @@ COMMANDS: dict[str, str] = {
     "calibrate": "cropline.cli.calibrate:calibrate",
     "simulate": "cropline.cli.simulate:simulate",
     "gnss": "cropline.cli.gnss:gnss",
+    "replay": "cropline.cli.replay:replay",
 }
 
 

@@ -73,6 +73,8 @@ def crbd(folder, method, out_dir, index, annotate, force, quiet) -> None:
 def offset(run_csv, gt_csv, offset_column, heading_column, as_json, out_path, force) -> None:
     """Offset and heading error of a run against a synthetic drive's ground truth, joined on frame.
 
+    RUN_CSV is the run's offsets.csv or its MCAP log (`cropline offset --log run.mcap`).
+
     Reports RMSE, 95th percentile and maximum of |error| (mm, degrees) over the frames where the run reported an
     offset, and the number of lost-row frames (state other than tracking).
 
@@ -80,13 +82,17 @@ def offset(run_csv, gt_csv, offset_column, heading_column, as_json, out_path, fo
     Example:
       cropline eval offset run/offset.csv drive/ground_truth.csv
       cropline eval offset run/offset.csv drive/ground_truth.csv --column paper_offset_mm --json
+      cropline eval offset run.mcap drive/ground_truth.csv
     """
     from cropline.eval.offset_eval import evaluate_offset
     from cropline.fileio import atomic_open, check_writable
 
     if out_path is not None:
         check_writable(out_path, force=force)
-    result = evaluate_offset(run_csv, gt_csv, offset_column=offset_column, heading_column=heading_column)
+    from cropline.record.mcap_log import run_offsets_csv
+
+    with run_offsets_csv(run_csv) as run_table:  # a .mcap log → its /cropline/offset rows as a CSV
+        result = evaluate_offset(run_table, gt_csv, offset_column=offset_column, heading_column=heading_column)
     text = json.dumps(result.to_dict(), indent=2)
     if out_path is not None:
         with atomic_open(out_path) as fh:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from cropline.cli.types import IMG_SIZE, Count, Number
+from cropline.record.endpoint import HostPort
 from cropline.rows.fit import FIT_METHODS
 
 
@@ -47,11 +48,25 @@ from cropline.rows.fit import FIT_METHODS
 @click.option("--play-live", "play_fps", type=Number(0.1, 1000, unit="Hz"), default=None, metavar="FPS",
               help="Play a video file as a live camera at FPS: newest frame first, late frames dropped and counted.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--log", "log_path", type=click.Path(dir_okay=False), default=None,
+              help="Also log the run as MCAP (camera, annotations, offsets, calibration; Foxglove schemas), "
+                   "written as it goes; see docs/mcap.md.")
+@click.option("--log-every", type=Count(1, 10_000), default=1, show_default=True, metavar="N",
+              help="Camera frames and annotations of every N-th frame in --log/--foxglove (offsets: every frame).")
+@click.option("--log-quality", type=Count(1, 100), default=75, show_default=True, help="JPEG quality of logged frames.")
+@click.option("--foxglove", "foxglove_at", type=HostPort(), default=None,
+              help="Serve the same channels live to Foxglove (WebSocket) at [HOST:]PORT (host 127.0.0.1).")
+@click.option("--serve", "serve_at", type=HostPort(), default=None,
+              help="Serve the cab display web page at [HOST:]PORT (host 127.0.0.1; port 0: a free one).")
+@click.option("--serve-public", is_flag=True,
+              help="Allow --serve/--foxglove on a non-loopback address (no authentication: a warning is printed).")
 def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_frac: float, detector_spec: str, fit_method: str, anchor: str, point_height_mm: float | None, row_spacing_mm: float,
            implement_forward_mm: float | None, implement_lateral_mm: float | None, speed_kmh: float | None,
            fps: float | None, max_frames: int | None, conf: float | None, img_size: int | None,
            send_spec: str | None, delay_comp: bool, gt_csv: str | None, out_dir: str, force: bool, no_video: bool,
-           play_fps: float | None, quiet: bool) -> None:
+           play_fps: float | None, quiet: bool, log_path: str | None = None, log_every: int = 1,
+           log_quality: int = 75, foxglove_at: tuple[str, int] | None = None, serve_at: tuple[str, int] | None = None,
+           serve_public: bool = False) -> None:
     """Lateral offset of the implement from the centre crop row, frame by frame.
 
     SOURCE is a video file, a folder of images, a camera index (0) or realsense[:SERIAL].
@@ -118,12 +133,19 @@ def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_f
         send = HandOff(transport, speed_mps=speed_mps, delay_compensation=delay_comp,
                        view_lookahead_mm=lookahead, implement_xy_tractor_mm=implement)
     click.echo(f"{src.description}; detector {detector_spec}" + (f", fit {fit_method}" if camera else ""), err=True)
+    from cropline.record.watchers import build_observers
+
+    observers = build_observers(log=log_path, log_every=log_every, log_quality=log_quality, foxglove=foxglove_at,
+                                serve=serve_at, serve_public=serve_public, handoff_stats=getattr(send, "stats", None),
+                                echo=lambda line: click.echo(line, err=True))
     try:
         summary = run_offset(src, factory, Path(out_dir), run_config=run_config, implement_xy_tractor_mm=implement,
                              force=force, write_video=not no_video, max_frames=max_frames, send=send,
                              progress=not quiet, ground_truth_csv=Path(gt_csv) if gt_csv else None,
-                             play_fps=play_fps)
+                             play_fps=play_fps, observers=observers)
     finally:
+        for obs in observers:  # servers stop here too when the run failed before its first frame
+            getattr(obs, "stop", lambda: None)()
         if transport is not None:
             transport.close()
     for warning in summary.warnings:
