@@ -135,9 +135,13 @@ def list_crbd(folder: str | Path) -> list[CrbdItem]:
 
 
 def detect_crbd_rows(image_bgr: np.ndarray, options: CrbdOptions | None = None) -> ImageRows | None:
-    """Our method on one image: vegetation mask → image-space rows (``None`` if none found)."""
+    """Our method on one image: vegetation mask → image-space rows (``None`` if none found).
+
+    Every image is fitted on its own (``warm_start=False``): CRBD's images are unrelated, and one detector serves
+    them all, so its tracking of video frames must not carry one image's rows into the next."""
     options = options or CrbdOptions()
-    return options.rows(vegetation_mask(image_bgr, index=options.index, threshold=options.threshold))
+    return options.rows(vegetation_mask(image_bgr, index=options.index, threshold=options.threshold),
+                        warm_start=False)
 
 
 def run_crbd(folder: str | Path, method: Method = "ours", *, options: CrbdOptions | None = None,

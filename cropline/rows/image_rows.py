@@ -195,8 +195,8 @@ class ImageRowDetector:
         track_min_ratio: a tracked fit whose confidence is below this fraction of the running confidence (an
             average over the recent frames) has lost its rows: the image is searched afresh.
         track_min_bands: a tracked fit needs at least this fraction of the bands that supported the previous fit.
-        track_max_spacing_change: a tracked fit whose bottom spacing moved by more than this fraction in one frame
-            is not trusted: the image is searched afresh.
+        track_max_spacing_change: a tracked fit whose spacing moved by more than this fraction in one frame (median
+            over the observed rows) is not trusted: the image is searched afresh.
         track_spacing_window: a tracked frame searches row spacings within ± this fraction of the previous ones.
     """
 
@@ -256,7 +256,7 @@ class ImageRowDetector:
                               interpolation=cv2.INTER_AREA)
         sx, sy = work.shape[1] / width, work.shape[0] / height  # input px → work px
         warm = self.track if warm_start is None else warm_start
-        fit = self._fit_tracked(work) if warm else self._fit(work)
+        fit = self._fit_tracked(work, (height, width)) if warm else self._fit(work)
         if fit is None:
             return None
         return _to_image_rows(fit, width, height, sx, sy, self.min_spacing_px)
@@ -382,44 +382,62 @@ class ImageRowDetector:
         bottom = float(v_band[used].max() + b.band / 2)
         domain = (top, bottom)
         center, spacing_poly = np.asarray(coeffs, dtype=np.float64), np.asarray(spacing, dtype=np.float64)
+        models = [(center, spacing_poly)]
         if self.refine_joint:
             if polish == "bfgs":
-                polished = _refine_joint(b.centred, b.u, v_band, active, center, spacing_poly, domain,
-                                         self.center_degree, self.spacing_degree, self.polish_iterations)
+                models.append(_refine_joint(b.centred, b.u, v_band, active, center, spacing_poly, domain,
+                                            self.center_degree, self.spacing_degree, self.polish_iterations))
             else:
-                polished = _polish_newton(b.centred, b.u, v_band, active, center, spacing_poly, domain,
-                                          self.center_degree, self.spacing_degree, self.track_iterations)
-            # keep the polish only if its rows sit on more vegetation than before: a cosine fit can trade the
-            # rows' alignment for a better match of a weedy band
-            if not self.polish_check or (_rows_contrast(smooth[used], v_band[used], *polished)
-                                         >= _rows_contrast(smooth[used], v_band[used], center, spacing_poly)):
-                center, spacing_poly = polished
+                models.append(_polish_newton(b.centred, b.u, v_band, active, center, spacing_poly, domain,
+                                             self.center_degree, self.spacing_degree, self.track_iterations))
+        # every comb the decisions below need, in one call: per model its own rows, and the two combs of twice its
+        # spacing (one on each half of its rows) for the harmonic check of a tracked fit
+        v_used = v_band[used]
+        phases, periods, valid = [], [], []
+        for c_m, d_m in models:
+            c_b, d_b = np.polyval(c_m, v_used), np.polyval(d_m, v_used)
+            valid.append(bool(np.all(d_b > 1.0)))
+            d_b = np.maximum(d_b, 1.0)
+            phases += [np.mod(c_b, d_b), np.mod(c_b, 2 * d_b), np.mod(c_b + d_b, 2 * d_b)]
+            periods += [d_b, 2 * d_b, 2 * d_b]
+        diff, michelson, _ = _comb_contrast(smooth[used], np.stack(phases, axis=1), np.stack(periods, axis=1))
+        contrast = diff.sum(axis=0)
+        pick = 0
+        # keep the polish only if its rows sit on more vegetation than before (comb contrast, rows − gaps): a cosine
+        # fit can trade the rows' alignment for a better match of a weedy band; a collapsed spacing scores −inf
+        if len(models) > 1:
+            score = [float(contrast[3 * i]) if valid[i] else -np.inf for i in range(2)]
+            if not self.polish_check or score[1] >= score[0]:
+                pick = 1
+        center, spacing_poly = models[pick]
         # row 0 is the one nearest the image centre at the bottom
         shift = np.round((w / 2 - np.polyval(center, h)) / np.polyval(spacing_poly, h))
         center = np.polyadd(center, shift * spacing_poly)
-        d_used = np.polyval(spacing_poly, v_band[used])
+        d_used = np.polyval(spacing_poly, v_used)
         if np.any(d_used <= 0):
             return None
-        # contrast of the profiles sampled on the fitted rows themselves
-        c_used = np.mod(np.polyval(center, v_band[used]), d_used)
-        michelson = _comb_contrast(smooth[used], c_used[:, None], d_used[:, None])[1][:, 0]
-        confidence = float(np.sum(np.clip(michelson, 0, 1)) / int(active.sum()))
-        return _Fit(center, spacing_poly, (top, bottom), float(np.clip(confidence, 0.0, 1.0)), int(used.sum()))
+        # confidence: the Michelson contrast of the profiles sampled on the fitted rows themselves (the shift by
+        # whole spacings leaves their phases alone)
+        confidence = float(np.sum(np.clip(michelson[:, 3 * pick], 0, 1)) / int(active.sum()))
+        own, twice = float(contrast[3 * pick]), float(max(contrast[3 * pick + 1], contrast[3 * pick + 2]))
+        return _Fit(center, spacing_poly, (top, bottom), float(np.clip(confidence, 0.0, 1.0)), int(used.sum()),
+                    own > 0 and twice < own)
 
-    def _fit_tracked(self, work: np.ndarray) -> _Fit | None:
+    def _fit_tracked(self, work: np.ndarray, image_shape: tuple[int, int]) -> _Fit | None:
         """Warm-started fit of the next video frame, falling back to the full search (and remembering the result).
 
         The warm path skips the Fourier grid, the spacing-line search and the Hough search: the previous
         ``d(v)`` gives each band's phase directly, the previous ``c(v)`` unwraps them (step 5), and a few Newton
-        steps polish both. :meth:`_tracked_fit_ok` decides whether to trust it.
+        steps polish both. :meth:`_tracked_fit_ok` decides whether to trust it. Only a fit made on an image of
+        the same size (``image_shape``) is a start: another size is another video.
         """
         state = self._state
         b = self._bands(work)
-        prev = state.fit if state.shape == work.shape else None
+        prev = state.fit if state.shape == image_shape else None
         fit = None
         if prev is not None:
             fit = self._fit_warm(b, prev)
-            if fit is not None and not self._tracked_fit_ok(b, fit, prev):
+            if fit is not None and not self._tracked_fit_ok(fit, prev):
                 fit = None
             state.last_path = "warm" if fit is not None else "reacquired"
         else:
@@ -430,7 +448,7 @@ class ImageRowDetector:
         else:
             # a slow average: a fit that drifts off its rows loses confidence faster than this follows
             state.confidence = 0.8 * state.confidence + 0.2 * fit.confidence
-        state.fit, state.shape = (fit, work.shape) if fit is not None else (None, None)
+        state.fit, state.shape = (fit, image_shape) if fit is not None else (None, None)
         return fit
 
     def _fit_warm(self, b: _Bands, prev: _Fit) -> _Fit | None:
@@ -470,7 +488,7 @@ class ImageRowDetector:
         score[rows, idx] = np.where(active[:, None], diff * np.sqrt(teeth), 0.0)
         return score
 
-    def _tracked_fit_ok(self, b: _Bands, fit: _Fit, prev: _Fit) -> bool:
+    def _tracked_fit_ok(self, fit: _Fit, prev: _Fit) -> bool:
         """Whether a warm-started fit still sits on the rows; otherwise the image is searched afresh.
 
         Lost rows show as a confidence well below the running one, or as fewer bands agreeing with the fit; a
@@ -482,20 +500,12 @@ class ImageRowDetector:
             return False
         if fit.bands < self.track_min_bands * prev.bands:
             return False
-        v_bottom = fit.observed_v[1]
-        d_new, d_old = float(np.polyval(fit.spacing, v_bottom)), float(np.polyval(prev.spacing, v_bottom))
-        if not (d_old > 0 and abs(d_new / d_old - 1.0) <= self.track_max_spacing_change):
+        # the spacing change over the observed rows (median: the ends of a polynomial are the least certain)
+        v = np.linspace(fit.observed_v[0], fit.observed_v[1], 9)
+        d_new, d_old = np.polyval(fit.spacing, v), np.polyval(prev.spacing, v)
+        if not (np.all(d_old > 0) and np.median(np.abs(d_new / d_old - 1.0)) <= self.track_max_spacing_change):
             return False
-        top, bottom = fit.observed_v
-        used = (b.v_band >= top) & (b.v_band <= bottom) & (b.mass >= self.min_band_vegetation)
-        d = np.polyval(fit.spacing, b.v_band[used])
-        c = np.polyval(fit.center, b.v_band[used])
-        if not used.any() or np.any(d <= 1.0):
-            return False
-        own = float(np.sum(_comb_contrast(b.smooth[used], np.mod(c, d)[:, None], d[:, None])[0]))
-        double = np.stack([np.mod(c, 2 * d), np.mod(c + d, 2 * d)], axis=1)
-        twice = _comb_contrast(b.smooth[used], double, np.stack([2 * d, 2 * d], axis=1))[0].sum(axis=0)
-        return bool(own > 0 and np.max(twice) < own)
+        return fit.not_harmonic
 
     def _fit_spacing(self, score: np.ndarray, periods: np.ndarray, v_band: np.ndarray,
                      active: np.ndarray, height: int, near: np.ndarray | None = None) -> np.ndarray | None:
@@ -622,6 +632,7 @@ class _Fit:
     observed_v: tuple[float, float]
     confidence: float
     bands: int = 0  # bands that supported the fit
+    not_harmonic: bool = True  # its rows have more comb contrast than either comb of twice its spacing
 
 
 def _fourier(centred: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -666,14 +677,13 @@ def _sample_sum(profiles: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.nda
     NaN for the points outside: ``nansum`` cost more than the sampling itself.)"""
     n_bands, w = profiles.shape
     x = u - 0.5
-    i0 = np.floor(x).astype(np.int64)
-    f = x - i0
     inside = (x >= 0) & (x <= w - 1)
+    # the left neighbour, kept in [0, w − 2] (at x = w − 1 that is w − 2 with f = 1; w ≥ 32 here)
+    i0 = np.minimum(np.maximum(np.floor(x).astype(np.int64), 0), w - 2)
+    f = x - i0
     flat = profiles.reshape(-1)
-    base = (np.arange(n_bands) * w).reshape((n_bands,) + (1,) * (u.ndim - 1))
-    a = flat[base + np.clip(i0, 0, w - 1)]
-    b = flat[base + np.clip(i0 + 1, 0, w - 1)]
-    value = (1 - f) * a + f * b
+    base = (np.arange(n_bands) * w).reshape((n_bands,) + (1,) * (u.ndim - 1)) + i0
+    value = (1 - f) * flat[base] + f * flat[base + 1]
     return np.where(inside, value, 0.0).sum(axis=-1), inside.sum(axis=-1)
 
 

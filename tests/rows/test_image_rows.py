@@ -149,6 +149,99 @@ def test_bad_arguments():
         rows.adjacent_u_px(2)
 
 
+def curved_rows(shift=0.0, bend=40.0, spacing_per_px=0.33):
+    """The curved rows of the default-model test, moved sideways by ``shift`` px."""
+    def c(v):
+        return 170.0 + shift + 0.25 * (v + 40) - bend * ((240.0 - v) / 240.0) ** 2
+
+    def d(v):
+        return spacing_per_px * (v + 40)
+
+    return c, d
+
+
+def assert_same_rows(a: ImageRows, b: ImageRows, v_from: int, *, tol_frac: float):
+    """Two fits describe the same rows (row 0 may be a different row): centre modulo the spacing, and spacing."""
+    v = np.arange(v_from, len(a.center_u_px))
+    d = b.spacing_px[v]
+    step = a.center_u_px[v] - b.center_u_px[v]
+    step = step - np.round(step / d) * d
+    assert np.abs(step / d).max() < tol_frac, np.abs(step / d).max()
+    assert np.abs(a.spacing_px[v] / d - 1).max() < tol_frac, np.abs(a.spacing_px[v] / d - 1).max()
+
+
+def test_tracked_fit_of_a_moving_sequence_equals_the_cold_fit_of_each_frame():
+    tracker, cold = ImageRowDetector(), ImageRowDetector()
+    paths = []
+    for i in range(10):  # rows drift 1.5 px a frame, bend and spacing change a little: a camera on a tractor
+        c, d = curved_rows(shift=1.5 * i, bend=40.0 + i, spacing_per_px=0.33 * (1 + 0.004 * i))
+        mask = render(c, d, missing=0.15, weeds=30, seed=i) > 0.5
+        tracked = tracker(mask)
+        paths.append(tracker.last_path)
+        single = cold(mask, warm_start=False)
+        assert tracked is not None and single is not None
+        assert_same_rows(tracked, single, 40, tol_frac=0.03)
+        assert_rows_match(tracked, c, d, 40, tol_c_frac=0.05, tol_d_frac=0.05)
+        assert abs(tracked.confidence - single.confidence) < 0.1
+    assert paths[0] == "cold" and paths[1:] == ["warm"] * 9  # no needless re-acquisition
+    assert cold.last_path is None  # warm_start=False neither reads nor writes the remembered fit
+
+
+def test_tracking_reacquires_after_a_jump():
+    tracker = ImageRowDetector()
+    c, d = straight_rows()
+    for i in range(3):
+        tracker(render(c, d, seed=i))
+    assert tracker.last_path == "warm"
+    # a cut: other rows, 1.6× closer to the camera, half a spacing sideways
+    c2, d2 = straight_rows(u_vp=170.0, v_h=-60.0, slope=-0.3, spacing_per_px=0.56)
+    mask = render(lambda v: c2(v) + 0.5 * d2(v), d2, seed=7)
+    rows = tracker(mask)
+    assert tracker.last_path == "reacquired"
+    assert_rows_match(rows, lambda v: c2(v) + 0.5 * d2(v), d2, 30, tol_c_frac=0.05, tol_d_frac=0.05)
+    np.testing.assert_allclose(rows.center_u_px, ImageRowDetector()(mask).center_u_px)  # as a fresh detector
+    tracker(render(lambda v: c2(v) + 0.5 * d2(v) + 1.0, d2, seed=8))
+    assert tracker.last_path == "warm"  # and tracks the new rows from there
+
+
+def test_tracking_does_not_stay_on_a_harmonic_when_every_other_row_goes():
+    tracker = ImageRowDetector()
+    c, d = straight_rows(spacing_per_px=0.3)
+    for i in range(3):
+        tracker(render(c, d, seed=i))
+    d2 = lambda v: 2 * d(v)  # noqa: E731 - every other row is gone: the rows are twice as far apart
+    rows = tracker(render(c, d2, width_frac=0.09, seed=5))
+    assert tracker.last_path == "reacquired"
+    assert_rows_match(rows, c, d2, 60, tol_c_frac=0.05, tol_d_frac=0.05)
+
+
+def test_lost_rows_then_found_again_and_other_image_sizes():
+    tracker = ImageRowDetector()
+    c, d = straight_rows()
+    tracker(render(c, d))
+    assert tracker(np.zeros((240, 320), bool)) is None  # rows lost: nothing to track
+    rows = tracker(render(c, d, seed=1))
+    assert tracker.last_path == "cold" and rows is not None
+    assert_rows_match(rows, c, d, 30, tol_c_frac=0.02, tol_d_frac=0.02)
+    big = cv2.resize(render(c, d, seed=2), (640, 480), interpolation=cv2.INTER_LINEAR)
+    assert tracker(big) is not None and tracker.last_path == "cold"  # another size: another video
+    tracker.reset()
+    tracker(big)
+    assert tracker.last_path == "cold"
+
+
+def test_from_points_tracks_too():
+    c, d = straight_rows()
+    rng = np.random.default_rng(3)
+    tracker = ImageRowDetector()
+    for i in range(3):
+        pts = [(c(v) + k * d(v) + i + rng.normal(0, 0.02 * d(v)), v) for v in np.arange(40, 240, 6.0)
+               for k in range(-4, 5) if 0 <= c(v) + k * d(v) + i < 320]
+        rows = tracker.from_points(np.array(pts), (320, 240), radius_px=3)
+        assert_rows_match(rows, lambda v, i=i: c(v) + i, d, 60, tol_c_frac=0.05, tol_d_frac=0.05)
+    assert tracker.last_path == "warm"
+
+
 CRBD = DATA / "crbd"
 
 
@@ -182,6 +275,8 @@ def test_real_video_rows_are_found_and_steady_over_consecutive_frames():
         assert ok
         rows = finder(det.mask(frame))
         assert rows is not None
+        cold = ImageRowDetector()(det.mask(frame), warm_start=False)
+        assert abs(rows.spacing_px[-1] / cold.spacing_px[-1] - 1) < 0.25  # tracked ≈ searched afresh
         v = int(0.9 * frame.shape[0])
         centres.append(rows.center_u_px[v])
         spacings.append(rows.spacing_px[v])
