@@ -157,7 +157,8 @@ def clean_stale_temps(folder: str | Path, name: str | None = None) -> list[Path]
     return removed
 
 
-def _write_marker(folder: Path, **fields) -> None:
+def write_marker(folder: Path, **fields) -> None:
+    """Mark ``folder`` as a cropline output (``complete`` etc. in ``fields``); see :data:`MARKER`."""
     info = {"written_by": "cropline", "time": time.strftime("%Y-%m-%dT%H:%M:%S"), **fields}
     tmp = folder / f"{MARKER}.tmp"
     tmp.write_text(json.dumps(info) + "\n")
@@ -255,7 +256,7 @@ def atomic_dir(path: str | Path, *, force: bool) -> Iterator[Path]:
     tmp = Path(tempfile.mkdtemp(prefix=_tmp_prefix(path.name), suffix=".tmp", dir=path.parent))
     try:
         yield tmp
-        _write_marker(tmp, complete=True)
+        write_marker(tmp, complete=True)
         _publish(tmp, directory=True)
         if path.exists():
             old = path.with_name(f"{_tmp_prefix(path.name)}old.tmp")
@@ -283,10 +284,10 @@ def stream_dir(path: str | Path, *, force: bool, command: str = "") -> Iterator[
     if path.exists() and any(path.iterdir()):
         shutil.rmtree(path)
     path.mkdir(parents=True, exist_ok=True)
-    _write_marker(path, command=command, complete=False, pid=os.getpid())
+    write_marker(path, command=command, complete=False, pid=os.getpid())
     _publish(path, directory=True)
     yield path
-    _write_marker(path, command=command, complete=True)
+    write_marker(path, command=command, complete=True)
 
 
 def output_complete(path: str | Path) -> bool | None:

@@ -72,7 +72,8 @@ def _check_io(command: click.Command, ctx: click.Context) -> None:
 
     CURRENT[:] = [ctx.command_path]
     params = ctx.params
-    inputs = input_paths(command, params)
+    own = set(getattr(command.callback, "cropline_out_owns", ()))
+    inputs = input_paths(command, {k: v for k, v in params.items() if k not in own})
     protect(inputs)
     exists_ok = getattr(command.callback, "cropline_out_exists_ok", False)
     for param in command.params:
@@ -111,7 +112,14 @@ def harden_command(command: click.Command) -> click.Command:
     return command
 
 
-def out_exists_ok(func):
-    """Mark a command whose ``--out`` may already exist without ``--force`` (it resumes or appends itself)."""
-    func.cropline_out_exists_ok = True
-    return func
+def out_exists_ok(*owns: str):
+    """Mark a command whose ``--out`` may already exist without ``--force`` (the library decides: it resumes).
+
+    ``owns`` names parameters whose files belong to the output (``train --resume runs/train/last.pt``): they are
+    not protected as inputs, since the command updates them on purpose.
+    """
+    def mark(func):
+        func.cropline_out_exists_ok = True
+        func.cropline_out_owns = owns
+        return func
+    return mark

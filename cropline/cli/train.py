@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from cropline.cli.boundary import out_exists_ok
 from cropline.cli.types import IMG_SIZE, Count, Device, Number
 from cropline.engine.augment import AugmentConfig
 
@@ -41,6 +42,7 @@ from cropline.engine.augment import AugmentConfig
 @click.option("--resume", "resume_path", type=click.Path(exists=True, dir_okay=False),
               help="Continue the run of this last.pt exactly where it stopped (other options are ignored).")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
+@out_exists_ok("resume_path")
 def train(data, model_name, img_size, epochs, batch_size, nominal_batch, optimizer, lr0, lrf, schedule,
           warmup_epochs, seed, workers, device, val_every, checkpoint_every, cache, mosaic, copy_paste, flipud,
           no_augment, out_dir, force, resume_path, quiet) -> None:

@@ -111,3 +111,24 @@ def test_train_val_predict_cli(toy_yaml, tmp_path):
     assert cv2.VideoCapture(str(tmp_path / "pred_video" / "clip.mp4")).get(cv2.CAP_PROP_FRAME_COUNT) == 4
     bad = runner.invoke(cli, ["train", "--data", str(toy_yaml), "--model", "yolov7"])
     assert bad.exit_code == 2 and "valid models" in bad.output
+
+
+def test_train_killed_before_its_first_checkpoint_restarts_in_place(toy_yaml, tmp_path):
+    """A run killed before any checkpoint leaves only its marker and config: the same command starts again,
+    no --force; a folder with a checkpoint still needs --force, and a user's folder is never taken."""
+    out = tmp_path / "run"
+    with pytest.raises(TrainingInterrupted):
+        train(_config(toy_yaml, epochs=1, checkpoint_every=100), out, progress=False, stop_after_batches=1)
+    assert not (out / "last.pt").exists()
+    args = ["train", "--data", str(toy_yaml), "--model", "yolov5n", "--img", str(SIZE), "--epochs", "1",
+            "--batch", "4", "--workers", "0", "--out", str(out), "--quiet"]
+    r = CliRunner().invoke(cli, args)
+    assert r.exit_code == 0, r.output
+    assert (out / "last.pt").exists()
+    r = CliRunner().invoke(cli, args)
+    assert r.exit_code == 2 and "--force" in r.output
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("x")
+    r = CliRunner().invoke(cli, [*args[:-3], "--out", str(mine), "--quiet", "--force"])
+    assert r.exit_code == 2 and "did not write" in r.output and (mine / "notes.txt").exists()
