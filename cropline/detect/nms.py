@@ -166,32 +166,50 @@ def _nms_opencv(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_t
     return np.asarray(keep, dtype=np.int64).reshape(-1)
 
 
+#: Vectorised rounds of :func:`_nms_sweep` before it falls back to one sequential sweep.
+_FIXPOINT_ROUNDS = 6
+#: Candidate pairs generated at once by :func:`_overlapping_pairs` (bounds its memory to a few MB).
+_PAIR_CHUNK = 1 << 16
+
+
 def _overlapping_pairs(xyxy: np.ndarray, iou_threshold: float) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs ``(i, j)`` of boxes with IoU above ``iou_threshold``, by sort-and-sweep on ``x1``.
 
     After sorting by ``x1`` only boxes ``j`` whose ``x1`` lies before box ``i``'s ``x2`` can overlap it, so IoUs are
-    computed for those pairs only (a few per box for detections) instead of all ``N²``.
+    computed for those pairs only (a few per box for detections) instead of all ``N²``; candidate pairs are made
+    in chunks of at most :data:`_PAIR_CHUNK`, so memory stays bounded even for thousands of dense candidates.
     """
     n = len(xyxy)
     order = np.argsort(xyxy[:, 0], kind="stable")
-    b = xyxy[order]
-    end = np.searchsorted(b[:, 0], b[:, 2], side="left")  # boxes [i + 1, end) start before box i ends
+    x1, y1, x2, y2 = (np.ascontiguousarray(c) for c in xyxy[order].T)
+    area = (x2 - x1) * (y2 - y1)
+    end = np.searchsorted(x1, x2, side="left")  # boxes [i + 1, end) start before box i ends
     counts = np.maximum(end - np.arange(n) - 1, 0)
-    total = int(counts.sum())
-    if total == 0:
+    cum = np.cumsum(counts)
+    if n == 0 or cum[-1] == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    first = np.repeat(np.arange(n), counts)
-    offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
-    second = first + 1 + offsets
-    bi, bj = b[first], b[second]
-    iw = np.minimum(bi[:, 2], bj[:, 2]) - bj[:, 0]  # bj starts after bi (sorted), so max(x1) = bj's x1
-    ih = np.minimum(bi[:, 3], bj[:, 3]) - np.maximum(bi[:, 1], bj[:, 1])
-    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
-    area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    union = area[first] + area[second] - inter
-    iou = np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
-    hit = iou > iou_threshold
-    return order[first[hit]], order[second[hit]]
+    out_a, out_b = [], []
+    lo = 0
+    while lo < n:
+        base = cum[lo - 1] if lo else 0
+        hi = max(int(np.searchsorted(cum, base + _PAIR_CHUNK, side="right")), lo + 1)
+        c = counts[lo:hi]
+        total = int(c.sum())
+        if total:
+            first = np.repeat(np.arange(lo, hi), c)
+            second = first + 1 + (np.arange(total) - np.repeat(np.cumsum(c) - c, c))
+            ih = np.minimum(y2[first], y2[second]) - np.maximum(y1[first], y1[second])
+            yes = ih > 0  # most x-overlapping pairs miss in y: drop them before the rest of the arithmetic
+            first, second, ih = first[yes], second[yes], ih[yes]
+            iw = np.minimum(x2[first], x2[second]) - x1[second]  # sorted: the second box starts later
+            inter = np.clip(iw, 0, None) * ih
+            union = area[first] + area[second] - inter
+            iou = np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+            hit = iou > iou_threshold
+            out_a.append(order[first[hit]])
+            out_b.append(order[second[hit]])
+        lo = hi
+    return np.concatenate(out_a), np.concatenate(out_b)
 
 
 def _nms_sweep(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_threshold: float) -> np.ndarray:
@@ -201,7 +219,8 @@ def _nms_sweep(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_th
     overlap; :func:`_overlapping_pairs` lists the overlapping pairs, each oriented from the better-ranked box to the
     worse one. Greedy NMS keeps box ``i`` iff no *kept* better-ranked box overlaps it; that rule has one solution
     (it depends on better ranks only) and iterating ``keep ← not any(keep[better] for overlapping better)`` from
-    "keep all" reaches it in as many rounds as the longest suppression chain (2–4 for detections).
+    "keep all" reaches it in as many rounds as the longest suppression chain (2–4 for detections). After
+    :data:`_FIXPOINT_ROUNDS` rounds without convergence one sequential sweep over the suppressing boxes finishes.
     """
     n = len(xyxy)
     boxes = xyxy
@@ -217,17 +236,26 @@ def _nms_sweep(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_th
     a, b = _overlapping_pairs(boxes, iou_threshold)
     if len(a) == 0:
         return order
-    better = np.where(rank[a] < rank[b], a, b)
-    worse = np.where(rank[a] < rank[b], b, a)
+    better = np.minimum(rank[a], rank[b])  # in rank space from here on: rank 0 is the best box
+    worse = np.maximum(rank[a], rank[b])
     keep = np.ones(n, dtype=bool)
-    for _ in range(n + 1):
+    for _ in range(_FIXPOINT_ROUNDS):
         suppressed = np.zeros(n, dtype=bool)
         suppressed[worse[keep[better]]] = True
-        new_keep = ~suppressed
-        if np.array_equal(new_keep, keep):
-            break
-        keep = new_keep
-    return order[keep[order]]
+        if np.array_equal(~suppressed, keep):
+            return order[keep]
+        keep = ~suppressed
+    # Long suppression chains (dense, heavily overlapping candidates): finish with one sequential sweep over the
+    # boxes that suppress others, their pairs grouped by the better box.
+    by_better = np.argsort(better, kind="stable")
+    better, worse = better[by_better], worse[by_better]
+    firsts, starts = np.unique(better, return_index=True)
+    ends = np.append(starts[1:], len(better))
+    suppressed = np.zeros(n, dtype=bool)
+    for r, s, e in zip(firsts.tolist(), starts.tolist(), ends.tolist(), strict=True):
+        if not suppressed[r]:
+            suppressed[worse[s:e]] = True
+    return order[~suppressed]
 
 
 def nms(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_threshold: float, *,
