@@ -16,10 +16,11 @@ from cropline.cli.types import IMG_SIZE, Count, Device, Number
 @click.option("--iou", "iou_threshold", type=Number(0, 1, min_open=True), default=0.45, show_default=True, help="NMS IoU (class-aware).")
 @click.option("--max-det", type=Count(1, 100_000), default=300, show_default=True, help="At most this many boxes per image.")
 @click.option("--classes", type=Count(0, 10_000), multiple=True, help="Keep only these class ids (repeatable).")
-@click.option("--nms", "nms_backend", type=click.Choice(["opencv", "torch"]), default="opencv", show_default=True)
+@click.option("--nms", "nms_backend", type=click.Choice(["numpy", "opencv", "torch"]), default="numpy", show_default=True,
+              help="numpy: exact sort-and-sweep (fast); opencv: cv2.dnn.NMSBoxesBatched; torch: alias of numpy.")
 @click.option("--device", type=Device(), default="cpu", show_default=True)
 @click.option("--save-txt/--no-save-txt", default=True, show_default=True, help="YOLO txt per image (+ conf).")
-@click.option("--save-json/--no-save-json", default=True, show_default=True, help="One detections.json.")
+@click.option("--save-json/--no-save-json", default=True, show_default=True, help="detections.json (COCO results) and predictions.json (boxes, sources, names).")
 @click.option("--save-images/--no-save-images", default=True, show_default=True, help="Annotated images/videos.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="runs/predict", show_default=True)
 @click.option("--force", is_flag=True, help="Replace an existing --out.")

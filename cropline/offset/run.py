@@ -284,7 +284,9 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
     total_frames = len(source) if max_frames is None else min(len(source) or max_frames, max_frames)
     reader = FrameReader(source, live=live, play_fps=play_fps, max_frames=max_frames)
     summary.mode = "live" if reader.live else "file"
-    summary.warnings.extend(getattr(source, "warnings", []) or [])
+    source_warnings = getattr(source, "warnings", None)
+    seen_warnings = len(source_warnings or [])
+    summary.warnings.extend(source_warnings or [])
     pipeline = None
     model: CameraModel | None = None
     frame_size = (0, 0)
@@ -418,6 +420,7 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
     if folder is None:
         raise InputError("no frame could be decoded from the source", path=source.description)
     with stack:
+        summary.warnings.extend((source_warnings or [])[seen_warnings:])  # those raised while reading
         summary.frames_dropped = reader.dropped
         if writer is not None and writer.error is not None:
             summary.warnings.append(f"annotated video: {writer.error}; no annotated video")

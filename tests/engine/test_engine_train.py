@@ -94,8 +94,11 @@ def test_train_val_predict_cli(toy_yaml, tmp_path):
     r = runner.invoke(cli, ["predict", str(images), "--weights", str(out / "best.pt"), "--conf", "0.0",
                             "--max-det", "3", "--out", str(tmp_path / "pred"), "--quiet"])
     assert r.exit_code == 0, r.output
-    records = json.loads((tmp_path / "pred" / "detections.json").read_text())["results"]
+    records = json.loads((tmp_path / "pred" / "predictions.json").read_text())["results"]
     assert len(records) == 2 and all(len(rec["boxes"]) <= 3 for rec in records)
+    coco = json.loads((tmp_path / "pred" / "detections.json").read_text())  # COCO results format
+    assert len(coco) == sum(len(rec["boxes"]) for rec in records)
+    assert all(set(d) == {"image_id", "category_id", "bbox", "score"} and len(d["bbox"]) == 4 for d in coco)
     assert len(list((tmp_path / "pred" / "labels").glob("*.txt"))) == 2
     assert len(list((tmp_path / "pred" / "images").glob("*.png"))) == 2
     video = tmp_path / "clip.mp4"
@@ -109,6 +112,15 @@ def test_train_val_predict_cli(toy_yaml, tmp_path):
     assert "4 video frames" in r.output
     assert len(list((tmp_path / "pred_video" / "labels").glob("clip_*.txt"))) == 4
     assert cv2.VideoCapture(str(tmp_path / "pred_video" / "clip.mp4")).get(cv2.CAP_PROP_FRAME_COUNT) == 4
+    # two sources with the same file name both get written (a/plot.png, b/plot.png)
+    for sub in ("a", "b"):
+        (tmp_path / sub).mkdir()
+        cv2.imwrite(str(tmp_path / sub / "plot.png"), cv2.imread(str(sorted(images.iterdir())[0])))
+    r = runner.invoke(cli, ["predict", str(tmp_path / "a" / "plot.png"), str(tmp_path / "b" / "plot.png"),
+                            "--weights", str(out / "best.pt"), "--out", str(tmp_path / "pred_same"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in (tmp_path / "pred_same" / "labels").iterdir()) == ["a__plot.txt", "b__plot.txt"]
+    assert len(list((tmp_path / "pred_same" / "images").iterdir())) == 2
     bad = runner.invoke(cli, ["train", "--data", str(toy_yaml), "--model", "yolov7"])
     assert bad.exit_code == 2 and "valid models" in bad.output
 
