@@ -223,6 +223,10 @@ class SelfCalConfig:
         jackknife_blocks: contiguous blocks of frames for the uncertainty (0: Jacobian only).
         height_rounds: fixed-point rounds of the plant height → point plane → camera height.
         point_height_mm: height of the plant points' plane; ``None``: measured from the boxes.
+        systematic_angle_deg, systematic_height_frac: added in quadrature to the statistical uncertainty of
+            pitch and roll, and of the height: how far the plant points' effective height varies with range (which
+            tilts the fitted plane) was measured over random mounts in ``benchmarks/selfcal_accuracy.py``
+            (median pitch error 0.1° where the jackknife said 0.04°).
     """
 
     max_range_factor: float = 6.0
@@ -236,6 +240,8 @@ class SelfCalConfig:
     jackknife_blocks: int = 8
     height_rounds: int = 2
     point_height_mm: float | None = None
+    systematic_angle_deg: float = 0.1
+    systematic_height_frac: float = 0.005
 
 
 @dataclass(frozen=True)
@@ -590,7 +596,9 @@ def estimate_mount_from_rows(intrinsics: CameraIntrinsics, row_spacing_mm: float
         for name, value in zip(("height_mm", "pitch_deg", "roll_deg", "yaw_deg"), jk, strict=True):
             std[name] = max(std[name], float(value))
     # the points' plane: a 25 % error of the plant-height model (fraction × measured height)
-    std["height_mm"] = float(math.hypot(std["height_mm"], 0.25 * z_p))
+    std["height_mm"] = float(math.hypot(std["height_mm"], 0.25 * z_p, cfg.systematic_height_frac * (hp + z_p)))
+    for p in ("pitch_deg", "roll_deg"):
+        std[p] = float(math.hypot(std[p], cfg.systematic_angle_deg))
     del r
     notes = (
         "yaw is relative to the rows, from the mean row direction over the drive: it assumes the tractor followed "
@@ -887,3 +895,114 @@ def observations_from_frames(frames: Iterable[tuple[int, np.ndarray]], detector=
     rows = ImageRowDetector()
     return [observe_frame(img, i, detector, rows) for i, img in frames]
 
+
+
+# ------------------------------------------------------------------------------------------------ the command
+
+@dataclass(frozen=True)
+class FromVideoResult:
+    """What ``cropline calibrate mount --from-video`` computed and wrote."""
+
+    estimate: MountEstimate
+    verdict: Verdict
+    rows: MountEstimate | None
+    colmap: MountEstimate | None
+    colmap_error: str
+    written: Path | None
+    camera: object
+
+
+def calibrate_mount_from_video(video: str | Path, out_path: str | Path, *, camera=None, row_spacing_mm: float,
+                               every: int = 3, start: int = 0, max_frames: int = 60, use_colmap: bool | None = None,
+                               speed_kmh: float | None = None, focal_guess_px: float | None = None,
+                               colmap_frames: int = 24, fmt: str = "opencv", force: bool = False,
+                               progress: bool = True, accept_poor: bool = False) -> FromVideoResult:
+    """The third way of ``calibrate mount``: rows (always, when intrinsics are known) and pycolmap (when
+    installed; required without intrinsics), combined, judged and written as a camera file.
+
+    ``camera``: a :class:`~cropline.geometry.camfile.CameraFile` with the intrinsics, or ``None`` (pycolmap then
+    refines a guessed focal length, ``focal_guess_px`` or 1.2 × the image width). ``use_colmap``: ``None`` runs
+    it when pycolmap is installed.
+    """
+    from cropline.geometry.camfile import CameraFile
+    from cropline.calib.mount import write_mount
+
+    rows_est = colmap_est = None
+    colmap_error = ""
+    if use_colmap is None:
+        try:
+            import pycolmap  # noqa: F401
+            use_colmap = True
+        except ImportError:
+            use_colmap = False
+    intr = None if camera is None else _match_size(camera.intrinsics, video)
+    lateral = camera.mount.lateral_mm if camera is not None and camera.mount is not None else 0.0
+    forward = camera.mount.forward_mm if camera is not None and camera.mount is not None else 0.0
+    if use_colmap or intr is None:
+        try:
+            from cropline.calib.colmap import estimate_mount_colmap
+
+            colmap_est = estimate_mount_colmap(video, row_spacing_mm, intrinsics=intr, speed_kmh=speed_kmh,
+                                               focal_guess_px=focal_guess_px, every=max(1, every), start=start,
+                                               max_frames=colmap_frames, progress=progress,
+                                               lateral_mm=lateral, forward_mm=forward)
+        except (ImportError, InputError, RuntimeError, ValueError) as exc:
+            if intr is None:
+                raise InputError(f"without --calib the focal length must come from pycolmap, which failed: {exc}",
+                                 hint="give the intrinsics with --calib (from `cropline calibrate intrinsics`)") from None
+            colmap_error = f"{type(exc).__name__}: {exc}"
+    if intr is None:
+        intr = colmap_est.extra["intrinsics"]
+    try:
+        rows_est = estimate_mount_from_video(video, intr, row_spacing_mm, every=every, start=start,
+                                             max_frames=max_frames, lateral_mm=lateral, forward_mm=forward,
+                                             progress=progress)
+    except InputError:
+        if colmap_est is None:
+            raise
+    if rows_est is not None and colmap_est is not None:
+        final = combine_estimates(rows_est, colmap_est)
+        if "focal_px" in colmap_est.extra:
+            final.extra["focal_px"] = colmap_est.extra["focal_px"]
+    else:
+        final = rows_est if rows_est is not None else colmap_est
+    verdict = judge_mount(final)
+    if camera is None:
+        camera = CameraFile(intr, None, camera_name="selfcal")
+    elif camera.intrinsics.size != intr.size:
+        camera = replace(camera, intrinsics=intr)
+    written = None
+    if verdict.ok or accept_poor:
+        meta = estimate_metadata(final, verdict, str(video))
+        camera_out = replace(camera, metadata={**camera.metadata, "source": meta["source"],
+                                               "verdict": meta["verdict"]})
+        written = write_mount(camera_out, final.mount, out_path, fmt=fmt, force=force, note=meta["notes"])
+    return FromVideoResult(final, verdict, rows_est, colmap_est, colmap_error, written, camera)
+
+
+def print_from_video(result: FromVideoResult, echo=print) -> None:
+    """The terminal report of ``calibrate mount --from-video``: each estimate ± σ, the combination, the verdict."""
+    for label, est in (("rows", result.rows), ("pycolmap", result.colmap)):
+        if est is not None:
+            echo(f"{label:9s}: {est.line()}" + (f"; focal {est.extra['focal_px']:.1f} px" if "focal_px" in est.extra
+                                                 else ""))
+    if result.colmap_error:
+        echo(f"pycolmap : not used ({result.colmap_error})")
+    est = result.estimate
+    if est.method == "combined":
+        dis = est.extra["disagreement_sigma"]
+        echo("combined : " + est.line() + "  (rows vs pycolmap: "
+             + ", ".join(f"{p.split('_')[0]} {dis[p]:.1f}σ" for p in PARAMS) + ")")
+    m = est.mount
+    echo(f"mount    : height {m.height_mm:.1f} ± {est.std['height_mm']:.1f} mm, pitch {m.pitch_deg:.3f} ± "
+         f"{est.std['pitch_deg']:.3f}°, roll {m.roll_deg:.3f} ± {est.std['roll_deg']:.3f}°, yaw {m.yaw_deg:.3f} ± "
+         f"{est.std['yaw_deg']:.3f}° (relative to the rows), lateral {m.lateral_mm:.1f} mm and forward "
+         f"{m.forward_mm:.1f} mm kept (not observable)")
+    echo(f"frames   : {len(est.frames_used)} used, {len(est.frames_rejected)} rejected"
+         + (f" (e.g. frame {next(iter(est.rejected_reasons))}: {next(iter(est.rejected_reasons.values()))})"
+            if est.rejected_reasons else "") + f"; plants {est.rms_px:.2f} px from the rows")
+    for note in est.notes[:2]:
+        echo(f"note     : {note}")
+    echo(f"verdict {result.verdict.line()}")
+    if result.written is not None:
+        echo(f"wrote {result.written}")

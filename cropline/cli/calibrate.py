@@ -181,8 +181,9 @@ def _xy(text: str | None, name: str) -> tuple[float, float] | None:
 
 
 @calibrate.command()
-@click.option("--calib", "calib_path", required=True, type=click.Path(exists=True, dir_okay=False),
-              help="Camera file with the intrinsics (from `calibrate intrinsics`).")
+@click.option("--calib", "calib_path", required=False, type=click.Path(exists=True, dir_okay=False),
+              help="Camera file with the intrinsics (from `calibrate intrinsics`); with --from-video it may be "
+                   "left out (pycolmap then refines a guessed focal length).")
 @click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False),
               help="New camera file (.yaml/.yml); --calib, an input, is never overwritten.")
 @click.option("--height-mm", type=Number(0, 20_000, min_open=True, unit="mm"), help="Measured: optical centre above the ground.")
@@ -202,9 +203,27 @@ def _xy(text: str | None, name: str) -> tuple[float, float] | None:
 @click.option("--board-heading-deg", type=Number(-360, 360, unit="deg"), default=0.0, show_default=True,
               help="Angle of the board's X axis from the tractor's X (right), counter-clockwise from above.")
 @click.option("--max-range-mm", type=Number(0, 1e6, min_open=True, unit="mm"), default=20_000.0, show_default=True, help="Cut the footprint here.")
+@click.option("--from-video", "from_video", type=click.Path(exists=True, dir_okay=False),
+              help="Or: self-calibrate height, pitch, roll and yaw from a drive along the rows (needs --row-spacing-mm).")
+@click.option("--row-spacing-mm", type=Number(100, 3000, unit="mm"), help="With --from-video: distance between crop rows.")
+@click.option("--every", "video_every", type=Count(1, 1000), default=3, show_default=True,
+              help="With --from-video: use every Nth frame.")
+@click.option("--start-frame", type=Count(0, 10**9), default=0, show_default=True, help="With --from-video: first frame.")
+@click.option("--frames", "max_frames", type=Count(3, 10_000), default=60, show_default=True,
+              help="With --from-video: frames for the row method.")
+@click.option("--colmap/--no-colmap", "use_colmap", default=None,
+              help="With --from-video: also reconstruct with pycolmap [default: when installed].")
+@click.option("--speed-kmh", type=Number(0, 60, min_open=True, unit="km/h"),
+              help="With --from-video: forward speed, for pycolmap's metric scale (else from the row spacing).")
+@click.option("--focal-guess-px", type=Number(1, 100_000, unit="px"),
+              help="With --from-video and no --calib: starting focal length [default: 1.2 x image width].")
+@click.option("--accept-poor", is_flag=True, help="With --from-video: write the file even when the verdict is REDO.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--force", is_flag=True, help="Overwrite the output camera file.")
 def mount(calib_path, out_path, height_mm, pitch_deg, roll_deg, yaw_deg, lateral_mm, forward_mm, ground_images, board,
-          square, board_origin_mm, board_centre_mm, board_heading_deg, max_range_mm, force) -> None:
+          square, board_origin_mm, board_centre_mm, board_heading_deg, max_range_mm, from_video, row_spacing_mm,
+          video_every, start_frame, max_frames, use_colmap, speed_kmh, focal_guess_px, accept_poor, quiet,
+          force) -> None:
     """Put the camera's pose on the tractor into its camera file: measured, or solved from a board on the ground.
 
     Prints the mount, the ground footprint and mm per pixel at the near, centre and far image rows.
@@ -218,14 +237,33 @@ def mount(calib_path, out_path, height_mm, pitch_deg, roll_deg, yaw_deg, lateral
     from cropline.calib.mount import GroundBoardPlacement, solve_mount_from_images, view_geometry, write_mount
     from cropline.geometry import CameraModel, CameraMount, load_camera_file
 
-    camera = load_camera_file(calib_path, validate_view=False)
-    fmt = "opencv" if Path(calib_path).read_bytes()[:5] == b"%YAML" else "ros"
+    if calib_path is None and not from_video:
+        raise click.UsageError("--calib (the intrinsics) is required unless --from-video is given")
+    camera = load_camera_file(calib_path, validate_view=False) if calib_path else None
+    fmt = "opencv" if calib_path is None or Path(calib_path).read_bytes()[:5] == b"%YAML" else "ros"
     target = Path(out_path)
     if target.suffix.lower() not in (".yaml", ".yml"):
         raise InputError("a camera file is YAML: give a name ending in .yaml or .yml", path=target, field="--out")
     if target.exists() and not force:
         raise InputError("already exists; refusing to overwrite it", path=target,
                          hint="pass --force to replace it, or --out NEW.yaml")
+    if calib_path and target.resolve() == Path(calib_path).resolve():
+        raise InputError("is the input (--calib); it is never overwritten", path=target, field="--out")
+    if from_video:
+        if height_mm is not None or pitch_deg is not None or ground_images:
+            raise click.UsageError("give one of measured values, --ground-image or --from-video")
+        if row_spacing_mm is None:
+            raise click.UsageError("--from-video needs --row-spacing-mm (the scale comes from it)")
+        from cropline.calib.selfcal import print_from_video, calibrate_mount_from_video
+
+        result = calibrate_mount_from_video(from_video, target, camera=camera, row_spacing_mm=row_spacing_mm,
+                                            every=video_every, start=start_frame, max_frames=max_frames,
+                                            use_colmap=use_colmap, speed_kmh=speed_kmh, focal_guess_px=focal_guess_px,
+                                            fmt=fmt, force=True, progress=not quiet, accept_poor=accept_poor)
+        print_from_video(result, click.echo)
+        if result.written is None:
+            raise click.ClickException("verdict is REDO: no camera file written (--accept-poor to write it anyway)")
+        return
     std = None
     if ground_images:
         if height_mm is not None or pitch_deg is not None:
