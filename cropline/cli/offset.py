@@ -92,6 +92,10 @@ def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_f
     from cropline.rows.fit import RowFitConfig
     from cropline.sources import open_source
 
+    if gt_csv is not None:  # a bad truth fails now, not after an hour of frames
+        from cropline.eval.offset_eval import read_ground_truth_csv
+
+        read_ground_truth_csv(gt_csv)
     speed_mps = None if speed_kmh is None else speed_kmh / 3.6
     detector = build_detector(detector_spec, conf=conf, img_size=img_size)
     camera = None
