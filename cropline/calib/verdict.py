@@ -11,6 +11,8 @@ Default thresholds, and why:
   observable near the edges and corners; a board kept in the middle fits any ``k1`` there and extrapolates badly.
 * At least 10 views good (the paper used 12), fewer is acceptable down to :data:`~cropline.calib.intrinsics.MIN_VIEWS`.
 * Focal-length standard deviation ≤ 0.5 % of ``fx`` good, > 2 % redo: a loose focal length means too little tilt.
+* Distortion that cannot be inverted over the whole image (:func:`cropline.geometry.camfile.distortion_problem`:
+  the radial mapping turns back before the corners) is redo: the camera file would be refused when loaded.
 
 A stereo pair (:func:`judge_stereo`) is ``redo`` when its baseline is degenerate — under 1 % of the board's width,
 which is what the same images given for both cameras (baseline 0) or two views of one camera give — or when any
@@ -101,6 +103,15 @@ def judge(result: IntrinsicsResult, thresholds: VerdictThresholds = VerdictThres
     if level:
         advice.append("Tilt the board more (30-45° in different directions): the focal length is only "
                       "observable from foreshortening.")
+
+    from cropline.geometry.camfile import distortion_problem
+
+    problem = distortion_problem(result.intrinsics)
+    if problem is not None:  # the camera file would be refused when loaded
+        levels.append(2)
+        findings.append(problem.split(";")[0])
+        advice.append("Add views with the board in the image corners, or use a simpler distortion model "
+                      "(--dist-model k1k2).")
     return Verdict(LEVELS[max(levels)], tuple(findings), tuple(advice))
 
 

@@ -107,3 +107,17 @@ def test_train_with_an_empty_train_split_names_the_yaml(tmp_path: Path) -> None:
     data.write_text("train: images/train\nnames: [maize]\n")
     with pytest.raises(InputError, match=r"data\.yaml: train: the train split lists no images"):
         train(_config(data), tmp_path / "run", progress=False)
+
+
+def test_calibration_with_non_invertible_distortion_is_redo(identical_pairs: Path) -> None:
+    import dataclasses
+
+    from cropline.calib.intrinsics import calibrate_from_files
+    from cropline.calib.verdict import judge
+
+    result = calibrate_from_files(sorted(identical_pairs.glob("left*.png")), Board(9, 6, 25.0), progress=False)
+    assert judge(result).ok
+    k = result.intrinsics
+    bad = CameraIntrinsics(k.camera_matrix, np.array([-5.0, 0, 0, 0, 0]), k.width_px, k.height_px)
+    verdict = judge(dataclasses.replace(result, intrinsics=bad))
+    assert verdict.level == "redo" and "radial distortion is not monotonic over the image" in verdict.line()
