@@ -48,6 +48,9 @@ from cropline.rows.fit import FIT_METHODS
 @click.option("--play-live", "play_fps", type=Number(0.1, 1000, unit="Hz"), default=None, metavar="FPS",
               help="Play a video file as a live camera at FPS: newest frame first, late frames dropped and counted.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--check-mount", is_flag=True,
+              help="With --calib: re-estimate the mount from the rows every 15th frame and warn when it has drifted "
+                   "beyond the calibration's uncertainty (mount_check.csv; see docs/selfcal.md).")
 @click.option("--log", "log_path", type=click.Path(dir_okay=False), default=None,
               help="Also log the run as MCAP (camera, annotations, offsets, calibration; Foxglove schemas), "
                    "written as it goes; see docs/mcap.md.")
@@ -66,7 +69,7 @@ def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_f
            send_spec: str | None, delay_comp: bool, gt_csv: str | None, out_dir: str, force: bool, no_video: bool,
            play_fps: float | None, quiet: bool, log_path: str | None = None, log_every: int = 1,
            log_quality: int = 75, foxglove_at: tuple[str, int] | None = None, serve_at: tuple[str, int] | None = None,
-           serve_public: bool = False) -> None:
+           serve_public: bool = False, check_mount: bool = False) -> None:
     """Lateral offset of the implement from the centre crop row, frame by frame.
 
     SOURCE is a video file, a folder of images, a camera index (0) or realsense[:SERIAL].
@@ -137,11 +140,17 @@ def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_f
         send = HandOff(transport, speed_mps=speed_mps, delay_compensation=delay_comp,
                        view_lookahead_mm=lookahead, implement_xy_tractor_mm=implement)
     click.echo(f"{src.description}; detector {detector_spec}" + (f", fit {fit_method}" if camera else ""), err=True)
+    if check_mount and camera is None:
+        raise click.UsageError("--check-mount needs --calib (it checks the calibrated mount)")
     from cropline.record.watchers import build_observers
 
     observers = build_observers(log=log_path, log_every=log_every, log_quality=log_quality, foxglove=foxglove_at,
                                 serve=serve_at, serve_public=serve_public, handoff_stats=getattr(send, "stats", None),
                                 echo=lambda line: click.echo(line, err=True))
+    if check_mount:
+        from cropline.calib.selfcal import MountCheck, calibration_std_from_metadata
+
+        observers = [*observers, MountCheck(row_spacing_mm, calibration_std_from_metadata(camera.metadata))]
     try:
         summary = run_offset(src, factory, Path(out_dir), run_config=run_config, implement_xy_tractor_mm=implement,
                              force=force, write_video=not no_video, max_frames=max_frames, send=send,
