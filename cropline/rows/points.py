@@ -65,21 +65,54 @@ class PlantPoints:
 
 def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: float = 0.7) -> np.ndarray:
     """The thickest part of the mask in each box, shape ``(N, 2)``: weighted centroid of the distance transform
-    above ``ridge_fraction`` of its maximum. Boxes without mask pixels fall back to their centre."""
+    above ``ridge_fraction`` of its maximum. Boxes without mask pixels fall back to their centre.
+
+    The box is ``[int(u1), ceil(u2)]`` × ``[int(v1), ceil(v2)]`` (one pixel past the detector's exclusive corner,
+    clipped to the image). One distance transform for the image; then all boxes at once, with no Python loop
+    over boxes (a frame has hundreds): every box row is a contiguous slice of the flattened transform, so the
+    pixels of all boxes are one gather, each box's maximum a ``maximum.reduceat`` over its rows, and the ridge
+    sums one ``bincount`` each over the pixels at or above their box's threshold. Overlapping boxes each see all their
+    pixels, as a per-box crop does. Same points as cropping box by box, up to float rounding (float64 sums
+    instead of float32 ones: below 1e-4 px).
+    """
+    boxes = np.asarray(xyxy_px, dtype=np.float64).reshape(-1, 4)
+    out = np.column_stack(((boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2))  # the fallback
+    if len(boxes) == 0:
+        return out
     dist = cv2.distanceTransform(np.ascontiguousarray(mask, dtype=np.uint8), cv2.DIST_L2, 3)
-    h, w = mask.shape
-    out = np.empty((len(xyxy_px), 2))
-    for i, (u1, v1, u2, v2) in enumerate(xyxy_px):
-        a, b = max(int(u1), 0), max(int(v1), 0)
-        c, d = min(int(np.ceil(u2)) + 1, w), min(int(np.ceil(v2)) + 1, h)
-        roi = dist[b:d, a:c]
-        peak = float(roi.max()) if roi.size else 0.0
-        if peak <= 0:
-            out[i] = ((u1 + u2) / 2, (v1 + v2) / 2)
-            continue
-        vv, uu = np.nonzero(roi >= ridge_fraction * peak)
-        wt = roi[vv, uu]
-        out[i] = (a + (uu * wt).sum() / wt.sum() + 0.5, b + (vv * wt).sum() / wt.sum() + 0.5)
+    h, w = dist.shape
+    a = np.maximum(boxes[:, 0].astype(np.int64), 0)
+    b = np.maximum(boxes[:, 1].astype(np.int64), 0)
+    bw = np.maximum(np.minimum(np.ceil(boxes[:, 2]).astype(np.int64) + 1, w) - a, 0)
+    bh = np.maximum(np.minimum(np.ceil(boxes[:, 3]).astype(np.int64) + 1, h) - b, 0)
+    bh[bw == 0] = 0
+    rows = np.flatnonzero(bh)  # boxes with pixels
+    if len(rows) == 0:
+        return out
+    index = np.int32 if h * w < 2**31 else np.int64
+    # one (box, row) pair per box row: a contiguous slice of the flattened transform
+    pair_box = np.repeat(np.arange(len(boxes)), bh)
+    first_pair = np.cumsum(bh) - bh
+    pair_row = b[pair_box] + (np.arange(len(pair_box)) - first_pair[pair_box])
+    pair_len = bw[pair_box]
+    first_px = np.cumsum(pair_len) - pair_len
+    flat = np.repeat((pair_row * w + a[pair_box] - first_px).astype(index), pair_len)
+    flat += np.arange(len(flat), dtype=index)
+    values = dist.reshape(-1)[flat]
+    peak = np.zeros(len(boxes), np.float32)
+    peak[rows] = np.maximum.reduceat(np.maximum.reduceat(values, first_px), first_pair[rows])
+    # compared in float32, as a float32 crop against a Python float is
+    threshold = (ridge_fraction * peak.astype(np.float64)).astype(np.float32)
+    ridge = np.flatnonzero(values >= np.repeat(threshold[pair_box], pair_len))
+    box = np.repeat(pair_box, pair_len)[ridge]
+    weight = values[ridge].astype(np.float64)
+    v, u = np.divmod(flat[ridge], w)
+    total = np.bincount(box, weights=weight, minlength=len(boxes))
+    su = np.bincount(box, weights=(u - a[box]) * weight, minlength=len(boxes))
+    sv = np.bincount(box, weights=(v - b[box]) * weight, minlength=len(boxes))
+    ok = peak > 0
+    out[ok, 0] = a[ok] + su[ok] / total[ok] + 0.5
+    out[ok, 1] = b[ok] + sv[ok] / total[ok] + 0.5
     return out
 
 
