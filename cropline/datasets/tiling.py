@@ -75,7 +75,13 @@ def _axis(length: int, n: int, overlap_px: int, overlap_fraction: float) -> tupl
     if overlap_px == 0:
         edges = np.floor(np.arange(n + 1) * length / n + 0.5).astype(np.int64)
         return edges[:-1], np.diff(edges)
-    size = min(length, math.ceil((length + (n - 1) * overlap_px) / n))
+    size = math.ceil((length + (n - 1) * overlap_px) / n)
+    if n > 1 and (overlap_px >= size or size > length):
+        # each tile would be the whole image (or more): the grid would silently become n copies of the image
+        raise ConfigError(f"an overlap of {overlap_px} px leaves no {n}-way grid on a {length} px axis "
+                          f"(the largest overlap is {max(length // (n - 1) - 1, 0) if n > 1 else 0} px)",
+                          field="overlap_px")
+    size = min(length, size)
     starts = np.floor(np.arange(n) * (length - size) / max(n - 1, 1) + 0.5).astype(np.int64)
     return starts, np.full(n, size, dtype=np.int64)
 
