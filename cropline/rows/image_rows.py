@@ -226,7 +226,7 @@ class ImageRowDetector:
     track_min_ratio: float = 0.6
     track_min_bands: float = 0.6
     track_max_spacing_change: float = 0.15
-    track_spacing_window: float = 0.12
+    track_spacing_window: float = 0.08
     _state: _TrackState = field(default_factory=_TrackState, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -355,14 +355,15 @@ class ImageRowDetector:
         coeffs, inliers = self._refine_center(straight, phase, d_band, v_band, weight)
         return self._finish(b, coeffs, spacing, inliers & (weight > 0), active, polish="bfgs")
 
-    def _band_phases(self, b: _Bands, d_band: np.ndarray, active: np.ndarray
+    def _band_phases(self, b: _Bands, d_band: np.ndarray, active: np.ndarray, *, fast: bool = False
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
         """Each band's row phase at the spacing ``d_band`` and its weight (comb contrast × √teeth);
-        returns ``(active, d_band, coeff, phase, weight)`` or ``None`` when no band shows rows."""
+        returns ``(active, d_band, coeff, phase, weight)`` or ``None`` when no band shows rows. ``fast``: see
+        :func:`_fourier`."""
         resolved = d_band >= b.periods[0]  # above that the rows are closer than the finest comb (or past the horizon)
         active = active & resolved
         d_band = np.maximum(d_band, b.periods[0])
-        coeff = _fourier(b.centred, b.u, d_band)
+        coeff = _fourier(b.centred, b.u, d_band, fast=fast)
         phase = np.mod(-np.angle(coeff) / (2 * np.pi) * d_band, d_band)
         band_diff, _, teeth = (x[:, 0] for x in _comb_contrast(b.smooth, phase[:, None], d_band[:, None]))
         weight = np.where(active, np.clip(band_diff * np.sqrt(teeth), 0.0, None), 0.0)
@@ -461,7 +462,7 @@ class ImageRowDetector:
         spacing = self._fit_spacing(score, b.periods, b.v_band, active, b.height, near=prev_d)
         if spacing is None:
             return None
-        prior = self._band_phases(b, np.polyval(spacing, b.v_band), active)
+        prior = self._band_phases(b, np.polyval(spacing, b.v_band), active, fast=True)
         if prior is None:
             return None
         active, d_band, _, phase, weight = prior
@@ -477,9 +478,15 @@ class ImageRowDetector:
         step = float(np.log(periods[1] / periods[0])) if len(periods) > 1 else 1.0
         n = max(1, int(np.ceil(np.log1p(self.track_spacing_window) / step)))
         centre = np.round((np.log(np.maximum(d_prev, periods[0])) - np.log(periods[0])) / step).astype(np.int64)
-        idx = np.clip(centre[:, None] + np.arange(-n, n + 1)[None, :], 0, len(periods) - 1)  # (B, J)
-        re = np.einsum("bw,bjw->bj", b.centred, g.cos_rows[idx])
-        im = -np.einsum("bw,bjw->bj", b.centred, g.sin_rows[idx])
+        lo = np.clip(centre - n, 0, max(0, len(periods) - (2 * n + 1)))  # each band's window of 2n + 1 periods
+        idx = np.minimum(lo[:, None] + np.arange(2 * n + 1)[None, :], len(periods) - 1)  # (B, J)
+        re, im = np.empty(idx.shape), np.empty(idx.shape)
+        for i, (start, profile) in enumerate(zip(lo.tolist(), b.centred, strict=True)):
+            # slices of the cached basis are views: a gather of (B, J, w) would copy 2.6 MB every frame
+            stop = min(start + 2 * n + 1, len(periods))
+            re[i, :stop - start] = np.einsum("jw,w->j", g.cos_rows[start:stop], profile)
+            im[i, :stop - start] = -np.einsum("jw,w->j", g.sin_rows[start:stop], profile)
+            re[i, stop - start:], im[i, stop - start:] = re[i, stop - start - 1], im[i, stop - start - 1]
         d = periods[idx]
         phase = np.mod(-np.arctan2(im, re) / (2 * np.pi) * d, d)
         diff, _, teeth = _comb_contrast(b.smooth, phase, d)
@@ -635,8 +642,17 @@ class _Fit:
     not_harmonic: bool = True  # its rows have more comb contrast than either comb of twice its spacing
 
 
-def _fourier(centred: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Each band profile's complex Fourier coefficient at its own period: ``centred`` ``(B, w)``, ``d`` ``(B,)``."""
+def _fourier(centred: np.ndarray, u: np.ndarray, d: np.ndarray, *, fast: bool = False) -> np.ndarray:
+    """Each band profile's complex Fourier coefficient at its own period: ``centred`` ``(B, w)``, ``d`` ``(B,)``.
+
+    ``fast``: the cosines and sines in float32 (SIMD: ~20× faster than float64 here; the phase error, ~1e-5 rad,
+    is far below anything the fit resolves). The cold path keeps float64, so single images are fitted exactly as
+    before tracking existed."""
+    if fast:
+        theta = (2 * np.pi * u[None, :] / d[:, None]).astype(np.float32)
+        re = np.einsum("bw,bw->b", centred, np.cos(theta).astype(np.float64))
+        im = -np.einsum("bw,bw->b", centred, np.sin(theta).astype(np.float64))
+        return re + 1j * im
     return np.sum(centred * np.exp(-2j * np.pi * u[None, :] / d[:, None]), axis=1)
 
 
@@ -678,13 +694,16 @@ def _sample_sum(profiles: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.nda
     n_bands, w = profiles.shape
     x = u - 0.5
     inside = (x >= 0) & (x <= w - 1)
-    # the left neighbour, kept in [0, w − 2] (at x = w − 1 that is w − 2 with f = 1; w ≥ 32 here)
-    i0 = np.minimum(np.maximum(np.floor(x).astype(np.int64), 0), w - 2)
-    f = x - i0
+    # clamped into [0, w − 1] the left neighbour is the integer part, at most w − 2 (at x = w − 1: f = 1); the
+    # values of the clamped points outside are masked away
+    xc = np.minimum(np.maximum(x, 0.0), w - 1)
+    i0 = np.minimum(xc.astype(np.int64), w - 2)
+    f = xc - i0
     flat = profiles.reshape(-1)
     base = (np.arange(n_bands) * w).reshape((n_bands,) + (1,) * (u.ndim - 1)) + i0
-    value = (1 - f) * flat[base] + f * flat[base + 1]
-    return np.where(inside, value, 0.0).sum(axis=-1), inside.sum(axis=-1)
+    left = flat[base]
+    value = (left + f * (flat[base + 1] - left)) * inside
+    return value.sum(axis=-1), inside.sum(axis=-1)
 
 
 def _rows_contrast(profiles: np.ndarray, v_band: np.ndarray, center: np.ndarray, spacing: np.ndarray) -> float:
@@ -758,26 +777,32 @@ def _polish_newton(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, activ
     params = np.concatenate([_to_window(center, domain, nc), _to_window(spacing, domain, nd)])
     two_pi, d_floor = 2 * np.pi, 2.0
     uu = u[None, :]
+    prof32 = prof.astype(np.float32)
 
     def evaluate(p: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         c = (basis_c * p[:nc]).sum(axis=1)
         d = (basis_d * p[nc:]).sum(axis=1)
         if np.any(d < d_floor):
             return -np.inf, np.zeros(0), np.zeros(0)
-        theta = (two_pi / d)[:, None] * (uu - c[:, None])
-        pc, ps = prof * np.cos(theta), prof * np.sin(theta)
-        s0, s1 = pc.sum(axis=1), ps.sum(axis=1)
-        s2, s3 = (ps * theta).sum(axis=1), (pc * theta).sum(axis=1)
-        s4 = (pc * theta * theta).sum(axis=1)
+        # float32 for the trigonometry and the sums over a band (SIMD cos/sin are ~20× faster than float64;
+        # θ carries ~1e-5 rad of rounding, the sums ~1e-6 relative: far below what moves the rows)
+        theta = ((two_pi / d)[:, None] * (uu - c[:, None])).astype(np.float32)
+        cos, sin = np.cos(theta), np.sin(theta)
+        p_theta = prof32 * theta
+        s0 = np.einsum("bw,bw->b", prof32, cos).astype(np.float64)
+        s1 = np.einsum("bw,bw->b", prof32, sin).astype(np.float64)
+        s2 = np.einsum("bw,bw->b", p_theta, sin).astype(np.float64)
+        s3 = np.einsum("bw,bw->b", p_theta, cos).astype(np.float64)
+        s4 = np.einsum("bw,bw->b", p_theta * theta, cos).astype(np.float64)
         k = two_pi / d
         g_c, g_d = k * s1, s2 / d  # ∂F/∂c_b, ∂F/∂d_b
         h_cc, h_cd, h_dd = -k * k * s0, -(k / d) * (s1 + s3), -(2 * s2 + s4) / (d * d)
         grad = np.concatenate([np.einsum("bi,b->i", basis_c, g_c), np.einsum("bi,b->i", basis_d, g_d)])
         hess = np.empty((nc + nd, nc + nd))
-        hess[:nc, :nc] = np.einsum("bi,b,bj->ij", basis_c, h_cc, basis_c)
-        hess[:nc, nc:] = np.einsum("bi,b,bj->ij", basis_c, h_cd, basis_d)
+        hess[:nc, :nc] = np.einsum("bi,bj->ij", basis_c * h_cc[:, None], basis_c)
+        hess[:nc, nc:] = np.einsum("bi,bj->ij", basis_c * h_cd[:, None], basis_d)
         hess[nc:, :nc] = hess[:nc, nc:].T
-        hess[nc:, nc:] = np.einsum("bi,b,bj->ij", basis_d, h_dd, basis_d)
+        hess[nc:, nc:] = np.einsum("bi,bj->ij", basis_d * h_dd[:, None], basis_d)
         return float(s0.sum()), grad, hess
 
     value, grad, hess = evaluate(params)
@@ -804,8 +829,8 @@ def _polish_newton(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, activ
                 improved = True
                 break
             damping *= 10.0
-        # converged: the centre moved by less than a thousandth of a pixel (work px)
-        if not improved or np.max(np.abs(step)) < 1e-3:
+        # converged: no coefficient moved by a hundredth of a (work) pixel
+        if not improved or np.max(np.abs(step)) < 1e-2:
             break
     return _from_window(params[:nc], domain), _from_window(params[nc:], domain)
 
