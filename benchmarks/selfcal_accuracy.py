@@ -34,6 +34,7 @@ import numpy as np
 from cropline.calib.selfcal import (
     PARAMS,
     MountCheck,
+    MountCheckConfig,
     combine_estimates,
     estimate_metadata,
     estimate_mount_from_video,
@@ -153,7 +154,8 @@ def drift_test(out: Path, seed: int = 5, change_deg: float = 1.5) -> dict:
             half = n
     cal = out / "drift_camera.yaml"
     save_camera_file(before, cal, force=True)
-    check = MountCheck(600.0, {"pitch_deg": 0.1, "roll_deg": 0.1, "height_mm": 20.0})
+    # 10 fps here: every 5th frame is the default's every 15th at 30 fps (2 observations a second)
+    check = MountCheck(600.0, {"pitch_deg": 0.1, "roll_deg": 0.1, "height_mm": 20.0}, MountCheckConfig(every=5))
     run_offset(ImageFolderSource(frames_dir, fps=10.0),
                calibrated_pipeline(load_camera_file(cal), ClassicalDetector(),
                                    PipelineConfig(row=RowFitConfig(row_spacing_mm=600.0))),

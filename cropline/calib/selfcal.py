@@ -759,8 +759,8 @@ class MountCheckConfig:
     """
 
     every: int = 15
-    window: int = 12
-    estimate_every: int = 4
+    window: int = 8
+    estimate_every: int = 2
     sigma: float = 3.0
     min_pitch_deg: float = 0.6
     min_roll_deg: float = 0.6
