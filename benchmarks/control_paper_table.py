@@ -2,7 +2,7 @@
 NN-PID step test next to the second paper, and the fault checks.
 
 Seeds 0–9 (the loops were chosen on seeds 100–104, see ``control_tune_best.py``). Every number is a simulation
-with the stated model (``cropline.control.field``, ``cropline.control.plant``), not a field result.
+with the stated model (``cropline.sim.field``, ``cropline.sim.plant``), not a field result.
 
     .venv/bin/python benchmarks/control_paper_table.py              # about 8 minutes on 2 shared cores
     .venv/bin/python benchmarks/control_paper_table.py --runs 3     # quicker, noisier
@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import argparse
 
-from cropline.control.faults import Fault
-from cropline.control.field import scenario
-from cropline.control.report import fault_lines, field_table, step_table
-from cropline.control.sim import BEST_LOOP, GROUND_LOOP, PAPER_LOOP, run_field, sweep
-from cropline.control.steptest import PAPER_TEST_SPEEDS_MPS, run_step_test
+from cropline.sim.faults import Fault
+from cropline.sim.field import scenario
+from cropline.sim.report import fault_lines, field_table, step_table
+from cropline.sim.sim import BEST_LOOP, GROUND_LOOP, PAPER_LOOP, run_field, sweep
+from cropline.sim.steptest import PAPER_TEST_SPEEDS_MPS, run_step_test
 
 ALL_SPEEDS = (0.63, 1.56, 2.25, 5.0, 10.0, 15.0)
 FAULTS = ("stop@8-10", "nan@12", "unplug@14-15", "rowlost@17-19", "beyond@21-24:150")

@@ -3,7 +3,7 @@
 The reported tables (``benchmarks/control_paper_table.py``, ``cropline simulate run``) use seeds 0–9; this script
 uses seeds 100–104, so the choice is not fitted to the numbers it is judged by. Every variant uses the ``best``
 loop's controller (PID Kp 6.82 Ki 0 Kd 0.34, relay hysteresis 7 %/1 %, 20 ms minimum pulse, PWM below 40 %:
-chosen on cylinder step responses alone, see ``cropline.control.sim.GROUND_LOOP``). It prints, per host variant,
+chosen on cylinder step responses alone, see ``cropline.sim.sim.GROUND_LOOP``). It prints, per host variant,
 the mean alignment accuracy A and tracking RMSE in both scenarios over 0.63, 2.25, 5 and 15 km/h.
 
     .venv/bin/python benchmarks/control_tune_best.py            # about 5 minutes on 2 cores
@@ -17,9 +17,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from cropline.control.field import scenario
-from cropline.control.sim import BEST_LOOP, GROUND_LOOP, HostConfig, run_field
-from cropline.control.tracker import TrackerConfig
+from cropline.sim.field import scenario
+from cropline.sim.sim import BEST_LOOP, GROUND_LOOP, HostConfig, run_field
+from cropline.sim.tracker import TrackerConfig
 
 SPEEDS_KMH = (0.63, 2.25, 5.0, 15.0)
 

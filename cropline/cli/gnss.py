@@ -1,4 +1,4 @@
-"""``cropline gnss``: GNSS cross-track error from NMEA, as an offset source (see :mod:`cropline.control.gnss`)."""
+"""``cropline gnss``: GNSS cross-track error from NMEA, as an offset source (see :mod:`cropline.gnss.nmea`)."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def xte(source, a_text, b_text, line_offset_mm, strict, out_csv, send_spec, forc
     """
     import numpy as np
 
-    from cropline.control.gnss import (
+    from cropline.gnss.nmea import (
         ABLine,
         NmeaStats,
         cross_track_series,
@@ -54,7 +54,7 @@ def xte(source, a_text, b_text, line_offset_mm, strict, out_csv, send_spec, forc
     stats = NmeaStats()
     fixes = read_fixes(open_nmea(source), stats=stats, strict=strict, source=source)
     if send_spec:
-        from cropline.control.gnss import send_cross_track
+        from cropline.gnss.nmea import send_cross_track
 
         fixes = send_cross_track(fixes, line, send_spec)
     series = cross_track_series(fixes, line)

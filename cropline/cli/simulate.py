@@ -1,4 +1,4 @@
-"""``cropline simulate``: closed-loop runs of the control hand-off on a desk (see :mod:`cropline.control.sim`)."""
+"""``cropline simulate``: closed-loop runs of the control hand-off on a desk (see :mod:`cropline.sim.sim`)."""
 
 from __future__ import annotations
 
@@ -65,9 +65,9 @@ def run(speeds, loops, scenario_name, runs, seed, run_length_m, initial_offset_m
     """
     from dataclasses import replace
 
-    from cropline.control.field import PerceptionConfig, measured_offsets_from_csv, scenario
-    from cropline.control.report import fault_lines, field_table, write_field_outputs
-    from cropline.control.sim import LOOPS, Fault, sweep
+    from cropline.sim.field import PerceptionConfig, measured_offsets_from_csv, scenario
+    from cropline.sim.report import fault_lines, field_table, write_field_outputs
+    from cropline.sim.sim import LOOPS, Fault, sweep
 
     if out_dir:
         from cropline.fileio import check_writable
@@ -114,8 +114,8 @@ def step(controllers, speeds_mps, targets, duration_s, out_dir, no_plots, force)
       cropline simulate step
       cropline simulate step --controller nnpid --speeds-mps 0.7 --out sim/step
     """
-    from cropline.control.report import step_table, write_step_outputs
-    from cropline.control.steptest import run_step_test
+    from cropline.sim.report import step_table, write_step_outputs
+    from cropline.sim.steptest import run_step_test
 
     if out_dir:
         from cropline.fileio import check_writable

@@ -1,6 +1,8 @@
-"""Control hand-off: from a lateral offset in millimetres to a moving implement.
+"""Control hand-off at run time: from a lateral offset in millimetres to a moving implement.
 
-The modules, in the order a frame's offset passes through them:
+This package is what runs on the vehicle — the vision computer's side of the link and the controller's
+(firmware's) side. The desk simulator that closes the loop around it is :mod:`cropline.sim`; GNSS offsets are
+:mod:`cropline.gnss`. Nothing here imports either.
 
 - :mod:`cropline.control.protocol` — the framed binary wire format (version byte, CRC-16/CCITT-FALSE), its
   messages (:class:`~cropline.control.protocol.OffsetMessage` host → controller,
@@ -9,20 +11,12 @@ The modules, in the order a frame's offset passes through them:
   :func:`~cropline.control.transport.open_transport` parses ``serial:/dev/ttyUSB0@115200``, ``udp:HOST:PORT``,
   ``memory:``.
 - :mod:`cropline.control.delay` — the paper's Eq. 12 (``T_w = D/V − T_s``) and a scheduler that releases each
-  offset when the implement reaches the ground the camera saw; :mod:`cropline.control.tracker` — the row line
-  extended back to the implement, Kalman-filtered and predicted to when the command acts.
-- :mod:`cropline.control.pid`, :mod:`cropline.control.nnpid` — PID with the paper's gains and a single-neuron
-  adaptive PID; :mod:`cropline.control.valve` maps their output to a relay or a proportional valve;
-  :mod:`cropline.control.setpoint` holds the second paper's deadband and speed-dependent rate rule;
-  :mod:`cropline.control.watchdog` puts the valve in neutral when something is wrong;
-  :mod:`cropline.control.controller` is the controller's whole loop (what the STM32 runs).
-- :mod:`cropline.control.plant` — the relay valve + double-acting cylinder and the proportional valve + four-bar
-  hitch; :mod:`cropline.control.field` (tractor wander, perception model) and :mod:`cropline.control.sim` close
-  the loop on a desk, :mod:`cropline.control.faults` injects and checks faults, :mod:`cropline.control.steptest`
-  is the second paper's controller test; :mod:`cropline.control.metrics` scores the runs as the papers do and
-  :mod:`cropline.control.report` / :mod:`cropline.control.plots` print and draw them.
-- :mod:`cropline.control.gnss` — NMEA GGA/RMC/VTG, an A-B line, cross-track error;
-  :mod:`cropline.control.fusion` blends it with the vision offset.
+  offset when the implement reaches the ground the camera saw.
+- Controller side (what an MCU author ports): :mod:`cropline.control.pid` and :mod:`cropline.control.nnpid` (PID
+  with the paper's gains, a single-neuron adaptive PID), :mod:`cropline.control.valve` (their output → relay or
+  proportional valve command), :mod:`cropline.control.setpoint` (the second paper's deadband and
+  speed-dependent rate rule), :mod:`cropline.control.watchdog` (valve neutral when something is wrong) and
+  :mod:`cropline.control.controller` (the controller's whole loop, what the STM32 runs).
 
 Sign convention (project-wide): positive ``offset_mm`` means the implement is RIGHT of the row and must shift left.
 Nothing is imported here, so ``import cropline.control.protocol`` stays cheap.

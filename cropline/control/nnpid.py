@@ -40,7 +40,7 @@ import numpy as np
 class NnPidConfig:
     """Single-neuron PID settings.
 
-    Defaults were chosen on the hitch model (:class:`cropline.control.plant.HitchConfig`, 100 Hz) by a small grid
+    Defaults were chosen on the hitch model (:class:`cropline.sim.plant.HitchConfig`, 100 Hz) by a small grid
     over gain, integral weight, integral band and learning rate on the steps −20°, 10°, 30° with and without the
     rate rule (minimising overshoot, then steady-state error); the reported step test uses all six targets.
 

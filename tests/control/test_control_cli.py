@@ -8,8 +8,8 @@ import time
 from click.testing import CliRunner
 
 from cropline.cli import cli
-from cropline.control.gnss import ABLine, nmea_sentence
 from cropline.control.transport import UdpTransport
+from cropline.gnss.nmea import ABLine, nmea_sentence
 
 
 def _invoke(*args: str):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cropline.control.delay import OffsetScheduler, actuation_delay_s
-from cropline.control.tracker import OffsetTracker, TrackerConfig
+from cropline.sim.tracker import OffsetTracker, TrackerConfig
 
 
 def test_eq12_numbers() -> None:
@@ -112,7 +112,7 @@ def test_tracker_ignores_nan_and_out_of_order_frames() -> None:
 
 
 def test_multi_model_tracker_weights_the_model_that_fits_the_driving() -> None:
-    from cropline.control.tracker import MultiModelTracker
+    from cropline.sim.tracker import MultiModelTracker
 
     rng = np.random.default_rng(3)
     straight = MultiModelTracker(6330.0, (0.3, 20.0))

@@ -12,11 +12,11 @@ import pytest
 from click.testing import CliRunner
 
 from cropline.cli import cli
-from cropline.control.field import measured_offsets_from_csv
 from cropline.datasets.check import check_dataset
 from cropline.datasets.layout import load_dataset_yaml
 from cropline.errors import InputError
 from cropline.eval.offset_eval import evaluate_offset, read_ground_truth_csv
+from cropline.sim.field import measured_offsets_from_csv
 
 GT_HEADER = "frame,time_s,distance_mm,lateral_mm,heading_deg,offset_mm,camera_offset_mm,n_plants_visible"
 RUN_HEADER = "frame,time_s,offset_mm,heading_deg,plants,rows,confidence,state"

@@ -10,8 +10,9 @@ import pytest
 from click.testing import CliRunner
 
 from cropline.cli import cli
-from cropline.control import gnss
-from cropline.control.gnss import (
+from cropline.errors import InputError
+from cropline.gnss import nmea as gnss
+from cropline.gnss.nmea import (
     NmeaError,
     NmeaNonAsciiError,
     NmeaRangeError,
@@ -21,7 +22,6 @@ from cropline.control.gnss import (
     parse_sentence,
     read_fixes,
 )
-from cropline.errors import InputError
 
 GOOD = "GNGGA,100000.00,4500.0000000,N,00700.0000000,E,4,18,0.7,100.0,M,40.0,M,,"
 

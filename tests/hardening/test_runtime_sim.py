@@ -7,9 +7,9 @@ from dataclasses import replace
 
 import pytest
 
-from cropline.control.field import PerceptionConfig, scenario
-from cropline.control.sim import LOOPS, MAX_SIM_DURATION_S, MAX_SIM_STEPS, check_run_bounds, run_field, sweep
 from cropline.errors import InputError
+from cropline.sim.field import PerceptionConfig, scenario
+from cropline.sim.sim import LOOPS, MAX_SIM_DURATION_S, MAX_SIM_STEPS, check_run_bounds, run_field, sweep
 
 
 @pytest.mark.parametrize(("speed_kmh", "words"), [(0.0001, "7200 s"), (0.01, "plant steps")])

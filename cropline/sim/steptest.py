@@ -16,11 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cropline.control.metrics import StepMetrics, step_metrics
 from cropline.control.nnpid import NnPidConfig, SingleNeuronPid
 from cropline.control.pid import Pid, PidConfig
-from cropline.control.plant import HitchConfig, HitchPlant
 from cropline.control.setpoint import DeadbandRateLimiter, RateRule
+from cropline.sim.metrics import StepMetrics, step_metrics
+from cropline.sim.plant import HitchConfig, HitchPlant
 
 STEP_TARGETS_DEG: tuple[float, ...] = (-30.0, -20.0, -10.0, 10.0, 20.0, 30.0)
 PAPER_TEST_SPEEDS_MPS: tuple[float, ...] = (0.7, 1.0, 1.3)

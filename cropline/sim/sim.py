@@ -5,7 +5,7 @@ A field run (:func:`run_field`) wires the real pieces together, with only the wo
     field path + perception model (or a recorded CSV)  →  host: delay compensation (Eq. 12 or by ground)
       →  OffsetMessage frames through the real encoder / in-memory link / streaming decoder
       →  :class:`~cropline.control.controller.CylinderController` (watchdog, PID, relay mapping)
-      →  :class:`~cropline.control.plant.RelayCylinderPlant` → implement offset from the row
+      →  :class:`~cropline.sim.plant.RelayCylinderPlant` → implement offset from the row
 
 and scores it as the paper does (Eq. 13 accuracy, Eq. 14 response time) plus tracking RMSE / p95 at the plants
 and the number of valve openings. The plant is integrated at 1 kHz, the controller runs at its period, frames
@@ -19,7 +19,7 @@ Three loops are predefined (:data:`LOOPS`); all drive the same relay valve and c
   window of seen ground around the implement (1.5 s of travel, 0.5–4 m) by a robust line fit — zero lag, because
   that ground was seen ``D`` earlier; the first seen ground stands in for the unseen start.
 - ``best``: the row line extended back to the implement and Kalman-filtered
-  (:class:`~cropline.control.tracker.OffsetTracker`), predicted to the moment the command acts. It needs a
+  (:class:`~cropline.sim.tracker.OffsetTracker`), predicted to the moment the command acts. It needs a
   straight row over the look-ahead but not a straight-driving tractor, which is why it beats ``ground`` when the
   tractor yaws (the ``drift`` scenario).
 
@@ -28,12 +28,12 @@ derivative brakes ~50 ms early, covering the valve's switch-off delay and the ro
 7 % on / 1 % off, 20 ms minimum pulse, 50 ms neutral before reversing, and PWM (100 ms period) below 40 % so that
 the last millimetres are crept up on instead of overshot.
 
-The step test lives in :mod:`cropline.control.steptest`; injected faults and their checks in
-:mod:`cropline.control.faults`.
+The step test lives in :mod:`cropline.sim.steptest`; injected faults and their checks in
+:mod:`cropline.sim.faults`.
 
 This is a model, not the field: the soil, the tractor's hitch play, the hydraulics' temperature and the real
-perception's failure modes are only as good as the stated assumptions in :mod:`cropline.control.plant` and
-:mod:`cropline.control.field`.
+perception's failure modes are only as good as the stated assumptions in :mod:`cropline.sim.plant` and
+:mod:`cropline.sim.field`.
 """
 
 from __future__ import annotations
@@ -48,8 +48,13 @@ import numpy as np
 
 from cropline.control.controller import ControllerConfig, CylinderController
 from cropline.control.delay import OffsetScheduler, actuation_delay_s
-from cropline.control.faults import Fault, FaultCheck, check_fault
-from cropline.control.field import (
+from cropline.control.pid import PidConfig
+from cropline.control.protocol import OffsetFlags, OffsetMessage
+from cropline.control.transport import memory_pair
+from cropline.control.valve import RelayConfig
+from cropline.errors import InputError
+from cropline.sim.faults import Fault, FaultCheck, check_fault
+from cropline.sim.field import (
     FieldConfig,
     FieldPath,
     MeasuredOffsets,
@@ -58,20 +63,15 @@ from cropline.control.field import (
     path_from_measured,
     speed_profile,
 )
-from cropline.control.metrics import (
+from cropline.sim.metrics import (
     RESPONSE_BAND_MM,
     alignment_accuracy,
     response_time_s,
     switch_count,
     tracking_stats,
 )
-from cropline.control.pid import PidConfig
-from cropline.control.plant import CylinderConfig, RelayCylinderPlant
-from cropline.control.protocol import OffsetFlags, OffsetMessage
-from cropline.control.tracker import MultiModelTracker, OffsetTracker, TrackerConfig
-from cropline.control.transport import memory_pair
-from cropline.control.valve import RelayConfig
-from cropline.errors import InputError
+from cropline.sim.plant import CylinderConfig, RelayCylinderPlant
+from cropline.sim.tracker import MultiModelTracker, OffsetTracker, TrackerConfig
 
 log = logging.getLogger(__name__)
 
@@ -101,10 +101,10 @@ class HostConfig:
             now, T_s the fixed ``assumed_latency_s``), ``"ground"`` (schedule by odometry with
             :class:`~cropline.control.delay.OffsetScheduler`, using each frame's own measured latency) or
             ``"tracker"`` (the row line extended back to the implement, filtered by
-            :class:`~cropline.control.tracker.OffsetTracker` and predicted to when the command acts).
+            :class:`~cropline.sim.tracker.OffsetTracker` and predicted to when the command acts).
         tracker: the tracker's noise model (``tracker`` only).
         tracker_models: several ``heading_process`` values: run a
-            :class:`~cropline.control.tracker.MultiModelTracker` over them (empty: one tracker).
+            :class:`~cropline.sim.tracker.MultiModelTracker` over them (empty: one tracker).
         assumed_latency_s: T_s for ``eq12``.
         window_s, min_window_mm, max_window_mm: the scheduler's ground window is the distance driven in
             ``window_s`` at the measured speed, clipped to [min, max] mm (``ground`` only; 0 s: no smoothing).
@@ -179,7 +179,7 @@ class FieldRun:
         faults: shape ``(N,)``, watchdog fault bits.
         sent_s, sent_offset_mm: shape ``(M,)``, when each frame left the host and its offset.
         plant_x_m, plant_offset_mm: the implement's offset sampled at each plant (every plant_spacing).
-        accuracy, response_s, rmse_mm, p95_mm, switches: the scores (see :mod:`cropline.control.metrics`).
+        accuracy, response_s, rmse_mm, p95_mm, switches: the scores (see :mod:`cropline.sim.metrics`).
         response_mean_s: mean response over all corrections ≥ CORRECTION_THRESHOLD_MM (NaN: none).
         settled_s: when the first correction settled (tracking stats count plants after it).
         events: watchdog log lines ``(time_s, text)``; fault_checks: one per injected fault.

@@ -83,7 +83,7 @@ def write_field_outputs(result, out_dir: str | Path, *, force: bool, plots: bool
             for line in fault_lines(result.runs):
                 fh.write(line + "\n")
         if plots:
-            from cropline.control.plots import plot_field_run
+            from cropline.sim.plots import plot_field_run
 
             seen = set()
             for r in result.runs:
@@ -122,7 +122,7 @@ def write_step_outputs(results: Sequence, out_dir: str | Path, *, force: bool, p
                     w.writerow([r.controller, "" if r.speed_mps is None else r.speed_mps, m.target, m.overshoot_pct,
                                 m.steady_state_error, m.max_steady_state_error, m.rise_time_s, m.settling_time_s])
         if plots:
-            from cropline.control.plots import plot_step_test
+            from cropline.sim.plots import plot_step_test
 
             for r in results:
                 speed = "norule" if r.speed_mps is None else f"{r.speed_mps:g}mps"

@@ -2,7 +2,7 @@
 
 The second paper steers its hitch from the deviation between a GNSS position and a planned path; with an RTK
 receiver (the paper's R60: ±2.5 cm) that is an offset source of its own, or a partner for the vision offset
-(:mod:`cropline.control.fusion`) when the camera loses the row.
+(:mod:`cropline.gnss.fusion`) when the camera loses the row.
 
 - :func:`parse_sentence` checks the ``*hh`` checksum (XOR of the bytes between ``$`` and ``*``) and parses GGA
   (position, fix quality, satellites, HDOP), RMC (position, validity, speed, course) and VTG (course, speed) from

@@ -9,10 +9,10 @@ import pytest
 
 from cropline.control.nnpid import NnPidConfig, SingleNeuronPid
 from cropline.control.pid import PAPER_KD, PAPER_KI, PAPER_KP, Pid, PidConfig
-from cropline.control.plant import CylinderConfig, HitchConfig, HitchPlant, RelayCylinderPlant
 from cropline.control.protocol import ValveState
 from cropline.control.setpoint import DeadbandRateLimiter, RateRule
 from cropline.control.valve import ProportionalConfig, ProportionalValveMapper, RelayConfig, RelayValveMapper
+from cropline.sim.plant import CylinderConfig, HitchConfig, HitchPlant, RelayCylinderPlant
 
 
 def test_paper_gains_are_the_defaults() -> None:

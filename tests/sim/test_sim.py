@@ -8,24 +8,24 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from cropline.control.faults import Fault
-from cropline.control.field import (
+from cropline.errors import InputError
+from cropline.sim.faults import Fault
+from cropline.sim.field import (
     FieldConfig,
     FieldPath,
     PerceptionConfig,
     measured_offsets_from_csv,
     scenario,
 )
-from cropline.control.metrics import (
+from cropline.sim.metrics import (
     alignment_accuracy,
     response_time_s,
     step_metrics,
     switch_count,
     tracking_stats,
 )
-from cropline.control.sim import BEST_LOOP, PAPER_LOOP, HostConfig, run_field, sweep
-from cropline.control.steptest import run_step_test
-from cropline.errors import InputError
+from cropline.sim.sim import BEST_LOOP, PAPER_LOOP, HostConfig, run_field, sweep
+from cropline.sim.steptest import run_step_test
 
 QUIET = PerceptionConfig(noise_mm=0.5, vibration_mm_per_mps=0.0, heading_noise_deg=0.01, outlier_probability=0.0,
                          row_lost_probability=0.0, latency_jitter_s=0.0)

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cropline.control.controller import ControllerConfig
-from cropline.control.metrics import RESPONSE_BAND_MM
 from cropline.control.protocol import FaultCode
 from cropline.errors import InputError
+from cropline.sim.metrics import RESPONSE_BAND_MM
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from cropline.control.fusion import FusionConfig, OffsetFusion
-from cropline.control.gnss import (
+from cropline.control.protocol import OffsetFlags
+from cropline.errors import InputError
+from cropline.gnss.fusion import FusionConfig, OffsetFusion
+from cropline.gnss.nmea import (
     ABLine,
     Gga,
     NmeaError,
@@ -21,8 +23,6 @@ from cropline.control.gnss import (
     parse_sentence,
     read_fixes,
 )
-from cropline.control.protocol import OffsetFlags
-from cropline.errors import InputError
 
 # the widely quoted example sentences (their checksums are part of the example)
 GGA = "$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47"
