@@ -1,0 +1,128 @@
+"""The cab display in a real browser (headless system Chromium through Playwright) on a short synthetic drive.
+
+Checks that the page loads, that the gauge shows the offset that offsets.csv has for the frame the page says
+it shows, and that the viewer keeps up with the pipeline; measures the pipeline's latency with and without
+``--serve`` (a viewer connected) in the same test. Skips, saying why, without Chromium or Playwright.
+Set ``CROPLINE_CAB_SCREENSHOT=path.png`` to keep a screenshot, ``CROPLINE_CAB_REPORT=path.json`` for the numbers.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = next((p for p in (os.environ.get("CROPLINE_CHROMIUM"), "/usr/bin/chromium", shutil.which("chromium"),
+                             shutil.which("chromium-browser")) if p and Path(p).exists()), None)
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(CHROMIUM is None, reason="no system Chromium (apt-get install chromium)")]
+playwright_api = pytest.importorskip("playwright.sync_api",
+                                     reason="the playwright package is missing (pip install playwright)")
+
+PLAY_FPS = "10"
+
+
+def _cli(*args: str, **kw) -> subprocess.Popen:
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    return subprocess.Popen([sys.executable, "-c", "from cropline.cli import main; main()", *args], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, **kw)
+
+
+@pytest.fixture(scope="module")
+def drive3s(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("cab") / "drive"
+    proc = _cli("synth", "video", "--out", str(out), "--duration-s", "3", "--speed-kmh", "2")
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    return out
+
+
+def _offset_args(drive: Path, run: Path) -> list[str]:
+    return ["offset", str(drive / "drive.mp4"), "--calib", str(drive / "camera.yaml"), "--out", str(run),
+            "--quiet", "--no-video", "--speed-kmh", "2", "--play-live", PLAY_FPS]
+
+
+def _p50_total_ms(run: Path) -> float:
+    with open(run / "offsets.csv", newline="") as fh:
+        return statistics.median(float(r["t_total_ms"]) for r in csv.DictReader(fh))
+
+
+def test_cab_display_in_chromium(drive3s: Path, tmp_path: Path) -> None:
+    baseline = _cli(*_offset_args(drive3s, tmp_path / "plain"))
+    _, err = baseline.communicate(timeout=600)
+    assert baseline.returncode == 0, err
+
+    run = tmp_path / "served"
+    proc = _cli(*_offset_args(drive3s, run), "--serve", "127.0.0.1:0")
+    samples: list[dict] = []
+    try:
+        url = None
+        for line in proc.stderr:
+            m = re.search(r"cab display: (http://\S+)", line)
+            if m:
+                url = m.group(1)
+                break
+        assert url, "no cab display address printed"
+        with playwright_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                         args=["--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"])
+            page = browser.new_page(viewport={"width": 1280, "height": 860})
+            page.goto(url)
+            assert "cab display" in page.title()
+            shot = os.environ.get("CROPLINE_CAB_SCREENSHOT")
+            shot_taken = False
+            deadline = time.monotonic() + 300
+            while time.monotonic() < deadline:
+                s = page.evaluate("""() => {
+                    const g = document.getElementById('gauge');
+                    return {frame: +g.dataset.frame, text: g.textContent, csv: g.dataset.offsetMm,
+                            image_frame: +document.getElementById('camera').dataset.frame,
+                            viewer_fps: +document.getElementById('viewer-fps').dataset.value,
+                            pipeline_fps: +document.getElementById('pipeline-fps').dataset.value,
+                            status: document.getElementById('run-status').textContent};
+                }""")
+                samples.append(s)
+                if shot and not shot_taken and s["frame"] >= 30 and s["image_frame"] >= 0:
+                    page.screenshot(path=shot)
+                    shot_taken = True
+                if s["status"] == "finished" or proc.poll() is not None:
+                    break
+                time.sleep(0.2)
+            browser.close()
+        proc.wait(120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0
+    with open(run / "offsets.csv", newline="") as fh:
+        rows = {int(r["frame"]): r for r in csv.DictReader(fh)}
+    shown = [s for s in samples if s["frame"] >= 0]
+    assert len(shown) >= 5, samples[-3:]
+    for s in shown:  # the gauge shows the CSV's offset for the frame the page names
+        row = rows[s["frame"]]
+        assert s["csv"] == row["offset_mm"]
+        if row["offset_mm"]:
+            assert abs(float(s["text"].split()[0]) - float(row["offset_mm"])) <= 0.051, (s, row["offset_mm"])
+    running = [s for s in shown if s["status"] == "running" and s["pipeline_fps"] > 0]
+    viewer_fps = statistics.median(s["viewer_fps"] for s in running)
+    pipeline_fps = statistics.median(s["pipeline_fps"] for s in running)
+    lag = statistics.median(s["frame"] - s["image_frame"] for s in running if s["image_frame"] >= 0)
+    report = {"samples": len(shown), "viewer_fps": viewer_fps, "pipeline_fps": pipeline_fps,
+              "viewer_over_pipeline_fps": viewer_fps / pipeline_fps, "image_lag_frames_p50": lag,
+              "pipeline_p50_ms_plain": _p50_total_ms(tmp_path / "plain"), "pipeline_p50_ms_served": _p50_total_ms(run),
+              "frames_plain": sum(1 for _ in open(tmp_path / "plain" / "offsets.csv")) - 1, "frames_served": len(rows)}
+    report["latency_ratio_served_over_plain"] = report["pipeline_p50_ms_served"] / report["pipeline_p50_ms_plain"]
+    print(json.dumps(report, indent=2))
+    if os.environ.get("CROPLINE_CAB_REPORT"):
+        Path(os.environ["CROPLINE_CAB_REPORT"]).write_text(json.dumps(report, indent=2) + "\n")
+    assert viewer_fps >= 0.6 * pipeline_fps, report  # the stream keeps up with the pipeline
+    assert report["latency_ratio_served_over_plain"] < 2.5, report  # a loose bound: shared machines are noisy
