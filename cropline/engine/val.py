@@ -67,7 +67,7 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
     if dataset_spec.nc != spec.num_classes:
         raise ConfigError(f"the dataset has {dataset_spec.nc} classes, the model {spec.num_classes}",
                           path=data, field="nc")
-    dataset = DetectionDataset(dataset_spec.images(split), size, num_classes=spec.num_classes, cache=False)
+    dataset = DetectionDataset(dataset_spec.require_images(split), size, num_classes=spec.num_classes, cache=False)
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate, num_workers=0)
     model = model.to(torch.device(device))
     result = validate(model, loader, spec.names, nms, device=device, count_nms=count_nms, progress=progress)

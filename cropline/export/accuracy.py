@@ -55,7 +55,7 @@ def backend_metrics(model_path: str | Path, data: str | Path, *, backend: str | 
                           path=model_path, hint="evaluate the export without --nms")
     size = meta.input_hw[0]
     spec = load_dataset_yaml(data)
-    dataset = DetectionDataset(spec.images(split), size, num_classes=len(meta.names), cache=False)
+    dataset = DetectionDataset(spec.require_images(split), size, num_classes=len(meta.names), cache=False)
     loader = DataLoader(dataset, batch_size=8, shuffle=False, collate_fn=collate, num_workers=0)
     nms = NmsConfig(conf_threshold=conf_threshold, iou_threshold=iou_threshold, max_det=300)
     return validate(_module(runtime), loader, meta.names, nms, progress=progress, desc=runtime.name)

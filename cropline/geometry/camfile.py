@@ -46,7 +46,7 @@ import numpy as np
 import yaml
 
 from cropline.errors import ConfigError, InputError
-from cropline.fileio import atomic_open, atomic_path, check_writable
+from cropline.fileio import atomic_path, check_writable
 from cropline.geometry.camera import CameraModel
 from cropline.geometry.intrinsics import CameraIntrinsics
 from cropline.geometry.mount import CameraMount
@@ -451,10 +451,13 @@ def load_camera_file(path: str | Path, *, validate_view: bool = True, strict: bo
 
 def save_camera_file(camera: CameraFile, path: str | Path, *, fmt: str = "opencv", force: bool = False) -> Path:
     """Write ``camera`` as OpenCV YAML (``fmt='opencv'``) or ROS ``camera_info`` (``fmt='ros'``), atomically."""
+    path = Path(path)
+    if path.suffix.lower() not in (".yaml", ".yml"):
+        raise InputError("a camera file is YAML: give a name ending in .yaml or .yml", path=path)
     path = check_writable(path, force=force)
     intr = camera.intrinsics
     if fmt == "opencv":
-        with atomic_path(path.with_suffix(".yaml") if path.suffix not in (".yaml", ".yml") else path) as tmp:
+        with atomic_path(path) as tmp:
             fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
             fs.write("camera_name", camera.camera_name)
             fs.write("image_width", intr.width_px)
@@ -472,6 +475,7 @@ def save_camera_file(camera: CameraFile, path: str | Path, *, fmt: str = "opencv
                 if key in INFO_KEYS and value is not None:
                     fs.write(key, np.asarray(value) if isinstance(value, list | tuple | np.ndarray) else value)
             fs.release()
+            _readable_or_refuse(tmp, path)
         return path
     if fmt == "ros":
         dist = intr.dist_coeffs if intr.dist_coeffs.size else np.zeros(5)
@@ -491,7 +495,21 @@ def save_camera_file(camera: CameraFile, path: str | Path, *, fmt: str = "opencv
         if camera.implement_xy_tractor_mm != (0.0, 0.0):
             doc["cropline_implement"] = dict(zip(IMPLEMENT_FIELDS, map(float, camera.implement_xy_tractor_mm),
                                                  strict=True))
-        with atomic_open(path) as fh:
-            yaml.safe_dump(doc, fh, sort_keys=False)
+        with atomic_path(path) as tmp:
+            with open(tmp, "w") as fh:
+                yaml.safe_dump(doc, fh, sort_keys=False)
+            _readable_or_refuse(tmp, path)
         return path
     raise InputError(f"unknown camera file format {fmt!r}; expected 'opencv' or 'ros'")
+
+
+def _readable_or_refuse(tmp: Path, path: Path) -> None:
+    """Write only what :func:`load_camera_file` reads back: a file the loader would refuse is never published."""
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            load_camera_file(tmp, validate_view=False)
+    except ConfigError as exc:
+        raise ConfigError(f"not written, it would not load: {exc.detail}", path=path, field=exc.field) from None

@@ -20,6 +20,7 @@ from cropline.calib.outputs import write_intrinsics_outputs
 from cropline.calib.synthetic import project_corners, random_board_poses
 from cropline.calib.verdict import VerdictThresholds, judge
 from cropline.errors import InputError
+from cropline.fileio import MARKER
 
 
 def _noisy_detection(n_views: int, noise_px: float, seed: int = 0, max_tilt_deg: float = 45.0) -> DetectionResult:
@@ -115,7 +116,7 @@ def test_redo_writes_report_but_no_camera_file(tmp_path, board_folder):
     redo = judge(result, VerdictThresholds(rms_good_px=0.001, rms_redo_px=0.002))
     written = write_intrinsics_outputs(result, redo, tmp_path / "out")
     assert not written.camera_written
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["report.png", "views.csv"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir() if p.name != MARKER) == ["report.png", "views.csv"]
 
 
 def test_opencv_sample_reproduced_with_its_settings():
