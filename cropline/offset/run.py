@@ -146,11 +146,12 @@ def plot_run(csv_path: Path, png_path: Path, title: str, ground_truth_csv: Path 
     ax1.plot(t, col(rows, "offset_mm"), "-", lw=1.5, color="tab:blue", label="filtered")
     ax2.plot(t, col(rows, "raw_heading_deg"), ".", ms=2, color="0.6")
     ax2.plot(t, col(rows, "heading_deg"), "-", lw=1.5, color="tab:blue")
-    if ground_truth_csv is not None and ground_truth_csv.exists():
-        with open(ground_truth_csv, newline="") as fh:
-            gt = list(csv.DictReader(fh))
-        ax1.plot(col(gt, "time_s"), col(gt, "offset_mm"), "--", lw=1.2, color="k", label="ground truth")
-        ax2.plot(col(gt, "time_s"), col(gt, "heading_deg"), "--", lw=1.2, color="k")
+    if ground_truth_csv is not None:
+        from cropline.eval.offset_eval import read_ground_truth_csv
+
+        gt = read_ground_truth_csv(ground_truth_csv)
+        ax1.plot(gt["time_s"], gt["offset_mm"], "--", lw=1.2, color="k", label="ground truth")
+        ax2.plot(gt["time_s"], gt["heading_deg"], "--", lw=1.2, color="k")
     # the paper's Eq. 7 explodes for near-vertical rows; keep the axis on what the filter and truth span
     span = np.concatenate([col(rows, "offset_mm"), col(rows, "raw_offset_mm")])
     span = span[np.isfinite(span)]
