@@ -1,8 +1,11 @@
 """Per-frame offset measurement from a row fit, evaluated at the implement.
 
-The camera looks ahead; the implement may sit metres behind it. Straight rows extend exactly, so the fitted
-target row is evaluated at the implement's forward position (``implement_xy_tractor_mm``): that is the offset the
-hydraulics must remove *there*. Delay compensation (when the implement reaches the ground the camera saw) is the
+The camera looks ahead; the implement may sit metres behind it. The fitted target row — a line, or the curve
+``X = x0 + slope·Y + ½·κ·Y²`` when the fit chose one (:mod:`cropline.rows.fit`) — is evaluated at the implement's
+forward position (``implement_xy_tractor_mm``): that is the offset the hydraulics must remove *there*. Straight
+rows extend exactly; a curve is extrapolated backwards from its nearest plant at most ``max_extrapolation_mm``
+(the row fit's config) and as its tangent beyond that; the distance extrapolated is reported
+(``extrapolation_mm``), and the heading is the tangent's at the same point. Delay compensation (when the implement reaches the ground the camera saw) is the
 hand-off's job (:mod:`cropline.control.delay`).
 """
 
@@ -11,8 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from cropline.geometry.frames import offset_from_row_line
-from cropline.rows.fit import RowFit, RowFitConfig
+from cropline.geometry.frames import RowLineTractor
+from cropline.rows.fit import FittedRow, RowCurveTractor, RowFit, RowFitConfig
 
 
 @dataclass(frozen=True)
@@ -25,6 +28,8 @@ class OffsetMeasurement:
         confidence: in ``[0, 1]``, from the evidence behind the offset (see :func:`evidence_confidence`).
         n_points: plants on the target row; n_rows: rows fitted.
         rms_mm: residual of the target row's points.
+        curvature_1pm: the rows' curvature ``κ`` (1/m, positive: the row bends to the right ahead; 0 for a line).
+        extrapolation_mm: how far behind the target row's nearest plant the offset was taken (0 when inside).
     """
 
     offset_mm: float
@@ -33,6 +38,8 @@ class OffsetMeasurement:
     n_points: int
     n_rows: int
     rms_mm: float
+    curvature_1pm: float = 0.0
+    extrapolation_mm: float = 0.0
 
 
 #: Plants at which the support terms of :func:`evidence_confidence` reach 1 − 1/e (63 %).
@@ -96,16 +103,39 @@ def fit_confidence(fit: RowFit, cfg: RowFitConfig, eval_y_mm: float = 0.0) -> fl
     return evidence_confidence(quality, int(centre.n_points), n_nb, agreement)
 
 
+def row_at(row: FittedRow, y_mm: float, max_extrapolation_mm: float) -> tuple[float, float, float]:
+    """``(X_mm, slope, extrapolation_mm)`` of a fitted row at forward position ``y_mm``.
+
+    A line is exact everywhere. A curve is followed down to ``max_extrapolation_mm`` before its nearest plant
+    (``y_min_mm``), then continued as its tangent there; ``extrapolation_mm`` is how far before the nearest plant
+    ``y_mm`` lies (0 inside the plants, or for a row whose extent is unknown).
+    """
+    line: RowLineTractor = row.line
+    y_near = row.y_min_mm
+    extra = max(0.0, y_near - y_mm) if math.isfinite(y_near) else 0.0
+    if not isinstance(line, RowCurveTractor) or line.curvature_per_mm == 0.0:
+        return float(line.x_at(y_mm)), float(line.slope), extra
+    y_b = y_near - max_extrapolation_mm if math.isfinite(y_near) else -math.inf
+    if y_mm >= y_b:
+        return float(line.x_at(y_mm)), line.slope_at(y_mm), extra
+    slope_b = line.slope_at(y_b)
+    return float(line.x_at(y_b)) + slope_b * (y_mm - y_b), slope_b, extra
+
+
 def measure_offset(fit: RowFit, implement_xy_tractor_mm: tuple[float, float], cfg: RowFitConfig) -> OffsetMeasurement | None:
-    """The implement's offset from the target row (row 0); ``None`` when the fit has no target row."""
+    """The implement's offset from the target row (row 0), along the row's curve; ``None`` without a target row."""
     centre = fit.centre
     if centre is None:
         return None
+    x_imp, y_imp = (float(v) for v in implement_xy_tractor_mm)
+    x_row, slope, extra = row_at(centre, y_imp, cfg.max_extrapolation_mm)
     return OffsetMeasurement(
-        offset_mm=offset_from_row_line(centre.line, implement_xy_tractor_mm),
-        heading_deg=centre.line.heading_deg,
-        confidence=fit_confidence(fit, cfg, float(implement_xy_tractor_mm[1])),
+        offset_mm=x_imp - x_row,
+        heading_deg=-math.degrees(math.atan(slope)),
+        confidence=fit_confidence(fit, cfg, y_imp),
         n_points=centre.n_points,
         n_rows=fit.n_rows,
         rms_mm=centre.rms_mm,
+        curvature_1pm=float(fit.curvature_1pm),
+        extrapolation_mm=extra,
     )

@@ -18,10 +18,21 @@ Every method starts from the same row assignment: a search over headings for the
 row spacing (a weighted circular mean; the heading whose phases concentrate best wins). Row ``k = 0`` — the target
 — is the row nearest to ``reference_x_mm`` at ``reference_y_mm`` (the implement, or where the tracker expects
 the row), so a neighbouring row never silently becomes the target.
+
+**Curved rows** (``joint`` only): after the line, the same rows are fitted as one low-order curve,
+``X_i = x0 + k_i·s + slope·Y_i + ½·κ·Y_i²`` — one curvature ``κ`` for the whole set, spacing kept. Parallel rows of a
+curved field are *offset* curves (a circle of radius ``R`` and its neighbour at ``R − s``), whose curvatures differ
+by ``κ²·s`` and whose lateral positions differ from a common quadratic by ``O(κ²·s·Y²)``: for ``κ·Y`` small (R 200 m,
+Y 12 m: ``κ·Y`` = 0.06, ``κ·s`` = 0.003) one shared ``κ`` is exact to first order, well under a millimetre at the
+target row. The curve is fitted in growing rings of forward distance (the line's band would cut a tight curve's far
+points off) and **chosen over the line only when the data support it**: a robust BIC — the Tukey losses of both
+models over the same points, in units of the robust residual scale, must differ by more than ``ln n`` plus
+``curve_margin`` — and ``|κ|`` must stay below ``max_curvature_1pm``. Otherwise the line is kept (``κ = 0``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -50,6 +61,14 @@ class RowFitConfig:
         ransac_iterations: RANSAC samples per row.
         max_rows: how many rows either side of the centre row to fit at most.
         tracking_window_deg: with a slope prior (a tracker's prediction), search only this far either side of it.
+        fit_curvature: let the joint fit try the curved model (it is still *chosen* only by the data, see the
+            module docstring); ``False`` keeps straight lines.
+        max_curvature_1pm: a curvature beyond this (1/m; 0.02 is a 50 m radius) is not believed; the line is kept.
+        curve_margin: extra evidence (in units of ``Δχ²``) the curve needs beyond the BIC penalty ``ln n``.
+        min_curve_span_mm: the target row's points must span at least this much forward distance for a curve.
+        max_extrapolation_mm: a curve is followed at most this far beyond (behind) its nearest plant; past that
+            it continues as its tangent there (:func:`cropline.offset.measure.measure_offset`): a quadratic's error
+            grows with the square of the distance, a tangent's only linearly.
     """
 
     row_spacing_mm: float = 600.0
@@ -61,6 +80,11 @@ class RowFitConfig:
     ransac_iterations: int = 200
     max_rows: int = 3
     tracking_window_deg: float = 4.0
+    fit_curvature: bool = True
+    max_curvature_1pm: float = 0.02
+    curve_margin: float = 4.0
+    min_curve_span_mm: float = 2500.0
+    max_extrapolation_mm: float = 4000.0
 
     def __post_init__(self) -> None:
         if self.row_spacing_mm <= 0:
@@ -70,13 +94,45 @@ class RowFitConfig:
 
 
 @dataclass(frozen=True)
+class RowCurveTractor(RowLineTractor):
+    """A row on the ground, tractor frame: ``X = x0_mm + slope·Y + ½·curvature_per_mm·Y²`` (mm).
+
+    A :class:`~cropline.geometry.frames.RowLineTractor` whose ``x_at`` follows the curve; ``slope`` and
+    ``heading_deg`` are the tangent's at ``Y = 0`` (the tractor origin), :meth:`slope_at` / :meth:`heading_deg_at`
+    anywhere else. ``curvature_per_mm`` is ``d²X/dY²``: positive bends the row to the right (``+X``) ahead.
+    """
+
+    curvature_per_mm: float = 0.0
+
+    def x_at(self, y_mm: float | np.ndarray) -> float | np.ndarray:
+        y = np.asarray(y_mm, dtype=np.float64)
+        return self.x0_mm + self.slope * y + 0.5 * self.curvature_per_mm * y * y
+
+    def slope_at(self, y_mm: float) -> float:
+        return float(self.slope + self.curvature_per_mm * y_mm)
+
+    def heading_deg_at(self, y_mm: float) -> float:
+        """The tractor's heading relative to the row's tangent at forward position ``y_mm`` (positive clockwise)."""
+        return -math.degrees(math.atan(self.slope_at(y_mm)))
+
+    @property
+    def curvature_1pm(self) -> float:
+        return 1000.0 * self.curvature_per_mm
+
+
+@dataclass(frozen=True)
 class FittedRow:
-    """One fitted row: its index ``k`` (0 = target, negative = left), line, support and residual."""
+    """One fitted row: its index ``k`` (0 = target, negative = left), line (or curve), support and residual.
+
+    ``y_min_mm``/``y_max_mm``: the forward extent of the row's points (the curve is data-backed only there).
+    """
 
     index: int
     line: RowLineTractor
     n_points: int
     rms_mm: float
+    y_min_mm: float = math.nan
+    y_max_mm: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -88,12 +144,23 @@ class RowFit:
         rows: fitted rows, sorted by index.
         row_index: shape ``(N,)`` int, each point's row (``UNASSIGNED`` for outliers).
         inlier: shape ``(N,)`` bool.
+        curvature_1pm: the rows' shared curvature ``κ`` (1/m; 0 when the line was chosen).
+        curvature_std_1pm: its standard error (NaN when no curve was fitted).
+        curve_evidence: ``Δχ² − ln n`` of the curve against the line (NaN when not tried); the curve is chosen
+            when this exceeds ``curve_margin``.
     """
 
     method: str
     rows: tuple[FittedRow, ...]
     row_index: np.ndarray
     inlier: np.ndarray
+    curvature_1pm: float = 0.0
+    curvature_std_1pm: float = math.nan
+    curve_evidence: float = math.nan
+
+    @property
+    def curved(self) -> bool:
+        return self.curvature_1pm != 0.0
 
     @property
     def centre(self) -> FittedRow | None:
@@ -196,21 +263,24 @@ def _lstsq_line(xy: np.ndarray, w: np.ndarray) -> tuple[float, float] | None:
     return float(xm - b * ym), float(b)
 
 
-def _row_result(method: str, xy: np.ndarray, lines: dict[int, tuple[float, float]], members: dict[int, np.ndarray],
-                n: int, cfg: RowFitConfig) -> RowFit:
+def _row_result(method: str, xy: np.ndarray, lines: dict[int, tuple[float, ...]], members: dict[int, np.ndarray],
+                n: int, cfg: RowFitConfig, **curve) -> RowFit:
+    """Rows from ``{k: (x0, slope)}`` or ``{k: (x0, slope, curvature_per_mm)}`` and their member points."""
     rows = []
     row_index = np.full(n, UNASSIGNED, dtype=np.int64)
     inlier = np.zeros(n, dtype=bool)
     for k in sorted(lines):
-        a, b = lines[k]
+        params = lines[k]
         idx = members[k]
         if len(idx) < cfg.min_points_per_row:
             continue
-        res = xy[idx, 0] - (a + b * xy[idx, 1])
-        rows.append(FittedRow(k, RowLineTractor(a, b), len(idx), float(np.sqrt(np.mean(res**2)))))
+        line = RowLineTractor(*params) if len(params) == 2 else RowCurveTractor(*params)
+        res = xy[idx, 0] - line.x_at(xy[idx, 1])
+        rows.append(FittedRow(k, line, len(idx), float(np.sqrt(np.mean(res**2))),
+                              float(xy[idx, 1].min()), float(xy[idx, 1].max())))
         row_index[idx] = k
         inlier[idx] = True
-    return RowFit(method, tuple(rows), row_index, inlier)
+    return RowFit(method, tuple(rows), row_index, inlier, **curve)
 
 
 def _fit_independent(method: str, xy: np.ndarray, w: np.ndarray, k: np.ndarray, inside: np.ndarray,
@@ -263,39 +333,152 @@ def _ransac_inliers(xy: np.ndarray, idx: np.ndarray, cfg: RowFitConfig, rng: np.
     return idx[ok] if ok.sum() >= cfg.min_points_per_row else None
 
 
-def _fit_joint(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowFitConfig) -> RowFit:
-    """Parallel rows, one slope, known spacing; Tukey-biweight IRLS with re-assignment each iteration."""
+def _poly_x(p: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``x0 + slope·Y + ½·κ·Y²`` for coefficients ``p = (x0, slope[, κ])`` (mm, per-mm units)."""
+    out = p[0] + p[1] * y
+    return out + 0.5 * p[2] * y * y if len(p) > 2 else out
+
+
+def _assign_poly(xy: np.ndarray, p: np.ndarray, cfg: RowFitConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row index, inside-band flag and residual to the assigned row, for the row set ``p`` (line or curve)."""
+    s = cfg.row_spacing_mm
+    rel = (xy[:, 0] - _poly_x(p, xy[:, 1])) / s
+    k = np.rint(rel).astype(np.int64)
+    inside = (np.abs(rel - k) <= cfg.band_fraction) & (np.abs(k) <= cfg.max_rows)
+    return k, inside, (rel - k) * s
+
+
+@dataclass(frozen=True)
+class _JointSolution:
+    p: np.ndarray  # (x0, slope) or (x0, slope, κ per mm)
+    cov: np.ndarray  # covariance of p (robust scale), same units
+    k: np.ndarray
+    inside: np.ndarray
+    tukey_weight: np.ndarray
+
+
+def _joint_irls(xy: np.ndarray, w: np.ndarray, p0: np.ndarray, cfg: RowFitConfig, degree: int,
+                y_limit_mm: float = math.inf, iterations: int = 10) -> _JointSolution | None:
+    """Parallel rows of known spacing sharing ``p`` (a line, or a curve with one ``κ``); Tukey-biweight IRLS with
+    re-assignment each iteration. Only points with ``Y ≤ y_limit_mm`` are used (the growing rings of the curve)."""
     s = cfg.row_spacing_mm
     c = 1.5 * cfg.inlier_mm  # Tukey scale
-    a, b = x0, slope
-    k, inside = _assign(xy, a, b, cfg)
-    for _ in range(10):
-        res = xy[:, 0] - (a + k * s + b * xy[:, 1])
-        tw = np.where(inside & (np.abs(res) < c), (1 - (res / c) ** 2) ** 2, 0.0) * w
-        if tw.sum() <= 0 or np.count_nonzero(tw) < 2:
-            return _empty("joint", len(xy))
-        y = xy[:, 1]
+    p = np.array(p0[: degree + 1], dtype=np.float64)
+    if len(p) < degree + 1:
+        p = np.concatenate((p, np.zeros(degree + 1 - len(p))))
+    y = xy[:, 1]
+    near = y <= y_limit_mm
+    cov = np.full((degree + 1, degree + 1), np.nan)
+    tw = np.zeros(len(xy))
+    for _ in range(iterations):
+        k, inside, res = _assign_poly(xy, p, cfg)
+        tw = np.where(inside & near & (np.abs(res) < c), (1 - (res / c) ** 2) ** 2, 0.0) * w
+        if tw.sum() <= 0 or np.count_nonzero(tw) < degree + 2:
+            return None
         sw = tw.sum()
-        ym = (tw * y).sum() / sw
+        yc = (tw * y).sum() / sw
+        if (tw * (y - yc) ** 2).sum() / sw < 50.0**2:  # rows need at least ~decimetres of extent
+            return None
+        t = (y - yc) / 1000.0  # metres about the weighted centre: a well-conditioned design
+        cols = [np.ones_like(t), t] + ([0.5 * t * t] if degree > 1 else [])
+        a = np.column_stack(cols)
         target = xy[:, 0] - k * s
-        tm = (tw * target).sum() / sw
-        syy = (tw * (y - ym) ** 2).sum()
-        if syy / sw < 50.0**2:
-            return _empty("joint", len(xy))
-        b_new = (tw * (y - ym) * (target - tm)).sum() / syy
-        a_new = tm - b_new * ym
-        converged = abs(a_new - a) < 1e-3 and abs(b_new - b) < 1e-7
-        a, b = a_new, b_new
-        k, inside = _assign(xy, a, b, cfg)
+        sq = np.sqrt(tw)
+        ata = (a * tw[:, None]).T @ a
+        try:
+            q = np.linalg.solve(ata, (a * tw[:, None]).T @ target)
+        except np.linalg.LinAlgError:
+            return None
+        # back to X = x0 + slope·Y + ½κY² (Y in mm)
+        b_m = q[1] / 1000.0
+        kap = q[2] / 1e6 if degree > 1 else 0.0
+        new = np.array([q[0] - b_m * yc + 0.5 * kap * yc * yc, b_m - kap * yc] + ([kap] if degree > 1 else []))
+        r = (target - a @ q) * sq
+        dof = max(np.count_nonzero(tw) - len(q), 1)
+        sigma2 = float((r * r).sum() / max(sw, 1e-12) * np.count_nonzero(tw) / dof)
+        cov_q = np.linalg.pinv(ata) * sigma2 * sw / max(np.count_nonzero(tw), 1)
+        # Jacobian of new w.r.t. q
+        jac = np.zeros((len(new), len(q)))
+        jac[0, 0] = 1.0
+        jac[0, 1], jac[1, 1] = -yc / 1000.0, 1 / 1000.0
+        if degree > 1:
+            jac[0, 2], jac[1, 2], jac[2, 2] = 0.5 * yc * yc / 1e6, -yc / 1e6, 1 / 1e6
+        cov = jac @ cov_q @ jac.T
+        converged = abs(new[0] - p[0]) < 1e-3 and abs(new[1] - p[1]) < 1e-7 and (
+            degree < 2 or abs(new[2] - p[2]) < 1e-12)
+        p = new
         if converged:
             break
-    res = xy[:, 0] - (a + k * s + b * xy[:, 1])
+    k, inside, _ = _assign_poly(xy, p, cfg)
+    return _JointSolution(p, cov, k, inside, tw)
+
+
+def _tukey_loss(xy: np.ndarray, w: np.ndarray, p: np.ndarray, cfg: RowFitConfig) -> np.ndarray:
+    """Per-point Tukey loss ``ρ(r)`` of the residual to the nearest row of ``p`` (saturates at ``c²/6``)."""
+    c = 1.5 * cfg.inlier_mm
+    _, inside, res = _assign_poly(xy, p, cfg)
+    u = np.minimum((res / c) ** 2, 1.0)
+    rho = c * c / 6.0 * (1.0 - (1.0 - u) ** 3)
+    return np.where(inside, rho, c * c / 6.0) * w
+
+
+def _fit_curve(xy: np.ndarray, w: np.ndarray, line: _JointSolution,
+               cfg: RowFitConfig) -> tuple[_JointSolution | None, float]:
+    """Try the curved model; return it (or ``None`` when the line is kept) and its evidence ``Δχ² − ln n``."""
+    on = line.tukey_weight > 0
+    y_on = xy[on & (line.k == 0), 1]
+    if len(y_on) < 2 * cfg.min_points_per_row or np.ptp(y_on) < cfg.min_curve_span_mm:
+        return None, math.nan
+    # growing rings: a tight curve leaves the line's band far ahead, so fit the near part first and extend
+    y_all = xy[line.inside, 1]
+    sol: _JointSolution | None = None
+    p = line.p
+    for q in (0.5, 0.75, 1.0):
+        lim = float(np.quantile(y_all, q)) if q < 1.0 else math.inf
+        step = _joint_irls(xy, w, p, cfg, 2, lim)
+        if step is None:
+            continue
+        sol, p = step, step.p
+    if sol is None:
+        return None, math.nan
+    wn = w / max(float(w.mean()), 1e-12)
+    loss_line = _tukey_loss(xy, wn, line.p, cfg)
+    loss_curve = _tukey_loss(xy, wn, sol.p, cfg)
+    _, inside, res = _assign_poly(xy, sol.p, cfg)
+    good = inside & (np.abs(res) < cfg.inlier_mm)
+    if np.count_nonzero(good) < 3 * cfg.min_points_per_row:
+        return None, math.nan
+    sigma = max(1.4826 * float(np.median(np.abs(res[good]))), 1.0)
+    n = int(np.count_nonzero(good))
+    evidence = 2.0 * float(loss_line.sum() - loss_curve.sum()) / sigma**2 - math.log(n)
+    if evidence <= cfg.curve_margin or abs(sol.p[2]) * 1000.0 > cfg.max_curvature_1pm:
+        return None, evidence
+    return sol, evidence
+
+
+def _fit_joint(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowFitConfig) -> RowFit:
+    """Parallel rows, one slope, known spacing; Tukey-biweight IRLS with re-assignment each iteration; then the
+    curved model, kept only when the data support it (see the module docstring)."""
+    s = cfg.row_spacing_mm
+    line = _joint_irls(xy, w, np.array([x0, slope]), cfg, 1)
+    if line is None:
+        return _empty("joint", len(xy))
+    sol, evidence, curve = line, math.nan, {}
+    if cfg.fit_curvature:
+        curved, evidence = _fit_curve(xy, w, line, cfg)
+        if curved is not None:
+            sol = curved
+            std = float(np.sqrt(curved.cov[2, 2])) * 1000.0 if np.isfinite(curved.cov[2, 2]) else math.nan
+            curve = {"curvature_1pm": float(curved.p[2]) * 1000.0, "curvature_std_1pm": std}
+        curve["curve_evidence"] = evidence
+    p = sol.p
+    k, inside, res = _assign_poly(xy, p, cfg)
     ok = inside & (np.abs(res) < cfg.inlier_mm)
     lines, members = {}, {}
     for row in np.unique(k[ok]):
-        lines[int(row)] = (a + int(row) * s, b)
+        lines[int(row)] = (float(p[0] + int(row) * s), *(float(v) for v in p[1:]))
         members[int(row)] = np.flatnonzero(ok & (k == row))
-    return _row_result("joint", xy, lines, members, len(xy), cfg)
+    return _row_result("joint", xy, lines, members, len(xy), cfg, **curve)
 
 
 def _fit_hough(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowFitConfig) -> RowFit:
@@ -381,6 +564,6 @@ def _reindex_to_reference(fit: RowFit, cfg: RowFitConfig, reference_xy_mm: tuple
         shift = nearest.index
     if shift == 0:
         return fit
-    rows = tuple(FittedRow(r.index - shift, r.line, r.n_points, r.rms_mm) for r in fit.rows)
+    rows = tuple(dataclasses.replace(r, index=r.index - shift) for r in fit.rows)
     idx = np.where(fit.row_index == UNASSIGNED, UNASSIGNED, fit.row_index - shift)
-    return RowFit(fit.method, rows, idx, fit.inlier)
+    return dataclasses.replace(fit, rows=rows, row_index=idx)
