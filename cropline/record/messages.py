@@ -178,50 +178,79 @@ def csv_row_from_record(record: dict, columns: tuple[str, ...]) -> dict[str, str
     return row
 
 
-def _row_polyline_px(model: CameraModel, x0_mm: float, slope: float, y_range_mm: tuple[float, float]) -> np.ndarray:
-    ys = np.linspace(*y_range_mm, 24)
-    uv = model.ground_to_pixel(np.column_stack((x0_mm + slope * ys, ys)))
-    return uv[np.isfinite(uv).all(axis=1)]
+def _json_color(bgr: tuple[int, int, int], a: float = 1.0) -> str:
+    b, g, r = bgr
+    return f'{{"r":{r / 255:.4g},"g":{g / 255:.4g},"b":{b / 255:.4g},"a":{a:.4g}}}'
+
+
+def _json_points(uv_px: np.ndarray) -> str:
+    """``(N, 2)`` finite pixels → a JSON array of ``foxglove.Point2`` (0.1 px)."""
+    n = len(uv_px)
+    return "[" + ('{"x":%.1f,"y":%.1f},' * n)[:-1] % tuple(uv_px.ravel().tolist()) + "]" if n else "[]"
+
+
+def _json_strip(ts: str, kind: int, uv_px: np.ndarray, colour, thickness: float) -> str:
+    return (f'{{"timestamp":{ts},"type":{kind},"points":{_json_points(uv_px)},"outline_color":{_json_color(colour)},'
+            f'"outline_colors":[],"fill_color":{_CLEAR_JSON},"thickness":{thickness:.4g}}}')
+
+
+_CLEAR_JSON = '{"r":0,"g":0,"b":0,"a":0}'
+
+
+def _rows_px(model: CameraModel, lines: list[tuple[float, float]], y_range_mm: tuple[float, float],
+             n: int = 24) -> list[np.ndarray]:
+    """Ground lines ``x = x0_mm + slope · y`` over ``y_range_mm`` → image polylines, one projection for all."""
+    if not lines:
+        return []
+    ys = np.linspace(*y_range_mm, n)
+    xy = np.concatenate([np.column_stack((x0 + slope * ys, ys)) for x0, slope in lines])
+    uv = model.ground_to_pixel(xy).reshape(len(lines), n, 2)
+    return [line[np.isfinite(line).all(axis=1)] for line in uv]
 
 
 def annotations(result: FrameResult, model: CameraModel | None, height_px: int, t_ns: int,
-                implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0)) -> dict:
-    """``foxglove.ImageAnnotations`` for one frame: boxes, plant points, rows (as drawn in annotated.mp4)."""
-    ts = stamp(t_ns)
-    points: list[dict] = []
+                implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0)) -> bytes:
+    """``foxglove.ImageAnnotations`` for one frame, as JSON: boxes (closed polygons), plant points, the fitted rows
+    and the filtered target row (line strips), a text line; the colours of ``annotated.mp4``.
 
-    def strip(uv: np.ndarray, colour, thickness: float, kind: int = 3) -> None:
-        points.append({"timestamp": ts, "type": kind, "points": [{"x": round(float(u), 1), "y": round(float(v), 1)}
-                                                                for u, v in uv],
-                       "outline_color": _color(*colour), "outline_colors": [], "fill_color": _CLEAR,
-                       "thickness": thickness})
-
-    for x0, y0, x1, y1 in result.detections.xyxy_px.tolist():
-        strip(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]), GREEN, 1.0, kind=2)  # LINE_LOOP
+    Written straight as text (a few hundred boxes a frame: building dicts and ``json.dumps`` cost ~15 ms here).
+    """
+    ts = f'{{"sec":{t_ns // 1_000_000_000},"nsec":{t_ns % 1_000_000_000}}}'
+    parts: list[str] = []
+    boxes = np.asarray(result.detections.xyxy_px, dtype=np.float64).reshape(-1, 4)
+    boxes = boxes[np.isfinite(boxes).all(axis=1)]
+    if len(boxes):
+        x0, y0, x1, y1 = boxes.T
+        corners = np.column_stack((x0, y0, x1, y0, x1, y1, x0, y1))
+        box = (f'{{"timestamp":{ts},"type":2,"points":[' + ",".join(['{"x":%.1f,"y":%.1f}'] * 4) +
+               f'],"outline_color":{_json_color(GREEN)},"outline_colors":[],"fill_color":{_CLEAR_JSON},'
+               '"thickness":1}')
+        parts.append(",".join([box] * len(boxes)) % tuple(corners.ravel().tolist()))
     if result.points is not None and len(result.points):
-        k = result.fit.row_index if result.fit is not None else np.full(len(result.points), -1)
-        uv = result.points.uv_px
-        points.append({"timestamp": ts, "type": 1, "points": [{"x": round(float(u), 1), "y": round(float(v), 1)}
-                                                             for u, v in uv],
-                       "outline_color": _color(*WHITE),
-                       "outline_colors": [_color(*(CYAN if int(i) == 0 else WHITE)) for i in k],
-                       "fill_color": _color(*WHITE), "thickness": 5.0})
+        uv = np.asarray(result.points.uv_px, dtype=np.float64)
+        k = (np.asarray(result.fit.row_index) if result.fit is not None else np.full(len(uv), -1))
+        ok = np.isfinite(uv).all(axis=1)
+        uv, k = uv[ok], k[ok]
+        cyan, white = _json_color(CYAN), _json_color(WHITE)
+        colours = ",".join(cyan if int(i) == 0 else white for i in k)
+        parts.append(f'{{"timestamp":{ts},"type":1,"points":{_json_points(uv)},"outline_color":{white},'
+                     f'"outline_colors":[{colours}],"fill_color":{white},"thickness":5}}')
+    out = result.output
     if model is not None:
         near = model.pixel_to_ground(np.array([[model.intrinsics.cx, height_px - 1.0]]))[0]
         y0 = float(near[1]) if np.isfinite(near[1]) else model.mount.forward_mm + 1000.0
-        y_range = (y0, y0 + 8000.0)
-        if result.fit is not None:
-            for row in result.fit.rows:
-                line = _row_polyline_px(model, row.line.x0_mm, row.line.slope, y_range)
-                if len(line) >= 2:
-                    strip(line, RED if row.index == 0 else YELLOW, 2.0 if row.index == 0 else 1.0)
-        out = result.output
+        lines, styles = [], []
+        for row in (result.fit.rows if result.fit is not None else ()):
+            lines.append((row.line.x0_mm, row.line.slope))
+            styles.append((RED, 2.0) if row.index == 0 else (YELLOW, 1.0))
         if math.isfinite(out.offset_mm) and math.isfinite(out.heading_deg):
             imp_x, imp_y = implement_xy_tractor_mm
             slope = -math.tan(math.radians(out.heading_deg))
-            line = _row_polyline_px(model, imp_x - out.offset_mm - slope * imp_y, slope, y_range)
+            lines.append((imp_x - out.offset_mm - slope * imp_y, slope))
+            styles.append((STATE_COLOURS.get(out.state, RED), 1.0))
+        for line, (colour, thick) in zip(_rows_px(model, lines, (y0, y0 + 8000.0)), styles, strict=True):
             if len(line) >= 2:
-                strip(line, STATE_COLOURS.get(out.state, RED), 1.0)
+                parts.append(_json_strip(ts, 3, line, colour, thick))
     elif result.image_rows is not None:
         rows = result.image_rows
         v = np.arange(rows.u_px.shape[0]) + 0.5
@@ -230,14 +259,14 @@ def annotations(result: FrameResult, model: CameraModel | None, height_px: int, 
             u = rows.u_px[::step, j]
             ok = np.isfinite(u)
             if ok.sum() >= 2:
-                strip(np.column_stack((u[ok], v[::step][ok])), RED if k == 0 else YELLOW, 2.0 if k == 0 else 1.0)
-    out = result.output
-    text = (f"{out.offset_mm:+.0f} mm  {out.state}" if math.isfinite(out.offset_mm)
-            else f"ROW LOST ({result.status})")
-    texts = [{"timestamp": ts, "position": {"x": 8.0, "y": 22.0}, "text": f"frame {result.index}  {text}",
-              "font_size": 16.0, "text_color": _color(*STATE_COLOURS.get(out.state, RED)),
-              "background_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.6}}]
-    return {"circles": [], "points": points, "texts": texts}
+                parts.append(_json_strip(ts, 3, np.column_stack((u[ok], v[::step][ok])),
+                                         RED if k == 0 else YELLOW, 2.0 if k == 0 else 1.0))
+    label = (f"{out.offset_mm:+.0f} mm  {out.state}" if math.isfinite(out.offset_mm)
+             else f"ROW LOST ({result.status})")
+    text = {"timestamp": stamp(t_ns), "position": {"x": 8.0, "y": 22.0}, "text": f"frame {result.index}  {label}",
+            "font_size": 16.0, "text_color": _color(*STATE_COLOURS.get(out.state, RED)),
+            "background_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.6}}
+    return ('{"circles":[],"points":[' + ",".join(parts) + '],"texts":[' + json.dumps(text) + "]}").encode()
 
 
 def compressed_image(image_bgr: np.ndarray, t_ns: int, quality: int) -> dict:
@@ -345,8 +374,8 @@ class RunEncoder:
         msgs = []
         if image_bgr is not None and result.index % self.every == 0:
             msgs.append((TOPIC_IMAGE, _dump(compressed_image(image_bgr, t_ns, self.quality))))
-            msgs.append((TOPIC_ANNOTATIONS, _dump(annotations(result, self.model, self.height_px, t_ns,
-                                                              self.implement_xy_tractor_mm))))
+            msgs.append((TOPIC_ANNOTATIONS, annotations(result, self.model, self.height_px, t_ns,
+                                                        self.implement_xy_tractor_mm)))
         msgs.append((TOPIC_OFFSET, _dump(offset_record(row, self.speed_mps, t_ns))))
         self._last, self._last_key = FrameMessages(result.index, t_ns, msgs), key
         return self._last
