@@ -90,6 +90,7 @@ def test_double_ctrl_c_aborts_at_once_and_keeps_the_csv(long_video: Path, tmp_pa
     proc = _start(long_video, out)  # with the annotated video
     seen = _wait_rows(out / "offsets.csv", 20, proc)
     proc.send_signal(signal.SIGINT)
+    time.sleep(0.1)  # two signals sent back to back coalesce into one
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
