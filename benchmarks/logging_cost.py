@@ -115,6 +115,10 @@ def main(argv: list[str] | None = None) -> int:
         "frames": len(frames), "pairs": args.pairs, "fps": fps, "log_every": args.log_every, "quality": args.quality,
         "pipeline_ms_p50_plain_passes": med["plain"], "pipeline_ms_p50_logged_passes": med["logged"],
         "mcap_frame_ms_p50": obs["mcap"], "mcap_cost_over_frame_time": obs["mcap"] / med["logged"],
+        # with --log-every N > 1 most frames log only their offset: the mean is the cost per frame on average
+        "mcap_frame_ms_mean": statistics.fmean(observer_ms["mcap"]),
+        "mcap_mean_cost_over_mean_frame_time": statistics.fmean(observer_ms["mcap"])
+        / statistics.fmean(pipeline_ms["logged"]),
         "logged_over_plain_frame_time": (med["logged"] + obs["mcap"]) / med["plain"],
         "cab_frame_ms_p50": obs["cab"], "cab_cost_over_frame_time": obs["cab"] / med["plain"],
         "mcap_bytes_per_frame": per_frame_bytes, "mcap_mb_per_minute": per_frame_bytes * fps * 60 / 1e6,
