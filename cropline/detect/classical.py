@@ -39,6 +39,8 @@ contrast_scale, 0, 1)`` (how far above the threshold the component is, ``contras
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -91,8 +93,10 @@ def vegetation_index(image_bgr: np.ndarray, index: VegetationIndex = "exg", *, m
 
     ``"exg"`` and ``"exgr"`` are computed with OpenCV's per-channel float32 arithmetic in exactly the order (and
     so with exactly the rounding) of the plain NumPy formula ``2 g − r − b``, ``r, g, b = R, G, B / (R + G + B)``:
-    the values are bit-identical to it, only several times faster (one pass per operation instead of NumPy's
-    strided per-channel views and temporaries).
+    the values are bit-identical to it (which matters: Otsu's threshold lands on index values, and a 1-ulp change
+    of every pixel moves it and flips mask pixels), only several times faster — a few passes over uint8/uint16
+    planes and float32 results instead of NumPy's float32 copy of the image, strided channel views and
+    temporaries. ``2g − r`` is one rounding either way, so ``cv2.addWeighted`` may compute it.
 
     Args:
         image_bgr: ``(H, W, 3)`` uint8 BGR image.
@@ -109,17 +113,16 @@ def vegetation_index(image_bgr: np.ndarray, index: VegetationIndex = "exg", *, m
         hue = hsv[..., 0]
         green = (hue >= HSV_GREEN_HUE[0]) & (hue <= HSV_GREEN_HUE[1]) & ~dark
         return np.where(green, hsv[..., 1].astype(np.float32) / 255.0, np.float32(0.0))
-    b, g, r = (np.asarray(c, dtype=np.float32) for c in cv2.split(image))
-    total = cv2.add(cv2.add(b, g), r)  # exact: sums of three integers
+    b, g, r = cv2.split(image)
+    total = cv2.add(cv2.add(b, g, dtype=cv2.CV_16U), r, dtype=cv2.CV_32F)  # exact: sums of three integers
     darkest = cv2.minMaxLoc(total)[0]
-    any_dark = darkest < np.float32(min_brightness)
     # dark pixels get 0 below; a zero total must not divide (the value is discarded)
     safe = cv2.max(total, 1.0) if darkest < 1.0 else total
-    bn, gn, rn = cv2.divide(b, safe), cv2.divide(g, safe), cv2.divide(r, safe)
-    value = cv2.subtract(cv2.subtract(cv2.add(gn, gn), rn), bn)  # (2g − r) − b, rounded as NumPy rounds it
+    bn, gn, rn = (cv2.divide(c, safe, dtype=cv2.CV_32F) for c in (b, g, r))
+    value = cv2.subtract(cv2.addWeighted(gn, 2.0, rn, -1.0, 0.0), bn)  # (2g − r) − b, rounded as NumPy does
     if index == "exgr":
         value = value - (1.4 * rn - gn)
-    if any_dark:
+    if darkest < np.float32(min_brightness):
         value[total < np.float32(min_brightness)] = 0.0
     return value
 
@@ -130,17 +133,19 @@ def otsu_threshold(values: np.ndarray, *, bins: int = OTSU_BINS) -> float:
     The histogram spans the 0.1 … 99.9 percentiles, so a few extreme pixels do not squash it.
 
     A float32 array (a vegetation index) takes a fast path that gives the same threshold as the plain NumPy
-    computation (``np.percentile`` + ``np.histogram``, kept for other dtypes and as a fallback) without sorting or
-    histogramming the image in float64: the two percentiles are *exact* order statistics, found by locating them
-    in an 8-bit histogram and then partitioning only the few pixels in a window around each; the 256-bin histogram
-    is an 8-bit quantisation on ``[lo, hi]`` (OpenCV, one pass) with the pixels outside the range, counted exactly
-    in the first step, taken out of the end bins. The quantisation is float32 arithmetic, so a pixel within about
-    1e-5 of a bin's width from a bin edge may land in the neighbouring bin; that moves Otsu's argmax only when two
-    splits tie to that precision (not seen on the benchmark frames).
+    computation (``np.percentile`` + ``np.histogram`` in float64, kept for other inputs and as a fallback)
+    without sorting the image or histogramming it in float64: the percentiles are *exact* order statistics,
+    read from the two tails of the image only (a strided sample says where the tails start; one OpenCV pass
+    collects the pixels beyond; a partition of those few finds the ranks); the 256-bin histogram is an 8-bit
+    quantisation on ``[lo, hi]`` (one OpenCV pass) whose end bins lose the pixels outside the range, counted
+    exactly from the tails. The quantisation is float32 arithmetic, so a pixel within about 1e-5 of a bin width
+    from a bin edge may land in the neighbouring bin; that moves Otsu's argmax only when two splits tie to that
+    precision (not seen on the benchmark frames: identical thresholds on all of them).
     """
     arr = np.asarray(values)
-    if arr.dtype == np.float32 and 2 <= arr.size < 2**24:
-        fast = _otsu_float32(np.ascontiguousarray(arr).reshape(1, -1) if arr.ndim != 2 else arr, bins)
+    if arr.dtype == np.float32 and 16 <= arr.size < 2**31 and bins == 256:
+        img = arr if arr.ndim == 2 else np.ascontiguousarray(arr).reshape(1, -1)
+        fast = _otsu_float32(img) if cv2.checkRange(img) else None  # NaN or inf: NumPy's answer
         if fast is not None:
             return fast
     return _otsu_reference(arr, bins)
@@ -168,74 +173,66 @@ def _otsu_split(counts: np.ndarray, edges: np.ndarray) -> float:
     return float(edges[int(np.argmax(between)) + 1])
 
 
-def _otsu_float32(img: np.ndarray, bins: int) -> float | None:
-    """Fast path of :func:`otsu_threshold` for a 2-D float32 array; ``None`` where it cannot be sure (NaN, inf,
-    a window that misses its order statistic), and the caller falls back to NumPy."""
-    if not cv2.checkRange(img):
-        return None
+#: Tail fractions (of a strided sample) collected around the two percentiles: wide enough that the full image's
+#: tail holds the percentile's order statistics (checked; else a wider try, then NumPy).
+_TAIL_FRACTIONS = (0.006, 0.05)
+
+
+def _otsu_float32(img: np.ndarray) -> float | None:
+    """Fast path of :func:`otsu_threshold` (256 bins) for a finite 2-D float32 array; ``None`` where it cannot be
+    sure (a tail that misses its order statistic, a range too narrow for float32 bins): use NumPy then."""
     n = img.size
-    vmin, vmax, _, _ = cv2.minMaxLoc(img)
-    if not vmax > vmin:
-        return float(vmax)
     quantiles = np.true_divide(np.asarray(OTSU_PERCENTILES), 100)
     virtual = (n - 1) * quantiles  # np.percentile's "linear" method, bit for bit
     previous = np.floor(virtual)
     gamma = virtual - previous
-    # coarse 8-bit histogram over [vmin, vmax] to locate the order statistics
-    scale = 255.0 / (vmax - vmin)
-    coarse_u8 = cv2.addWeighted(img, scale, img, 0.0, -vmin * scale, dtype=cv2.CV_8U)
-    coarse = np.cumsum(cv2.calcHist([coarse_u8], [0], None, [256], [0, 256]).ravel().astype(np.int64))
-    result: list[float] = []
-    outside: list[int] = []  # pixels below lo, pixels above hi
-    for k in range(2):
-        r0 = min(int(previous[k]), n - 1)
-        r1 = min(r0 + 1, n - 1)
-        window = _order_window(img, coarse, (r0, r1), vmin, scale)
-        if window is None:
+    r0 = min(int(previous[0]), n - 1)
+    r2 = min(int(previous[1]), n - 1)
+    ranks = (r0, min(r0 + 1, n - 1), r2, min(r2 + 1, n - 1))
+    step = max(1, math.isqrt(n // 8192))
+    sample = np.sort(img[::step, ::step], axis=None)
+    for frac in _TAIL_FRACTIONS:
+        k = min(len(sample) - 1, int(frac * len(sample)) + 2)
+        low_edge, high_edge = sample[k], sample[len(sample) - 1 - k]
+        if not low_edge < high_edge:
             return None
-        below, part = window
-        a, b = float(part[r0 - below]), float(part[r1 - below])
-        value = _lerp(a, b, float(gamma[k]))
-        result.append(value)
-        # exact counts of the pixels outside [lo, hi], from the window around the percentile
-        if k == 0:
-            outside.append(below + int(np.count_nonzero(part.astype(np.float64) < value)))
-        else:
-            outside.append(n - below - int(np.count_nonzero(part.astype(np.float64) <= value)))
-    lo, hi = result
+        tails = _tails(img, low_edge, high_edge)
+        if tails is None:
+            return None
+        low, high = tails
+        n_high = len(high)
+        if ranks[1] < len(low) and ranks[2] >= n - n_high:
+            break
+    else:
+        return None
+    a0, a1 = np.partition(low, ranks[:2])[list(ranks[:2])].astype(np.float64)
+    h0, h1 = np.partition(high, [ranks[2] - (n - n_high), ranks[3] - (n - n_high)])[
+        [ranks[2] - (n - n_high), ranks[3] - (n - n_high)]].astype(np.float64)
+    lo, hi = _lerp(float(a0), float(a1), float(gamma[0])), _lerp(float(h0), float(h1), float(gamma[1]))
     if not hi > lo:
         return float(hi)
-    t = bins / (hi - lo)
-    if bins != 256 or abs(lo) * t > 1024:  # 8-bit bins only; and float32 x = v·t − lo·t must not cancel badly
+    t = 256 / (hi - lo)
+    if abs(lo) * t > 1024:  # float32 x = v·t − lo·t would cancel badly: too narrow a range for this path
         return None
-    edges = np.linspace(lo, hi, bins + 1)  # np.histogram's edges
     # round(x − 0.5) = floor(x), the bin index; pixels outside [lo, hi] saturate into the end bins
     q = cv2.addWeighted(img, t, img, 0.0, -lo * t - 0.5, dtype=cv2.CV_8U)
     counts = cv2.calcHist([q], [0], None, [256], [0, 256]).ravel().astype(np.float64)
-    counts[0] -= outside[0]
-    counts[-1] -= outside[1]
+    counts[0] -= np.count_nonzero(low.astype(np.float64) < lo)  # float64 comparisons, as np.histogram's
+    counts[-1] -= np.count_nonzero(high.astype(np.float64) > hi)
     if counts[0] < 0 or counts[-1] < 0:
         return None
-    return _otsu_split(counts, edges)
+    return _otsu_split(counts, np.linspace(lo, hi, 257))  # np.histogram's edges
 
 
-def _order_window(img: np.ndarray, coarse_cum: np.ndarray, ranks: tuple[int, int], vmin: float,
-                  scale: float) -> tuple[int, np.ndarray] | None:
-    """The pixels of a value window holding the order statistics ``ranks`` (0-based, ascending), partitioned so
-    that they sit at ``ranks − below``; ``(below, partitioned values)`` with ``below`` the exact number of pixels
-    under the window, or ``None`` if the window (one coarse bin wider than needed on each side) misses them."""
-    b0, b1 = np.searchsorted(coarse_cum, ranks, side="right")
-    lo_edge = np.float32(vmin + (int(b0) - 1.5) / scale)
-    hi_edge = np.float32(vmin + (int(b1) + 1.5) / scale)
-    below = cv2.countNonZero(cv2.compare(img, float(lo_edge), cv2.CMP_LT))
-    inside = cv2.findNonZero(cv2.inRange(img, float(lo_edge), float(hi_edge)))
-    if inside is None:
+def _tails(img: np.ndarray, low_edge: np.float32, high_edge: np.float32) -> tuple[np.ndarray, np.ndarray] | None:
+    """The values ``<= low_edge`` and ``>= high_edge`` of a float32 image (one pass to find them)."""
+    inner = cv2.inRange(img, float(np.nextafter(low_edge, np.float32(np.inf))),
+                        float(np.nextafter(high_edge, np.float32(-np.inf))))
+    xy = cv2.findNonZero(cv2.bitwise_not(inner))
+    if xy is None:
         return None
-    values = img[inside[:, 0, 1], inside[:, 0, 0]]
-    k0, k1 = ranks[0] - below, ranks[1] - below
-    if k0 < 0 or k1 >= len(values):
-        return None
-    return below, np.partition(values, (k0, k1))
+    values = img[xy[:, 0, 1], xy[:, 0, 0]]
+    return values[values <= low_edge], values[values >= high_edge]
 
 
 def _lerp(a: float, b: float, t: float) -> float:
@@ -558,8 +555,11 @@ class _Components:
         """Row segments of the split components, each inside one piece: ``(unit, label, v, a, b)``.
 
         Piece ``k`` of ``n`` holds the pixels with ``floor((t − t_min) / L × n) = k`` (``t`` the projection on
-        the axis, ``L`` the extent). That is monotonic along a run, so a run whose two end pixels fall in the
-        same piece lies in it whole; only the runs that a piece boundary crosses are cut into single pixels.
+        the axis, ``L`` the extent), evaluated per pixel exactly as the per-pixel version does. It is monotonic
+        along a run, so a run whose two end pixels fall in the same piece lies in it whole. A run that piece
+        boundaries cross is cut where they cross: the crossing column is predicted from the line ``t = t_k`` and
+        confirmed by evaluating the piece of the pixels around it (a run where that fails, e.g. an axis within
+        1e-6 of vertical, is cut into single pixels instead).
         """
         r = self.runs
         ids = keep[split]
@@ -574,27 +574,69 @@ class _Components:
         ta, tb = self._t_ends[0][in_split], self._t_ends[1][in_split]
         lab = r.lab[idx]
 
-        def piece(t: np.ndarray, lab: np.ndarray) -> np.ndarray:
+        def piece(lab: np.ndarray, v: np.ndarray, u: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+            t = self._along(lab, v, u) if t is None else t
             return np.minimum(((t - self._tmin[lab]) / span[lab] * npc[lab]).astype(np.int64), npc[lab] - 1)
 
-        wa, wb = piece(ta, lab), piece(tb, lab)
+        wa, wb = piece(lab, r.v[idx], r.a[idx], ta), piece(lab, r.v[idx], r.b[idx] - 1, tb)
         whole = wa == wb
-        cut = np.flatnonzero(~whole)
-        unit = [base[lab[whole]] + wa[whole]]
-        labs, vs, a_s, b_s = [lab[whole]], [r.v[idx[whole]]], [r.a[idx[whole]]], [r.b[idx[whole]]]
-        if len(cut):
-            ci = idx[cut]
-            n = r.b[ci] - r.a[ci]
-            start = np.repeat(np.cumsum(n) - n, n)
-            which_run = np.repeat(np.arange(len(ci)), n)
-            u = r.a[ci][which_run] + (np.arange(int(n.sum())) - start)
-            pl, pv = lab[cut][which_run], r.v[ci][which_run]
-            unit.append(base[pl] + piece(self._along(pl, pv, u), pl))
-            labs.append(pl)
-            vs.append(pv)
-            a_s.append(u)
-            b_s.append(u + 1)
-        return tuple(np.concatenate(x) for x in (unit, labs, vs, a_s, b_s))
+        out = [(base[lab[whole]] + wa[whole], lab[whole], r.v[idx[whole]], r.a[idx[whole]], r.b[idx[whole]])]
+        crossed = np.flatnonzero(~whole)
+        if len(crossed):
+            cut, pixels = self._cut(idx[crossed], wa[crossed], wb[crossed], span, npc, piece)
+            out.append((base[cut[1]] + cut[0], *cut[1:]))
+            if len(pixels):  # fallback: single pixels
+                pl, pv, pa, n = r.lab[pixels], r.v[pixels], r.a[pixels], r.b[pixels] - r.a[pixels]
+                run = np.repeat(np.arange(len(pixels)), n)
+                u = pa[run] + (np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n))
+                out.append((base[pl[run]] + piece(pl[run], pv[run], u), pl[run], pv[run], u, u + 1))
+        return tuple(np.concatenate(x) for x in zip(*out, strict=True))
+
+    def _cut(self, runs: np.ndarray, wa: np.ndarray, wb: np.ndarray, span: np.ndarray, npc: np.ndarray,
+             piece: Callable[..., np.ndarray]) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+        """Cut runs (ids ``runs``, end pixels in pieces ``wa != wb``) at the piece boundaries that cross them.
+
+        Returns ``((piece, label, v, a, b) of the sub-runs, ids of the runs that could not be cut)``.
+        """
+        r = self.runs
+        lab, v, a, b = r.lab[runs], r.v[runs], r.a[runs], r.b[runs]
+        up = wb > wa  # the piece grows along the run
+        m = np.abs(wb - wa)  # boundaries crossed
+        # boundary j of a run (j = 0 … m − 1, in column order) separates pieces p_j and p_j ± 1
+        bnd_run = np.repeat(np.arange(len(runs)), m)
+        j = np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)
+        k = np.where(up[bnd_run], wa[bnd_run] + 1 + j, wa[bnd_run] - j)  # first piece past the boundary (up),
+        # or the piece the boundary leaves (down): the pixels past it are in pieces < k
+        bl, bv, ba, bb = lab[bnd_run], v[bnd_run], a[bnd_run], b[bnd_run]
+        t_k = self._tmin[bl] + k * span[bl] / npc[bl]
+        au = self.axis_u[bl]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u_star = self.centre_u[bl] + (t_k - (bv - self.centre_v[bl]) * self.axis_v[bl]) / au
+        guess = np.where(np.isfinite(u_star), np.ceil(u_star), ba).astype(np.int64)
+        # evaluate the piece at 9 consecutive columns around the guess; "past" = on the far side of the boundary
+        cols = np.clip(guess[:, None] + np.arange(-4, 5), ba[:, None], bb[:, None] - 1)
+        pw = piece(np.repeat(bl, 9), np.repeat(bv, 9), cols.reshape(-1)).reshape(-1, 9)
+        past = np.where(up[bnd_run][:, None], pw >= k[:, None], pw < k[:, None])
+        # the boundary column: past, with the column before it (one to the left) not past
+        found = past[:, 1:] & ~past[:, :-1] & (cols[:, 1:] == cols[:, :-1] + 1)
+        ok_b = found.any(axis=1)
+        pos = cols[np.arange(len(cols)), 1 + np.argmax(found, axis=1)]
+        ok_run = np.ones(len(runs), bool)
+        np.logical_and.at(ok_run, bnd_run, ok_b)
+        # sub-runs of the runs cut cleanly: m + 1 each, between a, the boundary columns and b
+        good = np.flatnonzero(ok_run)
+        mg = m[good]
+        first_b = (np.cumsum(m) - m)[good]
+        sub_run = np.repeat(np.arange(len(good)), mg + 1)
+        jj = np.arange(int((mg + 1).sum())) - np.repeat(np.cumsum(mg + 1) - (mg + 1), mg + 1)
+        g = good[sub_run]
+        last = jj == mg[sub_run]
+        start = np.where(jj == 0, a[g], pos[np.maximum(first_b[sub_run] + jj - 1, 0)])
+        end = np.where(last, b[g], pos[np.minimum(first_b[sub_run] + jj, len(pos) - 1)])
+        sub_piece = np.where(up[g], wa[g] + jj, wa[g] - jj)
+        keep = end > start
+        sub = (sub_piece[keep], lab[g][keep], v[g][keep], start[keep], end[keep])
+        return sub, runs[~ok_run]
 
 
 def _sum_squares_to(m: np.ndarray) -> np.ndarray:
@@ -613,7 +655,8 @@ def _segment(image_bgr: np.ndarray, index: VegetationIndex, threshold: Threshold
     values = vegetation_index(image_bgr, index, min_brightness=min_brightness)
     floor = DEFAULT_MIN_INDEX[index] if min_index is None else float(min_index)
     if threshold == "otsu":
-        thr = max(otsu_threshold(values), floor)
+        fast = _otsu_float32(values)  # the index is finite: no range check
+        thr = max(_otsu_reference(values, OTSU_BINS) if fast is None else fast, floor)
         mask_u8 = cv2.compare(values, thr, cv2.CMP_GT)  # = values > thr, compared in float32 like NumPy
     elif threshold == "adaptive":
         window = _odd(adaptive_window_frac * min(values.shape), minimum=3)
