@@ -232,19 +232,22 @@ def stats(data: Path, png: Path | None, label_format, names, force, progress) ->
 @dataset.command()
 @click.argument("src", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="New dataset folder.")
-@click.option("--to", "target", type=click.Choice(["yolo", "voc", "both"]), required=True,
-              help="Label format(s) to write.")
-@click.option("--from", "from_format", type=click.Choice(["yolo", "voc"]),
-              help="Source label format (default: detected).")
+@click.option("--to", "target", type=click.Choice(["yolo", "voc", "both", "coco"]), required=True,
+              help="Label format(s) to write (coco: one annotations.json).")
+@click.option("--from", "from_format", type=click.Choice(["yolo", "voc", "coco"]),
+              help="Source label format (default: detected; coco: annotations.json, _annotations.coco.json, "
+                   "instances*.json).")
 @names_option
 @force_option
 @progress_option
 def convert(src: Path, out: Path, target, from_format, names, force, progress) -> None:
-    """Convert labels between YOLO txt and LabelImg VOC XML (images are linked or copied).
+    """Convert labels between YOLO txt, LabelImg VOC XML and COCO JSON (images are linked or copied).
 
     \b
-    Example:
+    Examples:
       cropline dataset convert labelimg_folder/ --to yolo --out yolo_folder/ --names maize
+      cropline dataset convert yolo_folder/ --to coco --out coco_folder/
+      cropline dataset convert roboflow_export/train --from coco --to yolo --out yolo_train/
     """
     from cropline.datasets.convert import convert_dataset
 

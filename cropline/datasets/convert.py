@@ -1,4 +1,4 @@
-"""Whole-folder label conversion: YOLO ↔ LabelImg VOC, and point labels → boxes.
+"""Whole-folder label conversion: YOLO ↔ LabelImg VOC ↔ COCO JSON, and point labels → boxes.
 
 The output is a new dataset folder with the same images (hard-linked where the file system allows, else
 copied), the labels in the requested format(s) and ``classes.txt``. Conversions go through pixel boxes
@@ -29,7 +29,7 @@ from cropline.datasets.sources import (
 from cropline.errors import ConfigError, InputError
 from cropline.fileio import atomic_dir, atomic_open
 
-TARGETS = ("yolo", "voc", "both")
+TARGETS = ("yolo", "voc", "both", "coco")
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,11 @@ def convert_dataset(src: str | Path, out: str | Path, *, to: str = "yolo", from_
     if to not in TARGETS:
         raise ConfigError(f"unknown target {to!r}; expected one of {list(TARGETS)}", field="to")
     src = Path(src)
+    from cropline.datasets.coco import find_coco_json
+
+    if from_format == "coco" or (from_format is None and not (src / "labels").is_dir()
+                                 and find_coco_json(src) is not None):
+        return _convert_from_coco(src, out, to=to, names=names, force=force, progress=progress)
     images = find_images(src)
     if not images:
         raise InputError("no images found", path=image_root(src))
@@ -70,6 +75,7 @@ def convert_dataset(src: str | Path, out: str | Path, *, to: str = "yolo", from_
     rule = rule or PointBoxRule()
     issues: list[Issue] = []
     boxes_total = skipped = estimated = 0
+    coco_entries = []
     with atomic_dir(out, force=force) as tmp:
         for image_path in tqdm(images, desc="convert", unit="img", disable=not progress):
             needs_pixels = from_format == "points" and rule.method == "exg"
@@ -90,11 +96,70 @@ def convert_dataset(src: str | Path, out: str | Path, *, to: str = "yolo", from_
             if to in ("voc", "both"):
                 write_voc_xml(tmp / "annotations" / rel.with_suffix(".xml"), labelled.boxes, names,
                               image_path=Path(out) / "images" / rel, atomic=False)
+            if to == "coco":
+                coco_entries.append((rel.as_posix(), labelled.boxes))
             boxes_total += len(labelled.boxes)
             estimated += int(labelled.estimated.sum())
+        if to == "coco":
+            _write_coco(tmp / "annotations.json", coco_entries, names)
         with atomic_open(tmp / "classes.txt", "w", encoding="utf-8") as fh:
             fh.write("".join(f"{n}\n" for n in names))
     return ConvertReport(len(images) - skipped, boxes_total, skipped, estimated, tuple(issues))
+
+
+def _write_coco(path: Path, entries: list, names: Sequence[str]) -> None:
+    import json
+
+    from cropline.datasets.coco import coco_document
+
+    with atomic_open(path, "w", encoding="utf-8") as fh:
+        json.dump(coco_document(entries, names), fh)
+
+
+def _convert_from_coco(src: Path, out: str | Path, *, to: str, names: Sequence[str] | None, force: bool,
+                       progress: bool) -> ConvertReport:
+    """A COCO-layout folder (images + one JSON, :mod:`cropline.datasets.coco`) → YOLO and/or VOC (or COCO)."""
+    from cropline.datasets.coco import find_coco_json, read_coco
+
+    json_path = find_coco_json(src)
+    if json_path is None:
+        raise InputError("no COCO annotations JSON (annotations.json, _annotations.coco.json, instances*.json)",
+                         path=src)
+    coco = read_coco(json_path)
+    if names and tuple(names) != coco.names:
+        raise ConfigError(f"--names {list(names)} differ from the file's categories {list(coco.names)}",
+                          path=json_path, field="categories")
+    names = coco.names
+    issues: list[Issue] = []
+    entries = []
+    boxes_total = skipped = 0
+    with atomic_dir(out, force=force) as tmp:
+        for file_name, boxes in tqdm(sorted(coco.boxes.items()), desc="convert", unit="img", disable=not progress):
+            candidates = [json_path.parent / file_name, image_root(src) / file_name, src / file_name]
+            image_path = next((c for c in candidates if c.is_file()), None)
+            if image_path is None:
+                issues.append(make_issue("missing-image", f"the JSON names {file_name!r} but no such image exists",
+                                         json_path))
+                skipped += 1
+                continue
+            wh = image_size_wh(image_path)
+            if wh != boxes.image_wh_px:
+                issues.append(make_issue("size-mismatch", f"JSON says {boxes.image_wh_px[0]}×{boxes.image_wh_px[1]}"
+                                         f" but the image is {wh[0]}×{wh[1]}", image_path, severity="warning"))
+            rel = Path(file_name)
+            _link_or_copy(image_path, tmp / "images" / rel)
+            if to in ("yolo", "both"):
+                write_yolo_labels(tmp / "labels" / rel.with_suffix(".txt"), boxes_to_yolo(boxes), atomic=False)
+            if to in ("voc", "both"):
+                write_voc_xml(tmp / "annotations" / rel.with_suffix(".xml"), boxes, names,
+                              image_path=Path(out) / "images" / rel, atomic=False)
+            entries.append((rel.as_posix(), boxes))
+            boxes_total += len(boxes)
+        if to == "coco":
+            _write_coco(tmp / "annotations.json", entries, names)
+        with atomic_open(tmp / "classes.txt", "w", encoding="utf-8") as fh:
+            fh.write("".join(f"{n}\n" for n in names))
+    return ConvertReport(len(entries), boxes_total, skipped, 0, tuple(issues))
 
 
 def _link_or_copy(source: Path, target: Path) -> None:
