@@ -147,7 +147,7 @@ def test_a_killed_run_keeps_every_flushed_frame(drive, tmp_path: Path) -> None:
     env = dict(os.environ, OMP_NUM_THREADS="1")
     proc = subprocess.Popen([sys.executable, "-c", "from cropline.cli import main; main()", "offset",
                              str(drive / "drive.mp4"), "--calib", str(drive / "camera.yaml"), "--out", str(run),
-                             "--quiet", "--no-video", "--play-live", "3", "--log", str(log)],
+                             "--quiet", "--no-video", "--play-live", "2", "--log", str(log)],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 120
@@ -174,8 +174,19 @@ def test_a_killed_run_keeps_every_flushed_frame(drive, tmp_path: Path) -> None:
     assert len(rows) >= 2 and len(csv_rows) - len(rows) in (0, 1)  # the CSV row goes first, then the log
     for a, b in zip(rows, csv_rows, strict=False):
         _same_numbers(a, b)
+    replayed = CliRunner().invoke(cli, ["replay", str(log), "--out", str(tmp_path / "replayed")])
+    assert replayed.exit_code == 0 and "unfinished" in replayed.output, replayed.output
+    assert len(_csv(tmp_path / "replayed" / "offsets.csv")) == len(rows)
     with pytest.raises(Exception):  # noqa: B017, PT011 - mcap's seeking reader needs the footer
         from mcap.reader import make_reader
 
         with open(log, "rb") as fh:
             list(make_reader(fh).iter_messages())
+
+
+def test_a_file_that_is_not_mcap_is_one_line(drive, tmp_path: Path) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a log\n")
+    for args in (["eval", "offset", str(bad), str(drive / "ground_truth.csv")], ["replay", str(bad)]):
+        result = CliRunner().invoke(cli, args)
+        assert result.exit_code == 2 and "not an MCAP file" in result.output, result.output
