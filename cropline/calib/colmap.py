@@ -73,6 +73,7 @@ def reconstruct(images_dir: Path, work: Path, intr: CameraIntrinsics | None, siz
                 focal_guess_px: float | None = None, num_threads: int = 2, mask_dir: Path | None = None):
     """Features, sequential matching and incremental mapping; the largest model (``pycolmap.Reconstruction``)."""
     pycolmap = _require_pycolmap()
+    pycolmap.logging.minloglevel = 2  # warnings and errors only: its INFO lines would bury the progress bar
     db = work / "database.db"
     if db.exists():
         db.unlink()

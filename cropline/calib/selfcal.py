@@ -222,6 +222,8 @@ class SelfCalConfig:
         reject_factor: frames whose robust residual scale exceeds this × the median frame's are rejected.
         jackknife_blocks: contiguous blocks of frames for the uncertainty (0: Jacobian only).
         height_rounds: fixed-point rounds of the plant height → point plane → camera height.
+        roll_starts: roll values (deg) the fit is started from (the vanishing point does not give roll); the
+            start whose plants end closest to the rows wins. Empty: roll 0 only.
         point_height_mm: height of the plant points' plane; ``None``: measured from the boxes.
         systematic_angle_deg, systematic_height_frac: added in quadrature to the statistical uncertainty of
             pitch and roll, and of the height: how far the plant points' effective height varies with range (which
@@ -242,6 +244,7 @@ class SelfCalConfig:
     point_height_mm: float | None = None
     systematic_angle_deg: float = 0.1
     systematic_height_frac: float = 0.005
+    roll_starts: tuple[float, ...] = (-4.0, 0.0, 4.0)
 
 
 @dataclass(frozen=True)
@@ -526,6 +529,22 @@ def estimate_mount_from_rows(intrinsics: CameraIntrinsics, row_spacing_mm: float
     glob = (pitch0, roll0, hp0)
     frames = good
     max_range = cfg.max_range_factor * hp0
+    if initial is None and cfg.roll_starts:
+        # the vanishing point says nothing about roll: a few starts, the one whose plants sit closest to rows wins
+        quick = replace(cfg, reassign_rounds=2)
+        best = None
+        for roll_start in cfg.roll_starts:
+            sub = subproblem(frames)
+            per_s = {}
+            for i, f in enumerate(frames):
+                a, c, _z = _frame_init(sub, i, pitch0, roll_start, hp0, per[f][0], max_range)
+                per_s[f] = (a, c)
+            x, _ = _solve(sub, pack(frames, (pitch0, roll_start, hp0), per_s), quick, max_range)
+            score = float(np.median(sub.frame_scale(x)))
+            if best is None or score < best[0]:
+                best = (score, (float(x[0]), float(x[1]), float(x[2])),
+                        {f: (float(x[3 + 2 * i]), float(x[4 + 2 * i])) for i, f in enumerate(frames)})
+        glob, per = best[1], {**per, **best[2]}
     for _round in range(2):  # fit, reject frames by residual, refit
         sub = subproblem(frames)
         x, result = _solve(sub, pack(frames, glob, per), cfg, max_range)
@@ -680,8 +699,8 @@ class MountThresholds:
     height_redo_frac: float = 0.05
     frames_good: int = 15
     frames_redo: int = 5
-    rms_good_px: float = 2.0
-    rms_redo_px: float = 5.0
+    rms_good_px: float = 3.0  # the plants' own spread about the row line is most of it (a V4 leaf: ± 150 mm)
+    rms_redo_px: float = 6.0
     disagreement_redo_sigma: float = 4.0
     disagreement_good_sigma: float = 2.5
 
@@ -942,10 +961,17 @@ def calibrate_mount_from_video(video: str | Path, out_path: str | Path, *, camer
         try:
             from cropline.calib.colmap import estimate_mount_colmap
 
-            colmap_est = estimate_mount_colmap(video, row_spacing_mm, intrinsics=intr, speed_kmh=speed_kmh,
-                                               focal_guess_px=focal_guess_px, every=max(1, every), start=start,
-                                               max_frames=colmap_frames, progress=progress,
-                                               lateral_mm=lateral, forward_mm=forward)
+            gaps = list(dict.fromkeys((max(1, every), max(1, every // 2))))
+            for i, gap in enumerate(gaps):  # a bent reconstruction (too wide a gap) is retried with a shorter one
+                try:
+                    colmap_est = estimate_mount_colmap(video, row_spacing_mm, intrinsics=intr, speed_kmh=speed_kmh,
+                                                       focal_guess_px=focal_guess_px, every=gap, start=start,
+                                                       max_frames=colmap_frames, progress=progress,
+                                                       lateral_mm=lateral, forward_mm=forward)
+                    break
+                except RuntimeError:
+                    if i == len(gaps) - 1:
+                        raise
         except (ImportError, InputError, RuntimeError, ValueError) as exc:
             if intr is None:
                 raise InputError(f"without --calib the focal length must come from pycolmap, which failed: {exc}",
