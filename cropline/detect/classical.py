@@ -423,7 +423,10 @@ class _Runs:
 
     def sums(self, integral: np.ndarray, v: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Sums over row segments ``v, a … b − 1`` of the image whose (float64) integral image is given."""
-        return integral[v + 1, b] - integral[v, b] - integral[v + 1, a] + integral[v, a]
+        flat, stride = integral.reshape(-1), integral.shape[1]
+        top = v * stride
+        bottom = top + stride
+        return (flat[bottom + b] - flat[top + b]) - (flat[bottom + a] - flat[top + a])
 
 
 @dataclass(frozen=True)
