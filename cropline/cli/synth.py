@@ -48,6 +48,12 @@ def _field_options(f):
                      help="Sensor noise sigma at mid grey, 8-bit counts."),
         click.option("--seed", default=0, show_default=True, type=Count(0, 2**31),
                      help="Fixes the field, the random walk and the noise."),
+        click.option("--row-radius-m", type=Number(-1e6, 1e6, unit="m"),
+                     help="Curved rows: a constant radius (positive bends right; |R| >= 20 m) [default: straight]."),
+        click.option("--s-curve", "s_curve", metavar="AMPLITUDE_MM,WAVELENGTH_M",
+                     help="Curved rows: an S-curve x = A·sin(2πy/λ), e.g. 300,60."),
+        click.option("--plant-height-mm", type=Number(0, 2000, unit="mm"),
+                     help="Stretch the maize vertically to this median height (0: flat) [default: the stage's]."),
     ]
     for option in reversed(options):
         f = option(f)
@@ -69,7 +75,28 @@ def _field_spec(o: dict):
     return FieldSpec(row_spacing_mm=o["row_spacing_mm"], plant_spacing_mm=o["plant_spacing_mm"],
                      n_rows=o["n_rows"], stage=o["stage"].upper(), missing_rate=o["missing"],
                      weeds_per_m2=o["weeds"], plant_range_mm=o["plant_range_m"] * 1000.0,
-                     texture=TextureSpec(texel_mm=o["texel_mm"]), lighting=light, seed=o["seed"])
+                     texture=TextureSpec(texel_mm=o["texel_mm"]), lighting=light, seed=o["seed"],
+                     row_shape=_row_shape(o), plant_height_mm=o["plant_height_mm"])
+
+
+def _row_shape(o: dict):
+    from cropline.synth.curves import RowShape
+
+    radius, s_curve = o.get("row_radius_m"), o.get("s_curve")
+    if radius is not None and s_curve:
+        raise click.BadParameter("give --row-radius-m or --s-curve, not both", param_hint="--s-curve")
+    try:
+        if radius is not None:
+            return RowShape(kind="arc", radius_m=radius)
+        if s_curve:
+            parts = [float(v) for v in str(s_curve).split(",")]
+            if len(parts) != 2:
+                raise ValueError(f"expected AMPLITUDE_MM,WAVELENGTH_M, got {s_curve!r}")
+            return RowShape(kind="s_curve", amplitude_mm=parts[0], wavelength_m=parts[1])
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--row-radius-m" if radius is not None else "--s-curve") \
+            from None
+    return RowShape()
 
 
 def _trajectory_kinds(values: tuple[str, ...]) -> tuple[str, ...]:
@@ -181,7 +208,10 @@ def frame(out: Path, force: bool, lateral_mm: float, forward_mm: float, heading_
     spec = replace(spec, y_start_mm=min(spec.y_start_mm, forward_mm - 3000.0),
                    length_mm=spec.plant_range_mm + 3000.0 + max(forward_mm - spec.y_start_mm, 0.0))
     scene = FieldScene(spec, cam.model())
-    rendered = scene.render(lateral_mm, forward_mm, heading_deg, motion_blur_mm=motion_blur_mm,
+    from cropline.synth.curves import world_poses
+
+    lat_w, head_w = world_poses(spec.row_shape, [forward_mm], [lateral_mm], [heading_deg])  # row-relative pose
+    rendered = scene.render(float(lat_w[0]), forward_mm, float(head_w[0]), motion_blur_mm=motion_blur_mm,
                             noise_dn=field_opts["noise_dn"])
     with atomic_path(out) as tmp:
         if not cv2.imwrite(str(tmp), rendered.image_bgr):

@@ -1,8 +1,25 @@
-"""Temporal filter for the offset: a Kalman filter with gating, coasting and an explicit lost state.
+"""Temporal filter for the offset: an adaptive IMM Kalman filter with gating, coasting and an explicit lost state.
 
-State ``[offset_mm, heading_deg]`` of the implement relative to the target row. Between frames the offset
-drifts with the heading when the forward speed is known (``d' = d + V·Δt·sin ψ``) and as a random walk
-otherwise. Measurements are gated: one more than ``gate_sigma`` standard deviations away, or farther than
+State ``[offset_mm, heading_deg]`` of the implement relative to the target row. No single motion model fits every
+drive (a tractor holding its line, one drifting across the row, one entering a bend, a renderer or a field that
+wanders differently from the one the noise was tuned on), so a small bank runs in parallel and is mixed by each
+model's likelihood of the measurements (Interacting Multiple Models, Blom & Bar-Shalom 1988):
+
+* ``still`` — offset and heading constant (a random walk of a quarter of the nominal strength);
+* ``lateral_rate`` — the offset drifts with the heading, ``d' = d + V·Δt·ψ`` (the previous filter's model);
+* ``curvature`` — as ``lateral_rate``, and the rows bend under an unsteered tractor: ``ψ' = ψ − κ·V·Δt``,
+  ``d' −= ½·κ·(V·Δt)²``, with ``κ`` from the curvature tracker;
+* ``pass_through`` — a random walk ``pass_through_factor``² times the nominal strength: the filter's output
+  follows the measurement closely. It is what keeps the filter from ever lagging far behind a manoeuvre the other
+  models do not expect (the filtered offset worse than the raw one).
+
+The measurement noise is estimated online (Sage–Husa, from the post-update residuals, as a scale on the nominal
+``offset_meas_mm``/``heading_meas_deg`` of each component, bounded to ``[adapt_min, adapt_max]``; the
+measurement's confidence still divides the noise per frame). Curvature (``κ``, 1/m) has its own random-walk
+tracker fed by each frame's own curvature estimate; :meth:`OffsetFilter.curvature_prior` gives the row fit its
+prediction, and the output reports it (``curvature_1pm``) for delay compensation along the curve.
+
+Without the speed the heading cannot move the offset and ``lateral_rate``/``curvature`` reduce to random walks. Measurements are gated: one more than ``gate_sigma`` standard deviations away, or farther than
 ``jump_fraction`` of a row spacing from the prediction (a jump to the neighbouring row), is rejected. Without an
 accepted measurement the filter *coasts* on its prediction for at most ``max_coast_s``, then declares the row
 **lost** and reports no offset — it never guesses silently.
@@ -24,20 +41,30 @@ from cropline.offset.measure import OffsetMeasurement
 TRACKING, COASTING, LOST = "tracking", "coasting", "lost"
 
 
+MODELS = ("still", "lateral_rate", "curvature", "pass_through")
+
+
 @dataclass(frozen=True)
 class FilterConfig:
     """Noise and state-machine parameters.
 
     Attributes:
-        offset_process_mm: random-walk strength of the offset, mm per √s.
+        offset_process_mm: random-walk strength of the offset, mm per √s (the ``lateral_rate`` model's).
         heading_process_deg: random-walk strength of the heading, degrees per √s.
-        offset_meas_mm, heading_meas_deg: measurement noise of a confidence-1 measurement; divided by
-            ``max(confidence, 0.05)`` for weaker ones.
+        offset_meas_mm, heading_meas_deg: nominal measurement noise of a confidence-1 measurement; divided by
+            ``max(confidence, 0.05)`` for weaker ones and scaled by the online estimate.
         gate_sigma: Mahalanobis gate (2 degrees of freedom).
         jump_fraction: reject a measurement this fraction of a row spacing or more from the prediction.
         max_coast_s: coast at most this long without an accepted measurement, then report lost.
         min_confidence: measurements below this confidence are ignored.
         acquire_confidence: a lost filter restarts only on a measurement at least this confident.
+        adaptive: estimate the measurement noise online and mix the model bank; ``False``: the ``lateral_rate``
+            model alone with the nominal noise (the previous filter).
+        pass_through_factor: process noise of the ``pass_through`` model, times the nominal.
+        model_stay: probability that the motion model stays the same from one frame to the next (IMM).
+        noise_forgetting: Sage–Husa forgetting factor ``b`` of the measurement-noise estimate (0.9 … 0.99).
+        adapt_min, adapt_max: bounds of the measurement-noise scale (on the variance).
+        curvature_process_1pm: random-walk strength of the curvature tracker, 1/m per √s.
     """
 
     offset_process_mm: float = 60.0
@@ -49,11 +76,22 @@ class FilterConfig:
     max_coast_s: float = 1.0
     min_confidence: float = 0.05
     acquire_confidence: float = 0.25
+    adaptive: bool = True
+    pass_through_factor: float = 6.0
+    model_stay: float = 0.9
+    noise_forgetting: float = 0.97
+    adapt_min: float = 0.05
+    adapt_max: float = 4.0
+    curvature_process_1pm: float = 0.002
 
 
 @dataclass(frozen=True)
 class FilterOutput:
-    """The filter after one frame. ``offset_mm``/``heading_deg`` are NaN when ``state == "lost"``."""
+    """The filter after one frame. ``offset_mm``/``heading_deg`` are NaN when ``state == "lost"``.
+
+    ``curvature_1pm``: the curvature tracker's estimate (1/m, NaN when unknown); ``model``: the most likely motion
+    model (``""`` when lost or not adaptive).
+    """
 
     state: str
     offset_mm: float
@@ -62,10 +100,58 @@ class FilterOutput:
     confidence: float
     accepted: bool
     reason: str
+    curvature_1pm: float = math.nan
+    model: str = ""
+
+
+class CurvatureTracker:
+    """A random-walk Kalman filter over the rows' curvature (1/m), fed each frame's own estimate and its error."""
+
+    def __init__(self, process_1pm: float) -> None:
+        self.process = process_1pm
+        self.k: float | None = None
+        self.var = math.inf
+        self.t: float | None = None
+
+    def reset(self) -> None:
+        self.k, self.var, self.t = None, math.inf, None
+
+    def predict(self, t_s: float) -> None:
+        if self.k is not None and self.t is not None:
+            self.var += self.process**2 * max(t_s - self.t, 0.0)
+        self.t = t_s
+
+    def update(self, k_1pm: float, std_1pm: float) -> None:
+        if not (math.isfinite(k_1pm) and math.isfinite(std_1pm) and std_1pm > 0):
+            return
+        r = std_1pm**2
+        if self.k is None:
+            self.k, self.var = k_1pm, r
+            return
+        gain = self.var / (self.var + r)
+        self.k += gain * (k_1pm - self.k)
+        self.var *= 1 - gain
+
+    def estimate(self) -> tuple[float, float] | None:
+        return None if self.k is None else (self.k, math.sqrt(self.var))
+
+
+def _model_transition(t_s_dt: float, v_mm: float, kappa_per_mm: float, cfg: FilterConfig
+                      ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``(F, u, Q)`` of each model in :data:`MODELS` for one step: ``x' = F x + u``, noise ``Q``."""
+    dt = t_s_dt
+    step = v_mm * dt
+    q_nom = np.diag([cfg.offset_process_mm**2 * dt, cfg.heading_process_deg**2 * dt])
+    eye = np.eye(2)
+    rate = np.array([[1.0, step * math.pi / 180.0], [0.0, 1.0]])  # d' = d + V·dt·ψ (small ψ, ψ in degrees)
+    zero = np.zeros(2)
+    bend = np.array([-0.5 * kappa_per_mm * step * step, -math.degrees(kappa_per_mm * step)])
+    return [(eye, zero, 0.25**2 * q_nom), (rate, zero, q_nom), (rate, bend, q_nom),
+            (eye, zero, cfg.pass_through_factor**2 * q_nom)]
 
 
 class OffsetFilter:
-    """Kalman filter over ``[offset_mm, heading_deg]`` with gating and lost-row detection."""
+    """Adaptive IMM Kalman filter over ``[offset_mm, heading_deg]`` with gating and lost-row detection."""
 
     def __init__(self, config: FilterConfig | None = None, *, row_spacing_mm: float = 600.0) -> None:
         self.config = config or FilterConfig()
@@ -76,6 +162,16 @@ class OffsetFilter:
         self.t_last_update: float | None = None
         self.heading_known = False  # False while only heading-less (image-space) measurements came in
         self.time_errors = 0  # frames whose time was not finite or earlier than the previous frame's
+        self.curvature = CurvatureTracker(self.config.curvature_process_1pm)
+        self._reset_bank()
+
+    def _reset_bank(self) -> None:
+        n = len(MODELS) if self.config.adaptive else 1
+        self.mu = np.full(n, 1.0 / n)  # model probabilities
+        self.xs: list[np.ndarray] = []
+        self.ps: list[np.ndarray] = []
+        self.noise_scale = np.ones(2)  # Sage–Husa estimate of R / R_nominal, per component
+        self._noise_updates = 0
 
     @property
     def state(self) -> str:
@@ -86,6 +182,14 @@ class OffsetFilter:
     def reset(self) -> None:
         self.x, self.t_last, self.t_last_update = None, None, None
         self.heading_known = False
+        self.curvature.reset()
+        self._reset_bank()
+
+    def _combine(self) -> None:
+        """The bank's combined estimate and its covariance (spread of the models included)."""
+        x = sum(m * xi for m, xi in zip(self.mu, self.xs, strict=True))
+        p = sum(m * (pi + np.outer(xi - x, xi - x)) for m, xi, pi in zip(self.mu, self.xs, self.ps, strict=True))
+        self.x, self.p = np.asarray(x, dtype=np.float64), np.asarray(p, dtype=np.float64)
 
     def predict(self, t_s: float, speed_mps: float | None) -> None:
         if self.x is None or self.t_last is None:
@@ -93,16 +197,76 @@ class OffsetFilter:
             return
         dt = max(t_s - self.t_last, 0.0)
         cfg = self.config
-        v_mm = (speed_mps or 0.0) * 1000.0
-        f = np.array([[1.0, v_mm * dt * math.pi / 180.0], [0.0, 1.0]])  # d' = d + V·dt·ψ (small ψ, ψ in deg)
-        self.x = f @ self.x
-        q = np.diag([cfg.offset_process_mm**2 * dt, cfg.heading_process_deg**2 * dt])
-        self.p = f @ self.p @ f.T + q
+        self.curvature.predict(t_s)
+        est = self.curvature.estimate()
+        kappa = est[0] / 1000.0 if est is not None else 0.0
+        models = _model_transition(dt, (speed_mps or 0.0) * 1000.0, kappa, cfg)
+        if not cfg.adaptive:
+            models = [models[1]]
+        n = len(models)
+        # IMM mixing: each model starts from a blend of all, weighted by the chance it switched from them
+        if n > 1:
+            stay = cfg.model_stay
+            trans = np.full((n, n), (1 - stay) / (n - 1))
+            np.fill_diagonal(trans, stay)
+            c = trans.T @ self.mu
+            mix = (trans * self.mu[:, None]) / np.maximum(c[None, :], 1e-300)
+            xs0, ps0 = [], []
+            for j in range(n):
+                xj = sum(mix[i, j] * self.xs[i] for i in range(n))
+                pj = sum(mix[i, j] * (self.ps[i] + np.outer(self.xs[i] - xj, self.xs[i] - xj)) for i in range(n))
+                xs0.append(xj)
+                ps0.append(pj)
+            self.mu = c
+        else:
+            xs0, ps0 = self.xs, self.ps
+        self.xs = [f @ x + u for (f, u, _), x in zip(models, xs0, strict=True)]
+        self.ps = [f @ p @ f.T + q for (f, _, q), p in zip(models, ps0, strict=True)]
+        self._combine()
         self.t_last = t_s
 
     def predicted(self) -> tuple[float, float] | None:
         """``(offset_mm, heading_deg)`` the filter expects now; ``None`` when lost."""
         return None if self.x is None else (float(self.x[0]), float(self.x[1]))
+
+    def curvature_prior(self) -> tuple[float, float] | None:
+        """``(κ, σ)`` in 1/m that the curvature tracker expects now (for the row fit); ``None`` when unknown."""
+        return self.curvature.estimate() if self.x is not None else None
+
+    def _nominal_r(self, confidence: float) -> np.ndarray:
+        cfg = self.config
+        scale = 1.0 / max(confidence, 0.05)
+        return np.array([(cfg.offset_meas_mm * scale) ** 2, (cfg.heading_meas_deg * scale) ** 2])
+
+    def _update(self, z: np.ndarray, obs: np.ndarray, r_diag: np.ndarray) -> None:
+        """Fold an accepted measurement into every model, re-weight the models, adapt the noise."""
+        h = np.eye(2)[obs]
+        r = np.diag(r_diag[obs])
+        like = np.empty(len(self.xs))
+        for j, (xj, pj) in enumerate(zip(self.xs, self.ps, strict=True)):
+            innov = z[obs] - h @ xj
+            s = h @ pj @ h.T + r
+            k = pj @ h.T @ np.linalg.inv(s)
+            self.xs[j] = xj + k @ innov
+            self.ps[j] = (np.eye(2) - k @ h) @ pj
+            d2 = float(innov @ np.linalg.solve(s, innov))
+            like[j] = math.exp(-0.5 * min(d2, 700.0)) / math.sqrt(max(np.linalg.det(2 * math.pi * s), 1e-300))
+        if len(self.xs) > 1:
+            mu = self.mu * like
+            self.mu = mu / mu.sum() if mu.sum() > 0 and np.all(np.isfinite(mu)) else np.full(len(mu), 1 / len(mu))
+        self._combine()
+        if self.config.adaptive:
+            # Sage–Husa: E[ε εᵀ] = R − H P⁺ Hᵀ for the post-update residual ε, so R ≈ ε εᵀ + H P⁺ Hᵀ
+            cfg = self.config
+            b = cfg.noise_forgetting
+            self._noise_updates += 1
+            d = (1 - b) / (1 - b ** (self._noise_updates + 1))
+            eps = z[obs] - h @ self.x
+            hph = np.diag(h @ self.p @ h.T)
+            base = self._nominal_r_unit[obs]
+            sample = (eps**2 + hph) / np.maximum(base, 1e-12)
+            scale = (1 - d) * self.noise_scale[obs] + d * sample
+            self.noise_scale[obs] = np.clip(scale, cfg.adapt_min, cfg.adapt_max)
 
     def step(self, t_s: float, measurement: OffsetMeasurement | None, *, speed_mps: float | None = None,
              reason_if_none: str = "no measurement") -> FilterOutput:
@@ -123,11 +287,15 @@ class OffsetFilter:
             measurement, reason = None, "low confidence"
         if measurement is not None:
             z = np.array([measurement.offset_mm, measurement.heading_deg])
-            scale = 1.0 / max(measurement.confidence, 0.05)
-            r = np.diag([(cfg.offset_meas_mm * scale) ** 2, (cfg.heading_meas_deg * scale) ** 2])
+            nominal = self._nominal_r(measurement.confidence)
+            self._nominal_r_unit = nominal
+            r_diag = nominal * self.noise_scale
             if self.x is None:
                 if measurement.confidence >= cfg.acquire_confidence:
-                    self.x, self.p = np.where(np.isfinite(z), z, 0.0), r.copy()
+                    x0 = np.where(np.isfinite(z), z, 0.0)
+                    self.xs = [x0.copy() for _ in self.mu]
+                    self.ps = [np.diag(nominal) for _ in self.mu]
+                    self._combine()
                     self.t_last = self.t_last_update = t_s
                     accepted = True
                 else:
@@ -137,18 +305,20 @@ class OffsetFilter:
                 obs = np.isfinite(z)
                 h = np.eye(2)[obs]
                 innov = z[obs] - h @ self.x
-                s = h @ self.p @ h.T + r[np.ix_(obs, obs)]
+                s = h @ self.p @ h.T + np.diag(r_diag[obs])
                 d2 = float(innov @ np.linalg.solve(s, innov))
                 if abs(innov[0]) >= cfg.jump_fraction * self.row_spacing_mm:
                     reason = "jump to a neighbouring row rejected"
                 elif d2 > cfg.gate_sigma**2:
                     reason = f"outlier rejected ({math.sqrt(d2):.1f} sigma)"
                 else:
-                    k = self.p @ h.T @ np.linalg.inv(s)
-                    self.x = self.x + k @ innov
-                    self.p = (np.eye(2) - k @ h) @ self.p
+                    self._update(z, obs, r_diag)
                     self.t_last_update = t_s
                     accepted = True
+            if accepted:
+                self.curvature.predict(t_s)
+                self.curvature.update(getattr(measurement, "curvature_data_1pm", math.nan),
+                                      getattr(measurement, "curvature_data_std_1pm", math.nan))
         if accepted and math.isfinite(measurement.heading_deg):
             self.heading_known = True
         if self.x is not None and self.t_last_update is not None and t_s - self.t_last_update > cfg.max_coast_s:
@@ -164,4 +334,7 @@ class OffsetFilter:
             age = t_s - (self.t_last_update or t_s)
             conf = max(0.0, 1.0 - age / cfg.max_coast_s) * 0.5
         heading = float(self.x[1]) if self.heading_known else math.nan
-        return FilterOutput(self.state, float(self.x[0]), heading, std, float(conf), accepted, reason)
+        est = self.curvature.estimate()
+        model = MODELS[int(np.argmax(self.mu))] if cfg.adaptive else ""
+        return FilterOutput(self.state, float(self.x[0]), heading, std, float(conf), accepted, reason,
+                            est[0] if est is not None else math.nan, model)

@@ -30,6 +30,8 @@ class OffsetMeasurement:
         rms_mm: residual of the target row's points.
         curvature_1pm: the rows' curvature ``κ`` (1/m, positive: the row bends to the right ahead; 0 for a line).
         extrapolation_mm: how far behind the target row's nearest plant the offset was taken (0 when inside).
+        curvature_data_1pm, curvature_data_std_1pm: this frame's own curvature estimate (whether or not the fit
+            chose the curve; NaN when not tried), for the filter's curvature tracker.
     """
 
     offset_mm: float
@@ -40,6 +42,8 @@ class OffsetMeasurement:
     rms_mm: float
     curvature_1pm: float = 0.0
     extrapolation_mm: float = 0.0
+    curvature_data_1pm: float = math.nan
+    curvature_data_std_1pm: float = math.nan
 
 
 #: Plants at which the support terms of :func:`evidence_confidence` reach 1 − 1/e (63 %).
@@ -138,4 +142,6 @@ def measure_offset(fit: RowFit, implement_xy_tractor_mm: tuple[float, float], cf
         rms_mm=centre.rms_mm,
         curvature_1pm=float(fit.curvature_1pm),
         extrapolation_mm=extra,
+        curvature_data_1pm=float(fit.curvature_data_1pm),
+        curvature_data_std_1pm=float(fit.curvature_data_std_1pm),
     )

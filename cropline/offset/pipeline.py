@@ -17,12 +17,14 @@ from cropline.geometry.camera import CameraModel
 from cropline.offset.filter import FilterConfig, FilterOutput, OffsetFilter
 from cropline.offset.measure import OffsetMeasurement, measure_offset
 from cropline.rows.fit import FitMethod, RowFit, RowFitConfig, fit_rows
+from cropline.rows.height import HeightEstimate, HeightTracker, estimate_point_height, shift_points_to_height
 from cropline.rows.paper import PaperOffset, paper_offset
 from cropline.rows.points import (
     DEFAULT_POINT_HEIGHT_MM,
     POINT_HEIGHT_FRACTION,
     Anchor,
     PlantPoints,
+    anchor_height_mm,
     estimate_plant_height_mm,
     plant_points,
 )
@@ -115,8 +117,13 @@ class PipelineConfig:
             bottom; default), ``"bottom"`` (box bottom on the ground) or ``"center"`` (the paper's box centre);
             see :mod:`cropline.rows.points`.
         point_height_mm: height above the ground of the ``"mask"`` and ``"center"`` points; ``None`` (default):
-            half the plants' measured height (:func:`~cropline.rows.points.estimate_plant_height_mm`), smoothed
-            over frames with weight ``height_smoothing``, starting from ``DEFAULT_POINT_HEIGHT_MM``.
+            estimated (``height_estimator``).
+        height_estimator: ``"rows"`` (default) — the height that makes the joint fit's rows keep their known
+            spacing (:mod:`cropline.rows.height`: no plant-shape model), smoothed over frames, starting from the
+            box estimate; a frame whose estimate moved the height by more than ``height_refit_mm`` is fitted
+            again at the new height. ``"boxes"`` — a fixed fraction of the plants' height measured from their
+            boxes (:func:`~cropline.rows.points.estimate_plant_height_mm`, assumes upright plants), smoothed with
+            weight ``height_smoothing``, starting from ``DEFAULT_POINT_HEIGHT_MM``.
         implement_xy_tractor_mm: where the offset is evaluated (the implement's reference point).
         speed_mps: forward speed for the filter's motion model (``None``: unknown).
         max_range_mm: ignore plants farther ahead than this.
@@ -126,6 +133,8 @@ class PipelineConfig:
     anchor: Anchor = "mask"
     point_height_mm: float | None = None
     height_smoothing: float = 0.03
+    height_estimator: str = "rows"
+    height_refit_mm: float = 3.0
     row: RowFitConfig = field(default_factory=RowFitConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0)
@@ -149,6 +158,8 @@ class FrameResult:
     latency_ms: dict[str, float]
     message: str = ""
     image_rows: object | None = None  # cropline.rows.image_rows.ImageRows in image-space mode
+    point_height_mm: float = math.nan  # the plant point's height used for this frame (ground-plane mode)
+    height: HeightEstimate | None = None  # this frame's own estimate of it (height_estimator="rows")
 
 
 class OffsetPipeline:
@@ -160,6 +171,7 @@ class OffsetPipeline:
         self.config = config or PipelineConfig()
         self.filter = OffsetFilter(self.config.filter, row_spacing_mm=self.config.row.row_spacing_mm)
         self.plant_height_mm: float | None = None  # running estimate when point_height_mm is None
+        self.height_tracker: HeightTracker | None = None  # height_estimator="rows"
         self.min_side_px = min_frame_side_px(detector)
         intr = model.intrinsics
         centre = np.array([[intr.cx, intr.cy]])
@@ -179,7 +191,39 @@ class OffsetPipeline:
                 (1 - a) * self.plant_height_mm + a * measured)
         if self.plant_height_mm is None:
             return DEFAULT_POINT_HEIGHT_MM
-        return POINT_HEIGHT_FRACTION[cfg.anchor] * self.plant_height_mm
+        guess = POINT_HEIGHT_FRACTION[cfg.anchor] * self.plant_height_mm
+        if cfg.height_estimator != "rows":
+            return guess
+        if self.height_tracker is None:
+            self.height_tracker = HeightTracker(guess)
+        return self.height_tracker.height_mm
+
+    def _fit_with_height(self, pts: PlantPoints, z_mm: float, reference: tuple[float, float],
+                         slope_prior: float | None, index: int) -> tuple[PlantPoints, RowFit, HeightEstimate | None, float]:
+        """Fit the rows; with the row-based height estimator, estimate the point height from the fit, smooth it,
+        and re-fit at the new height when it moved by more than ``height_refit_mm``."""
+        cfg = self.config
+        prior = self.filter.curvature_prior()
+
+        def fit(p: PlantPoints) -> RowFit:
+            return fit_rows(p.xy_tractor_mm, p.weight, method=cfg.fit_method, config=cfg.row,
+                            reference_xy_mm=reference, slope_prior=slope_prior, seed=index, curvature_prior=prior)
+
+        result = fit(pts)
+        tracker = self.height_tracker
+        if (tracker is None or cfg.point_height_mm is not None or cfg.fit_method != "joint" or z_mm == 0.0
+                or result.centre is None):
+            return pts, result, None, z_mm
+        cam = self.model.mount.position_tractor_mm
+        est = estimate_point_height(pts.xy_tractor_mm, pts.weight, result, cfg.row.row_spacing_mm, z_mm, cam,
+                                    inlier_mm=cfg.row.inlier_mm)
+        new_z = tracker.update(est)
+        if abs(new_z - z_mm) > cfg.height_refit_mm:
+            xy = shift_points_to_height(pts.xy_tractor_mm, z_mm, new_z, cam)
+            pts = PlantPoints(pts.uv_px, xy, pts.weight, pts.det_index)
+            result = fit(pts)
+            z_mm = new_z
+        return pts, result, est, z_mm
 
     def _reference(self) -> tuple[tuple[float, float], float | None]:
         imp_x, imp_y = self.config.implement_xy_tractor_mm
@@ -209,15 +253,16 @@ class OffsetPipeline:
         else:
             dets = self.detector(image_bgr)
         t1 = time.perf_counter()
-        pts = plant_points(dets, self.model, anchor=cfg.anchor, mask=mask, point_height_mm=self._point_height(dets),
+        height = self._point_height(dets)
+        pts = plant_points(dets, self.model, anchor=cfg.anchor, mask=mask, point_height_mm=height,
                            max_range_mm=cfg.max_range_mm)
+        z_used = anchor_height_mm(cfg.anchor, height, mask is not None)
         t2 = time.perf_counter()
         lat["detect"], lat["project"] = (t1 - t0) * 1000, (t2 - t1) * 1000
         if len(pts) == 0:
             return self._no_measurement(index, time_s, NO_PLANTS, dets, lat, "no plants detected", points=pts)
         reference, slope_prior = self._reference()
-        fit = fit_rows(pts.xy_tractor_mm, pts.weight, method=cfg.fit_method, config=cfg.row,
-                       reference_xy_mm=reference, slope_prior=slope_prior, seed=index)
+        pts, fit, height_est, z_used = self._fit_with_height(pts, z_used, reference, slope_prior, index)
         meas = measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row)
         paper = None
         if fit.centre is not None and np.isfinite(self.paper_resolution_px_per_mm):
@@ -232,7 +277,8 @@ class OffsetPipeline:
         out = self.filter.step(time_s, meas, speed_mps=cfg.speed_mps,
                                reason_if_none="no target row found" if meas is None else "")
         lat["filter"] = (time.perf_counter() - t3) * 1000
-        return FrameResult(index, time_s, status, dets, pts, fit, meas, out, paper, lat, out.reason)
+        return FrameResult(index, time_s, status, dets, pts, fit, meas, out, paper, lat, out.reason,
+                           point_height_mm=z_used, height=height_est)
 
     def _no_measurement(self, index: int, time_s: float, status: str, dets: Detections, lat: dict[str, float],
                         reason: str, points: PlantPoints | None = None) -> FrameResult:

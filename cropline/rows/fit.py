@@ -24,10 +24,13 @@ the row), so a neighbouring row never silently becomes the target.
 curved field are *offset* curves (a circle of radius ``R`` and its neighbour at ``R − s``), whose curvatures differ
 by ``κ²·s`` and whose lateral positions differ from a common quadratic by ``O(κ²·s·Y²)``: for ``κ·Y`` small (R 200 m,
 Y 12 m: ``κ·Y`` = 0.06, ``κ·s`` = 0.003) one shared ``κ`` is exact to first order, well under a millimetre at the
-target row. The curve is fitted in growing rings of forward distance (the line's band would cut a tight curve's far
-points off) and **chosen over the line only when the data support it**: a robust BIC — the Tukey losses of both
-models over the same points, in units of the robust residual scale, must differ by more than ``ln n`` plus
-``curve_margin`` — and ``|κ|`` must stay below ``max_curvature_1pm``. Otherwise the line is kept (``κ = 0``).
+target row. The curve starts from a grid search over ``κ`` (a tight curve leaves the line's band far ahead, so it
+cannot be grown from the line's inliers), is refined by the same IRLS, and is **chosen over the line only when the data support it**: the BIC test of one
+extra parameter in its Wald form, ``(κ/σ_κ)² > ln n + curve_margin`` with ``σ_κ`` from the robust fit, and
+``|κ| < max_curvature_1pm``; otherwise the line is kept (``κ = 0``). One frame rarely sees a gentle curve (the
+plants a forward camera resolves span a few metres: R 200 m bends them by ~4 mm about their best line), so a
+``curvature_prior`` — a tracker's prediction from earlier frames — is combined with the frame's own estimate
+(inverse variances) before the test; the frame's own estimate is reported separately for the tracker.
 """
 
 from __future__ import annotations
@@ -144,10 +147,13 @@ class RowFit:
         rows: fitted rows, sorted by index.
         row_index: shape ``(N,)`` int, each point's row (``UNASSIGNED`` for outliers).
         inlier: shape ``(N,)`` bool.
-        curvature_1pm: the rows' shared curvature ``κ`` (1/m; 0 when the line was chosen).
-        curvature_std_1pm: its standard error (NaN when no curve was fitted).
-        curve_evidence: ``Δχ² − ln n`` of the curve against the line (NaN when not tried); the curve is chosen
-            when this exceeds ``curve_margin``.
+        curvature_1pm: the rows' shared curvature ``κ`` (1/m; 0 when the line was chosen), this frame's estimate
+            combined with the ``curvature_prior`` when one was given.
+        curvature_std_1pm: its standard error (NaN when no curve was chosen).
+        curve_evidence: ``z² − ln n`` of the combined curvature (``z = κ/σ``, the Wald form of the BIC test of
+            the curve against the line; NaN when not tried); the curve is chosen when this exceeds ``curve_margin``.
+        curvature_data_1pm, curvature_data_std_1pm: this frame's own curvature estimate and its standard error,
+            whether or not the curve was chosen (NaN when not tried): what a tracker over frames should fold in.
     """
 
     method: str
@@ -157,6 +163,8 @@ class RowFit:
     curvature_1pm: float = 0.0
     curvature_std_1pm: float = math.nan
     curve_evidence: float = math.nan
+    curvature_data_1pm: float = math.nan
+    curvature_data_std_1pm: float = math.nan
 
     @property
     def curved(self) -> bool:
@@ -360,7 +368,7 @@ class _JointSolution:
 def _joint_irls(xy: np.ndarray, w: np.ndarray, p0: np.ndarray, cfg: RowFitConfig, degree: int,
                 y_limit_mm: float = math.inf, iterations: int = 10) -> _JointSolution | None:
     """Parallel rows of known spacing sharing ``p`` (a line, or a curve with one ``κ``); Tukey-biweight IRLS with
-    re-assignment each iteration. Only points with ``Y ≤ y_limit_mm`` are used (the growing rings of the curve)."""
+    re-assignment each iteration. Only points with ``Y ≤ y_limit_mm`` are used."""
     s = cfg.row_spacing_mm
     c = 1.5 * cfg.inlier_mm  # Tukey scale
     p = np.array(p0[: degree + 1], dtype=np.float64)
@@ -413,64 +421,88 @@ def _joint_irls(xy: np.ndarray, w: np.ndarray, p0: np.ndarray, cfg: RowFitConfig
     return _JointSolution(p, cov, k, inside, tw)
 
 
-def _tukey_loss(xy: np.ndarray, w: np.ndarray, p: np.ndarray, cfg: RowFitConfig) -> np.ndarray:
-    """Per-point Tukey loss ``ρ(r)`` of the residual to the nearest row of ``p`` (saturates at ``c²/6``)."""
-    c = 1.5 * cfg.inlier_mm
-    _, inside, res = _assign_poly(xy, p, cfg)
-    u = np.minimum((res / c) ** 2, 1.0)
-    rho = c * c / 6.0 * (1.0 - (1.0 - u) ** 3)
-    return np.where(inside, rho, c * c / 6.0) * w
+def _curve_start(xy: np.ndarray, w: np.ndarray, line: _JointSolution, cfg: RowFitConfig) -> np.ndarray:
+    """A starting curve ``(x0, slope, κ)``: a grid search over ``κ`` (and the slope near the line's, corrected for
+    the curve's tilt about the points' centre) for the best-concentrated phase of ``X − slope·Y − ½κY²`` modulo the
+    spacing — the heading search of :func:`estimate_row_pattern` with one more dimension. A tight curve leaves the
+    line's band far ahead, so the curve cannot be grown from the line's inliers alone."""
+    s = cfg.row_spacing_mm
+    x, y = xy[:, 0], xy[:, 1]
+    wn = w / max(float(w.sum()), 1e-12)
+    y_mean = float((wn * y).sum())
+    kmax = cfg.max_curvature_1pm / 1000.0
+    span = float(np.quantile(y, 0.95)) if len(y) else 1.0
+    # a step that moves the far points by a tenth of the spacing
+    k_step = max(0.2 * s / max(span, 1000.0) ** 2, kmax / 60.0)
+    kappas = np.arange(-kmax, kmax + 1e-15, k_step)
+    d_slope = np.tan(np.radians(np.arange(-2.0, 2.0 + 1e-9, 0.25)))
+    best, best_val = (line.p[0], line.p[1], 0.0), -1.0
+    for kap in kappas:
+        slopes = line.p[1] - kap * y_mean + d_slope
+        lateral = x[None, :] - slopes[:, None] * y[None, :] - 0.5 * kap * y * y
+        r = np.exp(2j * np.pi * lateral / s) @ wn
+        j = int(np.argmax(np.abs(r)))
+        if abs(r[j]) > best_val:
+            best_val = float(abs(r[j]))
+            phase = float(np.angle(r[j]) / (2 * np.pi) * s)
+            best = (phase, float(slopes[j]), float(kap))
+    phase, slope, kap = best
+    # the row through x0 nearest the line's target row (at the points' centre, where both agree best)
+    x_line = line.p[0] + line.p[1] * y_mean
+    x_curve = phase + slope * y_mean + 0.5 * kap * y_mean**2
+    return np.array([phase + round((x_line - x_curve) / s) * s, slope, kap])
 
 
-def _fit_curve(xy: np.ndarray, w: np.ndarray, line: _JointSolution,
-               cfg: RowFitConfig) -> tuple[_JointSolution | None, float]:
-    """Try the curved model; return it (or ``None`` when the line is kept) and its evidence ``Δχ² − ln n``."""
-    on = line.tukey_weight > 0
-    y_on = xy[on & (line.k == 0), 1]
-    if len(y_on) < 2 * cfg.min_points_per_row or np.ptp(y_on) < cfg.min_curve_span_mm:
-        return None, math.nan
-    # growing rings: a tight curve leaves the line's band far ahead, so fit the near part first and extend
-    y_all = xy[line.inside, 1]
-    sol: _JointSolution | None = None
-    p = line.p
-    for q in (0.5, 0.75, 1.0):
-        lim = float(np.quantile(y_all, q)) if q < 1.0 else math.inf
-        step = _joint_irls(xy, w, p, cfg, 2, lim)
-        if step is None:
-            continue
-        sol, p = step, step.p
-    if sol is None:
-        return None, math.nan
-    wn = w / max(float(w.mean()), 1e-12)
-    loss_line = _tukey_loss(xy, wn, line.p, cfg)
-    loss_curve = _tukey_loss(xy, wn, sol.p, cfg)
-    _, inside, res = _assign_poly(xy, sol.p, cfg)
-    good = inside & (np.abs(res) < cfg.inlier_mm)
-    if np.count_nonzero(good) < 3 * cfg.min_points_per_row:
-        return None, math.nan
-    sigma = max(1.4826 * float(np.median(np.abs(res[good]))), 1.0)
-    n = int(np.count_nonzero(good))
-    evidence = 2.0 * float(loss_line.sum() - loss_curve.sum()) / sigma**2 - math.log(n)
-    if evidence <= cfg.curve_margin or abs(sol.p[2]) * 1000.0 > cfg.max_curvature_1pm:
-        return None, evidence
-    return sol, evidence
+def _fit_curve(xy: np.ndarray, w: np.ndarray, line: _JointSolution, cfg: RowFitConfig,
+               prior: tuple[float, float] | None) -> tuple[_JointSolution | None, dict]:
+    """Try the curved model. Returns the chosen curve (``None``: keep the line) and the report fields:
+    ``curvature_data_1pm``/``curvature_data_std_1pm`` (this frame's own estimate, for a tracker),
+    ``curvature_1pm``/``curvature_std_1pm`` (with the prior) and ``curve_evidence``."""
+    report: dict = {}
+    y_in = xy[line.inside, 1]
+    if len(y_in) < 3 * cfg.min_points_per_row or np.ptp(y_in) < cfg.min_curve_span_mm:
+        return None, report
+    data = _joint_irls(xy, w, _curve_start(xy, w, line, cfg), cfg, 2)
+    if data is None or not np.isfinite(data.cov[2, 2]) or data.cov[2, 2] <= 0:
+        return None, report
+    k_d, var_d = float(data.p[2]) * 1000.0, float(data.cov[2, 2]) * 1e6
+    report.update(curvature_data_1pm=k_d, curvature_data_std_1pm=math.sqrt(var_d))
+    # this frame's evidence, combined with what earlier frames said (the prior: a tracker's prediction)
+    k_post, var_post = k_d, var_d
+    if prior is not None and all(math.isfinite(v) for v in prior) and prior[1] > 0:
+        info = 1.0 / var_d + 1.0 / prior[1] ** 2
+        k_post, var_post = (k_d / var_d + prior[0] / prior[1] ** 2) / info, 1.0 / info
+    n = int(np.count_nonzero(data.tukey_weight > 0))
+    evidence = k_post * k_post / var_post - math.log(max(n, 2))
+    report["curve_evidence"] = evidence
+    if evidence <= cfg.curve_margin or abs(k_post) > cfg.max_curvature_1pm:
+        return None, report
+    sol = data
+    if k_post != k_d:  # re-fit offset and slope with the combined curvature held
+        kap = k_post / 1000.0
+        bent = xy.copy()
+        bent[:, 0] -= 0.5 * kap * xy[:, 1] ** 2
+        held = _joint_irls(bent, w, data.p[:2], cfg, 1)
+        if held is None:
+            return None, report
+        sol = _JointSolution(np.array([held.p[0], held.p[1], kap]), data.cov, held.k, held.inside, held.tukey_weight)
+    report.update(curvature_1pm=k_post, curvature_std_1pm=math.sqrt(var_post))
+    return sol, report
 
 
-def _fit_joint(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowFitConfig) -> RowFit:
+def _fit_joint(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowFitConfig,
+               curvature_prior: tuple[float, float] | None = None) -> RowFit:
     """Parallel rows, one slope, known spacing; Tukey-biweight IRLS with re-assignment each iteration; then the
     curved model, kept only when the data support it (see the module docstring)."""
     s = cfg.row_spacing_mm
     line = _joint_irls(xy, w, np.array([x0, slope]), cfg, 1)
     if line is None:
         return _empty("joint", len(xy))
-    sol, evidence, curve = line, math.nan, {}
+    sol, curve = line, {}
     if cfg.fit_curvature:
-        curved, evidence = _fit_curve(xy, w, line, cfg)
+        curved, curve = _fit_curve(xy, w, line, cfg, curvature_prior)
         if curved is not None:
             sol = curved
-            std = float(np.sqrt(curved.cov[2, 2])) * 1000.0 if np.isfinite(curved.cov[2, 2]) else math.nan
-            curve = {"curvature_1pm": float(curved.p[2]) * 1000.0, "curvature_std_1pm": std}
-        curve["curve_evidence"] = evidence
     p = sol.p
     k, inside, res = _assign_poly(xy, p, cfg)
     ok = inside & (np.abs(res) < cfg.inlier_mm)
@@ -520,7 +552,8 @@ def _fit_hough(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowF
 
 def fit_rows(xy_tractor_mm: np.ndarray, weight: np.ndarray | None = None, *, method: FitMethod = "joint",
              config: RowFitConfig | None = None, reference_xy_mm: tuple[float, float] = (0.0, 0.0),
-             slope_prior: float | None = None, seed: int = 0) -> RowFit:
+             slope_prior: float | None = None, seed: int = 0,
+             curvature_prior: tuple[float, float] | None = None) -> RowFit:
     """Assign ground points ``(N, 2)`` to rows and fit them; row 0 is the one nearest ``reference_xy_mm``.
 
     Args:
@@ -529,6 +562,8 @@ def fit_rows(xy_tractor_mm: np.ndarray, weight: np.ndarray | None = None, *, met
         method: one of :data:`FIT_METHODS`.
         reference_xy_mm: ``(X, Y)`` where the target row is expected: the implement, or the tracker's prediction.
         slope_prior: the tracker's predicted slope, added to the heading search.
+        curvature_prior: ``(κ, σ)`` in 1/m, what earlier frames said about the rows' curvature (a tracker's
+            prediction); combined with this frame's estimate for the model choice and the curve (``joint`` only).
         seed: RANSAC's random seed (fits are deterministic for a seed).
     """
     cfg = config or RowFitConfig()
@@ -542,7 +577,7 @@ def fit_rows(xy_tractor_mm: np.ndarray, weight: np.ndarray | None = None, *, met
     phase_x0, slope, _conc = estimate_row_pattern(xy, w, cfg, slope_prior)
     x0 = _centre_x0(phase_x0, slope, cfg, *reference_xy_mm)
     if method == "joint":
-        fit = _fit_joint(xy, w, x0, slope, cfg)
+        fit = _fit_joint(xy, w, x0, slope, cfg, curvature_prior)
     elif method == "hough":
         fit = _fit_hough(xy, w, x0, slope, cfg)
     else:

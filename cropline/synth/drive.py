@@ -9,7 +9,11 @@ Output folder (written atomically; an existing one is replaced only with ``force
   implement's reference point (the camera file's ``implement_*``, default the tractor origin) and
   ``camera_offset_mm`` that of the camera's foot point (``mount_lateral_mm``, ``mount_forward_mm``), both from
   :func:`cropline.geometry.frames.offset_from_field_pose` — the pipeline's own definition, so the two agree by
-  construction. ``n_plants_visible``: maize plants whose ground point is inside the image;
+  construction. ``n_plants_visible``: maize plants whose ground point is inside the image; ``curvature_1pm``: the
+  centre row's curvature where the implement's lateral axis crosses it (1/m, positive bending right; 0 for
+  straight rows). With curved rows (``FieldSpec.row_shape``, :mod:`cropline.synth.curves`) ``lateral_mm`` and
+  ``heading_deg`` are relative to the row (``heading_deg`` from the row's tangent at that crossing) and the offsets
+  are exact along the curve (:func:`cropline.synth.curves.offsets_along_curve`);
 * ``plants.csv`` — every plant of the field: ``id, x_field_mm, y_field_mm, kind (maize|weed), stage, height_mm,
   missing`` (``stage`` is the V-stage for maize, the weed type for weeds: broadleaf or grass);
 * ``boxes.csv`` — per frame, the box of every drawn plant at least :data:`BOX_MIN_PX` wide and tall in the image:
@@ -43,12 +47,15 @@ from cropline.geometry.camfile import CameraFile, load_camera_file, save_camera_
 from cropline.geometry.frames import offset_from_field_pose
 from cropline.geometry.intrinsics import CameraIntrinsics
 from cropline.geometry.mount import CameraMount
+from cropline.synth.curves import RowShape, offsets_along_curve, world_poses
 from cropline.synth.field import FieldScene, FieldSpec, scene_for_drive
 from cropline.synth.plants import KIND_NAMES
 from cropline.synth.trajectory import PoseTrack, TrajectorySpec, trajectory
 
 GROUND_TRUTH_COLUMNS = ("frame", "time_s", "distance_mm", "lateral_mm", "heading_deg", "offset_mm",
-                        "camera_offset_mm", "n_plants_visible")
+                        "camera_offset_mm", "n_plants_visible", "curvature_1pm")
+#: The columns written before curved rows (read back as straight, ``curvature_1pm`` 0).
+_GROUND_TRUTH_COLUMNS_V1 = GROUND_TRUTH_COLUMNS[:-1]
 PLANT_COLUMNS = ("id", "x_field_mm", "y_field_mm", "kind", "stage", "height_mm", "missing")
 BOX_COLUMNS = ("frame", "plant_id", "kind", "u1_px", "v1_px", "u2_px", "v2_px", "u_contact_px", "v_contact_px",
                "x_tractor_mm", "y_tractor_mm")
@@ -136,9 +143,10 @@ def drive_poses(spec: DriveSpec) -> DrivePoses:
     else:
         est_len = v * spec.duration_s
     y_end = spec.start_mm + est_len
+    shape = spec.field.row_shape
     while True:
         grid = np.arange(spec.start_mm, y_end + _PATH_STEP_MM, _PATH_STEP_MM)
-        lat = trajectory(spec.trajectory, grid, seed=spec.seed).lateral_mm
+        lat = trajectory(spec.trajectory, grid, seed=spec.seed).lateral_mm + shape.c(grid)
         s = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(grid), np.diff(lat)))))
         duration = s[-1] / v if spec.distance_m is not None else spec.duration_s
         if s[-1] >= v * duration - 1e-6:
@@ -155,15 +163,18 @@ def drive_poses(spec: DriveSpec) -> DrivePoses:
 
 @dataclass(frozen=True)
 class GroundTruth:
-    """Per-frame ground truth, all shape ``(n,)``: offsets (mm) from the geometry, visible maize plant counts."""
+    """Per-frame ground truth, all shape ``(n,)``: offsets (mm) from the geometry, visible maize plant counts;
+    ``heading_deg`` relative to the row at the implement and ``curvature_1pm`` there (curved rows)."""
 
     offset_mm: np.ndarray
     camera_offset_mm: np.ndarray
     n_plants_visible: np.ndarray
+    heading_deg: np.ndarray | None = None
+    curvature_1pm: np.ndarray | None = None
 
 
 def ground_truth_offsets(poses: DrivePoses, camera: CameraFile) -> tuple[np.ndarray, np.ndarray]:
-    """``offset_mm`` (implement point) and ``camera_offset_mm`` (camera foot point) per frame, mm."""
+    """``offset_mm`` (implement point) and ``camera_offset_mm`` (camera foot point) per frame, mm (straight rows)."""
     mount = camera.mount
     cam_xy = (mount.lateral_mm, mount.forward_mm) if mount is not None else (0.0, 0.0)
     impl = tuple(float(v) for v in camera.implement_xy_tractor_mm)
@@ -171,6 +182,23 @@ def ground_truth_offsets(poses: DrivePoses, camera: CameraFile) -> tuple[np.ndar
     off = np.array([offset_from_field_pose(a, h, impl) for a, h in zip(tr.lateral_mm, tr.heading_deg, strict=True)])
     cam = np.array([offset_from_field_pose(a, h, cam_xy) for a, h in zip(tr.lateral_mm, tr.heading_deg, strict=True)])
     return off, cam
+
+
+def curved_ground_truth(poses: DrivePoses, camera: CameraFile, shape: RowShape
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """World poses and exact truth for rows of any shape, per frame: ``(lateral_world_mm, heading_world_deg,
+    offset_mm, camera_offset_mm, heading_deg, curvature_1pm)``; straight rows give :func:`ground_truth_offsets`."""
+    tr = poses.track
+    if shape.is_straight:
+        off, cam = ground_truth_offsets(poses, camera)
+        return tr.lateral_mm, tr.heading_deg, off, cam, tr.heading_deg, np.zeros(len(poses))
+    mount = camera.mount
+    cam_xy = (mount.lateral_mm, mount.forward_mm) if mount is not None else (0.0, 0.0)
+    impl = tuple(float(v) for v in camera.implement_xy_tractor_mm)
+    lat_w, head_w = world_poses(shape, tr.distance_mm, tr.lateral_mm, tr.heading_deg)
+    off, head, kappa = offsets_along_curve(shape, lat_w, tr.distance_mm, head_w, impl)
+    cam, _, _ = offsets_along_curve(shape, lat_w, tr.distance_mm, head_w, cam_xy)
+    return lat_w, head_w, off, cam, head, kappa
 
 
 @dataclass(frozen=True)
@@ -223,7 +251,8 @@ def render_drive(spec: DriveSpec, camera: CameraFile | str | Path | None, out_di
     if not model.sees_ground():
         raise InputError("the camera sees no ground; nothing to render", path=cam_file.path)
     poses = drive_poses(spec)
-    offsets, cam_offsets = ground_truth_offsets(poses, cam_file)
+    lat_w, head_w, offsets, cam_offsets, heading_gt, kappa_gt = curved_ground_truth(poses, cam_file,
+                                                                                    spec.field.row_shape)
     out_dir = Path(out_dir)
     with atomic_dir(out_dir, force=force) as tmp:
         scene = scene_for_drive(spec.field, model, float(poses.track.distance_mm.max()))
@@ -242,7 +271,7 @@ def render_drive(spec: DriveSpec, camera: CameraFile | str | Path | None, out_di
                 boxes.writerow(BOX_COLUMNS)
                 frames = tqdm(range(len(poses)), desc="rendering drive", unit="frame", disable=not progress)
                 for k in frames:
-                    fr = scene.render(float(tr.lateral_mm[k]), float(tr.distance_mm[k]), float(tr.heading_deg[k]),
+                    fr = scene.render(float(lat_w[k]), float(tr.distance_mm[k]), float(head_w[k]),
                                       motion_blur_mm=blur_mm, noise_dn=spec.noise_dn, noise_seed=spec.seed * 1_000_003 + k)
                     writer.write(fr.image_bgr)
                     visible[k] = fr.n_maize_visible()
@@ -263,7 +292,8 @@ def render_drive(spec: DriveSpec, camera: CameraFile | str | Path | None, out_di
             gt.writerow(GROUND_TRUTH_COLUMNS)
             for k in range(len(poses)):
                 gt.writerow((k, f"{poses.time_s[k]:.6f}", f"{tr.distance_mm[k]:.4f}", f"{tr.lateral_mm[k]:.4f}",
-                             f"{tr.heading_deg[k]:.6f}", f"{offsets[k]:.4f}", f"{cam_offsets[k]:.4f}", visible[k]))
+                             f"{heading_gt[k]:.6f}", f"{offsets[k]:.4f}", f"{cam_offsets[k]:.4f}", visible[k],
+                             f"{kappa_gt[k]:.8f}"))
         _write_plants(tmp / "plants.csv", scene)
         save_camera_file(cam_file, tmp / "camera.yaml", force=True)
         meta = {
@@ -281,7 +311,7 @@ def render_drive(spec: DriveSpec, camera: CameraFile | str | Path | None, out_di
         }
         with open(tmp / "drive.json", "w") as fh:
             json.dump(meta, fh, indent=2)
-    return DriveResult(out_dir, poses, GroundTruth(offsets, cam_offsets, visible), scene.n_rows)
+    return DriveResult(out_dir, poses, GroundTruth(offsets, cam_offsets, visible, heading_gt, kappa_gt), scene.n_rows)
 
 
 def _jsonable(value):
@@ -302,13 +332,14 @@ def read_ground_truth(path: str | Path) -> dict[str, np.ndarray]:
             rows = list(csv.reader(fh))
     except OSError as exc:
         raise InputError(f"cannot read ground truth: {exc.strerror}", path=path) from None
-    if not rows or tuple(rows[0]) != GROUND_TRUTH_COLUMNS:
+    if not rows or tuple(rows[0]) not in (GROUND_TRUTH_COLUMNS, _GROUND_TRUTH_COLUMNS_V1):
         raise InputError(f"expected the columns {','.join(GROUND_TRUTH_COLUMNS)}", path=path, line=1)
     cols: dict[str, np.ndarray] = {}
     try:
         data = np.array([[float(x) for x in r] for r in rows[1:]], dtype=np.float64).reshape(-1, len(rows[0]))
     except ValueError as exc:
         raise InputError(f"not a number: {exc}", path=path) from None
-    for i, name in enumerate(GROUND_TRUTH_COLUMNS):
+    for i, name in enumerate(rows[0]):
         cols[name] = data[:, i].astype(np.int64) if name in ("frame", "n_plants_visible") else data[:, i]
+    cols.setdefault("curvature_1pm", np.zeros(len(data)))
     return cols

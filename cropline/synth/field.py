@@ -11,6 +11,10 @@ Pose: the tractor origin (see :mod:`cropline.geometry.frames`) stands at ``x_fie
 centre row), ``y_field = forward_mm`` (along the rows), heading ``heading_deg`` (positive clockwise, to the right
 of the row direction).
 
+Curved rows (``FieldSpec.row_shape``, :mod:`cropline.synth.curves`): the plants, their meshes and the ground
+texture are laid out with straight rows and sheared once, ``x_world = x_row + c(y)``; poses, boxes and
+``plants.csv`` are then in the (curved) world frame.
+
 Image convention: pixel ``(i, j)`` covers ``u`` in ``[j, j + 1)``, ``v`` in ``[i, i + 1)``; its centre is
 ``(j + 0.5, i + 0.5)``, as in :mod:`cropline.geometry.frames`.
 """
@@ -23,6 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from cropline.geometry.camera import CameraModel
+from cropline.synth.curves import RowShape
 from cropline.synth.ground import FarRows, GroundView
 from cropline.synth.lighting import (
     CloudLayer,
@@ -74,6 +79,9 @@ class FieldSpec:
         plant_range_mm: plants farther than this from the camera (ground distance) are not drawn; beyond it the
             rows continue as a green tint on the ground (they would be a few pixels wide).
         texture, lighting: the ground's and the light's look.
+        row_shape: the rows' curve (:class:`~cropline.synth.curves.RowShape`; default straight).
+        plant_height_mm: stretch every maize plant vertically so that the median maize height is this (mm);
+            0 lays them flat on the soil (leaves as drawn, seen from above); ``None`` keeps the stage's shape.
         seed: everything random about the field (layout, shapes, textures, clouds) follows from it.
     """
 
@@ -93,6 +101,8 @@ class FieldSpec:
     texture: TextureSpec = field(default_factory=TextureSpec)
     lighting: LightingSpec = field(default_factory=LightingSpec)
     seed: int = 0
+    row_shape: RowShape = field(default_factory=RowShape)
+    plant_height_mm: float | None = None
 
     def __post_init__(self) -> None:
         if self.row_spacing_mm <= 0 or self.plant_spacing_mm <= 0:
@@ -108,6 +118,8 @@ class FieldSpec:
             raise ValueError(f"length_mm and plant_range_mm must be positive, got {self.length_mm}, "
                              f"{self.plant_range_mm}")
         growth_stage(self.stage)
+        if self.plant_height_mm is not None and not (0.0 <= self.plant_height_mm <= 2000.0):
+            raise ValueError(f"plant_height_mm must be in [0, 2000], got {self.plant_height_mm}")
         if int(self.seed) < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
 
@@ -210,8 +222,14 @@ class FieldScene:
                 jitter_across_mm=spec.jitter_across_mm, size_jitter=spec.size_jitter,
                 weeds_per_m2=spec.weeds_per_m2, weed_row_clearance_mm=spec.weed_row_clearance_mm,
                 rng=spec.rng(_STREAM_LAYOUT))
+        meshes = meshes if meshes is not None else build_meshes(layout, spec.rng(_STREAM_MESHES))
+        if spec.plant_height_mm is not None:
+            meshes = _stretch_maize(layout, meshes, spec.plant_height_mm)
+        self.row_shape = spec.row_shape
+        if not spec.row_shape.is_straight:
+            layout, meshes = _shear_plants(layout, meshes, spec.row_shape)
         self.layout = layout
-        self.meshes = meshes if meshes is not None else build_meshes(layout, spec.rng(_STREAM_MESHES))
+        self.meshes = meshes
         self.painter = PlantPainter(camera_model, layout, self.meshes, spec.plant_range_mm)
         self.clouds = CloudLayer.generate(light.cloud_size_mm, spec.rng(_STREAM_CLOUDS)) \
             if light.cloud_shadow > 0 else None
@@ -246,7 +264,7 @@ class FieldScene:
         light = self.spec.lighting
         pose = (float(lateral_mm), float(forward_mm), float(heading_deg))
         xf, yf = self.ground.field_coordinates(*pose)
-        ground = self.ground.render(xf, yf)
+        ground = self.ground.render(xf if self.row_shape.is_straight else xf - self.row_shape.c(yf), yf)
         projected = self.painter.visible(*pose)
         if light.plant_shadow > 0:
             self.painter.cast_shadows(ground, projected, pose, self._sun_field, light.plant_shadow,
@@ -278,6 +296,34 @@ class FieldScene:
         if key not in self._blur_cache:
             self._blur_cache[key] = MotionBlur.for_travel(self.camera, self.ground.ground_xy_tractor_mm, key)
         return self._blur_cache[key]
+
+
+def _stretch_maize(layout: PlantLayout, meshes: PlantMeshes, height_mm: float) -> PlantMeshes:
+    """Scale the maize parts' heights (``z``) so the median maize plant is ``height_mm`` tall (weeds unchanged)."""
+    maize = (layout.kind == KIND_MAIZE) & ~layout.missing & (meshes.height_mm > 0)
+    if not np.any(maize):
+        return meshes
+    factor = height_mm / float(np.median(meshes.height_mm[maize]))
+    part_maize = maize[meshes.part_plant]
+    outline, midrib = meshes.outline_field_mm.copy(), meshes.midrib_field_mm.copy()
+    for arr in (outline, midrib):
+        z = arr[part_maize, :, 2]
+        arr[part_maize, :, 2] = np.maximum(z * factor, 0.5)  # flat plants stay just above the soil
+    height = meshes.height_mm.copy()
+    height[maize] = 0.0
+    np.maximum.at(height, meshes.part_plant[part_maize], outline[part_maize, :, 2].max(axis=1))
+    return replace(meshes, outline_field_mm=outline, midrib_field_mm=midrib, height_mm=height)
+
+
+def _shear_plants(layout: PlantLayout, meshes: PlantMeshes, shape: RowShape) -> tuple[PlantLayout, PlantMeshes]:
+    """Move every plant, and every vertex of its meshes, by ``c(y)`` along ``x`` (straight rows → curved rows)."""
+    xy = layout.xy_field_mm.copy()
+    xy[:, 0] += shape.c(xy[:, 1])
+    outline = meshes.outline_field_mm.copy()
+    outline[..., 0] += shape.c(outline[..., 1])
+    midrib = meshes.midrib_field_mm.copy()
+    midrib[..., 0] += shape.c(midrib[..., 1])
+    return replace(layout, xy_field_mm=xy), replace(meshes, outline_field_mm=outline, midrib_field_mm=midrib)
 
 
 def _far_limits(spec: FieldSpec, rows_x: np.ndarray) -> tuple[float, float]:

@@ -105,7 +105,8 @@ def test_drive_ground_truth_offset_is_the_geometry_answer(tmp_path):
                           heading="fixed", heading_deg=3.0)
     result = _tiny_drive(tmp_path, CAMERA, traj)
     out = result.out_dir
-    assert sorted(p.name for p in out.iterdir()) == ["boxes.csv", "camera.yaml", "drive.json", "drive.mp4",
+    # the output marker (.cropline-output, cropline.fileio) is a hidden file of every output folder
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["boxes.csv", "camera.yaml", "drive.json", "drive.mp4",
                                                      "ground_truth.csv", "plants.csv"]
     gt = read_ground_truth(out / "ground_truth.csv")
     assert list(gt["frame"]) == [0, 1, 2, 3]

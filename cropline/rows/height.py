@@ -1,0 +1,166 @@
+"""The plant point's height above the ground, estimated from the rows themselves (no plant-shape model).
+
+A plant point is a pixel; which ground point it stands for depends on the height ``h`` of the plane it is
+projected onto. Along one ray, the point at height ``h`` lies a fraction ``h/H`` of the way from its ground
+intersection ``P₀`` to the camera (``H`` the camera's height, ``C`` its position)::
+
+    P(h) = P₀ + (h/H)·(C − P₀)        (exact for any camera orientation and lens: it is the same ray)
+
+So a wrong ``h`` moves every point toward (or away from) the camera's foot: a row ``Δx`` to the side of the camera
+moves sideways by ``Δh·Δx/H`` — the rows either side move toward each other, and the *known spacing* no longer
+fits. That is the handle: in the joint row fit (parallel rows, known spacing, :mod:`cropline.rows.fit`) the height
+enters as one more unknown, linear to first order::
+
+    X_i − k_i·s = x0 + slope·Y_i [+ ½κ·Y_i²] + Δh·q_i,   q_i = (slope_i·(C_y − Y_i) − (C_x − X_i)) / (H − h₀)
+
+(the points were projected at ``h₀``; at the true height ``h₀ + Δh`` each would lie ``Δh/(H − h₀)·(C − P)``
+closer to the camera, on its row: ``−q_i`` is how far that moves it across the row per millimetre). It is solved by weighted least squares on the fit's inliers, with the fit's Tukey weights,
+and its standard error from the robust residual scale. Nothing assumes how tall or how shaped the plants are; a
+flat plant (0 mm) and a 300 mm one are found the same way. The centre row right under the camera carries no
+information (``C_x − X ≈ 0``) — and its offset does not depend on ``h`` either, which is why the bias a wrong
+height leaves grows with the offset.
+
+:class:`HeightTracker` smooths the per-frame estimates over frames (inverse-variance, a slow random walk) and
+gives the height for the next frame's projection. :func:`shift_points_to_height` re-projects points to another
+height without going back to the pixels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cropline.rows.fit import RowCurveTractor, RowFit
+
+#: Heights the estimator may report (mm): below the soil by a little (a drooping leaf's tip as the anchor) to a
+#: tall crop.
+HEIGHT_RANGE_MM = (-100.0, 600.0)
+
+
+@dataclass(frozen=True)
+class HeightEstimate:
+    """One frame's estimate of the plant point's height.
+
+    Attributes:
+        height_mm: the height that makes the rows fit their known spacing best (mm above the ground).
+        std_mm: its standard error (mm).
+        n_points: the inlier points it rests on.
+    """
+
+    height_mm: float
+    std_mm: float
+    n_points: int
+
+
+def shift_points_to_height(xy_tractor_mm: np.ndarray, from_height_mm: float, to_height_mm: float,
+                           camera_xyz_tractor_mm: np.ndarray) -> np.ndarray:
+    """Points ``(N, 2)`` projected at ``from_height_mm`` → the same pixels' points at ``to_height_mm`` (mm).
+
+    ``P(h₂) = P(h₁) + (h₂ − h₁)/(H − h₁)·(C − P(h₁))`` along each pixel's ray (``C`` the camera centre, ``H`` its
+    height above the ground).
+    """
+    c = np.asarray(camera_xyz_tractor_mm, dtype=np.float64)
+    xy = np.asarray(xy_tractor_mm, dtype=np.float64).reshape(-1, 2)
+    f = (to_height_mm - from_height_mm) / (c[2] - from_height_mm)
+    return xy + f * (c[None, :2] - xy)
+
+
+def estimate_point_height(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: RowFit, row_spacing_mm: float,
+                          assumed_height_mm: float, camera_xyz_tractor_mm: np.ndarray, *,
+                          inlier_mm: float = 60.0, min_rows: int = 2) -> HeightEstimate | None:
+    """The point height that makes a joint fit's rows keep their spacing; ``None`` without two rows of inliers.
+
+    Args:
+        xy_tractor_mm: ``(N, 2)`` the points the fit was made on (projected at ``assumed_height_mm``).
+        weight: ``(N,)`` their weights.
+        fit: the joint row fit of those points (its rows, assignment and curvature are reused).
+        row_spacing_mm: the known spacing.
+        assumed_height_mm: the height the points were projected at.
+        camera_xyz_tractor_mm: ``(3,)`` the camera centre in the tractor frame.
+    """
+    rows = {r.index: r for r in fit.rows}
+    if len(rows) < min_rows or 0 not in rows:
+        return None
+    c = np.asarray(camera_xyz_tractor_mm, dtype=np.float64)
+    xy = np.asarray(xy_tractor_mm, dtype=np.float64).reshape(-1, 2)
+    w = np.asarray(weight, dtype=np.float64).reshape(-1)
+    k = fit.row_index
+    use = fit.inlier & np.isin(k, list(rows))
+    if np.count_nonzero(use) < 8 or len(np.unique(k[use])) < min_rows:
+        return None
+    xy, w, k = xy[use], w[use], k[use]
+    centre = rows[0].line
+    kappa = centre.curvature_per_mm if isinstance(centre, RowCurveTractor) else 0.0
+    x, y = xy[:, 0], xy[:, 1]
+    slope_i = centre.slope + kappa * y
+    q = (slope_i * (c[1] - y) - (c[0] - x)) / (c[2] - assumed_height_mm)
+    if np.ptp(q) < 0.05:  # the rows all lie at the same side distance: no leverage
+        return None
+    yc = float(np.average(y, weights=w))
+    t = (y - yc) / 1000.0
+    cols = [np.ones_like(t), t] + ([0.5 * t * t] if kappa != 0.0 else []) + [q]
+    a = np.column_stack(cols)
+    target = x - k * row_spacing_mm
+    sol = None
+    tw = w.copy()
+    cst = 1.5 * inlier_mm
+    for _ in range(4):  # Tukey re-weighting on the height-corrected residuals
+        ata = (a * tw[:, None]).T @ a
+        try:
+            sol = np.linalg.solve(ata, (a * tw[:, None]).T @ target)
+        except np.linalg.LinAlgError:
+            return None
+        res = target - a @ sol
+        tw = np.where(np.abs(res) < cst, (1 - (res / cst) ** 2) ** 2, 0.0) * w
+        if np.count_nonzero(tw) < len(cols) + 4:
+            return None
+    res = target - a @ sol
+    good = tw > 0
+    n = int(np.count_nonzero(good))
+    sigma2 = float((tw * res**2).sum() / tw.sum()) * n / max(n - len(cols), 1)
+    ata = (a * tw[:, None]).T @ a
+    cov = np.linalg.pinv(ata) * sigma2 * tw.sum() / n
+    dh = float(sol[-1])
+    std = float(math.sqrt(max(cov[-1, -1], 0.0)))
+    h = assumed_height_mm + dh
+    if not (math.isfinite(h) and math.isfinite(std)):
+        return None
+    return HeightEstimate(float(np.clip(h, *HEIGHT_RANGE_MM)), std, n)
+
+
+class HeightTracker:
+    """Inverse-variance smoothing of per-frame height estimates, with a slow random walk (the crop grows, the
+    ground rises and falls a little) and a starting guess.
+
+    Args:
+        initial_mm: the height used until measurements come in.
+        initial_std_mm: how uncertain that guess is.
+        walk_mm_per_frame: the random walk's step (mm per update).
+        max_std_mm: a frame's estimate less certain than this is ignored.
+    """
+
+    def __init__(self, initial_mm: float, initial_std_mm: float = 60.0, walk_mm_per_frame: float = 1.0,
+                 max_std_mm: float = 150.0) -> None:
+        self.height_mm = float(initial_mm)
+        self.var = float(initial_std_mm) ** 2
+        self.walk2 = float(walk_mm_per_frame) ** 2
+        self.max_std_mm = float(max_std_mm)
+        self.n = 0
+
+    @property
+    def std_mm(self) -> float:
+        return math.sqrt(self.var)
+
+    def update(self, est: HeightEstimate | None) -> float:
+        """Fold in one frame's estimate (``None``: nothing new); returns the smoothed height."""
+        self.var += self.walk2
+        if est is None or not (math.isfinite(est.std_mm) and 0 < est.std_mm <= self.max_std_mm):
+            return self.height_mm
+        r = est.std_mm**2
+        gain = self.var / (self.var + r)
+        self.height_mm += gain * (est.height_mm - self.height_mm)
+        self.var *= 1 - gain
+        self.n += 1
+        return self.height_mm
