@@ -18,21 +18,22 @@ from cropline.cli.types import IMG_SIZE, Count, Device, Number
 @click.option("--max-det", type=Count(1, 100_000), default=300, show_default=True)
 @click.option("--count-conf", type=Number(0, 1), default=0.25, show_default=True, help="Score above which a box counts as a plant.")
 @click.option("--count-iou", type=Number(0, 1, min_open=True), default=0.45, show_default=True, help="NMS IoU for counting (as in predict).")
-@click.option("--plots", is_flag=True,
+@click.option("--per-source", is_flag=True,
               help="Also count plants per source plot, tiles stitched back (needs tiles.csv + counts.csv).")
+@click.option("--plots", is_flag=True, help="With --out: also draw the F1 curve and a mosaic of predictions.")
 @click.option("--device", type=Device(), default="cpu", show_default=True)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="Write metrics.json, pr_curve.png and counts CSVs here.")
+              help="Write metrics.json, pr_curve.png and counts CSVs here (--plots: f1_curve.png, predictions.jpg).")
 @click.option("--force", is_flag=True, help="Replace an existing --out.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshold, max_det, count_conf, count_iou,
-        plots, device, out_dir, force, quiet) -> None:
+        per_source, plots, device, out_dir, force, quiet) -> None:
     """Evaluate a checkpoint on a dataset split.
 
     \b
     Example:
       cropline val --weights weights/tia-yolov5n-maize.pt --data runs/datasets/maize_uav/dataset.yaml \\
-        --split test --plots --out runs/val
+        --split test --per-source --plots --out runs/val
     """
     from cropline.detect.nms import NmsConfig
     from cropline.engine.val import run_val
@@ -40,7 +41,7 @@ def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshol
     nms = NmsConfig(conf_threshold=conf_threshold, iou_threshold=iou_threshold, max_det=max_det)
     count_nms = NmsConfig(conf_threshold=count_conf, iou_threshold=count_iou, max_det=max_det)
     report = run_val(weights, data, split=split, img_size=img_size, batch_size=batch_size, nms=nms,
-                     count_nms=count_nms, plots=plots, device=device, out_dir=out_dir, force=force,
+                     count_nms=count_nms, per_source=per_source, figures=plots, device=device, out_dir=out_dir, force=force,
                      progress=not quiet)
     d = report.result.detection
     click.echo(f"{split}: {d.num_images} images, {int(d.num_targets.sum())} boxes: P {d.precision:.3f} "

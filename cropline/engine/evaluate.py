@@ -287,6 +287,30 @@ def plot_pr_curve(metrics: DetectionMetrics, path: str | Path) -> Path:
     return Path(path)
 
 
+def plot_f1_curve(metrics: DetectionMetrics, path: str | Path) -> Path:
+    """F1 (IoU 0.5) against the confidence threshold, per class, with the best threshold marked; atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 5), dpi=120)
+    for c, name in enumerate(metrics.names):
+        if metrics.num_targets[c] > 0:
+            ax.plot(CONFIDENCE_GRID, metrics.f1_curve[c], lw=1.5, label=name)
+    ax.axvline(metrics.best_conf, color="0.4", ls="--", lw=1,
+               label=f"best mean F1 at conf {metrics.best_conf:.3f} (P {metrics.precision:.3f}, "
+                     f"R {metrics.recall:.3f})")
+    ax.set(xlabel="confidence threshold", ylabel="F1", xlim=(0, 1), ylim=(0, 1.02), title="F1 curve, IoU 0.5")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp)
+    plt.close(fig)
+    return Path(path)
+
+
 # ------------------------------------------------------------------------------------------- running a model
 @dataclass(frozen=True)
 class ValResult:

@@ -1,7 +1,7 @@
 """``cropline val`` as a library call: evaluate a checkpoint on a dataset split and write a report folder.
 
 Report files: ``metrics.json`` (every number below), ``pr_curve.png``, for point-labelled images ``counts.csv``
-(per image), and with ``plots=True`` ``plot_counts.csv`` (per source plot, tiles stitched back:
+(per image), with ``per_source=True`` ``plot_counts.csv`` (per source plot, tiles stitched back:
 :mod:`cropline.engine.plots`).
 """
 
@@ -19,7 +19,7 @@ from cropline.datasets.formats import load_dataset_yaml
 from cropline.detect.nms import NmsConfig
 from cropline.detect.yolo import YoloDetector
 from cropline.engine.data import DetectionDataset, collate
-from cropline.engine.evaluate import ValResult, plot_pr_curve, validate
+from cropline.engine.evaluate import ValResult, plot_f1_curve, plot_pr_curve, validate
 from cropline.engine.plots import PlotCounts, count_plots
 from cropline.errors import ConfigError
 from cropline.fileio import atomic_dir, atomic_open
@@ -32,7 +32,7 @@ class ValReport:
 
     Attributes:
         result: the metrics.
-        plots: per-plot counts when asked for (``plots=True``), else ``None``.
+        plots: per-plot counts when asked for (``per_source=True``), else ``None``.
         out_dir: the report folder, or ``None`` when nothing was written.
     """
 
@@ -51,13 +51,15 @@ class ValReport:
 
 def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_size: int | None = None,
             batch_size: int = 16, nms: NmsConfig | None = None, count_nms: NmsConfig | None = None,
-            plots: bool = False,
+            per_source: bool = False, figures: bool = False, mosaic_images: int = 16,
             device: str = "cpu", out_dir: str | Path | None = None, force: bool = False,
             progress: bool = True) -> ValReport:
     """Evaluate ``weights`` on ``split`` of the dataset YAML ``data``; write a report to ``out_dir`` if given.
 
     mAP uses ``nms`` (default conf 0.001, IoU 0.6); counts use ``count_nms`` (default conf 0.25, IoU 0.45:
-    the boxes ``cropline predict`` would report).
+    the boxes ``cropline predict`` would report). ``per_source`` also counts plants per source plot (tiles
+    stitched back); ``figures`` adds ``f1_curve.png`` and ``predictions.jpg`` (a mosaic of the first
+    ``mosaic_images`` images with the counting boxes) to the PR curve.
     """
     nms = nms or NmsConfig(conf_threshold=0.001, iou_threshold=0.6, max_det=300)
     count_nms = count_nms or NmsConfig()
@@ -72,7 +74,7 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
     model = model.to(torch.device(device))
     result = validate(model, loader, spec.names, nms, device=device, count_nms=count_nms, progress=progress)
     plot_counts = None
-    if plots:
+    if per_source:
         detector = YoloDetector(model, spec.names, size, count_nms, device)
         plot_counts = count_plots(detector, data, split, progress=progress)
     report = ValReport(result, plot_counts, None)
@@ -86,6 +88,10 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
         with atomic_open(tmp / "metrics.json", "w", encoding="utf-8") as fh:
             json.dump(summary, fh, indent=2)
         plot_pr_curve(result.detection, tmp / "pr_curve.png")
+        if figures:
+            plot_f1_curve(result.detection, tmp / "f1_curve.png")
+            detector = YoloDetector(model, spec.names, size, count_nms, device)
+            write_mosaic(detector, dataset_spec.require_images(split)[:mosaic_images], tmp / "predictions.jpg")
         if result.counting is not None:
             _write_counts(tmp / "counts.csv", result.counting.keys, result.counting.true_counts,
                           result.counting.predicted_counts, "image")
@@ -101,3 +107,33 @@ def _write_counts(path: Path, keys, true, pred, label: str) -> None:
         w.writerow([label, "true_count", "predicted_count", "error"])
         for k, t, p in zip(keys, true, pred, strict=True):
             w.writerow([k, int(t), int(p), int(p) - int(t)])
+
+
+def write_mosaic(detector, images, path: Path, *, cell_px: int = 320, columns: int = 4) -> Path:
+    """A grid of images with the detector's boxes drawn (what a person looks at first), as one JPEG."""
+    import cv2
+    import numpy as np
+
+    from cropline.datasets.images import read_image_bgr
+    from cropline.engine.predict import draw_detections
+    from cropline.fileio import atomic_path
+
+    cells = []
+    for image_path in images:
+        image = read_image_bgr(image_path)
+        drawn = draw_detections(image, detector(image))
+        scale = cell_px / max(drawn.shape[:2])
+        drawn = cv2.resize(drawn, (max(int(drawn.shape[1] * scale), 1), max(int(drawn.shape[0] * scale), 1)))
+        cell = np.full((cell_px, cell_px, 3), 40, np.uint8)
+        cell[:drawn.shape[0], :drawn.shape[1]] = drawn
+        cv2.putText(cell, Path(image_path).name[:40], (4, cell_px - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                    (255, 255, 255), 1, cv2.LINE_AA)
+        cells.append(cell)
+    if not cells:
+        cells = [np.full((cell_px, cell_px, 3), 40, np.uint8)]
+    while len(cells) % columns and len(cells) > columns:
+        cells.append(np.full((cell_px, cell_px, 3), 40, np.uint8))
+    rows = [np.hstack(cells[i:i + columns]) for i in range(0, len(cells), columns)]
+    with atomic_path(path) as tmp:
+        cv2.imwrite(str(tmp), np.vstack(rows))
+    return path

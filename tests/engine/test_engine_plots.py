@@ -72,7 +72,7 @@ def test_val_cli_reports_tile_and_plot_counts(tiled, tmp_path):
     weights = save_checkpoint(tmp_path / "m.pt", ModelSpec("yolov5n", model.config, 1, 64, ("maize",)),
                               model.state_dict())
     result = CliRunner().invoke(cli, ["val", "--weights", str(weights), "--data", str(tiled), "--split", "train",
-                                      "--plots", "--out", str(tmp_path / "val"), "--quiet"])
+                                      "--per-source", "--plots", "--out", str(tmp_path / "val"), "--quiet"])
     assert result.exit_code == 0, result.output
     assert "per plot (2 plots" in result.output and "point hits" in result.output
     with open(tmp_path / "val" / "plot_counts.csv", newline="") as fh:
@@ -85,3 +85,8 @@ def test_val_cli_reports_tile_and_plot_counts(tiled, tmp_path):
     points_dir = tiled.parent / "points" / "train"
     assert tiles == {p.stem: len(p.read_text().split()) for p in points_dir.glob("*.txt")}
     assert sum(tiles.values()) == sum(expected.values())  # each point lies in exactly one tile
+    # --plots: the figures a person looks at
+    import cv2
+
+    mosaic = cv2.imread(str(tmp_path / "val" / "predictions.jpg"))
+    assert mosaic is not None and mosaic.shape[0] >= 320 and (tmp_path / "val" / "f1_curve.png").stat().st_size > 0
