@@ -130,3 +130,17 @@ def test_serving_beyond_loopback_needs_the_public_flag(drive: Path, tmp_path: Pa
                                        "--serve-public"])
     assert allowed.exit_code == 0, allowed.output
     assert "without authentication" in allowed.output
+
+
+def test_records_carry_the_hand_off_status() -> None:
+    stats = {"sent": 3, "dropped": 1, "do_not_act": 0, "reconnects": 0, "link": "udp:10.0.0.5:5005",
+             "last_error": "", "invalid_fields": {}}
+    cab = CabDisplay("127.0.0.1", 0, handoff_stats=lambda: stats)
+    try:
+        cab.start({"config": {}, "camera": None})
+        cab.frame(None, SimpleNamespace(index=0), _row(0))
+        body = json.loads(_get(cab.url + "records?after=0")[2])
+    finally:
+        cab.stop()
+    assert body["run"]["handoff"]["sent"] == 3 and body["run"]["handoff"]["link"] == "udp:10.0.0.5:5005"
+    assert body["records"][0]["frame"] == 0 and body["run"]["speed_kmh"] is None
