@@ -40,14 +40,17 @@ that hold vegetation. Bare gaps between clean rows, found all the way up, give �
 ≈ 0. :meth:`ImageRowDetector.__call__` returns ``None`` when no band shows rows at all (no silent guessing).
 
 **Tracking (video).** The detector object remembers its last fit. On the next image of the same size it does not
-search again (steps 2–4 cost most of the time: a Fourier grid over ~240 periods, a spacing-line search and a
-Hough search): it starts from the previous ``c(v)``, ``d(v)``, re-wraps the bands' phases onto it (step 5) and
-polishes with a few damped Newton steps (:func:`_polish_newton`). Consecutive video frames differ by a few pixels,
-well inside the basin of the polish, so this lands on the optimum the full search would polish to. It is
-checked, not trusted: the fit is searched afresh (*re-acquisition*) when the tracked one loses its rows — its
-confidence falls below :attr:`ImageRowDetector.track_min_ratio` of the recent confidence, too few bands agree
-with it, its spacing jumps, or a comb of twice its spacing fits better (it slid onto a harmonic). A single image
-(CRBD) is fitted cold with ``warm_start=False`` so that its result never depends on the image before it.
+search the whole image again (steps 2–4 cost most of the time: a Fourier grid over ~240 periods, a spacing-line
+search over ~10 000 lines and a Hough search over ~20 000 centre rows): step 3 runs on the periods within
+:attr:`ImageRowDetector.track_spacing_window` of the previous ``d(v)`` only, step 4 is replaced by the previous
+``c(v)``, onto which step 5 re-wraps the bands' phases, and the polish is a few damped Newton steps
+(:func:`_polish_newton`, with the exact Hessian) instead of BFGS. Consecutive video frames differ by a few
+pixels, well inside these windows and the basin of the polish, so this lands where the full search would — and
+never on the far harmonics the full search sometimes jumps to on a weedy frame. It is checked, not trusted: the
+image is searched afresh (*re-acquisition*) when the tracked fit loses its rows — its confidence falls below
+:attr:`ImageRowDetector.track_min_ratio` of the recent confidence, too few bands agree with it, its spacing
+jumps, or a comb of twice its spacing fits better (it slid onto the harmonic ``d/2``). A single image (CRBD) is
+fitted with ``warm_start=False``: the full search, exactly as without tracking, whatever came before.
 
 All coordinates are image pixels in the frame of :mod:`cropline.detect.base`: ``u`` right, ``v`` down, origin at
 the top-left corner of the top-left pixel; a value for image row ``v`` (0-based) is taken at ``v + 0.5``.
@@ -250,13 +253,11 @@ class ImageRowDetector:
                              field="vegetation")
         height, width = weights.shape
         scale = min(1.0, self.work_width_px / width)
-        work = weights.astype(np.float32)
-        if scale < 1.0:
-            work = cv2.resize(work, (max(32, round(width * scale)), max(8, round(height * scale))),
-                              interpolation=cv2.INTER_AREA)
-        sx, sy = work.shape[1] / width, work.shape[0] / height  # input px → work px
+        work_shape = (height, width) if scale >= 1.0 else (max(8, round(height * scale)), max(32, round(width * scale)))
+        sx, sy = work_shape[1] / width, work_shape[0] / height  # input px → work px
+        b = self._bands(weights, work_shape)
         warm = self.track if warm_start is None else warm_start
-        fit = self._fit_tracked(work, (height, width)) if warm else self._fit(work)
+        fit = self._fit_tracked(b, (height, width)) if warm else self._fit_cold(b)
         if fit is None:
             return None
         return _to_image_rows(fit, width, height, sx, sy, self.min_spacing_px)
@@ -311,22 +312,26 @@ class ImageRowDetector:
             self._state.grids[key] = grid
         return grid
 
-    def _bands(self, work: np.ndarray) -> _Bands:
-        """Band profiles of the work image (step 1), smoothed for the comb and windowed for the phases."""
-        h, w = work.shape
+    def _bands(self, weights: np.ndarray, work_shape: tuple[int, int]) -> _Bands:
+        """Band profiles (step 1) of the image reduced to ``work_shape``, smoothed for the comb and windowed for
+        the phases. ``weights``: the mask at its own size."""
+        h, w = work_shape
         g = self._grid(h, w)
         n_bands = len(g.bottoms)
-        # bands are consecutive blocks of rows from the bottom: one reshape instead of a mean per band
-        stacked = work[h - g.band * n_bands:].reshape(n_bands, g.band, w)[::-1]
-        profiles = stacked.mean(axis=1, dtype=np.float64)  # (B, w), bottom band first
+        if weights.shape == work_shape:
+            # bands are consecutive blocks of rows from the bottom: one reshape instead of a mean per band
+            stacked = weights[h - g.band * n_bands:].astype(np.float32).reshape(n_bands, g.band, w)[::-1]
+            profiles = stacked.mean(axis=1, dtype=np.float64)  # (B, w), bottom band first
+        else:
+            profiles = _area_band_profiles(weights, h, w, g.band, n_bands)
         mass = profiles.mean(axis=1)
         smooth = gaussian_filter1d(profiles, self.smooth_px, axis=1, mode="nearest") if self.smooth_px else profiles
         centred = (profiles - mass[:, None]) * g.window[None, :]
         return _Bands(h, w, g.band, g.v_band, mass, smooth, centred, g.u, g.periods)
 
     def _fit(self, work: np.ndarray) -> _Fit | None:
-        """The full search of one image (steps 1–5), independent of any earlier call."""
-        return self._fit_cold(self._bands(work))
+        """The full search of one image already at its work size (steps 1–5), independent of any earlier call."""
+        return self._fit_cold(self._bands(work, work.shape))
 
     def _fit_cold(self, b: _Bands) -> _Fit | None:
         h, w = b.height, b.width
@@ -424,16 +429,14 @@ class ImageRowDetector:
         return _Fit(center, spacing_poly, (top, bottom), float(np.clip(confidence, 0.0, 1.0)), int(used.sum()),
                     own > 0 and twice < own)
 
-    def _fit_tracked(self, work: np.ndarray, image_shape: tuple[int, int]) -> _Fit | None:
+    def _fit_tracked(self, b: _Bands, image_shape: tuple[int, int]) -> _Fit | None:
         """Warm-started fit of the next video frame, falling back to the full search (and remembering the result).
 
-        The warm path skips the Fourier grid, the spacing-line search and the Hough search: the previous
-        ``d(v)`` gives each band's phase directly, the previous ``c(v)`` unwraps them (step 5), and a few Newton
-        steps polish both. :meth:`_tracked_fit_ok` decides whether to trust it. Only a fit made on an image of
-        the same size (``image_shape``) is a start: another size is another video.
+        The warm path (:meth:`_fit_warm`) searches only near the previous fit; :meth:`_tracked_fit_ok` decides
+        whether to trust it, else the full search runs. Only a fit made on an image of the same size
+        (``image_shape``) is a start: another size is another video.
         """
         state = self._state
-        b = self._bands(work)
         prev = state.fit if state.shape == image_shape else None
         fit = None
         if prev is not None:
@@ -453,7 +456,9 @@ class ImageRowDetector:
         return fit
 
     def _fit_warm(self, b: _Bands, prev: _Fit) -> _Fit | None:
-        """Step 5 and the polish, started from the previous frame's ``c(v)`` and ``d(v)`` (work pixels)."""
+        """Steps 2–5 and the polish near the previous frame's ``c(v)`` and ``d(v)`` (work pixels): band scores
+        and the spacing line within :attr:`track_spacing_window` of the previous spacing, the phases re-wrapped
+        onto the previous centre row instead of a Hough search, a Newton polish (:attr:`track_iterations`)."""
         active = b.mass >= self.min_band_vegetation
         if not active.any():
             return None
@@ -640,6 +645,34 @@ class _Fit:
     confidence: float
     bands: int = 0  # bands that supported the fit
     not_harmonic: bool = True  # its rows have more comb contrast than either comb of twice its spacing
+
+
+def _area_band_profiles(weights: np.ndarray, h: int, w: int, band: int, n_bands: int) -> np.ndarray:
+    """The band profiles of ``cv2.resize(weights, (w, h), interpolation=cv2.INTER_AREA)`` without making it.
+
+    Area averaging is a box filter, separable, and a band is a block of ``band`` work rows: so a band's profile is
+    the mean of the input rows under it, edge rows weighted by the fraction inside, then reduced across by the
+    same area resize. Down each column, the running sum of a mask that is constant within each row is linear
+    between row edges, so the sum over a band with fractional edges is a difference of linearly interpolated
+    running sums — read off one integral image (``cv2.integral``: 0.06 ms at 856×480, where the 2-D resize took
+    0.7 ms). Returns ``(n_bands, w)`` float64, bottom band first.
+    """
+    height, width = weights.shape
+    if weights.dtype == np.bool_:
+        integral = cv2.integral(np.ascontiguousarray(weights).view(np.uint8))  # exact int32 counts
+    else:
+        integral = cv2.integral(np.ascontiguousarray(weights, dtype=np.float32), sdepth=cv2.CV_64F)
+    k = height / h  # input rows per work row
+    edges = np.minimum((h - band * np.arange(n_bands, -1, -1)) * k, height)  # band edges in input rows, top first
+    edges[-1] = height
+    lo = np.minimum(np.floor(edges).astype(np.int64), height - 1)
+    f = (edges - lo)[:, None]
+    # running column sums at the integer rows around each edge (integral rows, minus their left neighbours)
+    below, above = integral[lo], integral[lo + 1]
+    running = (1 - f) * np.diff(below, axis=1) + f * np.diff(above, axis=1)  # (B + 1, width) at the edges
+    means = (np.diff(running, axis=0) / np.diff(edges)[:, None]).astype(np.float32)
+    across = cv2.resize(means, (w, n_bands), interpolation=cv2.INTER_AREA)
+    return across[::-1].astype(np.float64)
 
 
 def _fourier(centred: np.ndarray, u: np.ndarray, d: np.ndarray, *, fast: bool = False) -> np.ndarray:
