@@ -69,8 +69,10 @@ def crbd(folder, method, out_dir, index, annotate, force, quiet) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON instead of text.")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
               help="Also write the result as JSON to this file.")
-@click.option("--force", is_flag=True, help="Replace an existing --out file.")
-def offset(run_csv, gt_csv, offset_column, heading_column, as_json, out_path, force) -> None:
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the error plot (per frame and histogram) to this PNG.")
+@click.option("--force", is_flag=True, help="Replace an existing --out / --plot file.")
+def offset(run_csv, gt_csv, offset_column, heading_column, as_json, out_path, plot_path, force) -> None:
     """Offset and heading error of a run against a synthetic drive's ground truth, joined on frame.
 
     RUN_CSV is the run's offsets.csv or its MCAP log (`cropline offset --log run.mcap`).
@@ -83,16 +85,22 @@ def offset(run_csv, gt_csv, offset_column, heading_column, as_json, out_path, fo
       cropline eval offset run/offset.csv drive/ground_truth.csv
       cropline eval offset run/offset.csv drive/ground_truth.csv --column paper_offset_mm --json
       cropline eval offset run.mcap drive/ground_truth.csv
+      cropline eval offset run/offsets.csv drive/ground_truth.csv --plot run/errors.png
     """
     from cropline.eval.offset_eval import evaluate_offset
     from cropline.fileio import atomic_open, check_writable
 
-    if out_path is not None:
-        check_writable(out_path, force=force)
+    for path in (out_path, plot_path):
+        if path is not None:
+            check_writable(path, force=force)
     from cropline.record.mcap_log import run_offsets_csv
 
     with run_offsets_csv(run_csv) as run_table:  # a .mcap log → its /cropline/offset rows as a CSV
         result = evaluate_offset(run_table, gt_csv, offset_column=offset_column, heading_column=heading_column)
+    if plot_path is not None:
+        from cropline.eval.offset_eval import plot_offset_errors
+
+        plot_offset_errors(result, plot_path, title=f"{run_csv} vs {gt_csv}")
     text = json.dumps(result.to_dict(), indent=2)
     if out_path is not None:
         with atomic_open(out_path) as fh:

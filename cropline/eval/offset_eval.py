@@ -18,7 +18,7 @@ import csv
 import io
 import math
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -82,10 +82,14 @@ class OffsetEvaluation:
     heading_deg: ErrorStats
     offset_column: str
     heading_column: str
+    # per joined frame: frame, offset_error_mm, heading_error_deg, state (for plots; not in to_dict)
+    series: dict = field(default_factory=dict, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         """Plain values for JSON (NaN becomes ``None``)."""
-        return _nan_to_none(asdict(self))
+        out = asdict(self)
+        out.pop("series", None)
+        return _nan_to_none(out)
 
     def lines(self) -> list[str]:
         """A human-readable report, one fact per line."""
@@ -133,7 +137,54 @@ def evaluate_offset(run_csv: str | Path, truth_csv: str | Path, *, offset_column
         lost_row_frames=int(sum(n for s, n in states.items() if s != TRACKING)),
         states={**{s: states.get(s, 0) for s in STATES}, **{s: n for s, n in states.items() if s not in STATES}},
         offset_mm=ErrorStats.of(off_run - off_truth), heading_deg=ErrorStats.of(heading_error),
-        offset_column=offset_column, heading_column=heading_column)
+        offset_column=offset_column, heading_column=heading_column,
+        series={"frame": np.asarray(joined), "offset_error_mm": off_run - off_truth,
+                "heading_error_deg": heading_error, "state": [row["state"].strip() for row in r_rows]})
+
+
+def plot_offset_errors(result: OffsetEvaluation, path: str | Path, title: str = "") -> Path:
+    """Offset and heading error per frame (lost-row frames shaded) and the offset error's histogram, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cropline.fileio import atomic_path
+
+    s = result.series
+    frame, off, head = s["frame"], s["offset_error_mm"], s["heading_error_deg"]
+    lost = np.array([st != TRACKING for st in s["state"]])
+    fig = plt.figure(figsize=(11, 5.5))
+    ax1 = fig.add_subplot(2, 3, (1, 2))
+    ax2 = fig.add_subplot(2, 3, (4, 5), sharex=ax1)
+    ax3 = fig.add_subplot(1, 3, 3)
+    ax1.plot(frame, off, "-", lw=1, color="tab:blue")
+    ax2.plot(frame, head, "-", lw=1, color="tab:green")
+    for ax in (ax1, ax2):
+        ax.axhline(0, color="k", lw=0.6)
+        if lost.any():
+            ax.fill_between(frame, 0, 1, where=lost, transform=ax.get_xaxis_transform(), color="red", alpha=0.12,
+                            step="mid")
+        ax.grid(alpha=0.3)
+    o, h = result.offset_mm, result.heading_deg
+    ax1.set_ylabel(f"{result.offset_column} − truth (mm)")
+    ax1.set_title(f"offset RMSE {o.rmse:.2f} mm, p95 {o.p95_abs:.2f}, max {o.max_abs:.2f}; "
+                  f"{result.lost_row_frames} frames not tracking (shaded)", fontsize=9)
+    ax2.set_ylabel("heading − truth (deg)")
+    ax2.set_xlabel("frame")
+    ax2.set_title(f"heading RMSE {h.rmse:.3f} deg", fontsize=9)
+    finite = off[np.isfinite(off)]
+    ax3.hist(finite, bins=min(40, max(5, finite.size // 5)), color="tab:blue", alpha=0.8)
+    ax3.set_xlabel("offset error (mm)")
+    ax3.set_ylabel("frames")
+    ax3.set_title("offset error distribution", fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return Path(path)
 
 
 def read_ground_truth_csv(path: str | Path, *, columns: tuple[str, ...] = GROUND_TRUTH_COLUMNS

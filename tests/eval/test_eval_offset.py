@@ -131,3 +131,14 @@ def test_cli_prints_text_and_json_and_writes_json(tmp_path):
     res = runner.invoke(cli, ["eval", "offset", str(bad), str(gt)])
     assert res.exit_code == 2
     assert "no column 'state'" in res.output and "Traceback" not in res.output
+
+
+def test_cli_error_plot(tmp_path):
+    import cv2
+
+    run, gt = write_pair(tmp_path, 25, offset_error=np.linspace(-3, 3, 25))
+    png = tmp_path / "errors.png"
+    res = CliRunner().invoke(cli, ["eval", "offset", str(run), str(gt), "--plot", str(png)])
+    assert res.exit_code == 0, res.output
+    image = cv2.imread(str(png))
+    assert image is not None and image.shape[1] > 800
