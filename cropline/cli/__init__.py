@@ -124,13 +124,23 @@ def _write_crash_report(ctx: click.Context, exc: BaseException) -> str:
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="cropline")
-def cli() -> None:
+@click.option("--strict", is_flag=True, help="Refuse unknown keys in camera files (default: warn and ignore them).")
+def cli(strict: bool) -> None:
     """cropline: crop-row perception and implement guidance.
 
     \b
     Example:
       cropline synth video --out drive/ && cropline offset drive/drive.mp4 --calib drive/camera.yaml --out run/
     """
+    import warnings
+
+    # library warnings reach a user as one line each, not Python's two-line "file:line: UserWarning" form
+    warnings.showwarning = lambda message, category, filename, lineno, file=None, line=None: click.echo(
+        f"warning: {message}", err=True)
+    if strict:
+        from cropline.geometry.camfile import STRICT_KEYS
+
+        STRICT_KEYS[0] = True
 
 
 def main() -> None:

@@ -393,7 +393,11 @@ def _camera_name(raw: dict, path: Path) -> str:
     return str(name)
 
 
-def load_camera_file(path: str | Path, *, validate_view: bool = True, strict: bool = False) -> CameraFile:
+#: What ``strict=None`` means in :func:`load_camera_file`; ``cropline --strict`` sets it for the whole command.
+STRICT_KEYS = [False]
+
+
+def load_camera_file(path: str | Path, *, validate_view: bool = True, strict: bool | None = None) -> CameraFile:
     """Read an OpenCV-YAML or ROS ``camera_info`` camera file, validating every key.
 
     Keys OpenCV's calibration samples write are read into ``metadata``; other unknown keys are warned about
@@ -401,6 +405,7 @@ def load_camera_file(path: str | Path, *, validate_view: bool = True, strict: bo
 
     Raises :class:`~cropline.errors.ConfigError` (exit code 2 in the CLI) naming the file and field.
     """
+    strict = STRICT_KEYS[0] if strict is None else strict
     path = Path(path)
     if not path.is_file():
         raise InputError("no such camera file", path=path, hint="see calibration/ for examples")
