@@ -137,10 +137,9 @@ def cli(strict: bool) -> None:
     # library warnings reach a user as one line each, not Python's two-line "file:line: UserWarning" form
     warnings.showwarning = lambda message, category, filename, lineno, file=None, line=None: click.echo(
         f"warning: {message}", err=True)
-    if strict:
-        from cropline.geometry.camfile import STRICT_KEYS
+    from cropline.geometry.camfile import STRICT_KEYS
 
-        STRICT_KEYS[0] = True
+    STRICT_KEYS[0] = strict  # per invocation (tests run many in one process)
 
 
 def main() -> None:
