@@ -528,8 +528,9 @@ class _Components:
         unit_of_label[whole_ids] = whole
         run_unit = unit_of_label[r.lab]
         whole_runs = np.flatnonzero(run_unit >= 0)
-        index_sum = np.bincount(run_unit[whole_runs], minlength=total,
-                                weights=r.sums(integral, r.v[whole_runs], r.a[whole_runs], r.b[whole_runs]))
+        # (astype: bincount of nothing is int, even with weights)
+        index_sum = np.bincount(run_unit[whole_runs], minlength=total, weights=r.sums(
+            integral, r.v[whole_runs], r.a[whole_runs], r.b[whole_runs])).astype(np.float64)
         if split.any():
             seg_unit, seg_lab, seg_v, seg_a, seg_b = self._pieces(keep, split, n_pieces, first, length)
             n = seg_b - seg_a

@@ -182,3 +182,98 @@ def test_real_forward_view_frame_finds_plants_in_the_lower_half():
     lower = analysis.detections.centers_uv_px[:, 1] > 180
     assert lower.sum() >= 30
     assert analysis.split.any()  # rows of touching plants are cut into pieces
+
+
+# --- same results as the plain per-pixel definitions (issue 15: the vectorised detector must not change them) ---
+
+
+def _numpy_exg(img: np.ndarray, min_brightness: float = 30.0) -> np.ndarray:
+    """The plain NumPy ExG formula the fast index must reproduce bit for bit."""
+    bgr = img.astype(np.float32)
+    total = bgr.sum(axis=2)
+    dark = total < min_brightness
+    safe = np.where(dark, np.float32(1.0), total)
+    b, g, r = (bgr[..., i] / safe for i in range(3))
+    return np.where(dark, np.float32(0.0), 2.0 * g - r - b).astype(np.float32)
+
+
+def test_exg_is_bit_identical_to_the_numpy_formula():
+    rng = np.random.default_rng(5)
+    img = rng.integers(0, 256, (64, 80, 3)).astype(np.uint8)
+    img[:4] = rng.integers(0, 12, (4, 80, 3))  # dark pixels, a few exactly black
+    img[0, :3] = 0
+    np.testing.assert_array_equal(vegetation_index(img, "exg"), _numpy_exg(img))
+    scene = scene_with_discs(CENTRES)
+    np.testing.assert_array_equal(vegetation_index(scene, "exg"), _numpy_exg(scene))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_otsu_fast_path_equals_the_float64_computation(seed):
+    """float32 input takes the fast path (exact tail percentiles, 8-bit histogram); float64 the NumPy one."""
+    rng = np.random.default_rng(seed)
+    soil_px = rng.normal(0.0, 0.03, 40_000)
+    plant_px = rng.normal(0.3, 0.08, 8_000)
+    values = np.concatenate([soil_px, plant_px, np.zeros(3_000)]).astype(np.float32)  # repeated values too
+    values = np.round(values * 4096) / 4096  # many ties, as a vegetation index has
+    values = values.astype(np.float32).reshape(255, 200)
+    assert otsu_threshold(values) == otsu_threshold(values.astype(np.float64))
+    index = vegetation_index(scene_with_discs(CENTRES, seed=seed))
+    assert otsu_threshold(index) == otsu_threshold(index.astype(np.float64))
+
+
+def _split_reference(mask: np.ndarray, plant_size_px: float, ratio: float = 2.5) -> list[tuple[int, int, int, int]]:
+    """Boxes of the pieces of every elongated component, cut pixel by pixel as the module docstring defines it."""
+    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    boxes = []
+    for lab in range(1, n):
+        v, u = np.nonzero(labels == lab)
+        cv, cu = v.mean(), u.mean()
+        dv, du = v - cv, u - cu
+        angle = 0.5 * np.arctan2(2 * np.mean(dv * du), np.mean(dv * dv) - np.mean(du * du))
+        t = dv * np.cos(angle) + du * np.sin(angle)
+        span = t.max() - t.min() + 1.0
+        piece = max(len(v) / span, plant_size_px)
+        if span <= ratio * piece:
+            continue
+        k = int(round(span / piece))
+        which = np.minimum(((t - t.min()) / span * k).astype(int), k - 1)
+        for i in range(k):
+            sel = which == i
+            if sel.any():
+                boxes.append((u[sel].min(), v[sel].min(), u[sel].max() + 1, v[sel].max() + 1))
+    return sorted(boxes)
+
+
+def test_vertical_strip_is_cut_into_exact_plant_length_pieces():
+    """A 6 px wide, 120 px long vertical row with 20 px plants: six pieces, each exactly 20 rows of the strip."""
+    img = soil()
+    img[60:180, 100:106] = LEAF_BGR
+    analysis = ClassicalDetector(plant_size_px=20.0, min_confidence=0.0).analyse(img)
+    pieces = analysis.detections[analysis.split]
+    expected = np.array([[100, 60 + 20 * k, 106, 80 + 20 * k] for k in range(6)], float)
+    np.testing.assert_array_equal(pieces.xyxy_px, expected)
+
+
+DISCS = [(60, 40), (250, 40), (40, 130), (260, 150)]
+
+
+def test_pieces_and_plants_match_the_per_pixel_definition():
+    """Diagonal, curved and touching rows plus single plants: every box (whole plants and pieces) is what the
+    per-pixel definition gives — same count, same corners — in the detector's order (label order, pieces along
+    the axis)."""
+    img = soil(seed=3)
+    cv2.line(img, (30, 230), (120, 15), LEAF_BGR, 7)  # a diagonal row
+    cv2.ellipse(img, (230, 260), (90, 200), 0, 200, 260, LEAF_BGR, 9)  # a curved row
+    cv2.line(img, (300, 20), (300, 220), LEAF_BGR, 5)  # a vertical row: exactly symmetric moments
+    cv2.line(img, (150, 200), (260, 200), LEAF_BGR, 4)  # a horizontal one
+    for u, v in DISCS:
+        cv2.circle(img, (u, v), 6, LEAF_BGR, -1)
+    det = ClassicalDetector(plant_size_px=18.0, min_confidence=0.0, max_piece_aspect=100.0)
+    analysis = det.analyse(img)
+    pieces = analysis.detections[analysis.split]
+    assert sorted(map(tuple, pieces.xyxy_px.astype(int))) == _split_reference(analysis.mask, 18.0)
+    assert len(pieces) >= 25
+    whole = analysis.detections[~analysis.split]
+    assert len(whole) == 4  # the discs
+    for u, v in DISCS:
+        assert np.any(np.all(np.abs(whole.xyxy_px - [u - 6, v - 6, u + 7, v + 7]) <= 1, axis=1)), (u, v)
