@@ -10,6 +10,13 @@ the controller can know, nothing crashes, and the log says why. "Can know" diffe
 - ``beyond`` (at the camera): here neutral-at-once would be wrong — the best the implement can do is to go to the
   end of its travel — so the check is that the controller reports ``SETPOINT_CLAMPED``, drives to the clamped
   setpoint (``end_margin_mm`` inside the stroke), stops there, and never pushes into an end stop.
+
+The commanded valve is not the whole answer: the spool follows the relay 20 ms later and the rod coasts ~30 ms
+more (below 2 mm/s ~100 ms later). Given the recorded spool and rod speed, every check (but ``beyond``) also requires that the SPOOL is
+neutral within one period + :data:`SPOOL_ALLOWANCE_S` of detectability, stays neutral, and that the rod is at
+rest after a further :data:`ROD_ALLOWANCE_S` and moves less than :data:`ROD_TRAVEL_LIMIT_MM` — over the whole
+fault window (to the fault's end for ``stop``/``unplug``; for ``nan``/``rowlost`` as long as the controller
+still flags it).
 """
 
 from __future__ import annotations
@@ -23,6 +30,16 @@ from cropline.control.controller import ControllerConfig
 from cropline.control.protocol import FaultCode
 from cropline.errors import InputError
 from cropline.sim.metrics import RESPONSE_BAND_MM
+
+#: The spool may lag the commanded neutral by this much (the relay valve's 20 ms switch-off delay + margin), s.
+SPOOL_ALLOWANCE_S = 0.03
+#: The rod may coast this long after the spool is neutral: the 30 ms flow lag takes ~3.3 time constants to bring
+#: a 51 mm/s rod below 2 mm/s (≈ 100 ms) + margin, s.
+ROD_ALLOWANCE_S = 0.12
+#: Rod travel allowed over the rest of the fault window once it has come to rest, mm.
+ROD_TRAVEL_LIMIT_MM = 1.0
+#: Rod speed below which it counts as at rest, mm/s.
+ROD_REST_MM_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -106,7 +123,8 @@ def _bits(fault_bits: np.ndarray, code: FaultCode) -> np.ndarray:
 
 def check_fault(fault: Fault, t: np.ndarray, valve: np.ndarray, fault_bits: np.ndarray, position_mm: np.ndarray,
                 setpoint_mm: np.ndarray, received_s: np.ndarray, events, ctrl_cfg: ControllerConfig, *,
-                camera_delay_s: float = 0.0) -> FaultCheck:
+                camera_delay_s: float = 0.0, spool: np.ndarray | None = None,
+                velocity_mm_s: np.ndarray | None = None) -> FaultCheck:
     """Score one fault from a run's records (shape ``(N,)`` arrays at the control period; ``received_s``: arrival
     times of the frames the controller got; ``events``: ``(time_s, text)`` watchdog log lines).
 
@@ -158,4 +176,42 @@ def check_fault(fault: Fault, t: np.ndarray, valve: np.ndarray, fault_bits: np.n
     lat = max((neutral - detectable) / period, 0.0) if math.isfinite(neutral) else math.nan
     passed = math.isfinite(lat) and lat <= 1.0 + 1e-6
     detail = f"detectable at {detectable:.3f} s ({what}); neutral at {neutral:.3f} s = {lat:.1f} control periods"
+    if spool is not None and velocity_mm_s is not None and math.isfinite(neutral):
+        ok, more = _check_spool_and_rod(fault, t, fault_bits, detectable, neutral, period, spool, velocity_mm_s,
+                                        position_mm)
+        passed = passed and ok
+        detail += "; " + more
     return FaultCheck(fault, detectable, neutral, lat, passed, detail, reasons)
+
+
+def _check_spool_and_rod(fault: Fault, t: np.ndarray, fault_bits: np.ndarray, detectable: float, neutral: float,
+                         period: float, spool: np.ndarray, velocity: np.ndarray, position: np.ndarray
+                         ) -> tuple[bool, str]:
+    """The spool neutral and the rod at rest over the whole fault window (see the module docstring)."""
+    k0 = int(np.searchsorted(t, detectable - 1e-9))
+    if fault.kind in ("stop", "unplug"):
+        end = fault.end_s
+    else:
+        code = FaultCode.OFFSET_INVALID if fault.kind == "nan" else FaultCode.ROW_LOST
+        flagged = _bits(fault_bits, code)
+        k = k0
+        while k < len(t) and flagged[k]:
+            k += 1
+        end = float(t[k - 1]) + period if k > k0 else detectable + period
+    spool_deadline = neutral + period + SPOOL_ALLOWANCE_S
+    in_window = (t >= detectable - 1e-9) & (t < end - 1e-9)
+    open_spool = in_window & (t >= spool_deadline) & (np.abs(spool) > 1e-6)
+    first_spool_neutral = np.flatnonzero((t >= neutral - 1e-9) & (np.abs(spool) <= 1e-6))
+    spool_s = float(t[first_spool_neutral[0]]) if first_spool_neutral.size else math.nan
+    rod_from = spool_deadline + ROD_ALLOWANCE_S
+    rod_window = in_window & (t >= rod_from)
+    if rod_window.any():
+        moving = int(np.count_nonzero(np.abs(velocity[rod_window]) >= ROD_REST_MM_S))
+        travel = float(np.ptp(position[rod_window]))
+    else:
+        moving, travel = 0, 0.0
+    ok = (not open_spool.any()) and math.isfinite(spool_s) and spool_s <= spool_deadline + 1e-9 and moving == 0 \
+        and travel <= ROD_TRAVEL_LIMIT_MM
+    return ok, (f"spool neutral at {spool_s:.3f} s (by {spool_deadline:.3f}), "
+                f"{int(np.count_nonzero(open_spool))} ticks open after; rod over {rod_from:.3f}–{end:.3f} s: "
+                f"{moving} ticks moving, {travel:.2f} mm travel")

@@ -62,6 +62,19 @@ class FieldConfig:
             exponential filter of that length, so the heading stays continuous; 0: none). It is mean-reverting,
             as a driver steers back toward the line, unlike a pure heading random walk.
         speed_variation: relative standard deviation of the slowly varying forward speed (clods, throttle).
+        row_wave_amplitude_mm, row_wave_length_m: a sinusoidal wave of the row itself (a planter that wandered;
+            0: none). The tractor does not follow it (a driver steers on the field's line, not on 15 mm waves).
+        row_radius_m: the row curves right with this radius (0: straight); the tractor follows the curve (its
+            rear axle on the curve, plus the initial offset, drift and wander).
+        implement_lever_mm: a rigid 3-point implement this far behind the rear axle (0: the implement follows the
+            tractor's path, the old trailed-point model). With a lever the implement swings opposite to the
+            tractor's yaw (``y_imp = y_axle − L·tan ψ``) and off-tracks inside a curve by ``L²/2R``.
+        camera_mount: ``"cab"`` (D ≈ 6.3 m, the paper) or ``"implement"`` (the camera on the implement's fixed
+            frame, not on the shifting platform; ``lookahead_mm`` is then D ≈ 1–2 m). Both are rigid with the
+            tractor, so the same formula holds; the label is for the tables.
+        score_seen_ground_only: score tracking (RMSE, p95, % within the band) only where the implement is over
+            ground the camera has seen (``x ≥ D``): the paper's runs start cold, so the first ``D`` of a run is
+            blind for every loop; a field run would start with the camera already running (False: the paper).
     """
 
     speed_kmh: float
@@ -74,6 +87,12 @@ class FieldConfig:
     wander_mm: float = 0.0
     wander_length_m: float = 4.0
     speed_variation: float = 0.03
+    row_wave_amplitude_mm: float = 0.0
+    row_wave_length_m: float = 10.0
+    row_radius_m: float = 0.0
+    implement_lever_mm: float = 0.0
+    camera_mount: str = "cab"
+    score_seen_ground_only: bool = False
 
     @property
     def speed_mps(self) -> float:
@@ -84,17 +103,33 @@ class FieldConfig:
             raise InputError(f"speed must be > 0 km/h, got {self.speed_kmh}", field="--speeds")
         if not self.run_length_m > 0:
             raise InputError(f"run length must be > 0 m, got {self.run_length_m}", field="--run-length-m")
+        if self.row_radius_m and abs(self.row_radius_m) < 20.0:
+            raise InputError(f"row radius {self.row_radius_m} m is tighter than 20 m", field="--row-radius-m")
+        if not 0 <= self.implement_lever_mm < self.lookahead_mm:
+            raise InputError("implement lever must be in [0, lookahead) mm", field="--implement-lever-mm")
+        if self.camera_mount not in ("cab", "implement"):
+            raise InputError(f"camera mount {self.camera_mount!r} is not cab or implement", field="--camera")
 
 
 #: Named field scenarios: overrides of :class:`FieldConfig`'s defaults.
 #: ``paper`` is the paper's protocol (tractor parallel to a straight row, an initial offset, nothing else);
 #: ``drift`` starts 40 mm off (so that the drift stays inside the ±75 mm stroke) and adds a slow sinusoidal drift
 #: (10 mm, 15 m wavelength: heading up to 0.24°) and steering wander (σ 10 mm over 4 m: heading ~0.2° rms).
+#: ``wavy`` adds a 15 mm, 10 m wave to the row itself; ``curved500`` / ``curved200`` bend the row (R 500 / 200 m)
+#: with the tractor following the curve; ``rigid`` is ``drift`` with a rigid implement 2 m behind the rear axle.
+_DRIFT = {"initial_offset_mm": 40.0, "drift_amplitude_mm": 10.0, "drift_wavelength_m": 15.0, "wander_mm": 10.0,
+          "wander_length_m": 4.0}
 SCENARIOS: dict[str, dict[str, float]] = {
     "paper": {},
-    "drift": {"initial_offset_mm": 40.0, "drift_amplitude_mm": 10.0, "drift_wavelength_m": 15.0, "wander_mm": 10.0,
-              "wander_length_m": 4.0},
+    "drift": _DRIFT,
+    "wavy": {**_DRIFT, "row_wave_amplitude_mm": 15.0, "row_wave_length_m": 10.0},
+    "curved500": {**_DRIFT, "row_radius_m": 500.0},
+    "curved200": {**_DRIFT, "row_radius_m": 200.0},
+    "rigid": {**_DRIFT, "implement_lever_mm": 2000.0},
 }
+#: Camera mounts: the look-ahead D for each (cab: the paper's 30°-pitched camera, 4.33 m view centre + 2 m to the
+#: tools, see ``lookahead_mm``; implement: a camera on the implement frame looking 1.5 m ahead of the tools, chosen).
+CAMERA_LOOKAHEAD_MM: dict[str, float] = {"cab": 6330.0, "implement": 1500.0}
 
 
 def scenario(name: str, speed_kmh: float, **overrides) -> FieldConfig:
@@ -123,6 +158,9 @@ class PerceptionConfig:
         outlier_probability: chance that a frame's offset is a gross error (wrong row, weed patch).
         outlier_mm: standard deviation of such a gross error.
         row_lost_probability: chance that a frame finds no row (sent with ROW_LOST, offset NaN).
+        error_model: a :class:`cropline.sim.noise.NoiseModel` (white + Gauss–Markov in distance + bias + scale +
+            cab roll/pitch, fitted to recorded runs); when given it replaces the noise, heading noise, outlier and
+            lost-row settings above.
     """
 
     frame_rate_hz: float = 10.0
@@ -134,6 +172,7 @@ class PerceptionConfig:
     outlier_probability: float = 0.02
     outlier_mm: float = 80.0
     row_lost_probability: float = 0.02
+    error_model: object | None = None
 
     def noise_at(self, speed_mps: float) -> float:
         return self.noise_mm + self.vibration_mm_per_mps * speed_mps
@@ -151,23 +190,36 @@ class FieldPath:
         y_tractor_mm: shape ``(N,)``, tractor centre line at the implement, lateral mm (positive right).
         heading_rad: shape ``(N,)``, tractor heading relative to the row direction, rad (positive: turning right).
         y_row_mm: shape ``(N,)``, the row's lateral position, mm.
+        lever_mm: rigid-implement lever behind the rear axle (0: trailed point; see :class:`FieldConfig`). With
+            a lever, ``y_tractor_mm``/``heading_rad`` are the rear axle's, indexed by the IMPLEMENT's ``x``
+            (the axle is at ``x + lever``), and the implement's zero-shift position is ``y_axle − L·tan ψ``.
     """
 
     x_m: np.ndarray
     y_tractor_mm: np.ndarray
     heading_rad: np.ndarray
     y_row_mm: np.ndarray
+    lever_mm: float = 0.0
+
+    @property
+    def y_implement_mm(self) -> np.ndarray:
+        """Shape ``(N,)``: the implement's zero-shift lateral position at each ``x``, mm."""
+        if self.lever_mm == 0:
+            return self.y_tractor_mm
+        return self.y_tractor_mm - self.lever_mm * np.tan(self.heading_rad)
 
     def at(self, x_m: float, values: np.ndarray) -> float:
         return float(np.interp(x_m, self.x_m, values))
 
     def offset_at_zero_shift_mm(self, x_m: float) -> float:
         """The implement's offset from the row at ``x`` if the shifter were centred."""
-        return self.at(x_m, self.y_tractor_mm) - self.at(x_m, self.y_row_mm)
+        return self.at(x_m, self.y_implement_mm) - self.at(x_m, self.y_row_mm)
 
     def camera_offset_mm(self, x_m: float, lookahead_mm: float) -> float:
-        """Noise-free camera measurement with the implement at ``x`` (see the module docstring)."""
-        return (self.at(x_m, self.y_tractor_mm) + lookahead_mm * math.tan(self.at(x_m, self.heading_rad))
+        """Noise-free camera measurement with the implement at ``x`` (see the module docstring): the row's
+        lateral position ``D`` ahead of the implement, relative to the implement's zero-shift line extended
+        along the tractor's heading (a camera rigid with the tractor: cab or implement frame)."""
+        return (self.at(x_m, self.y_tractor_mm) + (lookahead_mm - self.lever_mm) * math.tan(self.at(x_m, self.heading_rad))
                 - self.at(x_m + lookahead_mm / 1000.0, self.y_row_mm))
 
     def camera_heading_deg(self, x_m: float, lookahead_mm: float) -> float:
@@ -179,12 +231,22 @@ class FieldPath:
 
 
 def make_path(field: FieldConfig, rng: np.random.Generator) -> FieldPath:
-    """Generate the tractor's path: initial offset + sinusoidal drift + steering wander; a straight row.
+    """Generate the tractor's path: initial offset + sinusoidal drift + steering wander, on the row's curve; the
+    row itself straight, curved (``row_radius_m``) and/or wavy (``row_wave_amplitude_mm``).
 
-    The drift and the wander are zero at ``x = 0``, so the run starts at exactly ``initial_offset_mm``.
+    The drift and the wander are zero at ``x = 0``, so the run starts at exactly ``initial_offset_mm`` (with a
+    lever: the implement's start differs by its swing ``−L·tan ψ(0)`` and the off-tracking ``−L²/2R``; the run's
+    ``d`` is always the implement's actual start, :meth:`FieldPath.offset_at_zero_shift_mm` at 0).
     """
     length = field.run_length_m + field.lookahead_mm / 1000.0 + 1.0
     x = np.arange(0.0, length + PATH_STEP_M, PATH_STEP_M)
+    lever_m = field.implement_lever_mm / 1000.0
+    x_axle = x + lever_m
+    curve = (lambda s: 1000.0 * s * s / (2.0 * field.row_radius_m)) if field.row_radius_m else (lambda s: 0.0 * s)
+    y_row = curve(x)
+    if field.row_wave_amplitude_mm > 0:
+        phase = rng.uniform(0, 2 * math.pi)
+        y_row = y_row + field.row_wave_amplitude_mm * np.sin(2 * math.pi * x / field.row_wave_length_m + phase)
     y = np.full_like(x, field.initial_offset_mm)
     if field.drift_amplitude_mm > 0:
         phase = rng.uniform(0, 2 * math.pi)
@@ -192,8 +254,9 @@ def make_path(field: FieldConfig, rng: np.random.Generator) -> FieldPath:
         y += field.drift_amplitude_mm * (np.sin(k * x + phase) - math.sin(phase))
     if field.wander_mm > 0:
         y += field.wander_mm * _smooth_noise(len(x), field.wander_length_m / PATH_STEP_M, rng)
+    y = y + curve(x_axle)
     heading = np.arctan(np.gradient(y, x * 1000.0))
-    return FieldPath(x_m=x, y_tractor_mm=y, heading_rad=heading, y_row_mm=np.zeros_like(x))
+    return FieldPath(x_m=x, y_tractor_mm=y, heading_rad=heading, y_row_mm=y_row, lever_mm=field.implement_lever_mm)
 
 
 def _smooth_noise(n: int, length_steps: float, rng: np.random.Generator) -> np.ndarray:

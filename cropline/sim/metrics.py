@@ -9,6 +9,9 @@
   ``rest_speed_mm_s``) and the position is within ``band_mm`` of the setpoint.
 - :func:`step_metrics` — the second paper's controller test: percent overshoot of a step and its steady-state
   error (mean |error| over the final ``steady_window_s``).
+- :func:`correction_actions` / :func:`mean_response_s` — Eq. 14 over *every* correction action of a run (the
+  paper's ``T̄_i``), with the actions that never settle counted, not dropped.
+- :func:`within_band_pct` — % of plants passed within the hoe's safe band (±:data:`SAFE_BAND_MM`).
 - :func:`tracking_stats` — RMSE and 95th percentile of |offset| (mm), and :func:`switch_count` — relay
   activations (neutral → open transitions), which wear relays and solenoids.
 """
@@ -53,6 +56,94 @@ def response_time_s(time_s: np.ndarray, position_mm: np.ndarray, velocity_mm_s: 
     if not rest.any():
         return math.nan
     return float(time_s[int(np.argmax(rest))] - sent_s)
+
+
+#: Eq. 14's "almost no longer changes": the rod must stay below :data:`REST_SPEED_MM_S` with the valve neutral
+#: for this long before a correction counts as complete (chosen: longer than a PWM off-time of the tuned relay).
+REST_HOLD_S = 0.15
+#: The hoe's safe band for the "% of plants passed within" score, mm (chosen: ±20 mm, a weeding hoe's typical
+#: clearance to the crop row at V4; neither paper gives one).
+SAFE_BAND_MM = 20.0
+
+
+@dataclass(frozen=True)
+class Correction:
+    """One correction action of Eq. 14: ``t_b`` the offset output that started it, ``t_a`` when the cylinder
+    "almost no longer changes" (NaN: it never did before the run ended), ``opened_s`` when the valve first opened
+    for it, ``move_mm`` how far the rod went."""
+
+    t_b: float
+    t_a: float
+    opened_s: float
+    move_mm: float
+
+    @property
+    def response_s(self) -> float:
+        return self.t_a - self.t_b
+
+
+def correction_actions(time_s: np.ndarray, position_mm: np.ndarray, velocity_mm_s: np.ndarray, valve: np.ndarray,
+                       sent_s: np.ndarray, *, rest_speed_mm_s: float = REST_SPEED_MM_S,
+                       rest_hold_s: float = REST_HOLD_S) -> list[Correction]:
+    """Every correction action of a run, as Eq. 14 counts them.
+
+    An action starts when the valve opens with the cylinder at rest (the first opening of the run, or the first
+    after the previous action's ``t_a``); ``t_b`` is the output time of the last offset frame sent at or before
+    that opening (the paper's GUI timestamp); ``t_a`` is the start of the first stretch of at least
+    ``rest_hold_s`` with the valve neutral and |rod speed| < ``rest_speed_mm_s`` (the paper's "the cylinder
+    position starts to almost no longer change", read by the MCU's RTC). Pulses that reopen the valve before the
+    rod has rested that long belong to the same action. Arrays share one time base, shape ``(N,)``.
+    """
+    t = np.asarray(time_s, dtype=np.float64)
+    v = np.asarray(valve)
+    pos = np.asarray(position_mm, dtype=np.float64)
+    at_rest = (v == 0) & (np.abs(np.asarray(velocity_mm_s)) < rest_speed_mm_s)
+    sent = np.sort(np.asarray(sent_s, dtype=np.float64))
+    # start index of each maximal run of at-rest samples lasting >= rest_hold_s
+    out: list[Correction] = []
+    n = len(t)
+    i = 0
+    while i < n:
+        opened = np.flatnonzero(v[i:] != 0)
+        if not opened.size:
+            break
+        k = i + int(opened[0])
+        prior = sent[sent <= t[k] + 1e-9]
+        t_b = float(prior[-1]) if prior.size else float(t[k])
+        j = k
+        t_a, end = math.nan, n
+        while j < n:
+            rest = np.flatnonzero(at_rest[j:])
+            if not rest.size:
+                break
+            r0 = j + int(rest[0])
+            moving = np.flatnonzero(~at_rest[r0:])
+            r1 = r0 + int(moving[0]) if moving.size else n
+            if t[r1 - 1] - t[r0] >= rest_hold_s - 1e-9 or (r1 == n and t[n - 1] - t[r0] >= rest_hold_s - 1e-9):
+                t_a, end = float(t[r0]), r1
+                break
+            j = r1
+        seg = pos[k:end] if end > k else pos[k:k + 1]
+        out.append(Correction(t_b=t_b, t_a=t_a, opened_s=float(t[k]), move_mm=float(seg.max() - seg.min())))
+        if not math.isfinite(t_a):
+            break
+        i = end
+    return out
+
+
+def mean_response_s(actions: list[Correction]) -> tuple[float, int, int]:
+    """Eq. 14's ``T̄_i = (1/n)·Σ t_i`` over the actions that completed; returns (T̄_i, n completed, n not completed).
+    T̄_i is NaN when none completed."""
+    done = [a.response_s for a in actions if math.isfinite(a.t_a)]
+    return (float(np.mean(done)) if done else math.nan), len(done), len(actions) - len(done)
+
+
+def within_band_pct(offset_mm: np.ndarray, band_mm: float = SAFE_BAND_MM) -> float:
+    """Percent of the samples (plants) with |offset| <= ``band_mm``; NaNs count as outside; NaN when empty."""
+    v = np.asarray(offset_mm, dtype=np.float64)
+    if v.size == 0:
+        return math.nan
+    return float(100.0 * np.count_nonzero(np.abs(np.nan_to_num(v, nan=np.inf)) <= band_mm) / v.size)
 
 
 def tracking_stats(offset_mm: np.ndarray) -> tuple[float, float]:

@@ -28,7 +28,7 @@ def plot_field_run(run, path: str | Path) -> Path:
     ax.axhline(0, color="k", lw=0.5)
     ax.set_ylabel("offset (mm)\n+ = right of row")
     ax.set_title(f"{run.loop} loop, {run.speed_kmh:g} km/h, seed {run.seed}: A = {100 * run.accuracy:.1f} %, "
-                 f"response {run.response_s:.2f} s, RMSE {run.rmse_mm:.1f} mm, {run.switches} valve openings",
+                 f"Eq. 14 T̄ {run.response_mean_s:.2f} s ({run.corrections_done} actions), RMSE {run.rmse_mm:.1f} mm, {run.switches} valve openings",
                  fontsize=9)
     ax.legend(loc="upper right", fontsize=8)
     ax = axes[1]

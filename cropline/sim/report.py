@@ -27,19 +27,44 @@ def _fmt(value: float, spec: str, missing: str = "—") -> str:
     return missing if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, spec)
 
 
-def field_table(summaries: Sequence) -> str:
-    """One row per (loop, speed): A mean (min) next to Table 2, response next to Table 3, RMSE, p95, switches."""
-    head = (f"{'loop':7s} {'km/h':>6s} {'runs':>4s} {'A %':>6s} {'(min)':>7s} {'paper A':>7s} {'resp s':>7s} "
-            f"{'paper':>6s} {'all-corr s':>10s} {'RMSE mm':>8s} {'p95 mm':>7s} {'|d_i| mm':>8s} {'openings':>8s}")
+#: The papers' definitions, quoted (translated from the first paper, section 4.2), printed under the tables.
+EQ13_DEFINITION = (
+    "A (Eq. 13): A_i = 1 − d_i/d × 100 %, Ā = (1/3)·Σ A_i — 'd_i: after the run, the horizontal distance on the foam "
+    "board between the hanging nut and the crop row (mm); d: that distance before the run, i.e. the offset (mm)'. "
+    "Here d = |implement offset| at the start of the run, d_i = |implement offset| at its end (one sample, as the "
+    "paper's tape measure); ± is the spread (std) over runs, (min) the worst run.")
+EQ14_DEFINITION = (
+    "T (Eq. 14/15): t_i = t_a_i − t_b_i, T̄_i = (1/n)·Σ t_i over every correction action of a run, T̄ = (1/3)·Σ T̄_i — "
+    "'t_b: the Unix time the GUI shows for the offset output; t_a: the time the MCU's RTC records when the "
+    "cylinder position data starts to almost no longer change'. Here an action starts when the valve opens with "
+    "the rod at rest; t_b = output time of the last offset frame sent before that; t_a = start of the first "
+    f"≥ {0.15:g} s with the valve neutral and the rod < 2 mm/s. 'unset' = runs with no completed action (left out "
+    "of T̄ and counted, never dropped); 'open' = actions of all runs that never came to rest. 'first s' = the first "
+    "correction only (the old, non-paper number).")
+USER_DEFINITION = (
+    "RMSE / p95: |implement offset| at the plants (every 300 mm) after the first correction; ±20 mm: % of those "
+    "plants passed within the hoe's safe band (chosen ±20 mm); open/min: valve openings per minute of run.")
+
+
+def field_table(summaries: Sequence, *, definitions: bool = True) -> str:
+    """One row per (loop, speed): Eq. 13 Ā ± spread next to Table 2, Eq. 14/15 T̄ next to Table 3 with the
+    unsettled runs and actions counted, then RMSE, p95, % within ±20 mm and valve openings per minute; the
+    papers' definitions printed under it."""
+    head = (f"{'loop':7s} {'km/h':>6s} {'runs':>4s} {'A %':>6s} {'±':>5s} {'(min)':>6s} {'paper A':>7s} "
+            f"{'T̄ s':>6s} {'paper':>5s} {'unset':>5s} {'open':>9s} {'first s':>7s} {'RMSE':>6s} {'p95':>6s} "
+            f"{'±20mm%':>6s} {'open/min':>8s}")
     lines = [head, "-" * len(head)]
     for s in summaries:
         paper_a = PAPER_ACCURACY_PCT.get(round(s.speed_kmh, 2), math.nan)
         paper_r = PAPER_RESPONSE_S.get(round(s.speed_kmh, 2), math.nan)
         lines.append(
-            f"{s.loop:7s} {s.speed_kmh:6.2f} {s.runs:4d} {100 * s.accuracy_mean:6.1f} {100 * s.accuracy_min:7.1f} "
-            f"{_fmt(paper_a, '7.1f'):>7s} {_fmt(s.response_mean_s, '7.2f'):>7s} {_fmt(paper_r, '6.1f'):>6s} "
-            f"{_fmt(s.response_all_mean_s, '10.2f'):>10s} {_fmt(s.rmse_mm, '8.2f'):>8s} {_fmt(s.p95_mm, '7.2f'):>7s} "
-            f"{s.final_abs_mean_mm:8.2f} {s.switches_mean:8.0f}")
+            f"{s.loop:7s} {s.speed_kmh:6.2f} {s.runs:4d} {100 * s.accuracy_mean:6.1f} {100 * s.accuracy_std:5.1f} "
+            f"{100 * s.accuracy_min:6.1f} {_fmt(paper_a, '7.1f'):>7s} {_fmt(s.response_eq15_s, '6.2f'):>6s} "
+            f"{_fmt(paper_r, '5.1f'):>5s} {s.runs_unsettled:5d} {f'{s.actions_unsettled}/{s.actions}':>9s} "
+            f"{_fmt(s.response_first_s, '7.2f'):>7s} {_fmt(s.rmse_mm, '6.1f'):>6s} {_fmt(s.p95_mm, '6.1f'):>6s} "
+            f"{_fmt(s.within_band_pct, '6.1f'):>6s} {_fmt(s.openings_per_min, '8.1f'):>8s}")
+    if definitions:
+        lines += ["", EQ13_DEFINITION, EQ14_DEFINITION, USER_DEFINITION]
     return "\n".join(lines)
 
 
@@ -58,15 +83,17 @@ def fault_lines(runs: Sequence) -> list[str]:
 def write_field_outputs(result, out_dir: str | Path, *, force: bool, plots: bool = True) -> Path:
     """``summary.csv``, ``runs.csv``, ``summary.json``, ``events.log`` and one PNG per (loop, speed) in ``out_dir``."""
     with atomic_dir(out_dir, force=force) as tmp:
-        keys = ["loop", "speed_kmh", "runs", "accuracy_mean", "accuracy_min", "accuracy_std", "response_mean_s",
-                "response_all_mean_s", "rmse_mm", "p95_mm", "switches_mean", "final_abs_mean_mm"]
+        keys = ["loop", "speed_kmh", "runs", "accuracy_mean", "accuracy_min", "accuracy_std", "response_eq15_s",
+                "runs_unsettled", "actions", "actions_unsettled", "response_first_s", "rmse_mm", "p95_mm",
+                "within_band_pct", "openings_per_min", "switches_mean", "final_abs_mean_mm"]
         with (tmp / "summary.csv").open("w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow([*keys, "paper_accuracy_pct", "paper_response_s"])
             for s in result.summaries:
                 w.writerow([getattr(s, k) for k in keys] + [PAPER_ACCURACY_PCT.get(round(s.speed_kmh, 2), ""),
                                                           PAPER_RESPONSE_S.get(round(s.speed_kmh, 2), "")])
-        run_keys = ["loop", "speed_kmh", "seed", "accuracy", "response_s", "response_mean_s", "rmse_mm", "p95_mm",
+        run_keys = ["loop", "speed_kmh", "seed", "accuracy", "response_s", "response_mean_s", "corrections_done",
+                    "corrections_unsettled", "rmse_mm", "p95_mm", "within_band_pct", "openings_per_min",
                     "switches", "initial_offset_mm", "final_offset_mm", "frames_sent", "frames_dropped",
                     "decoder_errors"]
         with (tmp / "runs.csv").open("w", newline="") as fh:

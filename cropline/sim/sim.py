@@ -66,11 +66,14 @@ from cropline.sim.field import (
 from cropline.sim.metrics import (
     RESPONSE_BAND_MM,
     alignment_accuracy,
+    correction_actions,
+    mean_response_s,
     response_time_s,
     switch_count,
     tracking_stats,
+    within_band_pct,
 )
-from cropline.sim.plant import CylinderConfig, RelayCylinderPlant
+from cropline.sim.plant import CylinderConfig, RelayCylinderPlant, SideShiftConfig, SideShiftPlant
 from cropline.sim.tracker import MultiModelTracker, OffsetTracker, TrackerConfig
 
 log = logging.getLogger(__name__)
@@ -89,7 +92,7 @@ MAX_SIM_DURATION_S = 7200.0
 MAX_SIM_STEPS = 10_000_000
 
 
-DELAY_MODES = ("none", "eq12", "ground", "tracker")
+DELAY_MODES = ("none", "eq12", "ground", "tracker", "world", "gnss", "fusion")
 
 
 @dataclass(frozen=True)
@@ -114,6 +117,18 @@ class HostConfig:
             V·max_gap_s)`` without a usable frame for its position (``ground``: over unseen ground; ``tracker``:
             since the last good frame); ``"immediate"`` — flag it as soon as the camera loses the row.
         max_gap_mm, max_gap_s: see ``row_lost_policy``.
+        gyro_bias_dps, gyro_walk_dps: ``world`` only — the host dead-reckons its pose from odometry and a yaw
+            gyro; the residual bias (°/s, chosen: 0.002 °/s = 7 °/h, a calibrated MEMS gyro) and angle random walk
+            (°/s per √s) of that gyro.
+        gnss_sigma_mm, gnss_map_sigma_mm, gnss_map_length_m, gnss_latency_s: ``gnss`` / ``fusion`` — the
+            receiver's white error (±25 mm at 2σ: the second paper's ±2.5 cm), the row's deviation from the
+            mapped line (a Gauss–Markov in distance, chosen 15 mm over 20 m; plus the row's own waves, which no
+            map knows), and the fix latency (chosen 50 ms).
+
+    ``world`` mode: each frame's seen row point is placed in a field frame with the host's dead-reckoned pose,
+    smoothed over a ground window like ``ground``, and read back when the implement gets there as the implement's
+    (dead-reckoned) position minus the row's — right on curves, under yaw and with a rigid implement's swing,
+    where ``tracker`` (a straight row over the look-ahead) and ``ground`` (a straight-driving tractor) are not.
     """
 
     delay: str = "eq12"
@@ -130,6 +145,12 @@ class HostConfig:
     row_lost_policy: str = "at_ground"
     max_gap_mm: float = 500.0
     max_gap_s: float = 0.35
+    gyro_bias_dps: float = 0.002
+    gyro_walk_dps: float = 0.001
+    gnss_sigma_mm: float = 12.5
+    gnss_map_sigma_mm: float = 15.0
+    gnss_map_length_m: float = 20.0
+    gnss_latency_s: float = 0.05
 
     def __post_init__(self) -> None:
         if self.delay not in DELAY_MODES:
@@ -163,7 +184,16 @@ GROUND_LOOP = LoopConfig(
     ),
 )
 BEST_LOOP = LoopConfig(name="best", host=HostConfig(delay="tracker"), controller=GROUND_LOOP.controller)
-LOOPS: dict[str, LoopConfig] = {"paper": PAPER_LOOP, "ground": GROUND_LOOP, "best": BEST_LOOP}
+WORLD_LOOP = LoopConfig(
+    name="world",
+    host=HostConfig(delay="world", window_s=0.6, min_window_mm=300.0, max_window_mm=2500.0, fit="linear",
+                    reject_k=3.0, extrapolate=True),
+    controller=GROUND_LOOP.controller)
+GNSS_LOOP = LoopConfig(name="gnss", host=HostConfig(delay="gnss"), controller=GROUND_LOOP.controller)
+FUSION_LOOP = LoopConfig(name="fusion", host=replace(WORLD_LOOP.host, delay="fusion"),
+                         controller=GROUND_LOOP.controller)
+LOOPS: dict[str, LoopConfig] = {"paper": PAPER_LOOP, "ground": GROUND_LOOP, "best": BEST_LOOP, "world": WORLD_LOOP,
+                                "gnss": GNSS_LOOP, "fusion": FUSION_LOOP}
 
 
 @dataclass(frozen=True)
@@ -179,9 +209,15 @@ class FieldRun:
         faults: shape ``(N,)``, watchdog fault bits.
         sent_s, sent_offset_mm: shape ``(M,)``, when each frame left the host and its offset.
         plant_x_m, plant_offset_mm: the implement's offset sampled at each plant (every plant_spacing).
-        accuracy, response_s, rmse_mm, p95_mm, switches: the scores (see :mod:`cropline.sim.metrics`).
-        response_mean_s: mean response over all corrections ≥ CORRECTION_THRESHOLD_MM (NaN: none).
+        accuracy: Eq. 13's ``A = 1 − d_i/d`` with ``d`` = |implement offset| at the start, ``d_i`` at the end.
+        response_s: the FIRST correction's response (kept for comparison; not the paper's Eq. 14).
+        corrections: every correction action (:func:`~cropline.sim.metrics.correction_actions`).
+        response_mean_s: Eq. 14's ``T̄_i``, the mean of ``t_i`` over the actions that completed (NaN: none).
+        corrections_done, corrections_unsettled: actions that completed / that never came to rest.
+        rmse_mm, p95_mm, within_band_pct: tracking scores at the plants after the first correction.
+        switches, openings_per_min: valve openings in the run and per minute of it.
         settled_s: when the first correction settled (tracking stats count plants after it).
+        spool: shape ``(N,)``, the spool's actual position −1..1 (after the switching delay and lag).
         events: watchdog log lines ``(time_s, text)``; fault_checks: one per injected fault.
         frames_sent, frames_dropped, decoder_errors: link counters.
     """
@@ -215,6 +251,12 @@ class FieldRun:
     frames_sent: int
     frames_dropped: int
     decoder_errors: int
+    corrections: tuple = ()
+    corrections_done: int = 0
+    corrections_unsettled: int = 0
+    within_band_pct: float = math.nan
+    openings_per_min: float = math.nan
+    spool: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -239,6 +281,11 @@ def _frames(field_cfg: FieldConfig, perception: PerceptionConfig, path: FieldPat
     else:
         captures = np.arange(0.0, end, 1.0 / perception.frame_rate_hz)
     frames = []
+    sampler = None
+    if perception.error_model is not None and measured is None:
+        from cropline.sim.noise import NoiseSampler
+
+        sampler = NoiseSampler(perception.error_model, rng)
     for k, tc in enumerate(captures):
         i = min(int(round(tc / PLANT_DT_S)), len(time_s) - 1)
         latency = max(perception.latency_s + rng.normal(0.0, perception.latency_jitter_s), 0.01)
@@ -249,6 +296,12 @@ def _frames(field_cfg: FieldConfig, perception: PerceptionConfig, path: FieldPat
                 latency = float(measured.latency_s[k])
             conf = float(measured.confidence[k])
             lost = not math.isfinite(value)
+        elif sampler is not None:
+            lost = sampler.lost()
+            true = path.camera_offset_mm(x_true_m[i], field_cfg.lookahead_mm)
+            value = true + sampler.error_mm(float(x_true_m[i]), float(tc), float(speed[i]), true)
+            heading = path.camera_heading_deg(x_true_m[i], field_cfg.lookahead_mm) + sampler.heading_error_deg()
+            conf = GOOD_CONFIDENCE
         else:
             lost = rng.random() < perception.row_lost_probability
             value = path.camera_offset_mm(x_true_m[i], field_cfg.lookahead_mm)
@@ -272,11 +325,62 @@ def _frames(field_cfg: FieldConfig, perception: PerceptionConfig, path: FieldPat
     return frames
 
 
+def _host_pose(host: HostConfig, path: FieldPath, time_s: np.ndarray, x_true_m: np.ndarray, speed: np.ndarray,
+               rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The host's dead-reckoned axle lateral position (mm) and heading (rad) at every plant step, shape ``(N,)``:
+    the truth plus the error of integrating a yaw gyro (bias + angle random walk) and odometry."""
+    y_true = np.interp(x_true_m, path.x_m, path.y_tractor_mm)
+    psi_true = np.interp(x_true_m, path.x_m, path.heading_rad)
+    n = len(time_s)
+    walk = np.cumsum(rng.normal(0.0, math.radians(host.gyro_walk_dps) * math.sqrt(PLANT_DT_S), n))
+    d_psi = math.radians(host.gyro_bias_dps) * time_s + walk
+    d_y = np.cumsum(speed * 1000.0 * PLANT_DT_S * np.sin(d_psi))
+    # odometry scales the whole dead-reckoned displacement, lateral as well as along the track; the scale then
+    # cancels between a row point and the implement reaching it (only ~scale·D²/2R is left on a curve)
+    scale = 1.0 + host.odometry_error
+    return scale * (y_true + d_y), psi_true + d_psi
+
+
+def _gnss_xte(host: HostConfig, path: FieldPath, x_true_m: np.ndarray, field_cfg: FieldConfig,
+              rng: np.random.Generator):
+    """A function ``xte(i) -> mm``: the GNSS cross-track error of the implement's zero-shift point from the mapped
+    line at plant step ``i`` (positive right): truth relative to the row, plus the row's deviation from the map
+    (the row's own waves + a Gauss–Markov in distance) and the receiver's white error."""
+    x = path.x_m
+    a = math.exp(-(x[1] - x[0]) / host.gnss_map_length_m)
+    drive = rng.normal(0.0, host.gnss_map_sigma_mm * math.sqrt(1 - a * a), x.size)
+    gm = np.empty_like(x)
+    acc = rng.normal(0.0, host.gnss_map_sigma_mm)
+    for k in range(x.size):
+        acc = a * acc + drive[k]
+        gm[k] = acc
+    curve = x * x * 1000.0 / (2.0 * field_cfg.row_radius_m) if field_cfg.row_radius_m else np.zeros_like(x)
+    row_minus_map = path.y_row_mm - curve + gm
+    zero_shift = path.y_implement_mm - path.y_row_mm
+
+    def xte(i: int) -> float:
+        xi = x_true_m[i]
+        return float(np.interp(xi, x, zero_shift) + np.interp(xi, x, row_minus_map)
+                     + rng.normal(0.0, host.gnss_sigma_mm))
+
+    return xte
+
+
 def _host_sends(frames: list[_Frame], host: HostConfig, field_cfg: FieldConfig, time_s: np.ndarray,
-                x_true_m: np.ndarray, speed: np.ndarray, faults: Sequence[Fault]) -> list[tuple[float, OffsetMessage]]:
+                x_true_m: np.ndarray, speed: np.ndarray, faults: Sequence[Fault], path: FieldPath | None = None,
+                rng: np.random.Generator | None = None) -> list[tuple[float, OffsetMessage]]:
     """(send time, message) for every frame the host sends, in send order."""
     D = field_cfg.lookahead_mm
     scale = 1.0 + host.odometry_error
+    rng = rng if rng is not None else np.random.default_rng(0)
+    lever = path.lever_mm if path is not None else 0.0
+    if host.delay in ("world", "fusion"):
+        y_est, psi_est = _host_pose(host, path, time_s, x_true_m, speed, rng)
+    if host.delay in ("gnss", "fusion"):
+        from cropline.gnss.fusion import FusionConfig, OffsetFusion
+
+        xte = _gnss_xte(host, path, x_true_m, field_cfg, rng)
+        fusion = OffsetFusion(FusionConfig(gnss_sigma_mm=host.gnss_sigma_mm))
 
     def idx(t: float) -> int:
         return min(max(int(round(t / PLANT_DT_S)), 0), len(time_s) - 1)
@@ -309,6 +413,39 @@ def _host_sends(frames: list[_Frame], host: HostConfig, field_cfg: FieldConfig, 
                 msg_offset, flags, conf = math.nan, OffsetFlags.ROW_LOST, 0.0
             else:
                 msg_offset, conf = due.offset_mm, max(conf, GOOD_CONFIDENCE)
+        elif host.delay in ("world", "fusion"):
+            i_cap = idx(fr.capture_s)
+            odo_capture = x_true_m[i_cap] * scale
+            odo_act = x_true_m[i_now] * scale + v_meas * LINK_LATENCY_S
+            if not fr.row_lost:  # the row's lateral position in the field frame, D ahead of the implement
+                row_world = y_est[i_cap] + (D - lever) * math.tan(psi_est[i_cap]) - fr.offset_mm
+                sched.push(row_world, capture_odometer_m=odo_capture, capture_time_s=fr.capture_s)
+                tracker.update(odometer_m=odo_capture, offset_mm=fr.offset_mm, heading_deg=fr.heading_deg)
+            window_mm = min(max(v_meas * host.window_s * 1000.0, host.min_window_mm), host.max_window_mm)
+            due = sched.query(odo_act, window_mm=window_mm if host.window_s > 0 else 0.0)
+            unseen = due is None or due.gap_m * 1000.0 > max_gap(v_meas)
+            y_imp_now = y_est[i_now] - lever * math.tan(psi_est[i_now])
+            vision = math.nan if (due is None or unseen) else y_imp_now - due.offset_mm
+            if due is None or due.extrapolated:  # ground not reached yet (start of a run): the row line extended
+                vision = tracker.predict(odometer_m=odo_act)
+                unseen = not math.isfinite(vision)
+            if host.delay == "fusion":
+                i_fix = idx(fr.ready_s - host.gnss_latency_s)
+                fusion.update_gnss(fr.ready_s, xte(i_fix))
+                fusion.update_vision(fr.ready_s, vision)
+                est = fusion.estimate(fr.ready_s)
+                vision = est.offset_mm if est.gnss_age_s <= 1.0 or math.isfinite(vision) else math.nan
+                unseen = not math.isfinite(vision)
+            lost_now = unseen
+            if host.delay == "world" and host.row_lost_policy == "immediate":
+                lost_now = fr.row_lost
+            if lost_now or not math.isfinite(vision):
+                msg_offset, flags, conf = math.nan, OffsetFlags.ROW_LOST, 0.0
+            else:
+                msg_offset, conf = vision, max(conf, GOOD_CONFIDENCE)
+        elif host.delay == "gnss":
+            msg_offset = xte(idx(fr.ready_s - host.gnss_latency_s))
+            flags, conf = OffsetFlags(0), GOOD_CONFIDENCE
         elif host.delay == "tracker":
             odo_capture = x_true_m[idx(fr.capture_s)] * scale
             odo_act = x_true_m[i_now] * scale + v_meas * LINK_LATENCY_S
@@ -376,13 +513,16 @@ def check_run_bounds(field_cfg: FieldConfig, perception: PerceptionConfig | None
 
 
 def run_field(field_cfg: FieldConfig, loop: LoopConfig = PAPER_LOOP, *, perception: PerceptionConfig | None = None,
-              cylinder: CylinderConfig | None = None, seed: int = 0, faults: Sequence[Fault] = (),
+              cylinder: CylinderConfig | SideShiftConfig | None = None, seed: int = 0, faults: Sequence[Fault] = (),
               measured: MeasuredOffsets | None = None, flow_scatter: float = 0.05,
               path: FieldPath | None = None) -> FieldRun:
     """Simulate one run of ``field_cfg`` with ``loop``; ``measured`` replaces the perception model and the path.
 
     ``flow_scatter`` is the run-to-run relative spread of the cylinder's speed (oil temperature, engine rpm);
-    ``path`` replaces the generated tractor path and row (it must reach ``run_length_m + D``).
+    ``path`` replaces the generated tractor path and row (it must reach ``run_length_m + D``). ``cylinder``: a
+    :class:`~cropline.sim.plant.CylinderConfig` (speed-source relay cylinder, the issue-8 model) or a
+    :class:`~cropline.sim.plant.SideShiftConfig` (forces: friction, stick-slip, soil side load, relief, centre
+    type, relay or proportional valve — with a proportional valve the loop's controller must be one too).
 
     Raises:
         InputError: the run would exceed the bounds of :func:`check_run_bounds`.
@@ -409,23 +549,38 @@ def run_field(field_cfg: FieldConfig, loop: LoopConfig = PAPER_LOOP, *, percepti
     speed = speed[:n_steps]
 
     frames = _frames(field_cfg, perception, path, time_s, x_true, speed, faults, measured, rng)
-    sends = _host_sends(frames, loop.host, field_cfg, time_s, x_true, speed, faults)
+    sends = _host_sends(frames, loop.host, field_cfg, time_s, x_true, speed, faults, path=path,
+                        rng=np.random.default_rng([seed, 7]))
 
     ctrl_cfg = loop.controller
     ctrl_cfg = replace(ctrl_cfg, watchdog=replace(ctrl_cfg.watchdog, stroke_min_mm=0.0, stroke_max_mm=cylinder.stroke_mm))
     controller = CylinderController(ctrl_cfg, log_events=False)
-    plant = RelayCylinderPlant(cylinder, speed_scale=float(1.0 + rng.normal(0.0, flow_scatter)))
+    scatter = float(1.0 + rng.normal(0.0, flow_scatter))
+    side_shift = isinstance(cylinder, SideShiftConfig)
+    plant = SideShiftPlant(cylinder, speed_scale=scatter) if side_shift else RelayCylinderPlant(cylinder,
+                                                                                                speed_scale=scatter)
+    if side_shift:  # the soil's side load along the run: a Gauss–Markov in distance, per plant step
+        soil_rng = np.random.default_rng([seed, 11])
+        step_m = float(np.mean(np.diff(x_true))) if n_steps > 1 else 0.0
+        a_soil = math.exp(-step_m / cylinder.soil_load_length_m)
+        kicks = soil_rng.normal(0.0, cylinder.soil_load_sigma_n * math.sqrt(1 - a_soil * a_soil), n_steps)
+        soil = np.empty(n_steps)
+        acc = soil_rng.normal(0.0, cylinder.soil_load_sigma_n)
+        for k in range(n_steps):
+            acc = a_soil * acc + kicks[k]
+            soil[k] = acc
+        soil += cylinder.soil_load_mean_n
     host_end, ctrl_end = memory_pair()
     centre = cylinder.centre_mm
     period_steps = max(int(round(ctrl_cfg.period_s / PLANT_DT_S)), 1)
 
     arrivals = [(s + LINK_LATENCY_S, k, m) for k, (s, m) in enumerate(sends)]
     heapq.heapify(arrivals)
-    rec = {k: [] for k in ("t", "x", "off", "pos", "vel", "sp", "valve", "faults")}
+    rec = {k: [] for k in ("t", "x", "off", "pos", "vel", "sp", "valve", "faults", "spool")}
     sent_s, sent_off = [], []
     command = 0
     # the implement's offset at zero shift at every plant step, computed once
-    zero_shift = np.interp(x_true, path.x_m, path.y_tractor_mm) - np.interp(x_true, path.x_m, path.y_row_mm)
+    zero_shift = np.interp(x_true, path.x_m, path.y_implement_mm) - np.interp(x_true, path.x_m, path.y_row_mm)
     for i in range(n_steps):
         t = i * PLANT_DT_S
         while arrivals and arrivals[0][0] <= t:
@@ -441,7 +596,7 @@ def run_field(field_cfg: FieldConfig, loop: LoopConfig = PAPER_LOOP, *, percepti
         if i % period_steps == 0:
             controller.receive(ctrl_end.receive(), t)
             result = controller.tick(t, plant.measure(rng))
-            command = int(result.valve_command)
+            command = float(result.valve_command)
             rec["t"].append(t)
             rec["x"].append(x_true[i])
             rec["off"].append(zero_shift[i] + (plant.position_mm - centre))
@@ -450,7 +605,10 @@ def run_field(field_cfg: FieldConfig, loop: LoopConfig = PAPER_LOOP, *, percepti
             rec["sp"].append(result.setpoint_mm)
             rec["valve"].append(command)
             rec["faults"].append(int(result.verdict.faults))
-        plant.step(command, PLANT_DT_S)
+            rec["spool"].append(plant.spool_position if side_shift else float(plant._spool))
+        if side_shift:
+            plant.side_load_n = soil[i]
+        plant.step(command if side_shift else int(command), PLANT_DT_S)
     arr = {k: np.asarray(v, dtype=np.float64) for k, v in rec.items()}
     events = tuple((e.time_s, e.reason) for e in controller.watchdog.events)
     return _score(loop, field_cfg, seed, arr, np.asarray(sent_s), np.asarray(sent_off), path, centre, events,
@@ -477,7 +635,6 @@ def _score(loop, field_cfg, seed, arr, sent_s, sent_off, path, centre, events, f
     accuracy = alignment_accuracy(initial, final) if initial else math.nan
     # first correction: the first frame whose offset moves the setpoint by > threshold from the start position
     response, settled = math.nan, math.nan
-    responses = []
     finite = np.isfinite(sp)
     change_idx = np.flatnonzero(finite & (np.abs(np.diff(np.concatenate(([centre], np.where(finite, sp, centre)))))
                                           >= CORRECTION_THRESHOLD_MM))
@@ -488,8 +645,10 @@ def _score(loop, field_cfg, seed, arr, sent_s, sent_off, path, centre, events, f
         r = response_time_s(t, pos, vel, valve, sp, t_sent)
         if j == 0:
             response, settled = r, t_sent + r if math.isfinite(r) else math.nan
-        if math.isfinite(r):
-            responses.append(r)
+            break
+    # Eq. 14: every correction action of the run, t_i = t_a − t_b, and T̄_i over them; unsettled ones counted
+    actions = correction_actions(t, pos, vel, valve, sent_s)
+    t_mean, n_done, n_open = mean_response_s(actions)
     spacing_m = field_cfg.plant_spacing_mm / 1000.0
     plant_x = np.arange(spacing_m, arr["x"][-1] + 1e-9, spacing_m)
     plant_off = np.interp(plant_x, arr["x"], arr["off"])
@@ -499,16 +658,23 @@ def _score(loop, field_cfg, seed, arr, sent_s, sent_off, path, centre, events, f
         near = np.flatnonzero(np.abs(arr["off"]) <= RESPONSE_BAND_MM)
         start_s = float(t[near[0]]) if near.size else 0.0
     after = plant_x >= np.interp(start_s, t, arr["x"])
+    if field_cfg.score_seen_ground_only:
+        after &= plant_x >= field_cfg.lookahead_mm / 1000.0
     rmse, p95 = tracking_stats(plant_off[after])
+    band = within_band_pct(plant_off[after])
+    duration_min = max(float(t[-1] - t[0]), 1e-9) / 60.0 if t.size else math.nan
     checks = tuple(check_fault(f, t, valve, arr["faults"], pos, sp, sent_s + LINK_LATENCY_S, events, ctrl_cfg,
-                               camera_delay_s=_camera_delay_s(loop.host, field_cfg)) for f in faults)
+                               camera_delay_s=_camera_delay_s(loop.host, field_cfg), spool=arr["spool"],
+                               velocity_mm_s=vel) for f in faults)
     return FieldRun(
         loop=loop.name, speed_kmh=field_cfg.speed_kmh, seed=seed, time_s=t, x_m=arr["x"], offset_mm=arr["off"],
         position_mm=pos, velocity_mm_s=vel, setpoint_mm=sp, valve=valve, faults=arr["faults"], sent_s=sent_s,
         sent_offset_mm=sent_off, plant_x_m=plant_x, plant_offset_mm=plant_off, initial_offset_mm=initial,
         final_offset_mm=final, accuracy=accuracy, response_s=response,
-        response_mean_s=float(np.mean(responses)) if responses else math.nan, settled_s=settled, rmse_mm=rmse,
+        response_mean_s=t_mean, settled_s=settled, rmse_mm=rmse,
         p95_mm=p95, switches=switch_count(valve), events=events, fault_checks=checks,
+        corrections=tuple(actions), corrections_done=n_done, corrections_unsettled=n_open, within_band_pct=band,
+        openings_per_min=switch_count(valve) / duration_min, spool=arr["spool"],
         frames_sent=host_end.stats.sent, frames_dropped=host_end.stats.dropped,
         decoder_errors=ctrl_end.decoder.stats.errors,
     )
@@ -516,7 +682,17 @@ def _score(loop, field_cfg, seed, arr, sent_s, sent_off, path, centre, events, f
 
 @dataclass(frozen=True)
 class SpeedSummary:
-    """Scores of several runs (seeds) at one speed with one loop; means with their run-to-run spread."""
+    """Scores of several runs (seeds) at one speed with one loop; means with their run-to-run spread.
+
+    Attributes:
+        accuracy_mean, accuracy_min, accuracy_std: Eq. 13's Ā (the paper: the mean of 3 runs) and its spread.
+        response_first_s: mean over runs of the FIRST correction's response (not the paper's definition).
+        response_eq15_s: Eq. 15's T̄ = mean over runs of each run's Eq. 14 T̄_i (runs without a completed
+            action are not in it, and are counted in ``runs_unsettled``).
+        runs_unsettled: runs with no completed correction action; actions, actions_unsettled: all correction
+            actions of all runs and those that never came to rest.
+        rmse_mm, p95_mm, within_band_pct, openings_per_min: the user's scores (plants after the first correction).
+    """
 
     loop: str
     speed_kmh: float
@@ -524,10 +700,15 @@ class SpeedSummary:
     accuracy_mean: float
     accuracy_min: float
     accuracy_std: float
-    response_mean_s: float
-    response_all_mean_s: float
+    response_first_s: float
+    response_eq15_s: float
+    runs_unsettled: int
+    actions: int
+    actions_unsettled: int
     rmse_mm: float
     p95_mm: float
+    within_band_pct: float
+    openings_per_min: float
     switches_mean: float
     final_abs_mean_mm: float
 
@@ -539,15 +720,21 @@ def _nanmean(values) -> float:
 
 
 def summarise(runs: Sequence[FieldRun]) -> SpeedSummary:
-    """Means over runs; a response time that never settled (NaN) is left out of its mean."""
+    """Means over runs; a run whose actions never settled is left out of the response mean AND counted in
+    ``runs_unsettled`` (never dropped silently)."""
     acc = np.array([r.accuracy for r in runs])
     return SpeedSummary(
         loop=runs[0].loop, speed_kmh=runs[0].speed_kmh, runs=len(runs), accuracy_mean=float(np.nanmean(acc)),
         accuracy_min=float(np.nanmin(acc)), accuracy_std=float(np.nanstd(acc)),
-        response_mean_s=_nanmean([r.response_s for r in runs]),
-        response_all_mean_s=_nanmean([r.response_mean_s for r in runs]),
+        response_first_s=_nanmean([r.response_s for r in runs]),
+        response_eq15_s=_nanmean([r.response_mean_s for r in runs]),
+        runs_unsettled=sum(1 for r in runs if not math.isfinite(r.response_mean_s)),
+        actions=sum(len(r.corrections) for r in runs),
+        actions_unsettled=sum(r.corrections_unsettled for r in runs),
         rmse_mm=float(np.sqrt(_nanmean([r.rmse_mm**2 for r in runs]))),
         p95_mm=_nanmean([r.p95_mm for r in runs]),
+        within_band_pct=_nanmean([r.within_band_pct for r in runs]),
+        openings_per_min=_nanmean([r.openings_per_min for r in runs]),
         switches_mean=float(np.mean([r.switches for r in runs])),
         final_abs_mean_mm=float(np.mean([abs(r.final_offset_mm) for r in runs])),
     )
