@@ -554,11 +554,16 @@ class ImageRowDetector:
         if near is not None:
             # the line through the previous d(v) over today's active bands, and a window of lines around it: the
             # bottom spacing ±half the window, the horizon so that the top band moves by at most the other half
-            line = np.polyfit(v_band[active], np.polyval(near, v_band[active]), 1) if active.sum() > 1 else None
-            d_b0 = float(np.polyval(line, v_lo)) if line is not None else 0.0
+            va = v_band[active]
+            if len(va) < 2:
+                return None
+            da = np.polyval(near, va)
+            vm, dm = float(va.mean()), float(da.mean())
+            slope = float(np.sum((va - vm) * (da - dm)) / np.sum((va - vm) ** 2))  # least-squares line
+            d_b0 = dm + slope * (v_lo - vm)
             if d_b0 < periods[0]:
                 return None
-            q0 = float(line[0]) / d_b0
+            q0 = slope / d_b0
             half = 0.5 * self.track_spacing_window
             top_factor = max(1.0 - q0 * float(dv.max()), 0.05)
             dq = half * top_factor / max(float(dv.max()), 1.0)
@@ -700,15 +705,19 @@ def _comb_contrast(profiles: np.ndarray, phase: np.ndarray, periods: np.ndarray
     n_bands, w = profiles.shape
     d = np.broadcast_to(np.asarray(periods, dtype=np.float64), phase.shape)
     out = [np.empty(phase.shape), np.empty(phase.shape), np.empty(phase.shape, dtype=np.int64)]
-    # combs of similar period together, each group with just enough teeth to cross the image
-    order = np.argsort(d.min(axis=0))
-    for group in np.array_split(order, max(1, phase.shape[1] // 24)):
+    # combs of similar period together, each group with just enough teeth to cross the image (a few combs, as
+    # when tracking, are one group: no sorting)
+    n_groups = max(1, phase.shape[1] // 24)
+    groups = [slice(None)] if n_groups == 1 else np.array_split(np.argsort(d.min(axis=0)), n_groups)
+    for group in groups:
         dg, pg = d[:, group], phase[:, group]
         n_teeth = int(np.ceil(w / dg.min())) + 2
         k = np.arange(-1, n_teeth - 1, dtype=np.float64)
         rows = pg[..., None] + k * dg[..., None]  # (B, G, K)
-        on_sum, n_on = _sample_sum(profiles, rows)
-        off_sum, n_off = _sample_sum(profiles, rows + dg[..., None] / 2)
+        # the teeth and the points halfway between them, sampled in one go
+        value, inside = _sample(profiles, np.concatenate([rows, rows + dg[..., None] / 2], axis=-1))
+        on_sum, off_sum = value[..., :n_teeth].sum(axis=-1), value[..., n_teeth:].sum(axis=-1)
+        n_on, n_off = inside[..., :n_teeth].sum(axis=-1), inside[..., n_teeth:].sum(axis=-1)
         on_mean = on_sum / np.maximum(n_on, 1)
         off_mean = off_sum / np.maximum(n_off, 1)
         diff = np.where((n_on > 0) & (n_off > 0), on_mean - off_mean, 0.0)
@@ -719,11 +728,10 @@ def _comb_contrast(profiles: np.ndarray, phase: np.ndarray, periods: np.ndarray
     return out[0], out[1], out[2]
 
 
-def _sample_sum(profiles: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Linear interpolation of each band's profile at ``u`` (continuous px, pixel ``i`` centred at
-    ``i + 0.5``), summed over the last axis of ``u`` for the points inside the image, and how many those are.
-    ``profiles`` ``(B, w)``, ``u`` ``(B, ..., K)``; returns two arrays of shape ``(B, ...)``. (A mask instead of
-    NaN for the points outside: ``nansum`` cost more than the sampling itself.)"""
+def _sample(profiles: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Linear interpolation of each band's profile at ``u`` (continuous px, pixel ``i`` centred at ``i + 0.5``):
+    ``(values, inside)``, the values 0 where ``inside`` is false (outside the image). ``profiles`` ``(B, w)``,
+    ``u`` ``(B, ...)``. (A mask instead of NaN: ``nansum`` cost more than the sampling itself.)"""
     n_bands, w = profiles.shape
     x = u - 0.5
     inside = (x >= 0) & (x <= w - 1)
@@ -735,8 +743,7 @@ def _sample_sum(profiles: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.nda
     flat = profiles.reshape(-1)
     base = (np.arange(n_bands) * w).reshape((n_bands,) + (1,) * (u.ndim - 1)) + i0
     left = flat[base]
-    value = (left + f * (flat[base + 1] - left)) * inside
-    return value.sum(axis=-1), inside.sum(axis=-1)
+    return (left + f * (flat[base + 1] - left)) * inside, inside
 
 
 def _rows_contrast(profiles: np.ndarray, v_band: np.ndarray, center: np.ndarray, spacing: np.ndarray) -> float:
