@@ -136,21 +136,42 @@ def _fit_plane(points: np.ndarray, threshold: float, rng: np.random.Generator, i
     return n, d, best
 
 
-def _comb_period(x: np.ndarray, p_lo: float, p_hi: float) -> tuple[float, float]:
-    """The row period of points' across-track coordinates ``x`` by comb contrast; ``(period, score)``."""
-    periods = np.exp(np.linspace(np.log(p_lo), np.log(p_hi), 600))
+def _comb_period(x: np.ndarray, p_lo: float, p_hi: float, n: int = 600) -> tuple[float, float]:
+    """The row period of points' across-track coordinates ``x`` by comb contrast; ``(period, score)``.
+
+    Score: (points within ±P/8 of a tooth − points within ±P/8 of a gap) / √(teeth across the points' span), i.e.
+    the per-tooth contrast × √teeth. Half the true period puts every other tooth in a gap (its per-tooth density
+    halves: 0.71 of the score), twice the period puts rows in the gaps (≈ 0).
+    """
+    periods = np.exp(np.linspace(np.log(p_lo), np.log(p_hi), n))
+    span = max(float(np.percentile(x, 98) - np.percentile(x, 2)), 1e-12)
     best = (math.nan, -np.inf)
     for p in periods:
         z = np.exp(2j * np.pi * x / p)
         phase = np.angle(z.mean())
-        # contrast: share of points within ±P/8 of a tooth minus share within ±P/8 of a gap
         t = np.mod(x / p - phase / (2 * np.pi) + 0.5, 1.0) - 0.5  # 0 on the teeth
-        on = np.mean(np.abs(t) < 0.125)
-        off = np.mean(np.abs(np.abs(t) - 0.5) < 0.125)
-        score = (on - off) * math.sqrt(max((x.max() - x.min()) / p, 1.0))
+        on = np.count_nonzero(np.abs(t) < 0.125)
+        off = np.count_nonzero(np.abs(np.abs(t) - 0.5) < 0.125)
+        score = (on - off) / math.sqrt(max(span / p, 1.0))
         if score > best[1]:
             best = (float(p), float(score))
-    return best
+    return _refine_period(x, *best)
+
+
+def _refine_period(x: np.ndarray, period: float, score: float) -> tuple[float, float]:
+    """Least squares ``x = c + k·P`` on the points within ±P/4 of their row (rows numbered from the comb)."""
+    if not math.isfinite(period):
+        return period, score
+    for _ in range(3):
+        c = period * np.angle(np.exp(2j * np.pi * x / period).mean()) / (2 * np.pi)
+        k = np.round((x - c) / period)
+        near = np.abs(x - c - k * period) < period / 4
+        if np.unique(k[near]).size < 2:
+            break
+        a = np.column_stack((np.ones(near.sum()), k[near]))
+        sol, *_ = np.linalg.lstsq(a, x[near], rcond=None)
+        period = float(sol[1])
+    return period, score
 
 
 def _green(colors: np.ndarray) -> np.ndarray:

@@ -173,7 +173,7 @@ def test_mount_check_flags_a_changed_pitch(drives, tmp_path):
     folder, cam, spacing = drives["mid"]
     stale = replace(cam, mount=replace(cam.mount, pitch_deg=cam.mount.pitch_deg - 1.5))
     check = MountCheck(spacing, {"pitch_deg": 0.1, "roll_deg": 0.1, "height_mm": 20.0},
-                       MountCheckConfig(every=2, window=6, estimate_every=2))
+                       MountCheckConfig(every=2, window=6, estimate_every=3))
     summary = run_offset(open_source(str(folder / "drive.mp4")),
                          calibrated_pipeline(stale, ClassicalDetector(),
                                              PipelineConfig(row=RowFitConfig(row_spacing_mm=spacing))),
@@ -185,7 +185,7 @@ def test_mount_check_flags_a_changed_pitch(drives, tmp_path):
     assert abs(mc["last"]["pitch_deg"] - cam.mount.pitch_deg) < 0.4
     # with the right calibration: no warning
     ok = MountCheck(spacing, {"pitch_deg": 0.1, "roll_deg": 0.1, "height_mm": 20.0},
-                    MountCheckConfig(every=2, window=6, estimate_every=2))
+                    MountCheckConfig(every=2, window=6, estimate_every=3))
     save_camera_file(cam, tmp_path / "cam.yaml")
     summary = run_offset(open_source(str(folder / "drive.mp4")),
                          calibrated_pipeline(load_camera_file(tmp_path / "cam.yaml"), ClassicalDetector(),
@@ -207,7 +207,7 @@ def test_colmap_path(drives, tmp_path):
     from cropline.calib.colmap import estimate_mount_colmap
 
     folder, cam, spacing = drives["mid"]
-    est = estimate_mount_colmap(folder / "drive.mp4", spacing, intrinsics=cam.intrinsics, every=2, max_frames=12,
+    est = estimate_mount_colmap(folder / "drive.mp4", spacing, intrinsics=cam.intrinsics, every=2, max_frames=10,
                                 work_dir=tmp_path / "colmap")
     for p in ("pitch_deg", "roll_deg", "yaw_deg"):
         assert abs(getattr(est.mount, p) - getattr(cam.mount, p)) < 0.3, est.line()
