@@ -6,7 +6,10 @@ a noisy shared machine. Stages: vegetation index, threshold (Otsu + compare), mo
 and per-component geometry), split (pieces, per-detection statistics, filters), mask points (the ``"mask"``
 anchor), the whole detector (``analyse``), detector + projection (what ``cropline offset`` spends before the
 row fit), and the whole per-frame pipeline with a calibration (ground plane) and without (image space).
+``@0.5`` rows: the new detector at ``work_scale=0.5`` (opt-in, not the same detections; see its docstring).
 OpenCV runs with one thread and with two (``cv2.setNumThreads``); NumPy is one thread throughout.
+``--cpu-time`` reports each thread's CPU time instead of wall time: on a shared, overloaded machine that is
+closer to what an idle core would take (wall time there includes waiting for a core).
 
 Frames: a rendered drive at 640×480 (the paper's D435) and at 856×480 (the same camera, wider), and, if present,
 the real maize video (856×480, no calibration: the calibrated pipeline is skipped). Every frame's old and new
@@ -50,7 +53,9 @@ ROOT = Path(__file__).resolve().parents[1]
 CAMERA = ROOT / "calibration" / "d435_paper.yaml"
 VIDEO = ROOT.parent / "shared" / "data" / "maize_video"
 STAGES = ("index", "threshold", "morphology", "components", "split", "mask points", "detect", "detect+project",
-          "pipeline calib", "pipeline no calib")
+          "pipeline calib", "pipeline no calib", "detect @0.5", "detect+project @0.5")
+#: the opt-in reduced working resolution (``ClassicalDetector(work_scale=0.5)``), new only
+HALF = new.ClassicalDetector(work_scale=0.5)
 NEW_MASK_POINTS = points_module.mask_points_uv
 
 
@@ -239,6 +244,14 @@ def run_variant(name: str, frames: list[np.ndarray], model: CameraModel | None, 
                 points_module.plant_points(comp.detections, model, anchor="mask", mask=comp.mask,
                                            point_height_mm=points_module.DEFAULT_POINT_HEIGHT_MM)
                 times["detect+project"].append((time.perf_counter() - t0) * 1000)
+            if not old:
+                t0 = time.perf_counter()
+                comp = HALF.analyse(img)
+                times["detect @0.5"].append((time.perf_counter() - t0) * 1000)
+                if model is not None:
+                    points_module.plant_points(comp.detections, model, anchor="mask", mask=comp.mask,
+                                               point_height_mm=points_module.DEFAULT_POINT_HEIGHT_MM)
+                    times["detect+project @0.5"].append((time.perf_counter() - t0) * 1000)
         if model is not None:
             pipe = OffsetPipeline(det, model, PipelineConfig(speed_mps=0.43))
             for i, img in enumerate(frames):
@@ -273,7 +286,10 @@ def main() -> None:
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--sizes", type=int, nargs="+", default=[640, 856], help="rendered frame widths (480 high)")
     ap.add_argument("--no-video", action="store_true", help="skip the real video even if present")
+    ap.add_argument("--cpu-time", action="store_true", help="thread CPU time instead of wall time (one thread)")
     args = ap.parse_args()
+    if args.cpu_time:
+        time.perf_counter = time.thread_time  # every timing below reads perf_counter
     with tempfile.TemporaryDirectory() as tmp:
         sets = [(f"synthetic {w}x480", *render_frames(camera_file(w, Path(tmp)), args.frames, args.seed))
                 for w in args.sizes]
@@ -282,7 +298,8 @@ def main() -> None:
         sets.append((f"real video {real[0].shape[1]}x{real[0].shape[0]}", real, None))
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.1f}; OpenCV {cv2.__version__}, NumPy {np.__version__}; {args.frames} frames x "
-          f"{args.rounds} rounds per set, old and new interleaved; ms per frame")
+          f"{args.rounds} rounds per set, old and new interleaved; "
+          f"{'thread CPU' if args.cpu_time else 'wall'} ms per frame")
     for threads in args.threads:
         cv2.setNumThreads(threads)
         for label, frames, model in sets:
@@ -296,12 +313,15 @@ def main() -> None:
             print("|---|---|---|---|---|---|---|")
             for s in STAGES:
                 o, n = times["old"][s], times["new"][s]
-                if not o:
+                if not n:
                     continue
-                o50, o99, n50, n99 = (float(np.percentile(x, q)) for x in (o, n) for q in (50, 99))
-                fps = f"{1000 / n50:.0f}" if s in ("detect", "detect+project", "pipeline calib",
-                                                   "pipeline no calib") else ""
-                print(f"| {s} | {o50:.2f} | {o99:.2f} | {n50:.2f} | {n99:.2f} | {o50 / n50:.1f}x | {fps} |")
+                n50, n99 = float(np.percentile(n, 50)), float(np.percentile(n, 99))
+                fps = f"{1000 / n50:.0f}" if s.startswith(("detect", "pipeline")) else ""
+                if o:
+                    o50, o99 = float(np.percentile(o, 50)), float(np.percentile(o, 99))
+                    print(f"| {s} | {o50:.2f} | {o99:.2f} | {n50:.2f} | {n99:.2f} | {o50 / n50:.1f}x | {fps} |")
+                else:
+                    print(f"| {s} | — | — | {n50:.2f} | {n99:.2f} | — | {fps} |")
             count_diff, worst = compare(checks["old"], checks["new"])
             n_det = sum(len(d) for d in checks["new"])
             print(f"same result: {len(frames)} frames, {n_det} detections; frames with a different count: "

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import cv2
@@ -294,6 +294,13 @@ class ClassicalDetector:
         size_saturation: area, in multiples of the minimum area, at which the size factor reaches 1.
         min_confidence: detections below this confidence are dropped: specks of sensor noise a hair above the
             threshold (bare soil under Otsu's floor scores below 0.03; faint CRBD seedlings 0.03 … 0.1).
+        work_scale: process a copy of the image resized by this factor (``0 < work_scale <= 1``, area
+            interpolation) and map the results back — boxes scaled up, the mask upsampled (nearest) to the
+            input's size. ``0.5`` does about a quarter of the pixel work; it is an opt-in trade for small CPUs,
+            not the default, since the detections are no longer those of the full image: plants smaller than
+            ``min_area_px_floor`` working pixels vanish, boxes snap to ``1 / work_scale`` pixel steps and
+            merge or split differently (see ``benchmarks/classical_speed.py`` for its speed, and the offsets
+            it gives, on the benchmark drives).
     """
 
     index: VegetationIndex = "exg"
@@ -313,6 +320,7 @@ class ClassicalDetector:
     size_saturation: float = 4.0
     min_confidence: float = 0.03
     names: tuple[str, ...] = ("maize",)
+    work_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.index not in INDICES:
@@ -324,6 +332,8 @@ class ClassicalDetector:
         if not 0 <= self.min_area_frac < self.max_area_frac <= 1:
             raise InputError(f"need 0 <= min_area_frac < max_area_frac <= 1, got {self.min_area_frac}, "
                              f"{self.max_area_frac}", field="min_area_frac")
+        if not 0 < self.work_scale <= 1:
+            raise InputError(f"work_scale must be in (0, 1], got {self.work_scale}", field="work_scale")
         if self.split_length_ratio <= 1:
             raise InputError(f"split_length_ratio must exceed 1, got {self.split_length_ratio}",
                              field="split_length_ratio")
@@ -348,6 +358,8 @@ class ClassicalDetector:
         index per detection from an integral image. Result: the same detections as cutting each component's
         pixel list (the previous implementation), several times faster.
         """
+        if self.work_scale < 1:
+            return self._analyse_scaled(image_bgr)
         mask_u8, thr, index_img = self._mask(image_bgr)
         mask = mask_u8.view(bool)
         h, w = mask.shape
@@ -392,7 +404,28 @@ class ClassicalDetector:
         det = Detections(units.xyxy[ok], conf[ok], np.zeros(int(ok.sum()), np.int64), self.names)
         return PlantComponents(mask, thr, plant_size, det, units.split[ok])
 
+    def _analyse_scaled(self, image_bgr: np.ndarray) -> PlantComponents:
+        """:meth:`analyse` at ``work_scale``, mapped back to the input image."""
+        image = _check_image(image_bgr)
+        h, w = image.shape[:2]
+        s = self.work_scale
+        size = (max(1, round(w * s)), max(1, round(h * s)))
+        small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        full = replace(self, work_scale=1.0,
+                       plant_size_px=None if self.plant_size_px is None else self.plant_size_px * s,
+                       open_px=None if self.open_px is None else max(1, round(self.open_px * s)),
+                       close_px=None if self.close_px is None else max(1, round(self.close_px * s)))
+        comp = full.analyse(small)
+        sx, sy = w / size[0], h / size[1]
+        mask = cv2.resize(comp.mask.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).view(bool)
+        det = comp.detections
+        boxes = det.xyxy_px * np.array([sx, sy, sx, sy])
+        return PlantComponents(mask, comp.threshold, comp.plant_size_px * max(sx, sy),
+                               Detections(boxes, det.confidence, det.class_id, det.names), comp.split)
+
     def _mask(self, image_bgr: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+        if self.work_scale < 1:
+            return self._analyse_scaled(image_bgr).mask.view(np.uint8), math.nan, np.zeros(0)
         return _segment(image_bgr, self.index, self.threshold, self.min_index, self.adaptive_window_frac,
                         self.open_px, self.close_px, self.min_brightness)
 

@@ -277,3 +277,15 @@ def test_pieces_and_plants_match_the_per_pixel_definition():
     assert len(whole) == 4  # the discs
     for u, v in DISCS:
         assert np.any(np.all(np.abs(whole.xyxy_px - [u - 6, v - 6, u + 7, v + 7]) <= 1, axis=1)), (u, v)
+
+
+def test_reduced_working_resolution_maps_results_back_to_the_input():
+    img = scene_with_discs(CENTRES)
+    analysis = ClassicalDetector(work_scale=0.5).analyse(img)
+    assert analysis.mask.shape == img.shape[:2] and analysis.mask.dtype == bool
+    det = analysis.detections
+    assert len(det) == len(CENTRES)
+    for u, v in CENTRES:  # boxes in input pixels, within the working pixel size
+        assert np.any(np.all(np.abs(det.xyxy_px - [u - 6, v - 6, u + 7, v + 7]) <= 2, axis=1)), (u, v)
+    with pytest.raises(InputError, match="work_scale"):
+        ClassicalDetector(work_scale=0.0)
