@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from cropline.cli.types import IMG_SIZE, Count, Device, Number
+from cropline.cli.types import IMG_SIZE, Count, Device, Grid, Number
 
 
 @click.command()
@@ -22,11 +22,16 @@ from cropline.cli.types import IMG_SIZE, Count, Device, Number
 @click.option("--save-txt/--no-save-txt", default=True, show_default=True, help="YOLO txt per image (+ conf).")
 @click.option("--save-json/--no-save-json", default=True, show_default=True, help="detections.json (COCO results) and predictions.json (boxes, sources, names).")
 @click.option("--save-images/--no-save-images", default=True, show_default=True, help="Annotated images/videos.")
+@click.option("--slice", "slice_mode", type=click.Choice(["auto", "on", "off"]), default="auto", show_default=True,
+              help="Cut images much larger than the training images into tiles of their size, detect per tile "
+                   "and stitch (auto: when larger than 1.5x a training image).")
+@click.option("--slice-px", type=Grid(32, 100_000, metavar="WxH"), default=None,
+              help="Tile size for --slice [default: the training images' median size, from the checkpoint].")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="runs/predict", show_default=True)
 @click.option("--force", is_flag=True, help="Replace an existing --out.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def predict(sources, weights, img_size, conf_threshold, iou_threshold, max_det, classes, nms_backend, device,
-            save_txt, save_json, save_images, out_dir, force, quiet) -> None:
+            save_txt, save_json, save_images, slice_mode, slice_px, out_dir, force, quiet) -> None:
     """Run a detector on images, folders and videos; write boxes and annotated copies to --out.
 
     \b
@@ -43,6 +48,16 @@ def predict(sources, weights, img_size, conf_threshold, iou_threshold, max_det, 
 
     weights = resolve_shipped("weights", weights, field="--weights")
     detector = YoloDetector.from_checkpoint(weights, img_size=img_size, nms=nms, device=device)
+    if slice_mode != "off":
+        from cropline.detect.sliced import SlicedDetector
+        from cropline.models.checkpoint import training_image_wh
+
+        tile = tuple(slice_px) if slice_px else training_image_wh(weights)
+        if tile is None and slice_mode == "on":
+            raise click.UsageError("--slice on: this checkpoint does not record its training image size; "
+                                   "give --slice-px WxH")
+        if tile is not None:
+            detector = SlicedDetector(detector, tile, mode=slice_mode)
     summary = predict_sources(detector, sources, out_dir, save_txt=save_txt, save_json=save_json,
                               save_images=save_images, force=force, progress=not quiet)
     click.echo(f"{summary.images} images, {summary.frames} video frames, {summary.detections} boxes -> "

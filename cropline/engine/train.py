@@ -256,6 +256,7 @@ class _Run:
         torch.manual_seed(config.seed)
         model = build_model(config.model, num_classes=len(self.names), img_size=config.img_size).to(self.device)
         self.spec = ModelSpec(config.model, model.config, len(self.names), config.img_size, self.names)
+        self.data_info = {"image_wh_px": _median_image_wh(spec.images("train"))}
         self.model: nn.Module = model
         self.ema = ModelEMA(model, config.ema_decay, config.ema_tau)
         show = progress and self.env.is_main
@@ -317,7 +318,7 @@ class _Run:
     def save_last(self) -> None:
         if self.env.is_main:
             save_checkpoint(self.out_dir / "last.pt", self.spec, self.ema.module.state_dict(),
-                            training=self.training_state())
+                            training=self.training_state(), data=self.data_info)
 
     # ------------------------------------------------------------------------------------------- steps
     def _schedule(self, ni: int, nw: int, epoch: int) -> int:
@@ -432,7 +433,7 @@ class _Run:
             if result.detection.fitness > self.best_fitness:
                 self.best_fitness = result.detection.fitness
                 save_checkpoint(self.out_dir / "best.pt", self.spec, self.ema.module.state_dict(),
-                                metrics={**metrics, "epoch": epoch + 1})
+                                metrics={**metrics, "epoch": epoch + 1}, data=self.data_info)
                 plot_pr_curve(result.detection, self.out_dir / "pr_curve.png")
         self.history.append(row)
         self.epoch, self.next_batch = epoch + 1, 0
@@ -440,7 +441,7 @@ class _Run:
         if env.is_main:
             if self.val_set is None:  # no validation split: the latest EMA weights are the best we know
                 save_checkpoint(self.out_dir / "best.pt", self.spec, self.ema.module.state_dict(),
-                                metrics={"epoch": epoch + 1})
+                                metrics={"epoch": epoch + 1}, data=self.data_info)
             write_csv(self.history, self.out_dir / "metrics.csv")
             if metrics or last_epoch:  # plotting costs ~1 s: only when there are new validation numbers
                 plot_curves(self.history, self.out_dir / "curves.png")
@@ -518,3 +519,11 @@ def resume(last_pt: str | Path, *, progress: bool = True, stop_after_batches: in
     finally:
         if run.env.distributed and torch.distributed.is_initialized():
             torch.distributed.destroy_process_group()
+
+
+def _median_image_wh(images, sample: int = 200) -> list[int]:
+    """Median (width, height) of up to ``sample`` training images: the tile size inference should cut to."""
+    from cropline.datasets.images import image_size_wh
+
+    sizes = [image_size_wh(p) for p in list(images)[:: max(len(images) // sample, 1)][:sample]]
+    return [int(np.median([w for w, _ in sizes])), int(np.median([h for _, h in sizes]))] if sizes else [0, 0]

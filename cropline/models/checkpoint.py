@@ -45,14 +45,21 @@ class ModelSpec:
 
 
 def save_checkpoint(path: str | Path, spec: ModelSpec, state_dict: dict[str, torch.Tensor], *,
-                    half: bool = False, metrics: dict | None = None, training: dict | None = None) -> Path:
-    """Write a checkpoint atomically (a killed run never leaves a truncated ``last.pt``)."""
+                    half: bool = False, metrics: dict | None = None, training: dict | None = None,
+                    data: dict | None = None) -> Path:
+    """Write a checkpoint atomically (a killed run never leaves a truncated ``last.pt``).
+
+    ``data`` describes the training images (``image_wh_px``: their median size in source pixels), so inference
+    can cut larger images into tiles of that size (:mod:`cropline.detect.sliced`).
+    """
     weights = {k: (v.detach().half() if half and v.is_floating_point() else v.detach()).cpu()
                for k, v in state_dict.items()}
     payload = {"format": CHECKPOINT_FORMAT, "model": spec.to_dict(), "names": list(spec.names),
                "state_dict": weights, "metrics": metrics or {}}
     if training is not None:
         payload["training"] = training
+    if data is not None:
+        payload["data"] = data
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
     return Path(path)
@@ -139,4 +146,13 @@ def strip_checkpoint(src: str | Path, dst: str | Path, *, half: bool = True, for
     check_writable(dst, force=force)
     spec, payload = read_checkpoint(src)
     return save_checkpoint(dst, spec, payload["state_dict"], half=half,
-                           metrics=payload.get("metrics") if metrics is None else metrics)
+                           metrics=payload.get("metrics") if metrics is None else metrics, data=payload.get("data"))
+
+
+def training_image_wh(path: str | Path) -> tuple[int, int] | None:
+    """The median training image size recorded in a checkpoint (``None`` for checkpoints that lack it)."""
+    _, payload = read_checkpoint(path)
+    wh = (payload.get("data") or {}).get("image_wh_px")
+    if isinstance(wh, (list, tuple)) and len(wh) == 2 and all(isinstance(v, int) and 16 <= v <= 100_000 for v in wh):
+        return int(wh[0]), int(wh[1])
+    return None

@@ -1,0 +1,84 @@
+"""Sliced inference: large images are cut like the training tiles, detected per tile and stitched back."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cropline.detect.base import Detections
+from cropline.detect.sliced import SlicedDetector
+
+REPO = Path(__file__).resolve().parents[2]
+PLOTS = REPO.parent / "shared" / "data" / "maize_uav"
+
+
+class SquareFinder:
+    """Finds the white squares of a test image exactly (a stand-in detector with known answers)."""
+
+    names = ("maize",)
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[int, int]] = []
+
+    def __call__(self, image: np.ndarray) -> Detections:
+        import cv2
+
+        self.calls.append(image.shape[:2])
+        mask = (image[..., 0] > 128).astype(np.uint8)
+        n, _, stats, _ = cv2.connectedComponentsWithStats(mask)
+        boxes = np.array([[x, y, x + w, y + h] for x, y, w, h, _ in stats[1:]], float).reshape(-1, 4)
+        return Detections(boxes, np.full(len(boxes), 0.9), np.zeros(len(boxes), np.int64), self.names)
+
+
+def _image(w: int, h: int, squares: list[tuple[int, int]]) -> np.ndarray:
+    img = np.zeros((h, w, 3), np.uint8)
+    for x, y in squares:
+        img[y:y + 20, x:x + 20] = 255
+    return img
+
+
+def test_small_images_are_detected_whole() -> None:
+    finder = SquareFinder()
+    sliced = SlicedDetector(finder, (500, 500))
+    out = sliced(_image(600, 500, [(10, 10)]))
+    assert finder.calls == [(500, 600)] and len(out) == 1 and sliced.last_tiles == 1
+
+
+def test_a_plot_is_cut_like_the_training_tiles_and_stitched_back() -> None:
+    squares = [(40 + 97 * i, 60 + 37 * (i % 9)) for i in range(20)]  # some straddle tile borders
+    finder = SquareFinder()
+    sliced = SlicedDetector(finder, (516, 458))
+    out = sliced(_image(2067, 510, squares))
+    assert sliced.last_tiles == 4 and all(abs(w - 516) < 80 for _, w in finder.calls)
+    got = sorted(map(tuple, np.round(out.xyxy_px).astype(int).tolist()))
+    assert got == sorted((x, y, x + 20, y + 20) for x, y in squares)  # every square once, whole
+
+
+def test_modes() -> None:
+    img = _image(2000, 500, [(10, 10)])
+    assert SlicedDetector(SquareFinder(), (500, 500), mode="off").grid((2000, 500)) is None
+    assert len(SlicedDetector(SquareFinder(), (500, 500), mode="auto").grid((2000, 500))) == 4
+    assert SlicedDetector(SquareFinder(), (500, 500), mode="on").grid((600, 500)) is None  # one tile anyway
+    assert len(SlicedDetector(SquareFinder(), (500, 500), mode="on")(img)) == 1
+
+
+def test_shipped_model_counts_a_whole_plot_when_sliced() -> None:
+    """A real 2000x500 maize_uav plot: whole, the drone model finds almost nothing; sliced, about every plant."""
+    if not PLOTS.is_dir():
+        pytest.skip(f"needs the shared maize_uav data at {PLOTS}")
+    import cv2
+
+    from cropline.detect.yolo import YoloDetector
+    from cropline.models.checkpoint import training_image_wh
+
+    weights = REPO / "weights" / "yolov5n-maize.pt"
+    base = YoloDetector.from_checkpoint(weights, threads=1)
+    sliced = SlicedDetector(base, training_image_wh(weights))
+    for plot in ("500004", "500005"):
+        image = cv2.imread(str(PLOTS / "images" / f"{plot}.jpg"))
+        truth = len((PLOTS / "points" / f"{plot}.txt").read_text().split())
+        whole, cut = len(base(image)), len(sliced(image))
+        assert sliced.last_tiles >= 4
+        assert whole < 0.3 * truth and abs(cut - truth) <= 0.2 * truth, (plot, whole, cut, truth)
