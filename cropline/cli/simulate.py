@@ -29,11 +29,17 @@ def simulate() -> None:
 @simulate.command("run")
 @click.option("--speeds", type=NumberList(Number(0.1, 60, unit="km/h"), max_items=50), default="0.63,1.56,2.25", metavar="KMH,...", show_default=True, help="Forward speeds, km/h, comma-separated.")
 @click.option("--loop", "loops", multiple=True, default=("paper", "best"), show_default=True,
-              type=click.Choice(["paper", "ground", "best"]),
+              type=click.Choice(["paper", "ground", "best", "world", "gnss", "fusion"]),
               help="paper: the paper's PID + relay + Eq. 12; ground: odometry scheduling + ground window; "
-                   "best: row-line tracker + tuned relay PID. Repeat to compare.")
-@click.option("--scenario", "scenario_name", default="paper", show_default=True, type=click.Choice(["paper", "drift"]),
-              help="paper: parallel start with an initial offset; drift: adds sinusoidal drift and steering wander.")
+                   "best: row-line tracker + tuned relay PID; world: seen row placed in a dead-reckoned field frame; "
+                   "gnss: GNSS cross-track only; fusion: world + GNSS. Repeat to compare.")
+@click.option("--scenario", "scenario_name", default="paper", show_default=True,
+              type=click.Choice(["paper", "drift", "wavy", "curved500", "curved200", "rigid"]),
+              help="paper: parallel start with an initial offset; drift: adds drift and steering wander; wavy, "
+                   "curved500/200, rigid: drift plus a wavy row, a curved row (R m), a rigid implement 2 m back.")
+@click.option("--noise-model", default="synthetic", show_default=True, metavar="FILE|synthetic|white",
+              help="Perception error: a `simulate fit-noise` YAML, the model fitted to cropline's own synthetic "
+                   "drives, or the plain white model of --noise-mm / --vibration-mm-per-mps.")
 @click.option("--runs", default=3, show_default=True, type=click.IntRange(1, 1000), help="Runs (seeds) per speed.")
 @click.option("--seed", type=Count(0, 2**31), default=0, show_default=True, help="First seed; the same seeds are used for every loop.")
 @click.option("--run-length-m", type=Number(1, 10_000, unit="m"), default=20.0, show_default=True, help="Distance of each run (the paper: 20 m).")
@@ -51,8 +57,8 @@ def simulate() -> None:
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), help="Write summary.csv, runs.csv, events.log, PNGs.")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG plots.")
 @click.option("--force", is_flag=True, help="Replace an existing --out folder.")
-def run(speeds, loops, scenario_name, runs, seed, run_length_m, initial_offset_mm, lookahead_mm, fps, latency_s,
-        noise_mm, vibration_mm_per_mps, offsets_csv, offsets_fps, faults, out_dir, no_plots, force) -> None:
+def run(speeds, loops, scenario_name, noise_model, runs, seed, run_length_m, initial_offset_mm, lookahead_mm, fps,
+        latency_s, noise_mm, vibration_mm_per_mps, offsets_csv, offsets_fps, faults, out_dir, no_plots, force) -> None:
     """Field runs at each speed: alignment accuracy A (Eq. 13) next to the paper's Table 2, response time next to
     Table 3, tracking RMSE / p95 at the plants, valve openings.
 
@@ -78,15 +84,21 @@ def run(speeds, loops, scenario_name, runs, seed, run_length_m, initial_offset_m
     if initial_offset_mm is not None:
         overrides["initial_offset_mm"] = initial_offset_mm
     base = scenario(scenario_name, speed_list[0], **overrides)
+    from cropline.sim.noise import SYNTHETIC_FIT, load_noise_model
+
+    error_model = {"synthetic": SYNTHETIC_FIT, "white": None}.get(noise_model, None)
+    if noise_model not in ("synthetic", "white"):
+        error_model = load_noise_model(noise_model)
     perception = replace(PerceptionConfig(), frame_rate_hz=fps, latency_s=latency_s, noise_mm=noise_mm,
-                         vibration_mm_per_mps=vibration_mm_per_mps)
+                         vibration_mm_per_mps=vibration_mm_per_mps, error_model=error_model)
     measured = measured_offsets_from_csv(offsets_csv, frame_rate_hz=offsets_fps) if offsets_csv else None
     fault_list = [Fault.parse(f) for f in faults]
     result = sweep(speed_list, [LOOPS[name] for name in dict.fromkeys(loops)], runs=runs, base=base,
                    perception=perception, seed=seed, faults=fault_list, measured=measured, progress=True)
     click.echo(f"scenario {scenario_name}: {base.run_length_m:g} m runs, initial offset {base.initial_offset_mm:g} mm, "
                f"D {base.lookahead_mm:g} mm, perception {fps:g} fps, {latency_s:g} s, "
-               f"noise {noise_mm:g} mm + {vibration_mm_per_mps:g} mm per m/s"
+               + (f"noise {noise_mm:g} mm + {vibration_mm_per_mps:g} mm per m/s (white)" if error_model is None
+                  else f"noise model {noise_model}: {error_model.source}")
                + (f", offsets from {offsets_csv}" if offsets_csv else ""))
     click.echo(field_table(result.summaries))
     for line in fault_lines(result.runs):
@@ -94,6 +106,44 @@ def run(speeds, loops, scenario_name, runs, seed, run_length_m, initial_offset_m
     if out_dir:
         write_field_outputs(result, out_dir, force=force, plots=not no_plots)
         click.echo(f"wrote {out_dir}/summary.csv, runs.csv, events.log" + ("" if no_plots else " and plots"))
+
+
+@simulate.command("fit-noise")
+@click.argument("pairs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False))
+@click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False), help="Noise model YAML to write.")
+@click.option("--view-distance-mm", type=Number(0, 50_000, unit="mm"), default=4330.0, show_default=True,
+              help="Recorded run's implement point to the view centre (the paper camera: 4.33 m).")
+@click.option("--column", type=click.Choice(["offset_mm", "raw_offset_mm"]), default="offset_mm", show_default=True,
+              help="Filtered offset (what the hand-off sends) or the per-frame fit.")
+@click.option("--force", is_flag=True, help="Replace an existing --out file.")
+def fit_noise(pairs, out_path, view_distance_mm, column, force) -> None:
+    """Fit the perception error model (white + Gauss–Markov in distance + bias + scale + cab roll/pitch) to
+    recorded `cropline offset` runs against their ground truth; `simulate run --noise-model` reads the file.
+
+    PAIRS are RUN.csv GT.csv [RUN2.csv GT2.csv ...]: offsets.csv and ground_truth.csv of the same drive.
+
+    \b
+    Example:
+      cropline simulate fit-noise run/offsets.csv drive/ground_truth.csv --out noise.yaml
+      cropline simulate run --noise-model noise.yaml --speeds 2.25,15 --loop paper --loop world
+    """
+    from pathlib import Path
+
+    from cropline.sim.noise import error_series, fit_noise_model, save_noise_model
+
+    if len(pairs) % 2:
+        raise InputError(f"needs RUN.csv GT.csv pairs, got {len(pairs)} files", field="PAIRS")
+    if Path(out_path).exists() and not force:
+        raise InputError("exists; pass --force to replace it", path=out_path, field="--out")
+    series = [error_series(run_csv, gt_csv, lookahead_mm=view_distance_mm, column=column)
+              for run_csv, gt_csv in zip(pairs[::2], pairs[1::2], strict=True)]
+    model = fit_noise_model(series, source=f"fitted from {len(series)} run(s): {', '.join(pairs[::2])}")
+    save_noise_model(model, out_path)
+    for name in ("white_mm", "white_per_mps", "gm_sigma_mm", "gm_length_m", "bias_mm", "bias_sigma_mm", "scale_error",
+                 "roll_sigma_deg", "pitch_sigma_deg", "heading_noise_deg", "outlier_probability", "lost_probability"):
+        note = model.fit.get(name, "")
+        click.echo(f"{name:20s} {getattr(model, name):10.4g}   {note}")
+    click.echo(f"wrote {out_path}")
 
 
 @simulate.command("step")
