@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cropline.detect.nms import NmsConfig, box_iou, decode_candidates, letterbox, nms, postprocess, to_input_array
+from cropline.detect.nms import (
+    NmsConfig,
+    box_iou,
+    decode_candidates,
+    letterbox,
+    nms,
+    postprocess,
+    to_input_array,
+)
 
 
 def test_letterbox_shape_and_round_trip():

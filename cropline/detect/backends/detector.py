@@ -40,18 +40,20 @@ class BackendDetector:
         self.names = metadata.names
         self.input_hw = metadata.input_hw
         self.nms = nms or NmsConfig()
+        self._buffer: np.ndarray | None = None  # the input of __call__, reused frame to frame
 
     @property
     def name(self) -> str:
         return self.backend.name
 
-    def preprocess(self, image_bgr: np.ndarray) -> tuple[Letterbox, np.ndarray]:
-        """BGR uint8 ``(H, W, 3)`` → the letterbox and the ``(1, 3, H_in, W_in)`` float32 input."""
+    def preprocess(self, image_bgr: np.ndarray, out: np.ndarray | None = None) -> tuple[Letterbox, np.ndarray]:
+        """BGR uint8 ``(H, W, 3)`` → the letterbox and the ``(1, 3, H_in, W_in)`` float32 input (written into
+        ``out`` when it fits, see :func:`~cropline.detect.nms.to_input_array`)."""
         if image_bgr.ndim != 3 or image_bgr.shape[2] != 3 or image_bgr.dtype != np.uint8:
             raise ValueError(f"{type(self).__name__}: expected a BGR uint8 (H, W, 3) image, got {image_bgr.dtype} "
                              f"{image_bgr.shape}")
         lb = letterbox(image_bgr, self.input_hw, pad_value=self.metadata.letterbox.pad_value)
-        return lb, to_input_array(lb.image)
+        return lb, to_input_array(lb.image, out=out)
 
     def infer(self, input_nchw: np.ndarray) -> np.ndarray | NmsGraphOutput:
         return self.backend.run(input_nchw)
@@ -64,8 +66,8 @@ class BackendDetector:
         return postprocess(raw[0], lb, self.nms, self.names)
 
     def __call__(self, image_bgr: np.ndarray) -> Detections:
-        lb, x = self.preprocess(image_bgr)
-        return self.postprocess(self.infer(x), lb)
+        lb, self._buffer = self.preprocess(image_bgr, out=self._buffer)
+        return self.postprocess(self.infer(self._buffer), lb)
 
 
 def onnx_metadata(path: str | Path) -> ExportMetadata:
