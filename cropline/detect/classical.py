@@ -190,7 +190,10 @@ def _otsu_float32(img: np.ndarray) -> float | None:
     r2 = min(int(previous[1]), n - 1)
     ranks = (r0, min(r0 + 1, n - 1), r2, min(r2 + 1, n - 1))
     step = max(1, math.isqrt(n // 8192))
-    sample = np.sort(img[::step, ::step], axis=None)
+    sample = img[::step, ::step].ravel()
+    picks = sorted({min(len(sample) - 1, int(f * len(sample)) + 2) for f in _TAIL_FRACTIONS})
+    picks = sorted({*picks, *(len(sample) - 1 - k for k in picks)})
+    sample = np.partition(sample, picks)
     for frac in _TAIL_FRACTIONS:
         k = min(len(sample) - 1, int(frac * len(sample)) + 2)
         low_edge, high_edge = sample[k], sample[len(sample) - 1 - k]
@@ -650,14 +653,24 @@ class _Components:
         with np.errstate(divide="ignore", invalid="ignore"):
             u_star = self.centre_u[bl] + (t_k - (bv - self.centre_v[bl]) * self.axis_v[bl]) / au
         guess = np.where(np.isfinite(u_star), np.ceil(u_star), ba).astype(np.int64)
-        # evaluate the piece at 9 consecutive columns around the guess; "past" = on the far side of the boundary
-        cols = np.clip(guess[:, None] + np.arange(-4, 5), ba[:, None], bb[:, None] - 1)
-        pw = piece(np.repeat(bl, 9), np.repeat(bv, 9), cols.reshape(-1)).reshape(-1, 9)
-        past = np.where(up[bnd_run][:, None], pw >= k[:, None], pw < k[:, None])
-        # the boundary column: past, with the column before it (one to the left) not past
-        found = past[:, 1:] & ~past[:, :-1] & (cols[:, 1:] == cols[:, :-1] + 1)
-        ok_b = found.any(axis=1)
-        pos = cols[np.arange(len(cols)), 1 + np.argmax(found, axis=1)]
+        # "past" = on the far side of the boundary. The boundary column is past, and the column before it is
+        # not: check the guess and its left neighbour; where the prediction missed, 9 columns around it
+        pos = np.zeros(len(guess), np.int64)
+        ok_b = np.zeros(len(guess), bool)
+        todo = np.arange(len(guess))
+        for offsets in (np.arange(-1, 1), np.arange(-4, 5)):
+            g_bl, g_bv, g_k, g_up = bl[todo], bv[todo], k[todo], up[bnd_run[todo]]
+            cols = np.clip(guess[todo, None] + offsets, ba[todo, None], bb[todo, None] - 1)
+            pw = piece(np.repeat(g_bl, len(offsets)), np.repeat(g_bv, len(offsets)), cols.reshape(-1))
+            pw = pw.reshape(len(todo), len(offsets))
+            past = np.where(g_up[:, None], pw >= g_k[:, None], pw < g_k[:, None])
+            found = past[:, 1:] & ~past[:, :-1] & (cols[:, 1:] == cols[:, :-1] + 1)
+            hit = found.any(axis=1)
+            pos[todo[hit]] = cols[np.flatnonzero(hit), 1 + np.argmax(found[hit], axis=1)]
+            ok_b[todo[hit]] = True
+            todo = todo[~hit]
+            if len(todo) == 0:
+                break
         ok_run = np.ones(len(runs), bool)
         np.logical_and.at(ok_run, bnd_run, ok_b)
         # sub-runs of the runs cut cleanly: m + 1 each, between a, the boundary columns and b
