@@ -7,11 +7,14 @@ A field run (:func:`run_field`) wires the real pieces together, with only the wo
       →  :class:`~cropline.control.controller.CylinderController` (watchdog, PID, relay mapping)
       →  :class:`~cropline.sim.plant.RelayCylinderPlant` → implement offset from the row
 
-and scores it as the paper does (Eq. 13 accuracy, Eq. 14 response time) plus tracking RMSE / p95 at the plants
-and the number of valve openings. The plant is integrated at 1 kHz, the controller runs at its period, frames
+and scores it as the paper does (Eq. 13 accuracy with d and d_i the implement's offset at the start and the end;
+Eq. 14/15 response time over every correction action, unsettled actions and runs counted) plus what a user needs:
+tracking RMSE / p95 and the % of plants within the hoe's ±20 mm at the plants, and valve openings per minute. The plant is integrated at 1 kHz, the controller runs at its period, frames
 arrive at the perception's frame rate after its latency, and the link adds the UART transfer time.
 
-Three loops are predefined (:data:`LOOPS`); all drive the same relay valve and cylinder:
+Six loops are predefined (:data:`LOOPS`); all drive the same valve and cylinder (the speed-source
+:class:`~cropline.sim.plant.RelayCylinderPlant`, or the force-based :class:`~cropline.sim.plant.SideShiftPlant`
+with friction, soil load, relief and centre type when ``cylinder`` is a :class:`~cropline.sim.plant.SideShiftConfig`):
 
 - ``paper``: the paper's loop as far as it is described — PID Kp 6.82 / Ki 0.35 / Kd 0.04 on mm, relays with a
   plain 10 % deadband, every frame's raw offset held for Eq. 12's ``T_w = D/V − T_s`` with a fixed ``T_s``.
@@ -23,7 +26,13 @@ Three loops are predefined (:data:`LOOPS`); all drive the same relay valve and c
   straight row over the look-ahead but not a straight-driving tractor, which is why it beats ``ground`` when the
   tractor yaws (the ``drift`` scenario).
 
-``ground`` and ``best`` share a controller tuned on cylinder step responses alone: PID Kp 6.82, Ki 0, Kd 0.34 (the
+- ``world``: each frame's seen row point placed in a field frame with the host's dead-reckoned pose (odometry +
+  yaw gyro), smoothed over a ground window, read back when the implement gets there — right on curves, under
+  yaw and with a rigid implement's swing; before the implement reaches seen ground it falls back on the tracker.
+- ``gnss``: the GNSS cross-track error of the implement from the mapped line alone (no camera);
+  ``fusion``: ``world`` blended with GNSS by :class:`~cropline.gnss.fusion.OffsetFusion`.
+
+``ground``, ``best``, ``world``, ``gnss`` and ``fusion`` share a controller tuned on cylinder step responses alone: PID Kp 6.82, Ki 0, Kd 0.34 (the
 derivative brakes ~50 ms early, covering the valve's switch-off delay and the rod's coasting), relay hysteresis
 7 % on / 1 % off, 20 ms minimum pulse, 50 ms neutral before reversing, and PWM (100 ms period) below 40 % so that
 the last millimetres are crept up on instead of overshot.
