@@ -331,7 +331,7 @@ class RunEncoder:
     """Turns a run (``RunObserver.start`` info, then frames) into channel messages.
 
     One encoder may be shared by several observers (the MCAP log and the live server): a frame is encoded once.
-    ``every``: images and annotations of every ``every``-th frame (the offset record goes out every frame).
+    ``every``: images and annotations of every ``every``-th frame processed (the offset record goes out every frame).
     ``quality``: JPEG quality 1-100 (the size and the encoding time of the images).
     """
 
@@ -349,6 +349,8 @@ class RunEncoder:
         self._last: FrameMessages | None = None
         self._last_key: tuple | None = None
         self._started = False
+        self._frames_seen = 0  # frames encoded so far (live runs skip frame numbers: count, don't use the index)
+        self._last_index: int | None = None
 
     def start(self, info: dict) -> None:
         if self._started:
@@ -371,8 +373,11 @@ class RunEncoder:
         if key == self._last_key and self._last is not None:
             return self._last
         t_ns = self.t0_ns + int(round(result.time_s * 1e9))
+        if result.index != self._last_index:
+            self._last_index = result.index
+            self._frames_seen += 1
         msgs = []
-        if image_bgr is not None and result.index % self.every == 0:
+        if image_bgr is not None and (self._frames_seen - 1) % self.every == 0:
             msgs.append((TOPIC_IMAGE, _dump(compressed_image(image_bgr, t_ns, self.quality))))
             msgs.append((TOPIC_ANNOTATIONS, annotations(result, self.model, self.height_px, t_ns,
                                                         self.implement_xy_tractor_mm)))
