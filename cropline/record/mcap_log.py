@@ -180,7 +180,10 @@ def iter_messages(path: str | Path, *, topics: tuple[str, ...] | None = None,
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, str]] = {}
     with open(path, "rb") as fh:
-        records = StreamReader(fh, record_size_limit=1 << 30).records
+        try:
+            records = StreamReader(fh, record_size_limit=1 << 30).records  # a cut length field reads as huge
+        except TypeError:  # mcap < 1.2 has no record_size_limit
+            records = StreamReader(fh).records
         while True:
             try:
                 record = next(records)
