@@ -104,7 +104,7 @@ def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: flo
     # compared in float32, as a float32 crop against a Python float is
     threshold = (ridge_fraction * peak.astype(np.float64)).astype(np.float32)
     ridge = np.flatnonzero(values >= np.repeat(threshold[pair_box], pair_len))
-    box = np.repeat(pair_box, pair_len)[ridge]
+    box = pair_box[np.searchsorted(first_px, ridge, side="right") - 1]  # the ridge pixels' boxes
     weight = values[ridge].astype(np.float64)
     v, u = np.divmod(flat[ridge], w)
     total = np.bincount(box, weights=weight, minlength=len(boxes))
