@@ -225,7 +225,7 @@ class ImageRowDetector:
     polish_iterations: int = 60
     spacing_degree: int = 2
     track: bool = True
-    track_iterations: int = 4
+    track_iterations: int = 3
     track_min_ratio: float = 0.6
     track_min_bands: float = 0.6
     track_max_spacing_change: float = 0.15
@@ -377,10 +377,14 @@ class ImageRowDetector:
         return active, d_band, coeff, phase, weight
 
     def _finish(self, b: _Bands, coeffs: np.ndarray, spacing: np.ndarray, used: np.ndarray,
-                active: np.ndarray, *, polish: str) -> _Fit | None:
+                active: np.ndarray, *, polish: str, polish_from: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> _Fit | None:
         """Polish (``"bfgs"``: :func:`_refine_joint`; ``"newton"``: :func:`_polish_newton`), number the rows and
         score the fit. ``coeffs``, ``spacing``: ``c(v)``, ``d(v)`` as ``np.polyval`` coefficients (work px);
-        ``used``: the bands that agree with ``c(v)``."""
+        ``used``: the bands that agree with ``c(v)``. ``polish_from``: start the polish from this ``(c, d)``
+        instead (tracking: the previous frame's polished fit, a Newton step or two from this frame's optimum, where
+        the comb fit with its grid-quantised spacing line is several); the polish check still compares with the
+        comb fit."""
         if not used.any():
             return None
         v_band, smooth, h, w = b.v_band, b.smooth, b.height, b.width
@@ -394,7 +398,8 @@ class ImageRowDetector:
                 models.append(_refine_joint(b.centred, b.u, v_band, active, center, spacing_poly, domain,
                                             self.center_degree, self.spacing_degree, self.polish_iterations))
             else:
-                models.append(_polish_newton(b.centred, b.u, v_band, active, center, spacing_poly, domain,
+                c0, d0 = (center, spacing_poly) if polish_from is None else polish_from
+                models.append(_polish_newton(b.centred, b.u, v_band, active, c0, d0, domain,
                                              self.center_degree, self.spacing_degree, self.track_iterations))
         # every comb the decisions below need, in one call: per model its own rows, and the two combs of twice its
         # spacing (one on each half of its rows) for the harmonic check of a tracked fit
@@ -472,7 +477,8 @@ class ImageRowDetector:
             return None
         active, d_band, _, phase, weight = prior
         coeffs, inliers = self._refine_center(prev.center, phase, d_band, b.v_band, weight, degrees=(self.center_degree,))
-        return self._finish(b, coeffs, spacing, inliers & (weight > 0), active, polish="newton")
+        return self._finish(b, coeffs, spacing, inliers & (weight > 0), active, polish="newton",
+                            polish_from=(prev.center, prev.spacing))
 
     def _local_scores(self, b: _Bands, d_prev: np.ndarray, active: np.ndarray) -> np.ndarray:
         """The band scores of step 2, shape ``(B, P)``, but only at the periods within
