@@ -35,6 +35,14 @@ area are dropped.
 Confidence of a detection, in ``[0, 1]``: ``greenness × size``, with ``greenness = clip((mean index − threshold) /
 contrast_scale, 0, 1)`` (how far above the threshold the component is, ``contrast_scale`` in index units) and
 ``size = min(1, area / (size_saturation × min_area))`` (specks near the minimum area are less trustworthy).
+
+Speed (issue 15, "real time on a small CPU"). The detector gives the same detections as the straightforward
+implementation (NumPy float arithmetic per pixel, ``np.percentile`` + ``np.histogram``, a pixel list per component
+cut piece by piece; kept in ``benchmarks/_classical_reference.py``), several times faster on one core: every
+per-pixel step is an OpenCV pass over uint8/float32 planes, and every per-component step works on the mask's
+horizontal runs, for all components at once (see :func:`vegetation_index`, :func:`otsu_threshold` and
+:meth:`ClassicalDetector.analyse` for how each stays exact). ``benchmarks/classical_speed.py`` times both, stage
+by stage, and checks that they agree. ``work_scale < 1`` is a further, opt-in trade (different detections).
 """
 
 from __future__ import annotations
