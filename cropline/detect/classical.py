@@ -365,7 +365,7 @@ class ClassicalDetector:
         run, exact integers, so the centroid is bit-identical to the mean of the pixel coordinates), the major
         axis in closed form, the extent along it from the runs' end pixels (the projection is monotonic along a
         run), only for components whose box allows them to be elongated at all; per-piece boxes and sums from
-        the runs of split components, cut into pixels only where a piece boundary crosses a run; the mean
+        the runs of split components, each cut at the column where a piece boundary crosses it; the mean
         index per detection from an integral image. Result: the same detections as cutting each component's
         pixel list (the previous implementation), several times faster.
         """
