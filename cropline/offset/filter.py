@@ -5,21 +5,34 @@ drive (a tractor holding its line, one drifting across the row, one entering a b
 wanders differently from the one the noise was tuned on), so a small bank runs in parallel and is mixed by each
 model's likelihood of the measurements (Interacting Multiple Models, Blom & Bar-Shalom 1988):
 
-* ``still`` — offset and heading constant (a random walk of a quarter of the nominal strength);
+* ``still`` — a tractor holding its line: the ``lateral_rate`` motion with half the process noise (a quarter of
+  its variance). (Offset and heading frozen, ``F = I``, was tried: without the heading's drift it lags and the
+  mixture lost 0.5–1.3 mm RMS on rendered drives);
 * ``lateral_rate`` — the offset drifts with the heading, ``d' = d + V·Δt·ψ`` (the previous filter's model);
 * ``curvature`` — as ``lateral_rate``, and the rows bend under an unsteered tractor: ``ψ' = ψ − κ·V·Δt``,
   ``d' −= ½·κ·(V·Δt)²``, with ``κ`` from the curvature tracker;
-* ``pass_through`` — a random walk ``pass_through_factor``² times the nominal strength: the filter's output
-  follows the measurement closely. It is what keeps the filter from ever lagging far behind a manoeuvre the other
+* ``pass_through`` — a random walk of ``pass_through_factor`` times the nominal strength (``F = I``): the
+  filter's output follows the measurement closely. It is what keeps the filter from ever lagging far behind a manoeuvre the other
   models do not expect (the filtered offset worse than the raw one).
 
-The measurement noise is estimated online (Sage–Husa, from the post-update residuals, as a scale on the nominal
-``offset_meas_mm``/``heading_meas_deg`` of each component, bounded to ``[adapt_min, adapt_max]``; the
-measurement's confidence still divides the noise per frame). Curvature (``κ``, 1/m) has its own random-walk
+The measurement noise is estimated online from the innovations (Mehra 1970: ``R ≈ E[ν νᵀ] − H P⁻ Hᵀ``, averaged
+with a forgetting factor), as a scale on the nominal ``offset_meas_mm``/``heading_meas_deg`` of each component,
+bounded to ``[adapt_min, adapt_max]``; the measurement's confidence still divides the noise per frame. The
+floor ``adapt_min = 0.5`` is a compromise measured both ways: the per-frame errors of a row fit are correlated in
+time (the same plants stay in view for many frames), so their innovations understate the noise that matters and a
+much smaller ``R`` only makes the filter follow them (``adapt_min`` 0.3: 0.2–1.0 mm RMS lost on rendered drives
+against the floor 0.5); a floor of 1 (no lowering) left the filter 0.3–0.7 mm behind the raw offset on synthetic
+drives whose measurements are 6–12× more precise than nominal. Noisier measurements than nominal raise ``R`` up to
+``adapt_max``. (The
+Sage–Husa form from the post-update residuals was tried first: a filter that follows the measurement makes small
+residuals, which shrink ``R``, which makes it follow more; on rendered drives it lost up to 2.5 mm RMS.) Curvature (``κ``, 1/m) has its own random-walk
 tracker fed by each frame's own curvature estimate; :meth:`OffsetFilter.curvature_prior` gives the row fit its
 prediction, and the output reports it (``curvature_1pm``) for delay compensation along the curve.
 
-Without the speed the heading cannot move the offset and ``lateral_rate``/``curvature`` reduce to random walks. Measurements are gated: one more than ``gate_sigma`` standard deviations away, or farther than
+Without the speed the heading cannot move the offset and ``lateral_rate``/``curvature`` reduce to random walks.
+
+Measurements are gated: one more than ``gate_sigma`` standard deviations away from every model's prediction (the
+union of the models' validation regions), or farther than
 ``jump_fraction`` of a row spacing from the prediction (a jump to the neighbouring row), is rejected. Without an
 accepted measurement the filter *coasts* on its prediction for at most ``max_coast_s``, then declares the row
 **lost** and reports no offset — it never guesses silently.
@@ -60,11 +73,17 @@ class FilterConfig:
         acquire_confidence: a lost filter restarts only on a measurement at least this confident.
         adaptive: estimate the measurement noise online and mix the model bank; ``False``: the ``lateral_rate``
             model alone with the nominal noise (the previous filter).
-        pass_through_factor: process noise of the ``pass_through`` model, times the nominal.
+        pass_through_factor: process noise (standard deviation) of the ``pass_through`` model, times the nominal.
+        still_factor: process noise (standard deviation) of the ``still`` model, times the nominal.
         model_stay: probability that the motion model stays the same from one frame to the next (IMM).
-        noise_forgetting: Sage–Husa forgetting factor ``b`` of the measurement-noise estimate (0.9 … 0.99).
+        noise_forgetting: forgetting factor ``b`` of the measurement-noise estimate (0.9 … 0.99; memory
+            ``1/(1 − b)`` frames).
         adapt_min, adapt_max: bounds of the measurement-noise scale (on the variance).
-        curvature_process_1pm: random-walk strength of the curvature tracker, 1/m per √s.
+        curvature_process_1pm: random-walk strength of the curvature tracker, 1/m per √m travelled (a field's
+            rows bend with the distance, not the time; an S-curve of 300 mm over 60 m changes its curvature by
+            3·10⁻⁴ /m per m). Without a speed, 0.3 m/s is assumed.
+        curvature_correlation_mm: frames closer than this in distance travelled see mostly the same plants: the
+            tracker counts their curvature estimates as one (their variance scaled by this over the step).
     """
 
     offset_process_mm: float = 60.0
@@ -77,12 +96,14 @@ class FilterConfig:
     min_confidence: float = 0.05
     acquire_confidence: float = 0.25
     adaptive: bool = True
-    pass_through_factor: float = 6.0
+    pass_through_factor: float = 3.0
+    still_factor: float = 0.5
     model_stay: float = 0.9
     noise_forgetting: float = 0.97
-    adapt_min: float = 0.05
+    adapt_min: float = 0.5
     adapt_max: float = 4.0
-    curvature_process_1pm: float = 0.002
+    curvature_process_1pm: float = 3e-4
+    curvature_correlation_mm: float = 300.0
 
 
 @dataclass(frozen=True)
@@ -105,26 +126,32 @@ class FilterOutput:
 
 
 class CurvatureTracker:
-    """A random-walk Kalman filter over the rows' curvature (1/m), fed each frame's own estimate and its error."""
+    """A random-walk Kalman filter over the rows' curvature (1/m) in distance travelled, fed each frame's own
+    estimate and its error (inflated for frames that see mostly the same plants as the previous one)."""
 
-    def __init__(self, process_1pm: float) -> None:
+    def __init__(self, process_1pm: float, correlation_mm: float = 300.0) -> None:
         self.process = process_1pm
+        self.correlation_mm = correlation_mm
         self.k: float | None = None
         self.var = math.inf
         self.t: float | None = None
+        self.step_mm = correlation_mm
 
     def reset(self) -> None:
         self.k, self.var, self.t = None, math.inf, None
 
-    def predict(self, t_s: float) -> None:
-        if self.k is not None and self.t is not None:
-            self.var += self.process**2 * max(t_s - self.t, 0.0)
+    def predict(self, t_s: float, speed_mps: float | None = None) -> None:
+        if self.t is not None and t_s > self.t:
+            v = speed_mps if speed_mps is not None and speed_mps > 0 else 0.3
+            self.step_mm = v * 1000.0 * (t_s - self.t)
+            if self.k is not None:
+                self.var += self.process**2 * self.step_mm / 1000.0
         self.t = t_s
 
     def update(self, k_1pm: float, std_1pm: float) -> None:
         if not (math.isfinite(k_1pm) and math.isfinite(std_1pm) and std_1pm > 0):
             return
-        r = std_1pm**2
+        r = std_1pm**2 * max(1.0, self.correlation_mm / max(self.step_mm, 1e-6))
         if self.k is None:
             self.k, self.var = k_1pm, r
             return
@@ -146,7 +173,7 @@ def _model_transition(t_s_dt: float, v_mm: float, kappa_per_mm: float, cfg: Filt
     rate = np.array([[1.0, step * math.pi / 180.0], [0.0, 1.0]])  # d' = d + V·dt·ψ (small ψ, ψ in degrees)
     zero = np.zeros(2)
     bend = np.array([-0.5 * kappa_per_mm * step * step, -math.degrees(kappa_per_mm * step)])
-    return [(eye, zero, 0.25**2 * q_nom), (rate, zero, q_nom), (rate, bend, q_nom),
+    return [(rate, zero, cfg.still_factor**2 * q_nom), (rate, zero, q_nom), (rate, bend, q_nom),
             (eye, zero, cfg.pass_through_factor**2 * q_nom)]
 
 
@@ -162,7 +189,8 @@ class OffsetFilter:
         self.t_last_update: float | None = None
         self.heading_known = False  # False while only heading-less (image-space) measurements came in
         self.time_errors = 0  # frames whose time was not finite or earlier than the previous frame's
-        self.curvature = CurvatureTracker(self.config.curvature_process_1pm)
+        self._nominal_r_unit = np.ones(2)
+        self.curvature = CurvatureTracker(self.config.curvature_process_1pm, self.config.curvature_correlation_mm)
         self._reset_bank()
 
     def _reset_bank(self) -> None:
@@ -170,8 +198,10 @@ class OffsetFilter:
         self.mu = np.full(n, 1.0 / n)  # model probabilities
         self.xs: list[np.ndarray] = []
         self.ps: list[np.ndarray] = []
-        self.noise_scale = np.ones(2)  # Sage–Husa estimate of R / R_nominal, per component
+        self.noise_scale = np.ones(2)  # innovation-based estimate of R / R_nominal, per component
         self._noise_updates = 0
+        self._nu2 = np.zeros(2)  # running means (forgetting) of the normalised squared innovation and of H P⁻ Hᵀ
+        self._hph = np.zeros(2)
 
     @property
     def state(self) -> str:
@@ -197,7 +227,7 @@ class OffsetFilter:
             return
         dt = max(t_s - self.t_last, 0.0)
         cfg = self.config
-        self.curvature.predict(t_s)
+        self.curvature.predict(t_s, speed_mps)
         est = self.curvature.estimate()
         kappa = est[0] / 1000.0 if est is not None else 0.0
         models = _model_transition(dt, (speed_mps or 0.0) * 1000.0, kappa, cfg)
@@ -238,8 +268,22 @@ class OffsetFilter:
         scale = 1.0 / max(confidence, 0.05)
         return np.array([(cfg.offset_meas_mm * scale) ** 2, (cfg.heading_meas_deg * scale) ** 2])
 
+    def _adapt_noise(self, z: np.ndarray, obs: np.ndarray) -> None:
+        """Innovation-based measurement-noise estimate (per component, as a scale on the nominal)."""
+        cfg = self.config
+        b = cfg.noise_forgetting
+        self._noise_updates += 1
+        d = (1 - b) / (1 - b ** (self._noise_updates + 1))
+        base = np.maximum(self._nominal_r_unit, 1e-12)
+        nu = np.where(obs, np.nan_to_num(z) - self.x, 0.0)
+        self._nu2 = np.where(obs, (1 - d) * self._nu2 + d * nu**2 / base, self._nu2)
+        self._hph = np.where(obs, (1 - d) * self._hph + d * np.diag(self.p) / base, self._hph)
+        if self._noise_updates >= 5:  # a few frames before the estimate means anything
+            self.noise_scale = np.where(obs, np.clip(self._nu2 - self._hph, cfg.adapt_min, cfg.adapt_max),
+                                        self.noise_scale)
+
     def _update(self, z: np.ndarray, obs: np.ndarray, r_diag: np.ndarray) -> None:
-        """Fold an accepted measurement into every model, re-weight the models, adapt the noise."""
+        """Fold an accepted measurement into every model and re-weight the models."""
         h = np.eye(2)[obs]
         r = np.diag(r_diag[obs])
         like = np.empty(len(self.xs))
@@ -255,18 +299,6 @@ class OffsetFilter:
             mu = self.mu * like
             self.mu = mu / mu.sum() if mu.sum() > 0 and np.all(np.isfinite(mu)) else np.full(len(mu), 1 / len(mu))
         self._combine()
-        if self.config.adaptive:
-            # Sage–Husa: E[ε εᵀ] = R − H P⁺ Hᵀ for the post-update residual ε, so R ≈ ε εᵀ + H P⁺ Hᵀ
-            cfg = self.config
-            b = cfg.noise_forgetting
-            self._noise_updates += 1
-            d = (1 - b) / (1 - b ** (self._noise_updates + 1))
-            eps = z[obs] - h @ self.x
-            hph = np.diag(h @ self.p @ h.T)
-            base = self._nominal_r_unit[obs]
-            sample = (eps**2 + hph) / np.maximum(base, 1e-12)
-            scale = (1 - d) * self.noise_scale[obs] + d * sample
-            self.noise_scale[obs] = np.clip(scale, cfg.adapt_min, cfg.adapt_max)
 
     def step(self, t_s: float, measurement: OffsetMeasurement | None, *, speed_mps: float | None = None,
              reason_if_none: str = "no measurement") -> FilterOutput:
@@ -305,18 +337,24 @@ class OffsetFilter:
                 obs = np.isfinite(z)
                 h = np.eye(2)[obs]
                 innov = z[obs] - h @ self.x
-                s = h @ self.p @ h.T + np.diag(r_diag[obs])
-                d2 = float(innov @ np.linalg.solve(s, innov))
+                # the gate is the union of the models' validation regions: a manoeuvre that only the
+                # pass-through model expects is still a measurement, not an outlier
+                d2 = min(float((z[obs] - h @ xj) @ np.linalg.solve(h @ pj @ h.T + np.diag(r_diag[obs]),
+                                                                   z[obs] - h @ xj))
+                         for xj, pj in zip(self.xs, self.ps, strict=True))
                 if abs(innov[0]) >= cfg.jump_fraction * self.row_spacing_mm:
                     reason = "jump to a neighbouring row rejected"
                 elif d2 > cfg.gate_sigma**2:
                     reason = f"outlier rejected ({math.sqrt(d2):.1f} sigma)"
                 else:
+                    if cfg.adaptive:
+                        self._adapt_noise(z, obs)
+                        r_diag = nominal * self.noise_scale
                     self._update(z, obs, r_diag)
                     self.t_last_update = t_s
                     accepted = True
             if accepted:
-                self.curvature.predict(t_s)
+                self.curvature.predict(t_s, speed_mps)
                 self.curvature.update(getattr(measurement, "curvature_data_1pm", math.nan),
                                       getattr(measurement, "curvature_data_std_1pm", math.nan))
         if accepted and math.isfinite(measurement.heading_deg):

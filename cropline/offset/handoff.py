@@ -7,7 +7,9 @@ Two ways to time it:
 * ``delay_compensation`` — the offset is taken where the camera sees the row best, at the view centre ``D`` ahead of
   the implement, and goes out with the paper's Eq. 12 wait ``T_w = D/V − T_s`` (``T_s`` the frame's measured
   processing time) so the controller applies it when the implement reaches that ground. This is right for rows
-  that bend or for a tractor that wanders, where extending a straight line would be wrong.
+  that bend or for a tractor that wanders, where extending a straight line would be wrong. The offset at the view
+  centre follows the rows' curve when the filter tracks one (``FilterOutput.curvature_1pm``):
+  ``d + D·tan ψ − ½·κ·D²``.
 
 Fail-safe: calling a :class:`HandOff` never raises (short of ``KeyboardInterrupt``). A value the wire cannot carry
 (NaN/inf confidence, a negative or huge speed, a NaN time, an offset beyond ±2 km, an apply delay beyond 65.5 s…)
@@ -122,8 +124,12 @@ class HandOff:
         if self.delay_compensation and not flags & OffsetFlags.ROW_LOST and self.speed_mps:
             if self.view_lookahead_mm:
                 if _finite(heading):
-                    # the row's offset at the view centre, D ahead of the implement: d + D·tan(heading)
-                    offset = offset + self.view_lookahead_mm * math.tan(math.radians(heading))
+                    # the row's offset at the view centre, D ahead of the implement: d + D·tan(heading) − ½κD²
+                    d_mm = self.view_lookahead_mm
+                    offset = offset + d_mm * math.tan(math.radians(heading))
+                    kappa = getattr(out, "curvature_1pm", math.nan)
+                    if _finite(kappa):
+                        offset -= 0.5 * kappa / 1000.0 * d_mm * d_mm
                 else:
                     flags |= OffsetFlags.LOW_CONFIDENCE
                     reasons.append("heading_deg=nan cannot shift the offset to the view centre (delay compensation)")

@@ -69,6 +69,10 @@ class RowFitConfig:
         max_curvature_1pm: a curvature beyond this (1/m; 0.02 is a 50 m radius) is not believed; the line is kept.
         curve_margin: extra evidence (in units of ``Δχ²``) the curve needs beyond the BIC penalty ``ln n``.
         min_curve_span_mm: the target row's points must span at least this much forward distance for a curve.
+        curvature_error_factor: the curvature's least-squares standard error times this is the one reported (and
+            tested): residuals along a row are correlated (a detector's bias at a range, a run of missing plants),
+            and the least-squares error understated the frame-to-frame scatter of ``κ`` by 2–3× on rendered
+            straight drives (5–10 km/h).
         max_extrapolation_mm: a curve is followed at most this far beyond (behind) its nearest plant; past that
             it continues as its tangent there (:func:`cropline.offset.measure.measure_offset`): a quadratic's error
             grows with the square of the distance, a tangent's only linearly.
@@ -85,8 +89,9 @@ class RowFitConfig:
     tracking_window_deg: float = 4.0
     fit_curvature: bool = True
     max_curvature_1pm: float = 0.02
-    curve_margin: float = 4.0
+    curve_margin: float = 6.0
     min_curve_span_mm: float = 2500.0
+    curvature_error_factor: float = 2.5
     max_extrapolation_mm: float = 4000.0
 
     def __post_init__(self) -> None:
@@ -465,7 +470,7 @@ def _fit_curve(xy: np.ndarray, w: np.ndarray, line: _JointSolution, cfg: RowFitC
     data = _joint_irls(xy, w, _curve_start(xy, w, line, cfg), cfg, 2)
     if data is None or not np.isfinite(data.cov[2, 2]) or data.cov[2, 2] <= 0:
         return None, report
-    k_d, var_d = float(data.p[2]) * 1000.0, float(data.cov[2, 2]) * 1e6
+    k_d, var_d = float(data.p[2]) * 1000.0, float(data.cov[2, 2]) * 1e6 * cfg.curvature_error_factor**2
     report.update(curvature_data_1pm=k_d, curvature_data_std_1pm=math.sqrt(var_d))
     # this frame's evidence, combined with what earlier frames said (the prior: a tracker's prediction)
     k_post, var_post = k_d, var_d

@@ -69,7 +69,7 @@ def shift_points_to_height(xy_tractor_mm: np.ndarray, from_height_mm: float, to_
 
 def estimate_point_height(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: RowFit, row_spacing_mm: float,
                           assumed_height_mm: float, camera_xyz_tractor_mm: np.ndarray, *,
-                          inlier_mm: float = 60.0, min_rows: int = 2) -> HeightEstimate | None:
+                          inlier_mm: float = 60.0, min_rows: int = 2, iterations: int = 3) -> HeightEstimate | None:
     """The point height that makes a joint fit's rows keep their spacing; ``None`` without two rows of inliers.
 
     Args:
@@ -79,20 +79,44 @@ def estimate_point_height(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: Ro
         row_spacing_mm: the known spacing.
         assumed_height_mm: the height the points were projected at.
         camera_xyz_tractor_mm: ``(3,)`` the camera centre in the tractor frame.
+        iterations: Gauss–Newton steps: the points are moved to each step's height (exactly, along their rays)
+            and the small non-linear part (the slope and curvature terms) is solved again.
     """
+    est = None
+    h = float(assumed_height_mm)
+    xy = np.asarray(xy_tractor_mm, dtype=np.float64).reshape(-1, 2)
+    for _ in range(max(iterations, 1)):
+        step = _height_step(xy, weight, fit, row_spacing_mm, h, camera_xyz_tractor_mm, inlier_mm, min_rows)
+        if step is None:
+            return est
+        est = step
+        if abs(step.height_mm - h) < 0.5:
+            break
+        xy = shift_points_to_height(xy, h, step.height_mm, camera_xyz_tractor_mm)
+        h = step.height_mm
+    return est
+
+
+def _height_step(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: RowFit, row_spacing_mm: float,
+                 assumed_height_mm: float, camera_xyz_tractor_mm: np.ndarray, inlier_mm: float,
+                 min_rows: int) -> HeightEstimate | None:
+    """One linearised solve of :func:`estimate_point_height`."""
     rows = {r.index: r for r in fit.rows}
     if len(rows) < min_rows or 0 not in rows:
         return None
     c = np.asarray(camera_xyz_tractor_mm, dtype=np.float64)
     xy = np.asarray(xy_tractor_mm, dtype=np.float64).reshape(-1, 2)
     w = np.asarray(weight, dtype=np.float64).reshape(-1)
-    k = fit.row_index
-    use = fit.inlier & np.isin(k, list(rows))
+    centre = rows[0].line
+    kappa = centre.curvature_per_mm if isinstance(centre, RowCurveTractor) else 0.0
+    # every point near a row of the fit's pattern takes part, not only the fit's inliers: a wrong height moves the
+    # outer rows out of the fit's band, and leaving them out would bias the estimate toward the assumed height
+    rel = (xy[:, 0] - np.asarray(centre.x_at(xy[:, 1]))) / row_spacing_mm
+    k = np.rint(rel).astype(np.int64)
+    use = (np.abs(rel - k) <= 0.35) & (np.abs(k) <= max(abs(i) for i in rows) + 1)
     if np.count_nonzero(use) < 8 or len(np.unique(k[use])) < min_rows:
         return None
     xy, w, k = xy[use], w[use], k[use]
-    centre = rows[0].line
-    kappa = centre.curvature_per_mm if isinstance(centre, RowCurveTractor) else 0.0
     x, y = xy[:, 0], xy[:, 1]
     slope_i = centre.slope + kappa * y
     q = (slope_i * (c[1] - y) - (c[0] - x)) / (c[2] - assumed_height_mm)
@@ -105,8 +129,8 @@ def estimate_point_height(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: Ro
     target = x - k * row_spacing_mm
     sol = None
     tw = w.copy()
-    cst = 1.5 * inlier_mm
-    for _ in range(4):  # Tukey re-weighting on the height-corrected residuals
+    # Tukey re-weighting on the height-corrected residuals, from a wide scale (rows moved by the wrong height)
+    for cst in (0.35 * row_spacing_mm, 0.2 * row_spacing_mm, 1.5 * inlier_mm, 1.5 * inlier_mm):
         ata = (a * tw[:, None]).T @ a
         try:
             sol = np.linalg.solve(ata, (a * tw[:, None]).T @ target)
