@@ -63,3 +63,24 @@ def test_yaml_round_trip_and_refusals(tmp_path) -> None:
     (tmp_path / "neg.yaml").write_text("gm_sigma_mm: -1\n")
     with pytest.raises(InputError, match="gm_sigma_mm"):
         load_noise_model(tmp_path / "neg.yaml")
+
+
+def test_roll_is_fitted_when_the_truth_has_the_cab_attitude() -> None:
+    model = NoiseModel(white_mm=2.0, roll_sigma_deg=0.5, attitude_time_s=0.8, heading_noise_deg=0.0)
+    series = []
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        s = NoiseSampler(model, rng)
+        n, v = 2000, 1.0
+        t = np.arange(n) * 0.1
+        x = v * t
+        true = np.zeros(n)
+        err, roll = np.empty(n), np.empty(n)
+        for i in range(n):
+            err[i] = s.error_mm(x[i], t[i], v, 0.0)
+            roll[i] = s._roll  # the cab's attitude, as a ground truth with a roll_deg column would give it
+        series.append(ErrorSeries(x, t, true, err, np.zeros(n), roll, None, v, 0.0, n))
+    m = fit_noise_model(series)
+    assert m.roll_sigma_deg == pytest.approx(0.5, rel=0.2)
+    assert m.attitude_time_s == pytest.approx(0.8, rel=0.3)
+    assert "roll_gain" in m.fit and m.white_mm == pytest.approx(2.0, rel=0.2)
