@@ -87,6 +87,8 @@ def time_fit(masks: list[np.ndarray], rounds: int) -> dict:
     times: dict[str, list[float]] = {"old": [], "new": [], "new_cold": []}
     cpu: dict[str, list[float]] = {k: [] for k in times}
     paths: Counter[str] = Counter()
+    warm_ms: list[float] = []  # the new detector's frames answered by tracking, without the re-acquisitions
+    warm_cpu: list[float] = []
     for r in range(rounds):
         new = ImageRowDetector()
         runs = (("old", reference.ImageRowDetector()), ("new", new),
@@ -99,8 +101,11 @@ def time_fit(masks: list[np.ndarray], rounds: int) -> dict:
                 times[name].append((time.perf_counter() - t) * 1000)
                 cpu[name].append((time.thread_time() - c) * 1000)
             paths[str(new.last_path)] += 1
+            if new.last_path == "warm":
+                warm_ms.append(times["new"][-1])
+                warm_cpu.append(cpu["new"][-1])
     return {"ms": {k: stats(v) for k, v in times.items()}, "cpu_ms": {k: stats(v) for k, v in cpu.items()},
-            "new_paths": dict(paths)}
+            "new_paths": dict(paths), "new_warm_only_ms": stats(warm_ms), "new_warm_only_cpu_ms": stats(warm_cpu)}
 
 
 def run_pipelines(frames: list[np.ndarray], fps: float) -> dict:
@@ -176,7 +181,9 @@ def main() -> None:
             ("whole image-space pipeline, wall", pipe["old"]["total_ms"], pipe["new"]["total_ms"]),
             ("whole image-space pipeline, CPU", pipe["old"]["total_cpu_ms"], pipe["new"]["total_cpu_ms"]),
         ])
-        print(f"  new tracking paths: {fit['new_paths']}")
+        print(f"  new tracking paths: {fit['new_paths']}; tracked frames alone: wall p50/p99 "
+              f"{fit['new_warm_only_ms']['p50']:.2f}/{fit['new_warm_only_ms']['p99']:.2f} ms, CPU p50/p99 "
+              f"{fit['new_warm_only_cpu_ms']['p50']:.2f}/{fit['new_warm_only_cpu_ms']['p99']:.2f} ms")
         for k in ("old", "new"):
             p = pipe[k]
             print(f"  {k}: statuses {p['statuses']}, states {p['states']}, jitter {p['jitter_mm']:.2f} mm, "
