@@ -71,8 +71,8 @@ def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: flo
     clipped to the image). One distance transform for the image; then all boxes at once, with no Python loop
     over boxes (a frame has hundreds): every box row is a contiguous slice of the flattened transform, so the
     pixels of all boxes are one gather, each box's maximum a ``maximum.reduceat`` over its rows, and the ridge
-    sums one ``bincount`` each over the pixels at or above their box's threshold. Overlapping boxes each see all their
-    pixels, as a per-box crop does. Same points as cropping box by box, up to float rounding (float64 sums
+    sums one ``bincount`` each over the pixels at or above their box's threshold. Overlapping boxes each see all
+    their pixels, as a per-box crop does. Same points as cropping box by box, up to float rounding (float64 sums
     instead of float32 ones: below 1e-4 px).
     """
     boxes = np.asarray(xyxy_px, dtype=np.float64).reshape(-1, 4)
@@ -86,12 +86,33 @@ def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: flo
     bw = np.maximum(np.minimum(np.ceil(boxes[:, 2]).astype(np.int64) + 1, w) - a, 0)
     bh = np.maximum(np.minimum(np.ceil(boxes[:, 3]).astype(np.int64) + 1, h) - b, 0)
     bh[bw == 0] = 0
+    # boxes in chunks of at most _MASK_POINTS_CHUNK_PX pixels together (memory), usually one chunk
+    cum = np.cumsum(bw * bh)
+    chunk = cum // _MASK_POINTS_CHUNK_PX
+    for c in np.unique(chunk):
+        sel = np.flatnonzero(chunk == c)
+        ok, uv = _ridge_centroids(dist, a[sel], b[sel], bw[sel], bh[sel], ridge_fraction)
+        out[sel[ok]] = uv[ok]
+    return out
+
+
+#: Box pixels gathered at once by :func:`mask_points_uv` (a 640×480 frame with hundreds of boxes has ~0.3 M).
+_MASK_POINTS_CHUNK_PX = 1 << 22
+
+
+def _ridge_centroids(dist: np.ndarray, a: np.ndarray, b: np.ndarray, bw: np.ndarray, bh: np.ndarray,
+                     ridge_fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """For boxes ``[a, a + bw) × [b, b + bh)`` (clipped; ``bh = 0`` for empty ones) of the distance transform:
+    ``(has a positive maximum, ridge centroid + 0.5)`` per box, see :func:`mask_points_uv`."""
+    n_boxes = len(a)
+    h, w = dist.shape
+    uv = np.zeros((n_boxes, 2))
     rows = np.flatnonzero(bh)  # boxes with pixels
     if len(rows) == 0:
-        return out
+        return np.zeros(n_boxes, bool), uv
     index = np.int32 if h * w < 2**31 else np.int64
     # one (box, row) pair per box row: a contiguous slice of the flattened transform
-    pair_box = np.repeat(np.arange(len(boxes)), bh)
+    pair_box = np.repeat(np.arange(n_boxes), bh)
     first_pair = np.cumsum(bh) - bh
     pair_row = b[pair_box] + (np.arange(len(pair_box)) - first_pair[pair_box])
     pair_len = bw[pair_box]
@@ -99,7 +120,7 @@ def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: flo
     flat = np.repeat((pair_row * w + a[pair_box] - first_px).astype(index), pair_len)
     flat += np.arange(len(flat), dtype=index)
     values = dist.reshape(-1)[flat]
-    peak = np.zeros(len(boxes), np.float32)
+    peak = np.zeros(n_boxes, np.float32)
     peak[rows] = np.maximum.reduceat(np.maximum.reduceat(values, first_px), first_pair[rows])
     # compared in float32, as a float32 crop against a Python float is
     threshold = (ridge_fraction * peak.astype(np.float64)).astype(np.float32)
@@ -107,13 +128,13 @@ def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: flo
     box = pair_box[np.searchsorted(first_px, ridge, side="right") - 1]  # the ridge pixels' boxes
     weight = values[ridge].astype(np.float64)
     v, u = np.divmod(flat[ridge], w)
-    total = np.bincount(box, weights=weight, minlength=len(boxes))
-    su = np.bincount(box, weights=(u - a[box]) * weight, minlength=len(boxes))
-    sv = np.bincount(box, weights=(v - b[box]) * weight, minlength=len(boxes))
+    total = np.bincount(box, weights=weight, minlength=n_boxes)
+    su = np.bincount(box, weights=(u - a[box]) * weight, minlength=n_boxes)
+    sv = np.bincount(box, weights=(v - b[box]) * weight, minlength=n_boxes)
     ok = peak > 0
-    out[ok, 0] = a[ok] + su[ok] / total[ok] + 0.5
-    out[ok, 1] = b[ok] + sv[ok] / total[ok] + 0.5
-    return out
+    uv[ok, 0] = a[ok] + su[ok] / total[ok] + 0.5
+    uv[ok, 1] = b[ok] + sv[ok] / total[ok] + 0.5
+    return ok, uv
 
 
 def anchor_points_uv(detections: Detections, anchor: Anchor, mask: np.ndarray | None = None) -> np.ndarray:

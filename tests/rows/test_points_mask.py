@@ -17,7 +17,7 @@ def _per_box(mask: np.ndarray, boxes: np.ndarray, ridge_fraction: float = 0.7) -
     for u1, v1, u2, v2 in boxes:
         a, b = max(int(u1), 0), max(int(v1), 0)
         c, d = min(int(np.ceil(u2)) + 1, w), min(int(np.ceil(v2)) + 1, h)
-        roi = dist[b:d, a:c].astype(np.float64)
+        roi = dist[b:max(d, b), a:max(c, a)].astype(np.float64)  # a box left of or above the image is empty
         peak = roi.max() if roi.size else 0.0
         if peak <= 0:
             out.append(((u1 + u2) / 2, (v1 + v2) / 2))
@@ -44,7 +44,8 @@ def test_all_boxes_at_once_equal_box_by_box():
     size = rng.uniform(0.5, 40, (200, 2))
     boxes = np.column_stack((corner, corner + size))
     boxes = np.vstack((boxes, [[20, 20, 41, 41], [70, 30, 111, 51], [139.5, 99.2, 160, 120],
-                               [0, 0, 160, 120], [5, 5, 6, 6], [159, 119, 160, 120], [170, 130, 180, 140]]))
+                               [0, 0, 160, 120], [5, 5, 6, 6], [159, 119, 160, 120], [170, 130, 180, 140],
+                               [-20, 10, -5, 30]]))
     got = mask_points_uv(mask, boxes)
     np.testing.assert_allclose(got, _per_box(mask, boxes), atol=1e-4)
 
