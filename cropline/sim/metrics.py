@@ -84,7 +84,7 @@ class Correction:
 
 def correction_actions(time_s: np.ndarray, position_mm: np.ndarray, velocity_mm_s: np.ndarray, valve: np.ndarray,
                        sent_s: np.ndarray, *, rest_speed_mm_s: float = REST_SPEED_MM_S,
-                       rest_hold_s: float = REST_HOLD_S) -> list[Correction]:
+                       rest_hold_s: float = REST_HOLD_S, neutral_below: float = 0.0) -> list[Correction]:
     """Every correction action of a run, as Eq. 14 counts them.
 
     An action starts when the valve opens with the cylinder at rest (the first opening of the run, or the first
@@ -93,9 +93,12 @@ def correction_actions(time_s: np.ndarray, position_mm: np.ndarray, velocity_mm_
     ``rest_hold_s`` with the valve neutral and |rod speed| < ``rest_speed_mm_s`` (the paper's "the cylinder
     position starts to almost no longer change", read by the MCU's RTC). Pulses that reopen the valve before the
     rod has rested that long belong to the same action. Arrays share one time base, shape ``(N,)``.
+    ``neutral_below``: a valve command with |command| ≤ this counts as neutral (a proportional valve's overlap,
+    which passes no flow; 0 for a relay).
     """
     t = np.asarray(time_s, dtype=np.float64)
-    v = np.asarray(valve)
+    v = np.asarray(valve, dtype=np.float64)
+    v = np.where(np.abs(v) > neutral_below, v, 0.0)
     pos = np.asarray(position_mm, dtype=np.float64)
     at_rest = (v == 0) & (np.abs(np.asarray(velocity_mm_s)) < rest_speed_mm_s)
     sent = np.sort(np.asarray(sent_s, dtype=np.float64))

@@ -656,7 +656,10 @@ def _score(loop, field_cfg, seed, arr, sent_s, sent_off, path, centre, events, f
             response, settled = r, t_sent + r if math.isfinite(r) else math.nan
             break
     # Eq. 14: every correction action of the run, t_i = t_a − t_b, and T̄_i over them; unsettled ones counted
-    actions = correction_actions(t, pos, vel, valve, sent_s)
+    # a proportional valve's command inside the spool's overlap passes no flow: neutral for Eq. 14 and openings
+    overlap = 0.05 if ctrl_cfg.valve == "proportional" else 0.0
+    opened = np.where(np.abs(valve) > overlap, valve, 0.0)
+    actions = correction_actions(t, pos, vel, valve, sent_s, neutral_below=overlap)
     t_mean, n_done, n_open = mean_response_s(actions)
     spacing_m = field_cfg.plant_spacing_mm / 1000.0
     plant_x = np.arange(spacing_m, arr["x"][-1] + 1e-9, spacing_m)
@@ -681,9 +684,9 @@ def _score(loop, field_cfg, seed, arr, sent_s, sent_off, path, centre, events, f
         sent_offset_mm=sent_off, plant_x_m=plant_x, plant_offset_mm=plant_off, initial_offset_mm=initial,
         final_offset_mm=final, accuracy=accuracy, response_s=response,
         response_mean_s=t_mean, settled_s=settled, rmse_mm=rmse,
-        p95_mm=p95, switches=switch_count(valve), events=events, fault_checks=checks,
+        p95_mm=p95, switches=switch_count(opened), events=events, fault_checks=checks,
         corrections=tuple(actions), corrections_done=n_done, corrections_unsettled=n_open, within_band_pct=band,
-        openings_per_min=switch_count(valve) / duration_min, spool=arr["spool"],
+        openings_per_min=switch_count(opened) / duration_min, spool=arr["spool"],
         frames_sent=host_end.stats.sent, frames_dropped=host_end.stats.dropped,
         decoder_errors=ctrl_end.decoder.stats.errors,
     )
