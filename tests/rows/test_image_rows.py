@@ -116,6 +116,19 @@ def test_larger_images_are_reduced_and_answered_in_their_own_pixels():
     np.testing.assert_allclose(rows_big.center_u_px[3 * v + 1] / 3, rows_small.center_u_px[v], atol=1.0)
 
 
+def test_a_large_mask_is_fitted_as_its_area_resized_image():
+    # the band profiles come from an integral image, not from a resize: the same numbers, for bool and float masks
+    c, d = curved_rows()
+    big = cv2.resize(render(c, d, missing=0.2, weeds=40, seed=3), (960, 720), interpolation=cv2.INTER_NEAREST)
+    for mask in (big > 0.5, big.astype(np.float32)):
+        small = cv2.resize(mask.astype(np.float32), (320, 240), interpolation=cv2.INTER_AREA)
+        rows_big = ImageRowDetector()(mask, warm_start=False)
+        rows_small = ImageRowDetector()(small, warm_start=False)
+        v = np.arange(0, 240)
+        np.testing.assert_allclose(rows_big.center_u_px[3 * v + 1] / 3, rows_small.center_u_px[v], atol=1e-3)
+        np.testing.assert_allclose(rows_big.spacing_px[3 * v + 1] / 3, rows_small.spacing_px[v], atol=1e-3)
+
+
 def test_rows_from_plant_points():
     c, d = straight_rows()
     rng = np.random.default_rng(2)
