@@ -244,7 +244,7 @@ def convert(src: Path, out: Path, target, from_format, names, force, progress) -
     """Convert labels between YOLO txt, LabelImg VOC XML and COCO JSON (images are linked or copied).
 
     \b
-    Examples:
+    Example:
       cropline dataset convert labelimg_folder/ --to yolo --out yolo_folder/ --names maize
       cropline dataset convert yolo_folder/ --to coco --out coco_folder/
       cropline dataset convert roboflow_export/train --from coco --to yolo --out yolo_train/

@@ -18,6 +18,7 @@ import json
 import math
 import os
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -254,10 +255,14 @@ class RunObserver:
         (:class:`~cropline.geometry.camera.CameraModel` or ``None``), ``config`` (the run config), ``source``."""
 
     def frame(self, image_bgr: np.ndarray | None, result: FrameResult, row: dict) -> None:
-        """Every processed frame: the image, the pipeline's result and the CSV row as a dict (same keys)."""
+        """Every processed frame: the image, the pipeline's result and the CSV row as a dict (same keys, plus
+        ``handoff_sent``: True/False when a hand-off is configured, else None)."""
 
     def close(self, summary: RunSummary) -> None:
         """Once, at the end (also after an interrupt); may add to ``summary.warnings`` / ``summary.extra``."""
+
+    def abort(self) -> None:
+        """Instead of :meth:`close` when the run ends by an error or a second Ctrl-C: release what you hold."""
 
 
 def _write_summary(folder: Path, summary: RunSummary) -> None:
@@ -299,6 +304,8 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
     last_sync = time.monotonic()
     signals = _Signals()
     watchers = list(observers or [])
+    started = False
+    observer_ms: list[float] = []
 
     def notify(method: str, *args) -> None:
         for obs in list(watchers):
@@ -347,7 +354,10 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                         summary.warnings.append(warning)
                     open_outputs()
                     notify("start", {"folder": folder, "width": w, "height": h, "fps": source.fps,
-                                     "camera": model, "config": summary.config, "source": source.description})
+                                     "camera": model, "config": summary.config, "source": source.description,
+                                     "mode": summary.mode, "play_fps": play_fps,
+                                     "handoff_stats": getattr(send, "stats", None)})
+                    started = True
                 if pipeline is None:  # undecodable frames before the first good one
                     statuses["bad_frame"] += 1
                     continue
@@ -367,8 +377,9 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                             log.write(f"frame {frame.index}:\n{traceback.format_exc()}\n")
                     result = _error_result(pipeline, frame, exc)
                 t0 = time.perf_counter()
+                handoff_sent = None
                 if send is not None:
-                    send(result)
+                    handoff_sent = send(result)
                 t1 = time.perf_counter()
                 handoff_ms = (t1 - t0) * 1000
                 capture_ms = (t1 - item.capture_s) * 1000
@@ -391,7 +402,11 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                 if writer is not None:
                     writer.submit((image, result))
                 if watchers:
-                    notify("frame", image, result, dict(zip(CSV_COLUMNS, row, strict=True)))
+                    t_obs = time.perf_counter()
+                    record = dict(zip(CSV_COLUMNS, row, strict=True))
+                    record["handoff_sent"] = handoff_sent
+                    notify("frame", image, result, record)
+                    observer_ms.append((time.perf_counter() - t_obs) * 1000)
                 summary.frames += 1
                 bar.update(1)
                 if consecutive_errors >= MAX_CONSECUTIVE_ERRORS:
@@ -405,6 +420,11 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
     finally:
         bar.close()
         reader.stop()
+        if started and (folder is None or sys.exc_info()[0] is not None):
+            # the run did not reach its end (an error, a second Ctrl-C): let observers stop their servers
+            for obs in list(watchers):
+                with contextlib.suppress(Exception):
+                    getattr(obs, "abort", lambda: None)()
         with contextlib.suppress(Exception):
             source.close()
         if writer is not None:
@@ -440,6 +460,8 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
             summary.offset_mean_mm, summary.offset_std_mm = float(a.mean()), float(a.std())
             summary.offset_jitter_mm = float(np.std(np.diff(a))) if len(a) > 2 else math.nan
             summary.heading_mean_deg = float(np.mean(headings))
+        if observer_ms:
+            lat["observers"] = observer_ms  # watching costs pipeline time in live mode: shown, not hidden
         summary.latency_ms = _latency_stats(lat)
         stats = getattr(send, "stats", None)
         if callable(stats):

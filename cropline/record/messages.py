@@ -104,7 +104,9 @@ OFFSET_STRING_FIELDS = ("state", "status", "message")
 
 def _offset_schema(columns: tuple[str, ...]) -> dict:
     props: dict = {"timestamp": _TIME, "speed_mps": {"type": ["number", "null"],
-                                                     "description": "forward speed the run was given (m/s)"}}
+                                                     "description": "forward speed the run was given (m/s)"},
+                   "handoff_sent": {"type": ["boolean", "null"],
+                                    "description": "the frame went out to the controller (null: no hand-off)"}}
     for c in columns:
         if c in OFFSET_INTEGER_FIELDS:
             props[c] = {"type": "integer"}
@@ -160,7 +162,9 @@ def offset_record(row: dict, speed_mps: float | None, t_ns: int) -> dict:
     """The ``cropline.Offset`` message for one CSV row (``row``: column → the CSV's text)."""
     out: dict = {"timestamp": stamp(t_ns), "speed_mps": speed_mps}
     for key, text in row.items():
-        if key in OFFSET_STRING_FIELDS:
+        if key == "handoff_sent":
+            out[key] = None if text is None else bool(text)
+        elif key in OFFSET_STRING_FIELDS:
             out[key] = str(text)
         elif key in OFFSET_INTEGER_FIELDS:
             out[key] = int(text)
