@@ -29,18 +29,13 @@ from cropline.control.nnpid import NnPidConfig
 from cropline.sim.faults import Fault
 from cropline.sim.field import PerceptionConfig, scenario
 from cropline.sim.noise import SYNTHETIC_FIT
-from cropline.sim.plant import HitchConfig, SideShiftConfig
+from cropline.sim.plant import SideShiftConfig
 from cropline.sim.report import PAPER_ACCURACY_PCT, fault_lines, field_table, step_table
 from cropline.sim.sim import BEST_LOOP, PAPER_LOOP, WORLD_LOOP, run_field, sweep
-from cropline.sim.steptest import run_step_test
+from cropline.sim.steptest import PAPER_ROD_HITCH, run_step_test
 
 PAPER_SPEEDS = (0.63, 1.56, 2.25)
 FAULTS = ("stop@8-10", "nan@12", "unplug@14-15", "rowlost@17-19", "beyond@21-24:150")
-#: The second paper's cylinder: rod speed 1.2 m/min = 20 mm/s; on a lever arm of ~190 mm (chosen: the paper gives
-#: the 500 mm links, not the cylinder's attachment) that is 6 °/s of hitch swing. Sensor noise σ 0.05° (half the
-#: PD-3806's 0.1° linear accuracy), spool overlap 10 %, centring leak 5 %/s: chosen.
-PAPER_ROD_HITCH = HitchConfig(max_rate_deg_s=6.0, sensor_noise_deg=0.05, spool_deadzone=0.10,
-                              centring_leak_per_s=0.05)
 
 
 def table_paper(runs: int) -> None:

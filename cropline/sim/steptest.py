@@ -27,6 +27,11 @@ PAPER_TEST_SPEEDS_MPS: tuple[float, ...] = (0.7, 1.0, 1.3)
 PLANT_DT_S = 0.001
 CONTROL_PERIOD_S = 0.01
 DEFAULT_DURATION_S = 15.0
+#: The second paper's cylinder on the hitch: rod speed 1.2 m/min = 20 mm/s on a lever arm of ~190 mm (chosen: the
+#: paper gives the 500 mm links, not where the cylinder attaches) is 6 °/s of swing, not the issue-8 model's 15 °/s;
+#: sensor noise σ 0.05° (half the PD-3806's 0.1° linear accuracy), 10 % spool overlap, 5 %/s centring leak (chosen).
+PAPER_ROD_HITCH = HitchConfig(max_rate_deg_s=6.0, sensor_noise_deg=0.05, spool_deadzone=0.10,
+                              centring_leak_per_s=0.05)
 #: A conventional PID for comparison, in % of spool per degree: the neuron's initial gains made fixed
 #: (Kp = K·w̄_p, Ki = K·w̄_i/dt, Kd = K·w̄_d·dt), without its integral separation and learning.
 COMPARISON_PID = PidConfig(kp=28.5, ki=1.5, kd=0.015, derivative_filter_s=0.02)
