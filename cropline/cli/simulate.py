@@ -34,9 +34,10 @@ def simulate() -> None:
                    "best: row-line tracker + tuned relay PID; world: seen row placed in a dead-reckoned field frame; "
                    "gnss: GNSS cross-track only; fusion: world + GNSS. Repeat to compare.")
 @click.option("--scenario", "scenario_name", default="paper", show_default=True,
-              type=click.Choice(["paper", "drift", "wavy", "curved500", "curved200", "rigid"]),
+              type=click.Choice(["paper", "drift", "wavy", "curved500", "curved200", "rigid", "sway"]),
               help="paper: parallel start with an initial offset; drift: adds drift and steering wander; wavy, "
-                   "curved500/200, rigid: drift plus a wavy row, a curved row (R m), a rigid implement 2 m back.")
+                   "curved500/200, rigid, sway: drift plus a wavy row, a curved row (R m), a rigid implement 2 m back (with "
+                   "8 mm lower-link sway).")
 @click.option("--noise-model", default="synthetic", show_default=True, metavar="FILE|synthetic|white",
               help="Perception error: a `simulate fit-noise` YAML, the model fitted to cropline's own synthetic "
                    "drives, or the plain white model of --noise-mm / --vibration-mm-per-mps.")

@@ -72,6 +72,9 @@ class FieldConfig:
         camera_mount: ``"cab"`` (D ≈ 6.3 m, the paper) or ``"implement"`` (the camera on the implement's fixed
             frame, not on the shifting platform; ``lookahead_mm`` is then D ≈ 1–2 m). Both are rigid with the
             tractor, so the same formula holds; the label is for the tables.
+        sway_mm, sway_length_m: lower-link sway of a 3-point implement — the implement moves sideways against the
+            tractor within the check chains' play, driven by the soil (a Gauss–Markov in distance, σ ``sway_mm``
+            over ``sway_length_m``; 0: none). A cab camera does not see it; a camera on the implement frame does.
         score_seen_ground_only: score tracking (RMSE, p95, % within the band) only where the implement is over
             ground the camera has seen (``x ≥ D``): the paper's runs start cold, so the first ``D`` of a run is
             blind for every loop; a field run would start with the camera already running (False: the paper).
@@ -92,6 +95,8 @@ class FieldConfig:
     row_radius_m: float = 0.0
     implement_lever_mm: float = 0.0
     camera_mount: str = "cab"
+    sway_mm: float = 0.0
+    sway_length_m: float = 3.0
     score_seen_ground_only: bool = False
 
     @property
@@ -126,6 +131,7 @@ SCENARIOS: dict[str, dict[str, float]] = {
     "curved500": {**_DRIFT, "row_radius_m": 500.0},
     "curved200": {**_DRIFT, "row_radius_m": 200.0},
     "rigid": {**_DRIFT, "implement_lever_mm": 2000.0},
+    "sway": {**_DRIFT, "implement_lever_mm": 2000.0, "sway_mm": 8.0, "sway_length_m": 3.0},
 }
 #: Camera mounts: the look-ahead D for each (cab: the paper's 30°-pitched camera, 4.33 m view centre + 2 m to the
 #: tools, see ``lookahead_mm``; implement: a camera on the implement frame looking 1.5 m ahead of the tools, chosen).
@@ -200,13 +206,14 @@ class FieldPath:
     heading_rad: np.ndarray
     y_row_mm: np.ndarray
     lever_mm: float = 0.0
+    sway_mm: np.ndarray | None = None
+    camera_on_implement: bool = False
 
     @property
     def y_implement_mm(self) -> np.ndarray:
-        """Shape ``(N,)``: the implement's zero-shift lateral position at each ``x``, mm."""
-        if self.lever_mm == 0:
-            return self.y_tractor_mm
-        return self.y_tractor_mm - self.lever_mm * np.tan(self.heading_rad)
+        """Shape ``(N,)``: the implement's zero-shift lateral position at each ``x`` (with its lower-link sway), mm."""
+        y = self.y_tractor_mm if self.lever_mm == 0 else self.y_tractor_mm - self.lever_mm * np.tan(self.heading_rad)
+        return y if self.sway_mm is None else y + self.sway_mm
 
     def at(self, x_m: float, values: np.ndarray) -> float:
         return float(np.interp(x_m, self.x_m, values))
@@ -219,8 +226,11 @@ class FieldPath:
         """Noise-free camera measurement with the implement at ``x`` (see the module docstring): the row's
         lateral position ``D`` ahead of the implement, relative to the implement's zero-shift line extended
         along the tractor's heading (a camera rigid with the tractor: cab or implement frame)."""
-        return (self.at(x_m, self.y_tractor_mm) + (lookahead_mm - self.lever_mm) * math.tan(self.at(x_m, self.heading_rad))
+        seen = (self.at(x_m, self.y_tractor_mm) + (lookahead_mm - self.lever_mm) * math.tan(self.at(x_m, self.heading_rad))
                 - self.at(x_m + lookahead_mm / 1000.0, self.y_row_mm))
+        if self.camera_on_implement and self.sway_mm is not None:  # the camera sways with the implement frame
+            seen += self.at(x_m, self.sway_mm)
+        return seen
 
     def camera_heading_deg(self, x_m: float, lookahead_mm: float) -> float:
         """Noise-free tractor heading relative to the row at the view centre, degrees (positive: pointing right of
@@ -256,7 +266,11 @@ def make_path(field: FieldConfig, rng: np.random.Generator) -> FieldPath:
         y += field.wander_mm * _smooth_noise(len(x), field.wander_length_m / PATH_STEP_M, rng)
     y = y + curve(x_axle)
     heading = np.arctan(np.gradient(y, x * 1000.0))
-    return FieldPath(x_m=x, y_tractor_mm=y, heading_rad=heading, y_row_mm=y_row, lever_mm=field.implement_lever_mm)
+    sway = None
+    if field.sway_mm > 0:
+        sway = field.sway_mm * _smooth_noise(len(x), field.sway_length_m / PATH_STEP_M, rng)
+    return FieldPath(x_m=x, y_tractor_mm=y, heading_rad=heading, y_row_mm=y_row, lever_mm=field.implement_lever_mm,
+                     sway_mm=sway, camera_on_implement=field.camera_mount == "implement")
 
 
 def _smooth_noise(n: int, length_steps: float, rng: np.random.Generator) -> np.ndarray:

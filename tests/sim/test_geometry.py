@@ -42,3 +42,15 @@ def test_world_loop_beats_the_paper_loop_on_a_curve_at_15_kmh(sc) -> None:
     paper = run_field(f, LOOPS["paper"], perception=perc, seed=3)
     assert world.within_band_pct >= 90.0
     assert world.rmse_mm < 0.5 * paper.rmse_mm
+
+
+def test_lower_link_sway_moves_the_implement_and_only_an_implement_camera_sees_it() -> None:
+    cab = make_path(FieldConfig(speed_kmh=5.0, initial_offset_mm=0.0, sway_mm=8.0), np.random.default_rng(0))
+    imp = make_path(FieldConfig(speed_kmh=5.0, initial_offset_mm=0.0, sway_mm=8.0, lookahead_mm=1500.0,
+                                camera_mount="implement"), np.random.default_rng(0))
+    assert np.std(cab.y_implement_mm - cab.y_tractor_mm) == pytest.approx(8.0, rel=0.3)
+    x = 5.0
+    sway = float(np.interp(x, cab.x_m, cab.sway_mm))
+    assert abs(sway) > 0.5
+    assert cab.camera_offset_mm(x, 6330.0) == pytest.approx(0.0, abs=1e-6)
+    assert imp.camera_offset_mm(x, 1500.0) == pytest.approx(float(np.interp(x, imp.x_m, imp.sway_mm)), abs=1e-6)
