@@ -4,8 +4,8 @@ Tables (all simulation, ``cropline.sim``; every assumption in ``docs/control_ass
 
 1. the fitted perception error model (``cropline.sim.noise.SYNTHETIC_FIT``, from cropline's own synthetic drives),
    and the loops on the straight paper field under it vs the old white model;
-2. the loops (estimator + tuned relay controller) on straight, drift, wavy, curved R 500 / R 200 m and
-   rigid-implement fields, cab (D 6.33 m) and implement (D 1.5 m) camera, at 0.63 / 2.25 / 5 / 10 / 15 km/h:
+2. the loops (estimator + tuned relay controller) on straight, drift, wavy, curved R 500 / R 200 m,
+   rigid-implement and rigid + lower-link-sway fields, cab (D 6.33 m) and implement (D 1.5 m) camera, at 0.63 / 2.25 / 5 / 10 / 15 km/h:
    RMSE, p95, % of plants within ±20 mm, valve openings per minute;
 3. the decomposition: estimator (Eq. 12 / tracker / world) × controller (paper PID / tuned PID / NN-PID) on
    drift, wavy and curved R 500 m at 2.25 and 15 km/h;
@@ -42,7 +42,7 @@ from cropline.sim.report import USER_DEFINITION
 from cropline.sim.sim import BEST_LOOP, FUSION_LOOP, PAPER_LOOP, WORLD_LOOP, LoopConfig, run_field, summarise
 
 SPEEDS = (0.63, 2.25, 5.0, 10.0, 15.0)
-SCENARIOS = ("paper", "drift", "wavy", "curved500", "curved200", "rigid")
+SCENARIOS = ("paper", "drift", "wavy", "curved500", "curved200", "rigid", "sway")
 FITTED = PerceptionConfig(error_model=SYNTHETIC_FIT)
 WHITE = PerceptionConfig()
 
