@@ -126,6 +126,20 @@ def section_nms(args, out) -> None:
                     "opencv NMSBoxesBatched": lambda b=boxes, s=score, c=cls: nms(b, s, c, 0.45, backend="opencv"),
                     "new numpy sort-and-sweep": lambda b=boxes, s=score, c=cls: nms(b, s, c, 0.45)}
         report(f"NMS, {label} (same kept boxes)", interleaved(variants, args.rounds if n < 1000 else 5), out)
+    # The real dense case: the shipped model's conf-0.001 candidates (mAP evaluation) on a 640 x 480 frame at 640.
+    from cropline.detect.nms import decode_candidates
+
+    det = _detectors(args.weights[0], 640, conf_threshold=0.001)
+    lb, x = det.preprocess(frames()[0])
+    boxes, score, cls = decode_candidates(det.forward_input(x)[0], 0.001)
+    variants = {"old torch N x N": lambda: old_nms_torch(boxes, score, cls, 0.45)[:300],
+                "opencv NMSBoxesBatched": lambda: nms(boxes, score, cls, 0.45, backend="opencv"),
+                "new numpy sort-and-sweep": lambda: nms(boxes, score, cls, 0.45)}
+    if len(boxes) > 6000:  # the old backend's N x N matrix would not fit: leave it out
+        variants.pop("old torch N x N")
+    assert nms(boxes, score, cls, 0.45).tolist() == nms(boxes, score, cls, 0.45, backend="opencv").tolist()
+    report(f"NMS, {Path(args.weights[0]).stem} conf 0.001 at 640: {len(boxes)} candidates, max_det 300",
+           interleaved(variants, 5, warmup=1), out)
 
 
 def section_pre(args, out) -> None:

@@ -8,8 +8,9 @@ image becomes a network input and a network output becomes :class:`~cropline.det
 
 Speed (measured on the 2-core dev CPU, ``benchmarks/yolo_speed.py``): ``to_input_array`` splits the planes with
 OpenCV and scales each contiguous plane once (about 3× faster than a strided numpy transpose, bit-identical);
-``decode_candidates`` filters on objectness in float32 before anything is copied; :func:`nms` is a vectorised
-sort-and-sweep (about 0.1–0.3 ms for 300 boxes instead of 8 ms for the old N × N torch matrix).
+``decode_candidates`` filters on objectness in float32 before anything is copied; :func:`nms` is exact greedy NMS
+by a vectorised sort-and-sweep over only as many of the best candidates as ``max_det`` needs (about 0.3 ms for 300 boxes instead of 8 ms for the old
+N × N torch matrix, and no N × N memory for the thousands of candidates of conf 0.001).
 ``letterbox(..., stride=32)`` is Ultralytics' rectangular ("auto") letterbox: minimal padding to a multiple of the
 stride (a 640 × 480 frame at 640 becomes 640 × 480, not 640 × 640) for backends that accept any shape.
 
@@ -29,7 +30,7 @@ from cropline.detect.base import Detections
 #: Grey that YOLOv5 pads with; the network was trained on it, so padding with anything else shifts scores.
 PAD_VALUE = 114
 
-#: ``"numpy"``: the vectorised sort-and-sweep (default); ``"opencv"``: ``cv2.dnn.NMSBoxesBatched``; ``"torch"``: kept
+#: ``"numpy"``: vectorised sort-and-sweep (default, :func:`_nms_prefix`); ``"opencv"``: ``cv2.dnn.NMSBoxesBatched``; ``"torch"``: kept
 #: as an alias of ``"numpy"`` (the old torch backend built an N × N IoU matrix, 1.2 GB at 4,032 candidates).
 NmsBackend = Literal["numpy", "opencv", "torch"]
 
@@ -170,6 +171,8 @@ def _nms_opencv(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_t
 _FIXPOINT_ROUNDS = 6
 #: Candidate pairs generated at once by :func:`_overlapping_pairs` (bounds its memory to a few MB).
 _PAIR_CHUNK = 1 << 16
+#: Candidates :func:`_nms_prefix` starts from.
+_FIRST_PREFIX = 1024
 
 
 def _overlapping_pairs(xyxy: np.ndarray, iou_threshold: float) -> tuple[np.ndarray, np.ndarray]:
@@ -183,7 +186,9 @@ def _overlapping_pairs(xyxy: np.ndarray, iou_threshold: float) -> tuple[np.ndarr
     order = np.argsort(xyxy[:, 0], kind="stable")
     x1, y1, x2, y2 = (np.ascontiguousarray(c) for c in xyxy[order].T)
     area = (x2 - x1) * (y2 - y1)
-    end = np.searchsorted(x1, x2, side="left")  # boxes [i + 1, end) start before box i ends
+    # IoU > t needs an x-overlap above t · w_i, and the overlap is at most x2_i − x1_j (j starts after i): only
+    # boxes [i + 1, end) with x1_j < x2_i − t · w_i can pass.
+    end = np.searchsorted(x1, x2 - iou_threshold * (x2 - x1), side="left")
     counts = np.maximum(end - np.arange(n) - 1, 0)
     cum = np.cumsum(counts)
     if n == 0 or cum[-1] == 0:
@@ -258,14 +263,35 @@ def _nms_sweep(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_th
     return order[~suppressed]
 
 
+def _nms_prefix(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_threshold: float,
+                max_det: int) -> np.ndarray:
+    """Exact greedy NMS that looks only at as many of the best candidates as ``max_det`` needs.
+
+    Greedy NMS decides each box from better-ranked boxes only, so greedy NMS over the ``K`` best candidates makes
+    the same decisions for them as over all of them. :func:`_nms_sweep` runs on the best ``K`` (at least
+    :data:`_FIRST_PREFIX`, 4 × ``max_det``); if that keeps fewer than ``max_det`` boxes, ``K`` doubles. At conf 0.25
+    (a few hundred candidates) that is one pass over everything; at conf 0.001 (tens of thousands of candidates,
+    mAP evaluation) it touches a few thousand.
+    """
+    n = len(xyxy)
+    order = np.argsort(-score, kind="stable")
+    k = min(n, max(_FIRST_PREFIX, 4 * max_det))
+    while True:
+        top = order[:k]
+        keep = top[_nms_sweep(xyxy[top], score[top], class_id[top], iou_threshold)]
+        if k == n or len(keep) >= max_det:
+            return keep[:max_det]
+        k = min(n, 2 * k)
+
+
 def nms(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_threshold: float, *,
         max_det: int = 300, backend: NmsBackend = "numpy") -> np.ndarray:
     """Class-aware greedy non-maximum suppression.
 
     A box is dropped when a higher-scoring box *of the same class* overlaps it with IoU above
     ``iou_threshold``. Returns indices of kept boxes, highest score first, at most ``max_det`` of them. The
-    backends give the same result: ``"numpy"`` (and its alias ``"torch"``) is the sort-and-sweep of
-    :func:`_nms_sweep` (memory linear in the overlapping pairs), ``"opencv"`` calls ``cv2.dnn.NMSBoxesBatched``.
+    backends give the same result: ``"numpy"`` (and its alias ``"torch"``) is :func:`_nms_prefix` (a vectorised
+    sort-and-sweep over only as many of the best candidates as ``max_det`` needs; memory bounded, never ``N × N``), ``"opencv"`` calls ``cv2.dnn.NMSBoxesBatched``.
     """
     xyxy = np.asarray(xyxy, dtype=np.float64).reshape(-1, 4)
     score = np.asarray(score, dtype=np.float64).reshape(-1)
@@ -275,7 +301,7 @@ def nms(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_threshold
     if backend == "opencv":
         keep = _nms_opencv(xyxy, score, class_id, iou_threshold)
     elif backend in ("numpy", "torch"):
-        keep = _nms_sweep(xyxy, score, class_id, iou_threshold)
+        keep = _nms_prefix(xyxy, score, class_id, iou_threshold, max_det)
     else:
         raise ValueError(f"nms: unknown backend {backend!r}; expected 'numpy', 'opencv' or 'torch'")
     keep = keep[np.argsort(-score[keep], kind="stable")]
@@ -292,7 +318,7 @@ class NmsConfig:
         max_det: at most this many boxes per image, best first.
         multi_label: allow several classes per box (used for mAP with ``nc > 1``).
         classes: keep only these class ids (``None``: all).
-        backend: ``"numpy"`` (sort-and-sweep, default), ``"opencv"`` or ``"torch"`` (alias of ``"numpy"``).
+        backend: ``"numpy"`` (vectorised sort-and-sweep, default), ``"opencv"`` or ``"torch"`` (alias of ``"numpy"``).
     """
 
     conf_threshold: float = 0.25
