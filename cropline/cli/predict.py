@@ -17,7 +17,7 @@ from cropline.cli.types import IMG_SIZE, Count, Device, Grid, Number
 @click.option("--max-det", type=Count(1, 100_000), default=300, show_default=True, help="At most this many boxes per image.")
 @click.option("--classes", type=Count(0, 10_000), multiple=True, help="Keep only these class ids (repeatable).")
 @click.option("--nms", "nms_backend", type=click.Choice(["numpy", "opencv", "torch"]), default="numpy", show_default=True,
-              help="numpy: exact sort-and-sweep (fast); opencv: cv2.dnn.NMSBoxesBatched; torch: alias of numpy.")
+              help="numpy: exact greedy, vectorised (fast); opencv: cv2.dnn.NMSBoxesBatched; torch: alias of numpy.")
 @click.option("--device", type=Device(), default="cpu", show_default=True)
 @click.option("--save-txt/--no-save-txt", default=True, show_default=True, help="YOLO txt per image (+ conf).")
 @click.option("--save-json/--no-save-json", default=True, show_default=True, help="detections.json (COCO results) and predictions.json (boxes, sources, names).")
