@@ -97,12 +97,12 @@ def table_noise(seeds) -> None:
                 print(_row(f"{loop.name} / {label}", _summ(loop, "paper", speed, seeds, perception=perc)))
 
 
-def table_scenarios(seeds, speeds) -> None:
+def table_scenarios(seeds, speeds, cameras=("cab", "implement"), names=SCENARIOS) -> None:
     print("\n== 2. Loops on every field, fitted error, tuned relay controller (paper loop: its own) ==")
     print(HEAD)
     loops = (PAPER_LOOP, BEST_LOOP, WORLD_LOOP, FUSION_LOOP)
-    for camera in ("cab", "implement"):
-        for name in SCENARIOS:
+    for camera in cameras:
+        for name in names:
             for speed in speeds:
                 for loop in loops:
                     s = _summ(loop, name, speed, seeds, camera=camera)
@@ -144,6 +144,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="1 seed, speeds 2.25 / 15")
     ap.add_argument("--only", choices=("noise", "scenarios", "decomposition", "flow"), default=None)
+    ap.add_argument("--cameras", default="cab,implement", help="table 2's camera mounts, comma-separated")
+    ap.add_argument("--scenarios", default=",".join(SCENARIOS), help="table 2's fields, comma-separated")
     args = ap.parse_args()
     seeds = (0,) if args.quick else (0, 1)
     speeds = (2.25, 15.0) if args.quick else SPEEDS
@@ -152,7 +154,7 @@ def main() -> None:
     if args.only in (None, "noise"):
         table_noise(seeds)
     if args.only in (None, "scenarios"):
-        table_scenarios(seeds, speeds)
+        table_scenarios(seeds, speeds, tuple(args.cameras.split(",")), tuple(args.scenarios.split(",")))
     if args.only in (None, "decomposition"):
         table_decomposition(seeds)
     if args.only in (None, "flow"):

@@ -110,8 +110,8 @@ class FieldConfig:
             raise InputError(f"run length must be > 0 m, got {self.run_length_m}", field="--run-length-m")
         if self.row_radius_m and abs(self.row_radius_m) < 20.0:
             raise InputError(f"row radius {self.row_radius_m} m is tighter than 20 m", field="--row-radius-m")
-        if not 0 <= self.implement_lever_mm < self.lookahead_mm:
-            raise InputError("implement lever must be in [0, lookahead) mm", field="--implement-lever-mm")
+        if not 0 <= self.implement_lever_mm < 20_000:
+            raise InputError("implement lever must be in [0, 20000) mm", field="--implement-lever-mm")
         if self.camera_mount not in ("cab", "implement"):
             raise InputError(f"camera mount {self.camera_mount!r} is not cab or implement", field="--camera")
 
