@@ -96,7 +96,7 @@ class FilterConfig:
     min_confidence: float = 0.05
     acquire_confidence: float = 0.25
     adaptive: bool = True
-    pass_through_factor: float = 3.0
+    pass_through_factor: float = 2.0
     still_factor: float = 0.5
     model_stay: float = 0.9
     noise_forgetting: float = 0.97
