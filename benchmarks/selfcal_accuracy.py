@@ -201,8 +201,12 @@ def main(argv: list[str] | None = None) -> int:
                 from cropline.calib.colmap import estimate_mount_colmap
 
                 t3 = time.perf_counter()
-                cest = estimate_mount_colmap(case / "drive.mp4", spacing, intrinsics=cam.intrinsics, every=2,
-                                             max_frames=20, work_dir=case / "colmap")
+                try:
+                    cest = estimate_mount_colmap(case / "drive.mp4", spacing, intrinsics=cam.intrinsics, every=2,
+                                                 max_frames=20, work_dir=case / "colmap")
+                except RuntimeError:  # bent or no model: half the gap, as `calibrate mount --from-video` does
+                    cest = estimate_mount_colmap(case / "drive.mp4", spacing, intrinsics=cam.intrinsics, every=1,
+                                                 max_frames=30, work_dir=case / "colmap")
                 row["colmap"] = {"est": cest.values(), "std": cest.std, "err": errors(cest, cam.mount),
                                  "time_s": time.perf_counter() - t3}
                 results["colmap"].append((errors(cest, cam.mount), cest.std, cam.mount))

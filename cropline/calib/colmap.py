@@ -29,6 +29,7 @@ it: compare with the row method (:func:`cropline.calib.selfcal.combine_estimates
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -70,10 +71,12 @@ def _camera_spec(intr: CameraIntrinsics | None, width: int, height: int, focal_g
 
 
 def reconstruct(images_dir: Path, work: Path, intr: CameraIntrinsics | None, size: tuple[int, int],
-                focal_guess_px: float | None = None, num_threads: int = 2, mask_dir: Path | None = None):
+                focal_guess_px: float | None = None, num_threads: int = 2, mask_dir: Path | None = None,
+                init_min_tri_angle_deg: float = 4.0):
     """Features, sequential matching and incremental mapping; the largest model (``pycolmap.Reconstruction``)."""
     pycolmap = _require_pycolmap()
-    pycolmap.logging.minloglevel = 2  # warnings and errors only: its INFO lines would bury the progress bar
+    # warnings and errors only (its INFO lines would bury the progress bar); CROPLINE_COLMAP_LOGLEVEL=0 for all
+    pycolmap.logging.minloglevel = int(os.environ.get("CROPLINE_COLMAP_LOGLEVEL", "2"))
     db = work / "database.db"
     if db.exists():
         db.unlink()
@@ -102,6 +105,10 @@ def reconstruct(images_dir: Path, work: Path, intr: CameraIntrinsics | None, siz
     opts.ba_refine_principal_point = False
     opts.multiple_models = False
     opts.random_seed = 0
+    # a drive is forward motion over a plane: COLMAP's default initial pair (≥ 16° triangulation angle, not mostly
+    # forward motion) is rarely found there
+    opts.mapper.init_min_tri_angle = init_min_tri_angle_deg
+    opts.mapper.init_max_forward_motion = 0.999
     out = work / "sparse"
     out.mkdir(exist_ok=True)
     models = pycolmap.incremental_mapping(db, images_dir, out, options=opts)
@@ -182,8 +189,14 @@ def _green(colors: np.ndarray) -> np.ndarray:
 
 
 def mount_from_reconstruction(rec, row_spacing_mm: float | None, *, speed_mm_per_frame: float | None = None,
-                              rng_seed: int = 0, bootstrap: int = 40, max_attitude_spread_deg: float = 3.0) -> dict:
-    """Mount values (and their spread) from a reconstruction; see the module docstring."""
+                              rng_seed: int = 0, bootstrap: int = 40, max_attitude_spread_deg: float = 3.0,
+                              systematic_angle_deg: float = 0.05, systematic_height_frac: float = 0.005) -> dict:
+    """Mount values (and their spread) from a reconstruction; see the module docstring.
+
+    ``systematic_*``: added in quadrature to the bootstrap (plants and their leaves in the plane fit, the scale's
+    comb): over random mounts in ``benchmarks/selfcal_accuracy.py`` the bootstrap alone said 0.02° where the
+    median pitch error was 0.04°.
+    """
     rng = np.random.default_rng(rng_seed)
     images = sorted((rec.image(i) for i in rec.reg_image_ids()), key=lambda im: im.name)
     if len(images) < 3:
@@ -229,7 +242,8 @@ def mount_from_reconstruction(rec, row_spacing_mm: float | None, *, speed_mm_per
         return np.asarray(vals)
 
     att = attitudes(n)
-    spread = float(np.max(np.ptp(att[:, :2], axis=0)))
+    unwrapped = np.degrees(np.unwrap(np.radians(att[:, :2]), axis=0))  # roll near ±180° must not read as 360°
+    spread = float(np.max(np.ptp(unwrapped, axis=0)))
     if spread > max_attitude_spread_deg:
         raise RuntimeError(f"the reconstruction is bent: the camera's pitch/roll on the ground plane spans "
                            f"{spread:.1f}° over the stretch (a rigid mount: ~0); a planar scene with forward motion "
@@ -283,8 +297,9 @@ def mount_from_reconstruction(rec, row_spacing_mm: float | None, *, speed_mm_per
     std_boot = np.std(boot, axis=0, ddof=1) if len(boot) > 2 else np.full(4, np.inf)
     return {
         "height_mm": h_rec * scale, "pitch_deg": float(med[0]), "roll_deg": float(med[1]), "yaw_deg": float(med[2]),
-        "std": {"height_mm": float(std_boot[0]), "pitch_deg": float(math.hypot(std_boot[1], scatter[0])),
-                "roll_deg": float(math.hypot(std_boot[2], scatter[1])),
+        "std": {"height_mm": float(math.hypot(std_boot[0], systematic_height_frac * h_rec * scale)),
+                "pitch_deg": float(math.hypot(std_boot[1], scatter[0], systematic_angle_deg)),
+                "roll_deg": float(math.hypot(std_boot[2], scatter[1], systematic_angle_deg)),
                 "yaw_deg": float(math.hypot(std_boot[3], scatter[2]))},
         "scale_mm_per_unit": scale, "scale_source": scale_source, "period_score": score,
         "images": len(images), "points": int(len(xyz)), "plane_inliers": int(inl.sum()),

@@ -790,13 +790,15 @@ class MountCheckConfig:
 class MountCheck(RunObserver):
     """Online drift check of the mount during ``cropline offset`` (calibrated mode).
 
-    Every :attr:`MountCheckConfig.every`-th frame is observed (plants and rows, a few ms on top of the frame);
-    every :attr:`~MountCheckConfig.estimate_every` observations the row estimator runs on the last
-    :attr:`~MountCheckConfig.window` of them, started from the calibrated mount. When pitch, roll or height has
-    moved beyond both the calibration's and the window's uncertainty (and a minimum change), for
-    :attr:`~MountCheckConfig.consecutive` estimates in a row, the run gets a warning (the hitch was raised, the
-    camera knocked). Writes ``mount_check.csv`` into the run folder and ``summary.extra["mount_check"]``.
-    Yaw is not checked: over a short window it follows the tractor's heading.
+    Every :attr:`MountCheckConfig.every`-th frame is handed (a copy) to a worker thread, which finds its plants and
+    rows and, every :attr:`~MountCheckConfig.estimate_every` observations, runs the row estimator on the last
+    :attr:`~MountCheckConfig.window` of them — from the vanishing point, not from the calibrated mount (started
+    there, a fit 1.5° off stays in a local minimum). The pipeline's thread only copies the frame; a worker that
+    falls behind makes the hand-over wait (file runs stay deterministic; the worker needs well under 15 frames'
+    time per observation). When pitch, roll or height has moved beyond both the calibration's and the window's
+    uncertainty (and a minimum change), for :attr:`~MountCheckConfig.consecutive` estimates in a row, the run gets
+    a warning (the hitch was raised, the camera knocked). Writes ``mount_check.csv`` into the run folder and
+    ``summary.extra["mount_check"]``. Yaw is not checked: over a short window it follows the tractor's heading.
     """
 
     name = "mount check"
@@ -812,12 +814,18 @@ class MountCheck(RunObserver):
         self.records: list[dict] = []
         self.flagged_frame: int | None = None
         self.flag_text = ""
+        self.error = ""
         self._streak = 0
         self._new = 0
         self._csv = None
         self._writer = None
+        self._queue = None
+        self._thread = None
 
     def start(self, info: dict) -> None:
+        import queue
+        import threading
+
         from cropline.rows.image_rows import ImageRowDetector
 
         self.model = info.get("camera")
@@ -831,23 +839,42 @@ class MountCheck(RunObserver):
             self._writer.writerow(["frame", "frames_used", "height_mm", "height_std_mm", "pitch_deg",
                                    "pitch_std_deg", "roll_deg", "roll_std_deg", "yaw_deg", "d_height_mm",
                                    "d_pitch_deg", "d_roll_deg", "drift"])
+        self._queue = queue.Queue(maxsize=4)
+        self._thread = threading.Thread(target=self._work, name="mount-check", daemon=True)
+        self._thread.start()
 
     def frame(self, image_bgr, result, row) -> None:
         if image_bgr is None or result.index % self.cfg.every:
             return
-        self.obs.append(observe_frame(image_bgr, result.index, None, self.rows))
+        if self.error:
+            raise RuntimeError(self.error)
+        self._queue.put((result.index, image_bgr.copy()))
+
+    def _work(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            try:
+                self._observe(*item)
+            except Exception as exc:  # noqa: BLE001 - reported through frame()/close(), never kills the run
+                self.error = f"{type(exc).__name__}: {exc}"
+                return
+
+    def _observe(self, index: int, image_bgr: np.ndarray) -> None:
+        self.obs.append(observe_frame(image_bgr, index, None, self.rows))
         self.obs = self.obs[-self.cfg.window:]
         self._new += 1
         if self._new >= self.cfg.estimate_every and len(self.obs) >= max(4, self.cfg.window // 2):
             self._new = 0
-            self._estimate(result.index)
+            self._estimate(index)
 
     def _estimate(self, frame_index: int) -> None:
         ref = self.model.mount
         cfg_sc = SelfCalConfig(jackknife_blocks=4, reassign_rounds=2)
         try:
             est = estimate_mount_from_rows(self.model.intrinsics, self.spacing, self.obs, config=cfg_sc,
-                                           initial=ref, lateral_mm=ref.lateral_mm, forward_mm=ref.forward_mm)
+                                           lateral_mm=ref.lateral_mm, forward_mm=ref.forward_mm)
         except InputError:
             return
         c = self.cfg
@@ -862,9 +889,9 @@ class MountCheck(RunObserver):
                 moved.append(f"{p.split('_')[0]} {delta:+.2f}{'°' if p.endswith('deg') else ' mm'}")
         drift = bool(moved)
         self._streak = self._streak + 1 if drift else 0
-        rec = {"frame": frame_index, "frames_used": len(est.frames_used), **{p: est.mount.__getattribute__(p)
-                                                                               for p in PARAMS},
-               "std": dict(est.std), "delta": d, "drift": drift}
+        rec = {"frame": frame_index, "frames_used": len(est.frames_used),
+               **{p: float(getattr(est.mount, p)) for p in PARAMS}, "std": dict(est.std), "delta": d,
+               "drift": drift}
         self.records.append(rec)
         if self._writer is not None:
             m, s = est.mount, est.std
@@ -878,6 +905,9 @@ class MountCheck(RunObserver):
             self.flag_text = ", ".join(moved)
 
     def close(self, summary: RunSummary) -> None:
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join()
         if self._csv is not None:
             self._csv.close()
             summary.outputs["mount_check"] = str(Path(summary.outputs.get("csv", "offsets.csv")).parent
@@ -887,7 +917,10 @@ class MountCheck(RunObserver):
             "estimates": len(self.records), "flagged_frame": self.flagged_frame, "drift": self.flag_text,
             "last": None if last is None else {k: last[k] for k in ("frame", *PARAMS)},
             "calibrated": {p: float(getattr(self.model.mount, p)) for p in PARAMS} if self.model else None,
+            "error": self.error,
         }
+        if self.error:
+            summary.warnings.append(f"mount check stopped: {self.error}")
         if self.flagged_frame is not None:
             summary.warnings.append(f"mount check: the camera mount has moved since calibration (from frame "
                                     f"{self.flagged_frame}: {self.flag_text}); recalibrate with "
