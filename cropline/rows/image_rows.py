@@ -142,8 +142,7 @@ class _Grid:
     periods: np.ndarray
     basis_cos: np.ndarray  # (w, P) cos(2π u / period)
     basis_sin: np.ndarray  # (w, P) sin(2π u / period)
-    cos_rows: np.ndarray  # (P, w) the same, one period per row, for gathering a few periods per band
-    sin_rows: np.ndarray
+    rows32: np.ndarray  # (P, 2, w) float32 [cos, sin] per period, for gathering a few periods per band (tracking)
 
 
 class _TrackState:
@@ -309,7 +308,7 @@ class ImageRowDetector:
             arg = 2 * np.pi * u[:, None] / periods[None, :]
             cos, sin = np.cos(arg), np.sin(arg)
             grid = _Grid(band, bottoms, bottoms - band / 2.0, np.hanning(w), u, periods, cos, sin,
-                         np.ascontiguousarray(cos.T), np.ascontiguousarray(sin.T))
+                         np.ascontiguousarray(np.stack([cos.T, sin.T], axis=1), dtype=np.float32))
             self._state.grids[key] = grid
         return grid
 
@@ -492,13 +491,9 @@ class ImageRowDetector:
         centre = np.round((np.log(np.maximum(d_prev, periods[0])) - np.log(periods[0])) / step).astype(np.int64)
         lo = np.clip(centre - n, 0, max(0, len(periods) - (2 * n + 1)))  # each band's window of 2n + 1 periods
         idx = np.minimum(lo[:, None] + np.arange(2 * n + 1)[None, :], len(periods) - 1)  # (B, J)
-        re, im = np.empty(idx.shape), np.empty(idx.shape)
-        for i, (start, profile) in enumerate(zip(lo.tolist(), b.centred, strict=True)):
-            # slices of the cached basis are views: a gather of (B, J, w) would copy 2.6 MB every frame
-            stop = min(start + 2 * n + 1, len(periods))
-            re[i, :stop - start] = np.einsum("jw,w->j", g.cos_rows[start:stop], profile)
-            im[i, :stop - start] = -np.einsum("jw,w->j", g.sin_rows[start:stop], profile)
-            re[i, stop - start:], im[i, stop - start:] = re[i, stop - start - 1], im[i, stop - start - 1]
+        # one gather of the float32 [cos, sin] rows (0.5 MB) and one product; the phases need no more precision
+        coeff = np.einsum("bjkw,bw->bjk", g.rows32[idx], b.centred.astype(np.float32)).astype(np.float64)
+        re, im = coeff[..., 0], -coeff[..., 1]
         d = periods[idx]
         phase = np.mod(-np.arctan2(im, re) / (2 * np.pi) * d, d)
         diff, _, teeth = _comb_contrast(b.smooth, phase, d)
@@ -679,9 +674,10 @@ def _area_band_profiles(weights: np.ndarray, h: int, w: int, band: int, n_bands:
     edges[-1] = height
     lo = np.minimum(np.floor(edges).astype(np.int64), height - 1)
     f = (edges - lo)[:, None]
-    # running column sums at the integer rows around each edge (integral rows, minus their left neighbours)
-    below, above = integral[lo], integral[lo + 1]
-    running = (1 - f) * np.diff(below, axis=1) + f * np.diff(above, axis=1)  # (B + 1, width) at the edges
+    # the integral at each (fractional) edge row, interpolated between its integer rows; across, each column's
+    # running sum is the difference from its left neighbour
+    at_edges = integral[lo] + f * (integral[lo + 1] - integral[lo])  # (B + 1, width + 1)
+    running = np.diff(at_edges, axis=1)  # (B + 1, width): running column sums down to each edge
     means = (np.diff(running, axis=0) / np.diff(edges)[:, None]).astype(np.float32)
     across = cv2.resize(means, (w, n_bands), interpolation=cv2.INTER_AREA)
     return across[::-1].astype(np.float64)
