@@ -102,7 +102,6 @@ def observe_frame(image_bgr: np.ndarray, index: int, detector=None, row_detector
     the box; ``"bottom"``: the box's bottom centre).
     """
     from cropline.detect.classical import ClassicalDetector
-    from cropline.rows.image_rows import ImageRowDetector
 
     detector = detector or ClassicalDetector()
     analyse = getattr(detector, "analyse", None)
@@ -545,7 +544,7 @@ def estimate_mount_from_rows(intrinsics: CameraIntrinsics, row_spacing_mm: float
                 best = (score, (float(x[0]), float(x[1]), float(x[2])),
                         {f: (float(x[3 + 2 * i]), float(x[4 + 2 * i])) for i, f in enumerate(frames)})
         glob, per = best[1], {**per, **best[2]}
-    for _round in range(2):  # fit, reject frames by residual, refit
+    for _round in range(3):  # fit, reject frames by residual, refit (and once more)
         sub = subproblem(frames)
         x, result = _solve(sub, pack(frames, glob, per), cfg, max_range)
         glob = (float(x[0]), float(x[1]), float(x[2]))
@@ -557,7 +556,7 @@ def estimate_mount_from_rows(intrinsics: CameraIntrinsics, row_spacing_mm: float
         ref = float(np.median(scale[np.isfinite(scale)])) if np.isfinite(scale).any() else np.inf
         bad = [(f, s, n) for f, s, n in zip(frames, scale, n_used, strict=True)
                if not (s <= cfg.reject_factor * ref) or n < cfg.min_points]
-        if not bad or len(frames) - len(bad) < 3:
+        if not bad or len(frames) - len(bad) < 3 or _round == 2:
             break
         for f, s, n in bad:
             reasons[keep[f].index] = (f"residual {s:.2f} px > {cfg.reject_factor:g} × median {ref:.2f} px"
@@ -976,8 +975,8 @@ def calibrate_mount_from_video(video: str | Path, out_path: str | Path, *, camer
     refines a guessed focal length, ``focal_guess_px`` or 1.2 × the image width). ``use_colmap``: ``None`` runs
     it when pycolmap is installed.
     """
-    from cropline.geometry.camfile import CameraFile
     from cropline.calib.mount import write_mount
+    from cropline.geometry.camfile import CameraFile
 
     rows_est = colmap_est = None
     colmap_error = ""

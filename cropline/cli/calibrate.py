@@ -254,7 +254,7 @@ def mount(calib_path, out_path, height_mm, pitch_deg, roll_deg, yaw_deg, lateral
             raise click.UsageError("give one of measured values, --ground-image or --from-video")
         if row_spacing_mm is None:
             raise click.UsageError("--from-video needs --row-spacing-mm (the scale comes from it)")
-        from cropline.calib.selfcal import print_from_video, calibrate_mount_from_video
+        from cropline.calib.selfcal import calibrate_mount_from_video, print_from_video
 
         result = calibrate_mount_from_video(from_video, target, camera=camera, row_spacing_mm=row_spacing_mm,
                                             every=video_every, start=start_frame, max_frames=max_frames,
