@@ -430,9 +430,12 @@ class ImageRowDetector:
         # confidence: the Michelson contrast of the profiles sampled on the fitted rows themselves (the shift by
         # whole spacings leaves their phases alone)
         confidence = float(np.sum(np.clip(michelson[:, 3 * pick], 0, 1)) / int(active.sum()))
+        # on the harmonic d/2 of the true spacing the comb of 2·d has about twice the contrast of the fit's own
+        # (its teeth on every row, not on every other); on the true spacing about none. Weedy frames bring the
+        # two within a few tens of per cent of each other now and then, hence the margin.
         own, twice = float(contrast[3 * pick]), float(max(contrast[3 * pick + 1], contrast[3 * pick + 2]))
         return _Fit(center, spacing_poly, (top, bottom), float(np.clip(confidence, 0.0, 1.0)), int(used.sum()),
-                    own > 0 and twice < own)
+                    own > 0 and twice < _HARMONIC_MARGIN * own)
 
     def _fit_tracked(self, b: _Bands, image_shape: tuple[int, int]) -> _Fit | None:
         """Warm-started fit of the next video frame, falling back to the full search (and remembering the result).
@@ -640,6 +643,10 @@ class ImageRowDetector:
         return coeffs, inliers
 
 
+#: A tracked fit is taken for the harmonic ``d/2`` when a comb of twice its spacing has this much more contrast.
+_HARMONIC_MARGIN = 1.3
+
+
 @dataclass(frozen=True)
 class _Fit:
     """The fitted model in reduced ("work") pixels: ``c(v)`` and ``d(v)`` as ``np.polyval`` coefficients in ``v``
@@ -651,7 +658,7 @@ class _Fit:
     observed_v: tuple[float, float]
     confidence: float
     bands: int = 0  # bands that supported the fit
-    not_harmonic: bool = True  # its rows have more comb contrast than either comb of twice its spacing
+    not_harmonic: bool = True  # no comb of twice its spacing has _HARMONIC_MARGIN × its rows' contrast
 
 
 def _area_band_profiles(weights: np.ndarray, h: int, w: int, band: int, n_bands: int) -> np.ndarray:
@@ -826,7 +833,9 @@ def _polish_newton(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, activ
     uu = u[None, :]
     prof32 = prof.astype(np.float32)
 
-    def evaluate(p: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    def evaluate(p: np.ndarray, derivatives: bool = True) -> tuple[float, np.ndarray, np.ndarray]:
+        """``F`` and, with ``derivatives``, its gradient and Hessian (else empty arrays: a trial step is judged
+        by ``F`` alone, a third of the cost)."""
         c = (basis_c * p[:nc]).sum(axis=1)
         d = (basis_d * p[nc:]).sum(axis=1)
         if np.any(d < d_floor):
@@ -834,9 +843,12 @@ def _polish_newton(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, activ
         # float32 for the trigonometry and the sums over a band (SIMD cos/sin are ~20× faster than float64;
         # θ carries ~1e-5 rad of rounding, the sums ~1e-6 relative: far below what moves the rows)
         theta = ((two_pi / d)[:, None] * (uu - c[:, None])).astype(np.float32)
-        cos, sin = np.cos(theta), np.sin(theta)
-        p_theta = prof32 * theta
+        cos = np.cos(theta)
         s0 = np.einsum("bw,bw->b", prof32, cos).astype(np.float64)
+        if not derivatives:
+            return float(s0.sum()), np.zeros(0), np.zeros(0)
+        sin = np.sin(theta)
+        p_theta = prof32 * theta
         s1 = np.einsum("bw,bw->b", prof32, sin).astype(np.float64)
         s2 = np.einsum("bw,bw->b", p_theta, sin).astype(np.float64)
         s3 = np.einsum("bw,bw->b", p_theta, cos).astype(np.float64)
@@ -856,7 +868,7 @@ def _polish_newton(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, activ
     if not np.isfinite(value):
         return center, spacing
     damping = 1e-3
-    for _ in range(max_iterations):
+    for iteration in range(max_iterations):
         curvature = -hess
         scale = np.abs(np.diag(curvature)) + 1e-12
         improved = False
@@ -869,16 +881,17 @@ def _polish_newton(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, activ
             if not np.all(np.isfinite(step)) or step @ grad <= 0:  # not uphill: damp towards gradient ascent
                 damping *= 10.0
                 continue
-            new_value, new_grad, new_hess = evaluate(params + step)
+            new_value = evaluate(params + step, derivatives=False)[0]
             if new_value > value:
-                params, value, grad, hess = params + step, new_value, new_grad, new_hess
+                params, value = params + step, new_value
                 damping = max(damping / 10.0, 1e-6)
                 improved = True
                 break
             damping *= 10.0
         # converged: no coefficient moved by a hundredth of a (work) pixel
-        if not improved or np.max(np.abs(step)) < 1e-2:
+        if not improved or np.max(np.abs(step)) < 1e-2 or iteration == max_iterations - 1:
             break
+        value, grad, hess = evaluate(params)  # the derivatives where the next step starts
     return _from_window(params[:nc], domain), _from_window(params[nc:], domain)
 
 
