@@ -240,9 +240,10 @@ def _tails(img: np.ndarray, low_edge: np.float32, high_edge: np.float32) -> tupl
     inner = cv2.inRange(img, float(np.nextafter(low_edge, np.float32(np.inf))),
                         float(np.nextafter(high_edge, np.float32(-np.inf))))
     xy = cv2.findNonZero(cv2.bitwise_not(inner))
-    if xy is None:
+    if xy is None or len(xy) == 0:
         return None
-    values = img[xy[:, 0, 1], xy[:, 0, 0]]
+    xy = xy.reshape(-1, 2)  # (N, 1, 2) in OpenCV 4, (N, 2) in 5
+    values = img[xy[:, 1], xy[:, 0]]
     return values[values <= low_edge], values[values >= high_edge]
 
 
@@ -459,7 +460,7 @@ class _Runs:
         # a change between neighbours: every row starts and ends at 0, so changes pair up as (start, end)
         change = cv2.compare(padded[:, 1:], padded[:, :-1], cv2.CMP_NE)
         xy = cv2.findNonZero(change)
-        if xy is None:
+        if xy is None or len(xy) == 0:  # OpenCV 4 says None, 5 an empty array
             return None
         xy = xy.reshape(-1, 2).astype(np.int64)
         v, a, b = xy[0::2, 1], xy[0::2, 0], xy[1::2, 0]
