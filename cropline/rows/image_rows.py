@@ -329,11 +329,8 @@ class ImageRowDetector:
         centred = (profiles - mass[:, None]) * g.window[None, :]
         return _Bands(h, w, g.band, g.v_band, mass, smooth, centred, g.u, g.periods)
 
-    def _fit(self, work: np.ndarray) -> _Fit | None:
-        """The full search of one image already at its work size (steps 1–5), independent of any earlier call."""
-        return self._fit_cold(self._bands(work, work.shape))
-
     def _fit_cold(self, b: _Bands) -> _Fit | None:
+        """The full search of one image (steps 2–5 and the BFGS polish), independent of any earlier call."""
         h, w = b.height, b.width
         v_band, periods, centred, smooth = b.v_band, b.periods, b.centred, b.smooth
         active = b.mass >= self.min_band_vegetation
@@ -754,16 +751,6 @@ def _sample(profiles: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray
     base = (np.arange(n_bands) * w).reshape((n_bands,) + (1,) * (u.ndim - 1)) + i0
     left = flat[base]
     return (left + f * (flat[base + 1] - left)) * inside, inside
-
-
-def _rows_contrast(profiles: np.ndarray, v_band: np.ndarray, center: np.ndarray, spacing: np.ndarray) -> float:
-    """Summed comb contrast (rows − gaps) of band profiles ``(B, w)`` at ``v_band`` ``(B,)``, sampled on the
-    rows of a model (``np.polyval`` coefficients); ``−inf`` where the model's spacing collapses."""
-    d = np.polyval(spacing, v_band)
-    if np.any(d <= 1.0):
-        return -np.inf
-    phase = np.mod(np.polyval(center, v_band), d)
-    return float(np.sum(_comb_contrast(profiles, phase[:, None], d[:, None])[0]))
 
 
 def _refine_joint(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active: np.ndarray,
