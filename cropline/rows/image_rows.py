@@ -309,6 +309,8 @@ class ImageRowDetector:
             cos, sin = np.cos(arg), np.sin(arg)
             grid = _Grid(band, bottoms, bottoms - band / 2.0, np.hanning(w), u, periods, cos, sin,
                          np.ascontiguousarray(np.stack([cos.T, sin.T], axis=1), dtype=np.float32))
+            if len(self._state.grids) >= 4:  # a folder of odd-sized images must not grow it without bound
+                self._state.grids.pop(next(iter(self._state.grids)))
             self._state.grids[key] = grid
         return grid
 
