@@ -147,7 +147,8 @@ def _subset(detection: DetectionResult, names: set[str]) -> DetectionResult:
 
 def _rectify(left: CameraIntrinsics, right: CameraIntrinsics, rot: np.ndarray, trans: np.ndarray) -> Rectification:
     r1, r2, p1, p2, q, _roi1, _roi2 = cv2.stereoRectify(left.camera_matrix, left.dist_coeffs, right.camera_matrix,
-                                                        right.dist_coeffs, left.size, rot, trans, alpha=0)
+                                                        right.dist_coeffs, left.size, rot,
+                                                        np.asarray(trans, np.float64).reshape(3, 1), alpha=0)
     return Rectification(r1, r2, p1, p2, q, left.size)
 
 

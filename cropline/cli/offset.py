@@ -103,7 +103,9 @@ def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_f
     detector = build_detector(detector_spec, conf=conf, img_size=img_size)
     camera = None
     if calib_path is not None:
-        camera = load_camera_file(calib_path)
+        from cropline.resources import find_shipped
+
+        camera = load_camera_file(find_shipped("calibration", calib_path) or calib_path)  # a file or a shipped name
         camera.model()  # a camera without a mount fails here, before any frame is read
         imp_x, imp_y = camera.implement_xy_tractor_mm
     else:
