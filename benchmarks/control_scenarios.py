@@ -18,7 +18,7 @@ seeds 100–102 of curved500 / rigid / wavy (the same scenarios, other seeds: no
 Scenario runs are 30 m and score tracking only over seen ground (x ≥ D); the paper table
 (``control_paper_table.py``) keeps the paper's 20 m cold-start protocol.
 
-    .venv/bin/python benchmarks/control_scenarios.py            # about 10 minutes on 2 shared cores
+    .venv/bin/python benchmarks/control_scenarios.py            # about 12 minutes on 2 shared cores
     .venv/bin/python benchmarks/control_scenarios.py --quick    # 1 seed, 3 speeds
 """
 
@@ -54,7 +54,7 @@ NNPID_CONTROLLER = ControllerConfig(algorithm="nnpid", nnpid=NnPidConfig(),
 PROPORTIONAL_CONTROLLER = ControllerConfig(pid=PidConfig(kp=6.82, ki=0.0, kd=0.34, derivative_filter_s=0.02),
                                            valve="proportional",
                                            proportional=ProportionalConfig(deadzone_compensation=0.05,
-                                                                           threshold_pct=1.0))
+                                                                           threshold_pct=7.0))  # ≈ 1 mm deadband
 
 
 def _field(name: str, speed: float, camera: str = "cab", **kw):
