@@ -85,6 +85,18 @@ def table_steps() -> None:
             results.append(type(r)(controller="nnpid-noband", speed_mps=r.speed_mps, traces=r.traces))
             results.append(run_step_test("pid", speed_mps=v, **kw))
         print(step_table(results))
+    print("\n   plant changed under the same gains (no rate rule): does the adaptive neuron buy anything?")
+    from dataclasses import replace
+
+    print(f"   {'hitch':24s} {'controller':13s} {'overshoot %':>11s} {'SS max °':>9s} {'SS mean °':>9s}")
+    for label, h in (("rate halved (3 °/s)", replace(PAPER_ROD_HITCH, max_rate_deg_s=3.0)),
+                     ("rate doubled (12 °/s)", replace(PAPER_ROD_HITCH, max_rate_deg_s=12.0)),
+                     ("leak ×4 (20 %/s)", replace(PAPER_ROD_HITCH, centring_leak_per_s=0.2))):
+        for name, controller, kw in (("nnpid", "nnpid", {}), ("nnpid-noband", "nnpid", {"nnpid": no_band}),
+                                     ("pid", "pid", {})):
+            r = run_step_test(controller, speed_mps=None, hitch=h, duration_s=12.0, **kw)
+            print(f"   {label:24s} {name:13s} {r.max_overshoot_pct:11.2f} {r.max_steady_state_error_deg:9.3f} "
+                  f"{r.mean_steady_state_error_deg:9.3f}")
 
 
 def table_faults() -> None:
