@@ -5,12 +5,17 @@ drive (a tractor holding its line, one drifting across the row, one entering a b
 wanders differently from the one the noise was tuned on), so a small bank runs in parallel and is mixed by each
 model's likelihood of the measurements (Interacting Multiple Models, Blom & Bar-Shalom 1988):
 
-* ``still`` — a tractor holding its line: the ``lateral_rate`` motion with half the process noise (a quarter of
-  its variance). (Offset and heading frozen, ``F = I``, was tried: without the heading's drift it lags and the
-  mixture lost 0.5–1.3 mm RMS on rendered drives);
+* ``still`` — offset and heading held (``F = I``), the nominal process noise. All the models share that noise
+  (``still_factor`` 1) so that their likelihoods compare their *means*: with a quarter of the variance for
+  ``still`` the bank favoured it for its small covariance whatever its bias, and an implement 1.5 m behind the
+  origin fell 5 mm behind the truth on a rendered drive (worse than raw);
 * ``lateral_rate`` — the offset drifts with the heading, ``d' = d + V·Δt·ψ`` (the previous filter's model);
 * ``curvature`` — as ``lateral_rate``, and the rows bend under an unsteered tractor: ``ψ' = ψ − κ·V·Δt``,
   ``d' −= ½·κ·(V·Δt)²``, with ``κ`` from the curvature tracker;
+* ``turn`` — as ``lateral_rate``, with the tractor turning at its recent yaw rate ``ψ̇`` (smoothed from the
+  filtered heading): ``ψ' = ψ + ψ̇·Δt`` and an implement ``L`` ahead of the tractor origin (negative behind,
+  ``lever_arm_mm``) swings sideways by ``L·ψ̇·Δt``. Without it a filter lags an implement 1.5 m behind the
+  origin by the swing (5 mm at 5 km/h on a rendered S-bend: worse than raw);
 * ``pass_through`` — a random walk of ``pass_through_factor`` times the nominal strength (``F = I``): the
   filter's output follows the measurement closely. It is what keeps the filter from ever lagging far behind a manoeuvre the other
   models do not expect (the filtered offset worse than the raw one).
@@ -54,7 +59,7 @@ from cropline.offset.measure import OffsetMeasurement
 TRACKING, COASTING, LOST = "tracking", "coasting", "lost"
 
 
-MODELS = ("still", "lateral_rate", "curvature", "pass_through")
+MODELS = ("still", "lateral_rate", "curvature", "turn", "pass_through")
 
 
 @dataclass(frozen=True)
@@ -97,7 +102,7 @@ class FilterConfig:
     acquire_confidence: float = 0.25
     adaptive: bool = True
     pass_through_factor: float = 2.0
-    still_factor: float = 0.5
+    still_factor: float = 1.0
     model_stay: float = 0.9
     noise_forgetting: float = 0.97
     adapt_min: float = 0.5
@@ -163,7 +168,8 @@ class CurvatureTracker:
         return None if self.k is None else (self.k, math.sqrt(self.var))
 
 
-def _model_transition(t_s_dt: float, v_mm: float, kappa_per_mm: float, cfg: FilterConfig
+def _model_transition(t_s_dt: float, v_mm: float, kappa_per_mm: float, cfg: FilterConfig,
+                      yaw_rate_dps: float = 0.0, lever_arm_mm: float = 0.0
                       ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """``(F, u, Q)`` of each model in :data:`MODELS` for one step: ``x' = F x + u``, noise ``Q``."""
     dt = t_s_dt
@@ -173,16 +179,22 @@ def _model_transition(t_s_dt: float, v_mm: float, kappa_per_mm: float, cfg: Filt
     rate = np.array([[1.0, step * math.pi / 180.0], [0.0, 1.0]])  # d' = d + V·dt·ψ (small ψ, ψ in degrees)
     zero = np.zeros(2)
     bend = np.array([-0.5 * kappa_per_mm * step * step, -math.degrees(kappa_per_mm * step)])
-    return [(rate, zero, cfg.still_factor**2 * q_nom), (rate, zero, q_nom), (rate, bend, q_nom),
-            (eye, zero, cfg.pass_through_factor**2 * q_nom)]
+    turn_rad = math.radians(yaw_rate_dps * dt)
+    turn = np.array([(0.5 * step + lever_arm_mm) * turn_rad, yaw_rate_dps * dt])
+    return [(eye, zero, cfg.still_factor**2 * q_nom), (rate, zero, q_nom), (rate, bend, q_nom),
+            (rate, turn, q_nom), (eye, zero, cfg.pass_through_factor**2 * q_nom)]
 
 
 class OffsetFilter:
     """Adaptive IMM Kalman filter over ``[offset_mm, heading_deg]`` with gating and lost-row detection."""
 
-    def __init__(self, config: FilterConfig | None = None, *, row_spacing_mm: float = 600.0) -> None:
+    def __init__(self, config: FilterConfig | None = None, *, row_spacing_mm: float = 600.0,
+                 lever_arm_mm: float = 0.0) -> None:
+        """``lever_arm_mm``: the implement's forward position in the tractor frame (negative behind the origin),
+        for the ``turn`` model's swing."""
         self.config = config or FilterConfig()
         self.row_spacing_mm = row_spacing_mm
+        self.lever_arm_mm = float(lever_arm_mm) if math.isfinite(lever_arm_mm) else 0.0
         self.x: np.ndarray | None = None
         self.p = np.eye(2)
         self.t_last: float | None = None
@@ -198,6 +210,8 @@ class OffsetFilter:
         self.mu = np.full(n, 1.0 / n)  # model probabilities
         self.xs: list[np.ndarray] = []
         self.ps: list[np.ndarray] = []
+        self.yaw_rate_dps = 0.0  # smoothed rate of the filtered heading (the turn model)
+        self._last_heading: tuple[float, float] | None = None  # (t, heading) at the last accepted update
         self.noise_scale = np.ones(2)  # innovation-based estimate of R / R_nominal, per component
         self._noise_updates = 0
         self._nu2 = np.zeros(2)  # running means (forgetting) of the normalised squared innovation and of H P⁻ Hᵀ
@@ -230,7 +244,8 @@ class OffsetFilter:
         self.curvature.predict(t_s, speed_mps)
         est = self.curvature.estimate()
         kappa = est[0] / 1000.0 if est is not None else 0.0
-        models = _model_transition(dt, (speed_mps or 0.0) * 1000.0, kappa, cfg)
+        models = _model_transition(dt, (speed_mps or 0.0) * 1000.0, kappa, cfg, self.yaw_rate_dps,
+                                   self.lever_arm_mm)
         if not cfg.adaptive:
             models = [models[1]]
         n = len(models)
@@ -267,6 +282,15 @@ class OffsetFilter:
         cfg = self.config
         scale = 1.0 / max(confidence, 0.05)
         return np.array([(cfg.offset_meas_mm * scale) ** 2, (cfg.heading_meas_deg * scale) ** 2])
+
+    def _track_yaw_rate(self, t_s: float, smoothing: float = 0.3) -> None:
+        """Exponentially smoothed rate of the filtered heading between accepted updates (deg/s)."""
+        if not (self.heading_known and math.isfinite(self.x[1])):
+            return
+        if self._last_heading is not None and t_s > self._last_heading[0]:
+            rate = (float(self.x[1]) - self._last_heading[1]) / (t_s - self._last_heading[0])
+            self.yaw_rate_dps += smoothing * (float(np.clip(rate, -30.0, 30.0)) - self.yaw_rate_dps)
+        self._last_heading = (t_s, float(self.x[1]))
 
     def _adapt_noise(self, z: np.ndarray, obs: np.ndarray) -> None:
         """Innovation-based measurement-noise estimate (per component, as a scale on the nominal)."""
@@ -351,6 +375,7 @@ class OffsetFilter:
                         self._adapt_noise(z, obs)
                         r_diag = nominal * self.noise_scale
                     self._update(z, obs, r_diag)
+                    self._track_yaw_rate(t_s)
                     self.t_last_update = t_s
                     accepted = True
             if accepted:

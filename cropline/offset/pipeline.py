@@ -169,7 +169,8 @@ class OffsetPipeline:
         self.detector = detector
         self.model = model
         self.config = config or PipelineConfig()
-        self.filter = OffsetFilter(self.config.filter, row_spacing_mm=self.config.row.row_spacing_mm)
+        self.filter = OffsetFilter(self.config.filter, row_spacing_mm=self.config.row.row_spacing_mm,
+                                   lever_arm_mm=float(self.config.implement_xy_tractor_mm[1]))
         self.plant_height_mm: float | None = None  # running estimate when point_height_mm is None
         self.height_tracker: HeightTracker | None = None  # height_estimator="rows"
         self.min_side_px = min_frame_side_px(detector)
