@@ -190,12 +190,14 @@ def _green(colors: np.ndarray) -> np.ndarray:
 
 def mount_from_reconstruction(rec, row_spacing_mm: float | None, *, speed_mm_per_frame: float | None = None,
                               rng_seed: int = 0, bootstrap: int = 40, max_attitude_spread_deg: float = 3.0,
-                              systematic_angle_deg: float = 0.05, systematic_height_frac: float = 0.005) -> dict:
+                              systematic_angle_deg: float = 0.25, systematic_height_frac: float = 0.005,
+                              plane_tol_frac: float = 0.005) -> dict:
     """Mount values (and their spread) from a reconstruction; see the module docstring.
 
-    ``systematic_*``: added in quadrature to the bootstrap (plants and their leaves in the plane fit, the scale's
-    comb): over random mounts in ``benchmarks/selfcal_accuracy.py`` the bootstrap alone said 0.02° where the
-    median pitch error was 0.04°.
+    ``systematic_*``: added in quadrature to the bootstrap: over 12 random mounts in
+    ``benchmarks/selfcal_accuracy.py`` the reconstructed attitude was biased (pitch +0.03 … +0.58°, median
+    0.11°, roll similar) where the bootstrap said 0.05°: forward motion over a plane leaves the rotation and
+    the translation direction weakly separated. The plane is fitted to the soil points only (non-green).
     """
     rng = np.random.default_rng(rng_seed)
     images = sorted((rec.image(i) for i in rec.reg_image_ids()), key=lambda im: im.name)
@@ -212,7 +214,12 @@ def mount_from_reconstruction(rec, row_spacing_mm: float | None, *, speed_mm_per
     centres = np.array([im.projection_center() for im in images])
     # scale of the scene: the median camera-to-point distance; plane tolerance 1 % of it
     scene = float(np.median(np.linalg.norm(xyz - centres.mean(axis=0), axis=1)))
-    n, d, inl = _fit_plane(xyz, 0.01 * scene, rng)
+    # the plane from the soil only: leaves stand up to a plant's height above it and tilt the fit (measured: pitch
+    # +0.1 … +0.6° with them)
+    soil = ~_green(colors)
+    ground_pts = xyz[soil] if soil.sum() >= 50 else xyz
+    n, d, inl_soil = _fit_plane(ground_pts, plane_tol_frac * scene, rng)
+    inl = np.abs(xyz @ n - d) < plane_tol_frac * scene
     heights = centres @ n - d
     if np.median(heights) < 0:
         n, d, heights = -n, -d, -heights
@@ -276,8 +283,9 @@ def mount_from_reconstruction(rec, row_spacing_mm: float | None, *, speed_mm_per
     for _ in range(bootstrap):
         idx = rng.choice(len(xyz), len(xyz))
         sub = xyz[idx]
+        soil_b = soil[idx] if soil.sum() >= 50 else np.ones(len(idx), bool)
         try:
-            nb, db, inb = _fit_plane(sub, 0.01 * scene, rng, iterations=60)
+            nb, db, inb = _fit_plane(sub[soil_b], plane_tol_frac * scene, rng, iterations=60)
         except RuntimeError:
             continue
         hb = centres @ nb - db
