@@ -14,6 +14,7 @@ implement 1.5 m behind; 800×600 fx 600 at 1.2 m / 45°, the implement 0.8 m beh
 
     python benchmarks/rows_curved.py --out runs/bench_curved              # every case (~15 min on 2 cores)
     python benchmarks/rows_curved.py --only straight --speeds 1.56        # a quick look
+    python benchmarks/rows_curved.py --out runs/bench_curved --reuse      # re-score the rendered drives
 """
 
 from __future__ import annotations
@@ -113,7 +114,7 @@ def _run_pipeline(drive: Path, config: PipelineConfig) -> dict:
             "point_height_mm_end": float(hgt[-1]) if hgt else math.nan}
 
 
-def run_case(case: Case, out: Path) -> dict:
+def run_case(case: Case, out: Path, reuse: bool = False) -> dict:
     t0 = time.perf_counter()
     v = case.speed_kmh
     dist_m = v / 3.6 * case.duration_s
@@ -124,7 +125,10 @@ def run_case(case: Case, out: Path) -> dict:
                      field=FieldSpec(missing_rate=0.1, weeds_per_m2=2.0, seed=case.seed, row_shape=SHAPES[case.shape],
                                      plant_height_mm=case.height_mm))
     drive = out / case.name
-    render_drive(spec, CAMERAS[case.camera], drive, force=True, progress=False, write_boxes=False)
+    same = reuse and (drive / "drive.json").exists() and json.loads((drive / "drive.json").read_text())["drive"] == \
+        json.loads(json.dumps(asdict(spec)))
+    if not same:
+        render_drive(spec, CAMERAS[case.camera], drive, force=True, progress=False, write_boxes=False)
     t1 = time.perf_counter()
     imp = tuple(load_camera_file(drive / "camera.yaml").implement_xy_tractor_mm)
     after = PipelineConfig(speed_mps=v / 3.6, implement_xy_tractor_mm=imp)
@@ -161,13 +165,14 @@ def main() -> None:
     ap.add_argument("--speeds", type=float, nargs="+", default=list(SPEEDS))
     ap.add_argument("--only", nargs="*", help="keep cases whose name contains any of these")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--reuse", action="store_true", help="keep a drive already rendered with the same spec")
     args = ap.parse_args()
     todo = cases(tuple(args.speeds))
     if args.only:
         todo = [c for c in todo if any(s in c.name for s in args.only)]
     args.out.mkdir(parents=True, exist_ok=True)
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        results = list(pool.map(run_case, todo, [args.out] * len(todo)))
+        results = list(pool.map(run_case, todo, [args.out] * len(todo), [args.reuse] * len(todo)))
     (args.out / "results.json").write_text(json.dumps(results, indent=1))
     print(table(results))
 
