@@ -806,8 +806,8 @@ def _polish_newton(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, activ
     Newton steps follow the rows to this frame, where BFGS needs ~60 gradient steps from the comb fit. ``F`` is
     nearly flat along some directions (a cubic bend of ``c(v)`` traded against the curvature of ``d(v)``); there
     the bounded number of steps leaves the fit where the previous frame had it, which keeps it steady rather than
-    wandering with the weeds (measured on the real video: frame-to-frame steps of the raw offset 26 % smaller
-    than the full search's). Levenberg–Marquardt damping keeps every step uphill (a step is taken only if it
+    wandering with the weeds (on the real maize video the unfiltered offset's frame-to-frame steps have a ~27 %
+    smaller standard deviation than with the full search every frame). Levenberg–Marquardt damping keeps every step uphill (a step is taken only if it
     raises ``F``), so the result is never worse than the start.
     """
     prof = centred[active]
