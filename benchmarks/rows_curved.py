@@ -166,8 +166,9 @@ def main() -> None:
     ap.add_argument("--only", nargs="*", help="keep cases whose name contains any of these")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--reuse", action="store_true", help="keep a drive already rendered with the same spec")
+    ap.add_argument("--duration-s", type=float, default=2.0, help="length of each drive")
     args = ap.parse_args()
-    todo = cases(tuple(args.speeds))
+    todo = [replace(c, duration_s=args.duration_s) for c in cases(tuple(args.speeds))]
     if args.only:
         todo = [c for c in todo if any(s in c.name for s in args.only)]
     args.out.mkdir(parents=True, exist_ok=True)
