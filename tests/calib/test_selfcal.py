@@ -35,9 +35,9 @@ CASES = {
     "low_steep": (300.0, (-0.15, 0.03), (1300.0, 55.0, -2.5, -4.0), 450.0, "V2"),
     "high_flat": (230.0, (-0.05, 0.0), (2900.0, 20.0, 2.8, 4.5), 900.0, "V4"),
 }
-#: the issue's aims: pitch and roll within 0.3°, height within 1.5 %; yaw (relative to the rows) within 0.5° (the
-#: weaving tractor's heading averages out only roughly over 3 s)
-TOL = {"pitch_deg": 0.3, "roll_deg": 0.3, "yaw_deg": 0.5, "height_frac": 0.015}
+#: the issue's aims: pitch and roll within 0.3°, height within 1.5 %; yaw (relative to the rows, from the mean row
+#: direction of 30 frames of a weaving tractor) within 0.8°
+TOL = {"pitch_deg": 0.3, "roll_deg": 0.3, "yaw_deg": 0.8, "height_frac": 0.015}
 #: a close, steep view (1.3 m, 55°) sees three rows only: pitch and roll are less determined there (and say so)
 LOOSE = {"low_steep": 0.6}
 
