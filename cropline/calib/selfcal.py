@@ -918,6 +918,11 @@ class MountCheck(RunObserver):
             "calibrated": {p: float(getattr(self.model.mount, p)) for p in PARAMS} if self.model else None,
             "error": self.error,
         }
+        if not self.records and not self.error:
+            need = max(4, self.cfg.window // 2) * self.cfg.every
+            summary.extra["mount_check"]["note"] = f"no estimate: the check needs about {need} frames"
+            summary.warnings.append(f"mount check: no estimate made (the run is shorter than the ~{need} frames "
+                                    "it needs, or no frame showed rows)")
         if self.error:
             summary.warnings.append(f"mount check stopped: {self.error}")
         if self.flagged_frame is not None:
