@@ -25,8 +25,11 @@ curved field are *offset* curves (a circle of radius ``R`` and its neighbour at 
 by ``κ²·s`` and whose lateral positions differ from a common quadratic by ``O(κ²·s·Y²)``: for ``κ·Y`` small (R 200 m,
 Y 12 m: ``κ·Y`` = 0.06, ``κ·s`` = 0.003) one shared ``κ`` is exact to first order, well under a millimetre at the
 target row. The curve starts from a grid search over ``κ`` (a tight curve leaves the line's band far ahead, so it
-cannot be grown from the line's inliers), is refined by the same IRLS, and is **chosen over the line only when the data support it**: the BIC test of one
-extra parameter in its Wald form, ``(κ/σ_κ)² > ln n + curve_margin`` with ``σ_κ`` from the robust fit, and
+cannot be grown from the line's inliers), is refined by the same IRLS, and is **chosen over the line only when the data support it**: the AIC test of one
+extra parameter in its Wald form, ``(κ/σ_κ)² > 2 + curve_margin`` (AIC, ``curve_criterion="aic"``; ``"bic"``:
+``ln n`` for the 2) with ``σ_κ`` from the robust fit, ``curve_margin`` 4 (measured on the rendered drives: 0
+chose noise curves on straight and flat-plant drives, up to +24 mm; 4 kept them out and halved the error of a
+500 m bend seen by the untuned 1280×720 camera), and
 ``|κ| < max_curvature_1pm``; otherwise the line is kept (``κ = 0``). One frame rarely sees a gentle curve (the
 plants a forward camera resolves span a few metres: R 200 m bends them by ~4 mm about their best line), so a
 ``curvature_prior`` — a tracker's prediction from earlier frames — is combined with the frame's own estimate
@@ -67,7 +70,10 @@ class RowFitConfig:
         fit_curvature: let the joint fit try the curved model (it is still *chosen* only by the data, see the
             module docstring); ``False`` keeps straight lines.
         max_curvature_1pm: a curvature beyond this (1/m; 0.02 is a 50 m radius) is not believed; the line is kept.
-        curve_margin: extra evidence (in units of ``Δχ²``) the curve needs beyond the BIC penalty ``ln n``.
+        curve_criterion: ``"aic"`` (default: penalty 2, the criterion of prediction error — what matters at the
+            implement, where a curvature left out costs its whole bias) or ``"bic"`` (penalty ``ln n``, the
+            criterion of the true model: keeps a real but gentle curve out for longer).
+        curve_margin: extra evidence (in units of ``Δχ²``) the curve needs beyond the criterion's penalty.
         min_curve_span_mm: the target row's points must span at least this much forward distance for a curve.
         curvature_error_factor: the curvature's least-squares standard error times this is the one reported (and
             tested): residuals along a row are correlated (a detector's bias at a range, a run of missing plants),
@@ -89,7 +95,8 @@ class RowFitConfig:
     tracking_window_deg: float = 4.0
     fit_curvature: bool = True
     max_curvature_1pm: float = 0.02
-    curve_margin: float = 6.0
+    curve_criterion: str = "aic"
+    curve_margin: float = 4.0
     min_curve_span_mm: float = 2500.0
     curvature_error_factor: float = 2.5
     max_extrapolation_mm: float = 4000.0
@@ -97,6 +104,8 @@ class RowFitConfig:
     def __post_init__(self) -> None:
         if self.row_spacing_mm <= 0:
             raise ValueError(f"row_spacing_mm must be positive, got {self.row_spacing_mm}")
+        if self.curve_criterion not in ("aic", "bic"):
+            raise ValueError(f"curve_criterion must be 'aic' or 'bic', got {self.curve_criterion!r}")
         if not 0 < self.band_fraction <= 0.5:
             raise ValueError(f"band_fraction must be in (0, 0.5], got {self.band_fraction}")
 
@@ -155,8 +164,9 @@ class RowFit:
         curvature_1pm: the rows' shared curvature ``κ`` (1/m; 0 when the line was chosen), this frame's estimate
             combined with the ``curvature_prior`` when one was given.
         curvature_std_1pm: its standard error (NaN when no curve was chosen).
-        curve_evidence: ``z² − ln n`` of the combined curvature (``z = κ/σ``, the Wald form of the BIC test of
-            the curve against the line; NaN when not tried); the curve is chosen when this exceeds ``curve_margin``.
+        curve_evidence: ``z² − penalty`` of the combined curvature (``z = κ/σ``, the Wald form of the AIC/BIC
+            test of the curve against the line; NaN when not tried); the curve is chosen when this exceeds
+            ``curve_margin``.
         curvature_data_1pm, curvature_data_std_1pm: this frame's own curvature estimate and its standard error,
             whether or not the curve was chosen (NaN when not tried): what a tracker over frames should fold in.
     """
@@ -478,7 +488,8 @@ def _fit_curve(xy: np.ndarray, w: np.ndarray, line: _JointSolution, cfg: RowFitC
         info = 1.0 / var_d + 1.0 / prior[1] ** 2
         k_post, var_post = (k_d / var_d + prior[0] / prior[1] ** 2) / info, 1.0 / info
     n = int(np.count_nonzero(data.tukey_weight > 0))
-    evidence = k_post * k_post / var_post - math.log(max(n, 2))
+    penalty = 2.0 if cfg.curve_criterion == "aic" else math.log(max(n, 2))
+    evidence = k_post * k_post / var_post - penalty
     report["curve_evidence"] = evidence
     if evidence <= cfg.curve_margin or abs(k_post) > cfg.max_curvature_1pm:
         return None, report
