@@ -27,6 +27,14 @@ from cropline.rows.fit import FIT_METHODS
 @click.option("--point-height-mm", type=Number(0, 2000, unit="mm"), default=None,
               help="Height above the ground of the mask/centre plant point [default: half the plants' height, "
                    "measured from their boxes].")
+@click.option("--height-estimator", type=click.Choice(["rows", "boxes"]), default="rows", show_default=True,
+              help="Plant point height: rows (the height that keeps the fitted rows at the known spacing) or boxes "
+                   "(from the boxes' shape); ignored with --point-height-mm.")
+@click.option("--curvature/--no-curvature", default=True, show_default=True,
+              help="Let the row fit use a shared curvature when the data support it (model selection).")
+@click.option("--filter", "filter_kind", type=click.Choice(["adaptive", "fixed"]), default="adaptive",
+              show_default=True, help="adaptive: IMM of motion models with noise estimated online; fixed: one "
+                                      "Kalman model with fixed noise.")
 @click.option("--row-spacing-mm", type=Number(100, 3000, unit="mm"), default=600.0, show_default=True, help="Distance between crop rows.")
 @click.option("--implement-forward-mm", type=Number(-50_000, 50_000, unit="mm"), default=None,
               help="Implement's forward position in the tractor frame (default: from the camera file, else 0).")
@@ -63,7 +71,7 @@ from cropline.rows.fit import FIT_METHODS
               help="Serve the cab display web page at [HOST:]PORT (host 127.0.0.1; port 0: a free one).")
 @click.option("--serve-public", is_flag=True,
               help="Allow --serve/--foxglove on a non-loopback address (no authentication: a warning is printed).")
-def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_frac: float, detector_spec: str, fit_method: str, anchor: str, point_height_mm: float | None, row_spacing_mm: float,
+def offset(source: str, calib_path: str | None, height_estimator: str, curvature: bool, filter_kind: str, hfov_deg: float | None, eval_v_frac: float, detector_spec: str, fit_method: str, anchor: str, point_height_mm: float | None, row_spacing_mm: float,
            implement_forward_mm: float | None, implement_lateral_mm: float | None, speed_kmh: float | None,
            fps: float | None, max_frames: int | None, conf: float | None, img_size: int | None,
            send_spec: str | None, delay_comp: bool, gt_csv: str | None, out_dir: str, force: bool, no_video: bool,
@@ -115,14 +123,23 @@ def offset(source: str, calib_path: str | None, hfov_deg: float | None, eval_v_f
     run_config = {"detector": detector_spec, "row_spacing_mm": row_spacing_mm, "speed_mps": speed_mps,
                   "implement_xy_tractor_mm": list(implement)}
     if camera is not None:
-        config = PipelineConfig(fit_method=fit_method, anchor=anchor, point_height_mm=point_height_mm, row=RowFitConfig(row_spacing_mm=row_spacing_mm),
-                                implement_xy_tractor_mm=implement, speed_mps=speed_mps)
+        from cropline.offset.filter import FilterConfig
+
+        config = PipelineConfig(fit_method=fit_method, anchor=anchor, point_height_mm=point_height_mm,
+                                row=RowFitConfig(row_spacing_mm=row_spacing_mm, fit_curvature=curvature),
+                                filter=FilterConfig(adaptive=filter_kind == "adaptive"),
+                                height_estimator=height_estimator, implement_xy_tractor_mm=implement,
+                                speed_mps=speed_mps)
         factory = calibrated_pipeline(camera, detector, config)
-        run_config.update(mode="ground-plane", camera=calib_path, fit_method=fit_method, anchor=anchor)
+        run_config.update(mode="ground-plane", camera=calib_path, fit_method=fit_method, anchor=anchor,
+                          height_estimator=height_estimator, curvature=curvature, filter=filter_kind)
     else:
-        factory = image_space_pipeline(detector, ImageSpaceConfig(row_spacing_mm=row_spacing_mm,
-                                                                  eval_v_frac=eval_v_frac, hfov_deg=hfov_deg))
-        run_config.update(mode="image-space", eval_v_frac=eval_v_frac, hfov_deg=hfov_deg)
+        from cropline.offset.filter import FilterConfig
+
+        factory = image_space_pipeline(detector, ImageSpaceConfig(
+            row_spacing_mm=row_spacing_mm, eval_v_frac=eval_v_frac, hfov_deg=hfov_deg,
+            filter=FilterConfig(adaptive=filter_kind == "adaptive")))
+        run_config.update(mode="image-space", eval_v_frac=eval_v_frac, hfov_deg=hfov_deg, filter=filter_kind)
         click.echo("no --calib: image-space mode (rows in the image, scaled by the row spacing)", err=True)
     src = open_source(source, fps=fps, max_frames=max_frames)
     send = None

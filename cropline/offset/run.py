@@ -51,6 +51,7 @@ PipelineFactory = Callable[[int, int], tuple[object, CameraModel | None, str | N
 CSV_COLUMNS = (
     "frame", "time_s", "offset_mm", "heading_deg", "plants", "rows", "confidence", "state", "status",
     "raw_offset_mm", "raw_heading_deg", "paper_offset_mm", "offset_std_mm", "message",
+    "curvature_1pm", "raw_curvature_1pm", "extrapolation_mm", "point_height_mm",
     *(f"t_{s}_ms" for s in STAGES), "t_handoff_ms", "t_total_ms", "t_capture_to_handoff_ms",
 )
 
@@ -113,6 +114,9 @@ def _csv_row(r: FrameResult, handoff_ms: float, capture_to_handoff_ms: float = m
         0 if r.fit is None else r.fit.n_rows, _fmt(o.confidence, 3), o.state, r.status,
         _fmt(m.offset_mm) if m else "", _fmt(m.heading_deg, 3) if m else "",
         _fmt(r.paper.offset_mm) if r.paper else "", _fmt(o.offset_std_mm), r.message,
+        _fmt(getattr(o, "curvature_1pm", math.nan), 6), _fmt(getattr(m, "curvature_1pm", math.nan), 6) if m else "",
+        _fmt(getattr(m, "extrapolation_mm", math.nan), 1) if m else "",
+        _fmt(getattr(r, "point_height_mm", math.nan), 1),
         *(_fmt(r.latency_ms[s], 3) for s in STAGES), _fmt(handoff_ms, 3), _fmt(total, 3),
         _fmt(capture_to_handoff_ms, 3),
     ]
