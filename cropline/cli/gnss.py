@@ -20,21 +20,26 @@ def gnss() -> None:
               help="The target path lies this far right of A→B (e.g. a seed row 150 mm from the stubble row).")
 @click.option("--strict", is_flag=True, help="Stop at the first bad NMEA sentence instead of skipping it.")
 @click.option("--out", "out_csv", type=click.Path(dir_okay=False), help="Write time_s, xte_mm, along_m, speed_mps, ... CSV.")
+@click.option("--plot", "plot_png", type=click.Path(dir_okay=False), default=None,
+              help="Write the cross-track error against distance (and speed) as a PNG [default: beside --out].")
 @click.option("--send", "send_spec", default=None, metavar="SPEC",
               help="Also send each fix's cross-track error as an offset frame (serial:PORT@BAUD, udp:HOST:PORT).")
 @click.option("--force", is_flag=True, help="Overwrite --out.")
-def xte(source, a_text, b_text, line_offset_mm, strict, out_csv, send_spec, force) -> None:
+def xte(source, a_text, b_text, line_offset_mm, strict, out_csv, plot_png, send_spec, force) -> None:
     """Cross-track error (mm, positive = right of A→B, the project's offset sign) and speed of every fix.
 
     SOURCE is an NMEA log file or serial:PORT[@BAUD] (default 9600 baud).
 
     \b
     Examples:
-      cropline gnss xte drive.nmea --a 45.000000,7.000000 --b 45.001000,7.000000 --out xte.csv
+      cropline gnss xte drive.nmea --a 45.000000,7.000000 --b 45.001000,7.000000 --out xte.csv  # + xte.png
       cropline gnss xte serial:/dev/ttyUSB1@115200 --a 45.0,7.0 --b 45.001,7.0 --send udp:127.0.0.1:5005
     """
+    from pathlib import Path
+
     import numpy as np
 
+    from cropline.fileio import check_output, check_writable
     from cropline.gnss.nmea import (
         ABLine,
         NmeaStats,
@@ -45,10 +50,12 @@ def xte(source, a_text, b_text, line_offset_mm, strict, out_csv, send_spec, forc
         write_cross_track_csv,
     )
 
-    if out_csv:
-        from cropline.fileio import check_writable
-
-        check_writable(out_csv, force=force)
+    if plot_png is None and out_csv:
+        plot_png = str(Path(out_csv).with_suffix(".png"))
+        check_output(plot_png, force=force, option="--plot")
+    for path in (out_csv, plot_png):
+        if path:
+            check_writable(path, force=force)
     line = ABLine.from_points(parse_lat_lon(a_text, field="--a"), parse_lat_lon(b_text, field="--b"),
                               line_offset_mm=line_offset_mm)
     stats = NmeaStats()
@@ -70,3 +77,8 @@ def xte(source, a_text, b_text, line_offset_mm, strict, out_csv, send_spec, forc
     if out_csv:
         write_cross_track_csv(series, out_csv)
         click.echo(f"wrote {out_csv}")
+    if plot_png and len(series.xte_mm):
+        from cropline.gnss.nmea import plot_cross_track
+
+        plot_cross_track(series, plot_png, title=str(source))
+        click.echo(f"wrote {plot_png}")

@@ -567,3 +567,31 @@ def send_cross_track(fixes: Iterable[GnssFix], line: ABLine, spec: str) -> Itera
             yield fix
     finally:
         tx.close()
+
+
+def plot_cross_track(series: CrossTrackSeries, path: str | Path, title: str = "") -> Path:
+    """Cross-track error against distance along A→B (and speed), as a PNG written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cropline.fileio import atomic_path
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    ax1.plot(series.along_m, series.xte_mm, "-", lw=1.2, color="tab:blue")
+    ax1.axhline(0, color="k", lw=0.6)
+    x = series.xte_mm[np.isfinite(series.xte_mm)]
+    stats = f"mean {x.mean():+.1f} mm, RMS {np.sqrt(np.mean(x * x)):.1f} mm" if x.size else "no fixes"
+    ax1.set_ylabel("cross-track error (mm, + = right of A→B)")
+    ax1.set_title((title + ": " if title else "") + stats, fontsize=9)
+    ax2.plot(series.along_m, series.speed_mps, "-", lw=1, color="tab:green")
+    ax2.set_ylabel("speed (m/s)")
+    ax2.set_xlabel("distance along A→B (m)")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -47,6 +47,7 @@ def test_gnss_xte_summary_csv_and_send(tmp_path) -> None:
         with out.open() as fh:
             rows = list(csv.DictReader(fh))
         assert len(rows) == 20 and abs(float(rows[3]["xte_mm"]) - 25.0) < 1.0
+        assert (tmp_path / "xte.png").stat().st_size > 0 and "wrote" in r.output  # the plot beside the CSV
         assert abs(float(rows[3]["speed_mps"]) - 0.194 * 1852 / 3600) < 1e-3
         got = []
         deadline = time.monotonic() + 2.0
