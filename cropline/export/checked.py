@@ -170,6 +170,15 @@ def export_model(weights: str | Path, request: ExportRequest | None = None, out:
     if request.format == "engine":
         import_tensorrt()  # fail fast, before a long export, with how to get it
     paths = resolve_check_images(check_images, check_count) if check else []
+    from tqdm import tqdm
+
+    steps = 1 + (request.format == "engine") + (2 if check else 0) + (1 if check and map_data else 0)
+    bar = tqdm(total=steps, desc="export", unit="step", disable=not progress, leave=False)
+
+    def step(what: str) -> None:  # long stages show where the export is
+        bar.set_postfix_str(what)
+        bar.update(1)
+
     onnx_result = None
     engine_result = None
     tmp_dir = None
@@ -181,6 +190,7 @@ def export_model(weights: str | Path, request: ExportRequest | None = None, out:
             onnx_path, checkpoint = weights, None
         elif weights.suffix == ".pt":
             checkpoint = weights
+            bar.set_postfix_str("ONNX export")
             if request.format == "onnx":
                 onnx_path = Path(out) if out else weights.with_suffix(".onnx")
                 onnx_result = export_onnx(weights, onnx_path, request.onnx, force=force)
@@ -191,12 +201,15 @@ def export_model(weights: str | Path, request: ExportRequest | None = None, out:
         else:
             raise InputError(f"expected a .pt checkpoint (or a .onnx for --format engine), got {weights.suffix!r}",
                              path=weights)
+        step("ONNX written")
         if request.format == "engine":
             engine_out = Path(out) if out and Path(out).suffix == ".engine" else None
             engine_result = build_engine(onnx_path, engine_out, request.engine, force=force, progress=progress)
+            step("engine built")
         if not check:
             return ExportSummary(engine_result.path if engine_result else onnx_path, onnx_result, engine_result, (),
                                  ("all: --no-check",), "")
+        step("loading check images")
         if paths:
             images, source = _load(paths), f"{len(paths)} images ({paths[0].parent})"
         else:
@@ -213,10 +226,15 @@ def export_model(weights: str | Path, request: ExportRequest | None = None, out:
             export_onnx(weights, check_onnx, replace(request.onnx, nms=None))
             notes.append("checked the graph without the EfficientNMS plugin (only TensorRT runs the plugin)")
         engine_path = engine_result.path if engine_result else None
+        bar.set_postfix_str(f"backends vs PyTorch on {len(images)} images")
         checks, skipped = _parity_checks(checkpoint, check_onnx, images, size or 0, engine_path)
+        step("parity checked")
         accuracy = _accuracy(checkpoint, check_onnx, engine_path, Path(map_data), size, progress) if map_data else {}
+        if map_data:
+            step("mAP measured")
         return ExportSummary(engine_path or onnx_path, onnx_result, engine_result, tuple(checks),
                              tuple(notes + skipped), source, accuracy)
     finally:
+        bar.close()
         if tmp_dir is not None:
             tmp_dir.cleanup()
