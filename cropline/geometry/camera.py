@@ -81,7 +81,9 @@ class CameraModel:
         return self.tractor_to_pixel(np.column_stack((xy, np.zeros(len(xy)))))
 
     def tractor_to_pixel(self, xyz_tractor_mm: np.ndarray) -> np.ndarray:
-        """Tractor-frame points ``(N, 3)`` → pixels ``(N, 2)``; NaN for points at or behind the image plane."""
+        """Tractor-frame points ``(N, 3)`` → pixels ``(N, 2)``; NaN for points at or behind the image plane, and
+        for points so far outside the view that the lens model would fold them back in
+        (:meth:`CameraIntrinsics.projectable_radius`)."""
         xyz = np.asarray(xyz_tractor_mm, dtype=np.float64).reshape(-1, 3)
         t = self.mount.camera_from_tractor
         r, c = t[:3, :3], t[:3, 3]
@@ -89,7 +91,10 @@ class CameraModel:
                                for i in range(3)])  # not ``@``: see rays_tractor
         out = np.full((len(xyz), 2), np.nan)
         front = cam[:, 2] > 1e-9
-        out[front] = self.intrinsics.distort_normalized(cam[front, :2] / cam[front, 2:3]) + PIXEL_CENTRE_OFFSET
+        xy = cam[front, :2] / cam[front, 2:3]
+        # beyond the lens model's one-to-one radius a point would fold back into the image: not projectable
+        xy[(xy * xy).sum(axis=1) > self.intrinsics.projectable_radius() ** 2] = np.nan
+        out[front] = self.intrinsics.distort_normalized(xy) + PIXEL_CENTRE_OFFSET
         return out
 
     def horizon_v_px(self, u_px: float | None = None) -> float:

@@ -6,6 +6,7 @@ Distortion follows OpenCV exactly (``k1, k2, p1, p2[, k3[, k4, k5, k6]]``), so t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -25,6 +26,9 @@ def undistort_points_iter(uv_px: np.ndarray, camera_matrix: np.ndarray, dist_coe
     if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x
         return cv2.undistortPointsIter(uv_px, camera_matrix, dist_coeffs, None, None, criteria)
     return cv2.undistortPoints(uv_px, camera_matrix, dist_coeffs, criteria=criteria)  # OpenCV 5.x
+
+
+_RADIUS_CACHE: dict[tuple, float] = {}
 
 
 @dataclass(frozen=True)
@@ -114,6 +118,36 @@ class CameraIntrinsics:
             return np.column_stack((x, y))
         out = undistort_points_iter(uv, self.camera_matrix, self.dist_coeffs, _UNDISTORT_CRITERIA)
         return out.reshape(-1, 2)
+
+    def projectable_radius(self) -> float:
+        """The largest normalised radius the distortion maps one-to-one (at most twice the image corner's).
+
+        A fitted lens polynomial is valid over the image; far outside it, it turns over and folds distant points
+        back into the image (a plant beside the camera painted across the middle). Points beyond this radius are
+        not projected (:meth:`CameraModel.tractor_to_pixel` gives NaN for them).
+        """
+        key = (self.camera_matrix.tobytes(), self.dist_coeffs.tobytes(), self.width_px, self.height_px)
+        cached = _RADIUS_CACHE.get(key)
+        if cached is not None:
+            return cached
+        w, h = self.width_px, self.height_px
+        pinhole = math.hypot(max(self.cx, w - self.cx) / self.fx, max(self.cy, h - self.cy) / self.fy)
+        try:
+            corners = np.array([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]])
+            r_corner = float(np.nanmax(np.linalg.norm(self.undistort_to_normalized(corners), axis=1)))
+        except Exception:  # noqa: BLE001 - a lens that cannot be inverted at its corners: the pinhole corner
+            r_corner = pinhole
+        if not math.isfinite(r_corner) or r_corner <= 0:
+            r_corner = pinhole
+        r = np.linspace(1e-4, 2.0 * r_corner, 4000)
+        rd = np.linalg.norm(self.distort_normalized(np.column_stack((r, np.zeros_like(r))))
+                            - self.distort_normalized(np.zeros((1, 2))), axis=1)
+        turning = np.flatnonzero(np.diff(rd) <= 0)
+        value = float(r[turning[0]]) if turning.size else float(r[-1])
+        if len(_RADIUS_CACHE) > 64:
+            _RADIUS_CACHE.clear()
+        _RADIUS_CACHE[key] = value
+        return value
 
     def distort_normalized(self, xy_norm: np.ndarray) -> np.ndarray:
         """Normalised coordinates ``(N, 2)`` → pixels ``(N, 2)``, OpenCV's model (as ``cv2.projectPoints``)."""

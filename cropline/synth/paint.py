@@ -83,6 +83,7 @@ class PlantPainter:
         self._part_width_mm = (np.linalg.norm(outline[:, :k] - outline[:, 2 * k - 1: k - 1: -1], axis=-1).max(axis=1)
                                if len(outline) else np.zeros(0))
         self._bins, self._bin_colours = _colour_classes(meshes, layout)
+        self._r2_max = model.intrinsics.projectable_radius() ** 2
 
     def project(self, xyz_tractor_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tractor-frame points ``(..., 3)`` → pixels ``(..., 2)`` (NaN behind the camera) and depth ``(...)`` mm.
@@ -100,6 +101,10 @@ class PlantPainter:
         with np.errstate(divide="ignore", invalid="ignore"):
             xn = np.where(front, cx / cz, np.nan)
             yn = np.where(front, cy / cz, np.nan)
+        # far outside the view a real lens model folds back (its radial polynomial turns over): such points
+        # would paint leaves across the middle of the image, so they count as not visible
+        outside = xn * xn + yn * yn > self._r2_max
+        xn, yn = np.where(outside, np.nan, xn), np.where(outside, np.nan, yn)
         uv = self.model.intrinsics.distort_normalized(np.column_stack((xn, yn))) + PIXEL_CENTRE_OFFSET
         return uv.reshape(*shape, 2), cz.reshape(shape)
 

@@ -116,7 +116,9 @@ def test_field_projection_equals_camera_model():
     ref = DISTORTED.tractor_to_pixel(pts)
     assert np.array_equal(np.isnan(uv), np.isnan(ref))
     np.testing.assert_allclose(uv[np.isfinite(ref)], ref[np.isfinite(ref)], atol=1e-8)
-    assert np.all(depth[np.isnan(ref[:, 0])] <= 1.0)
+    assert np.all(np.isnan(ref[depth <= 1.0]))  # behind the camera never projects
+    w, h = DISTORTED.intrinsics.size
+    assert np.all((ref[:, 0] > -2 * w) & (ref[:, 0] < 3 * w) | np.isnan(ref[:, 0]))  # nothing folds far off
 
 
 def test_field_render_is_deterministic_for_a_seed():
@@ -220,3 +222,36 @@ def test_field_soil_and_plant_colours_resemble_the_real_maize_video():
     assert np.abs(soil - np.mean(real_soil, axis=0)).max() < 30.0, (soil, np.mean(real_soil, axis=0))
     assert np.ptp(soil) < 25.0  # grey straw and soil, not orange
     assert 0.5 < g[g >= 40].mean() / np.mean(real_exg) < 2.0
+
+
+def test_parts_far_outside_the_view_are_not_folded_back_into_it() -> None:
+    """A barrel lens model turns over far outside the image; plants there must not paint across the middle.
+
+    Seen on a 320x240 camera (k1 = -0.117) 2.6 m high: leaves beside the camera folded into a starburst
+    over the image centre, and the offset pipeline then tracked a row two rows away (RMSE 1.1 m).
+    """
+    import numpy as np
+
+    from cropline.geometry import CameraIntrinsics, CameraModel, CameraMount
+    intr = CameraIntrinsics.from_pinhole(269.5, 269.2, 160.0, 120.0, 320, 240, (-0.117, 0.0, 0.0, 0.0, 0.0))
+    r_max = intr.projectable_radius()
+    r = np.linspace(1e-3, r_max, 500)
+    rd = np.linalg.norm(intr.distort_normalized(np.column_stack((r, 0 * r))) - intr.distort_normalized(
+        np.zeros((1, 2))), axis=1)
+    assert np.all(np.diff(rd) > 0)  # one-to-one up to the limit
+    r_out = np.linspace(r_max, 3 * r_max, 200)  # and not beyond it: the model turns over there
+    rd_out = np.linalg.norm(intr.distort_normalized(np.column_stack((r_out, 0 * r_out))) - intr.distort_normalized(
+        np.zeros((1, 2))), axis=1)
+    assert np.any(np.diff(rd_out) <= 0)
+    model = CameraModel(intr, CameraMount(2600.0, 38.0))
+    from cropline.synth.paint import PlantPainter
+
+    painter = PlantPainter.__new__(PlantPainter)  # only the projection is under test
+    painter.model = model
+    t = model.mount.camera_from_tractor
+    painter._rot, painter._trans, painter._r2_max = t[:3, :3].copy(), t[:3, 3].copy(), r_max ** 2
+    inside = np.array([[0.0, 4000.0, 0.0]])
+    uv, _ = painter.project(inside)
+    assert np.allclose(uv, model.tractor_to_pixel(inside), atol=1e-6)
+    beside = np.array([[3000.0, 300.0, 200.0]])  # next to the camera, far outside the view
+    assert np.isnan(painter.project(beside)[0]).all() and np.isnan(model.tractor_to_pixel(beside)).all()
