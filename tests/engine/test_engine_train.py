@@ -144,3 +144,37 @@ def test_train_killed_before_its_first_checkpoint_restarts_in_place(toy_yaml, tm
     (mine / "notes.txt").write_text("x")
     r = CliRunner().invoke(cli, [*args[:-3], "--out", str(mine), "--quiet", "--force"])
     assert r.exit_code == 2 and "did not write" in r.output and (mine / "notes.txt").exists()
+
+
+@pytest.mark.parametrize("layout", ["ultralytics", "roboflow"])
+def test_exports_people_have_train_and_validate_as_they_are(toy_yaml, tmp_path, monkeypatch, layout):
+    """An Ultralytics-style dataset (relative ``path:`` from the working directory) and a Roboflow export
+    (``train: ../train/images``) go through `cropline train` and `cropline val` without being rearranged."""
+    import shutil
+
+    src = toy_yaml.parent
+    if layout == "ultralytics":
+        root = tmp_path / "work" / "datasets" / "toy"
+        for split in ("train", "val"):
+            shutil.copytree(src / "images" / split, root / "images" / split)
+            shutil.copytree(src / "labels" / split, root / "labels" / split)
+        data = tmp_path / "configs" / "toy.yaml"
+        data.parent.mkdir()
+        data.write_text("path: datasets/toy\ntrain: images/train\nval: images/val\nnames:\n  0: seedling\n")
+        monkeypatch.chdir(tmp_path / "work")
+    else:
+        root = tmp_path / "toy.v1i.yolov5pytorch"
+        for split, name in (("train", "train"), ("val", "valid")):
+            shutil.copytree(src / "images" / split, root / name / "images")
+            shutil.copytree(src / "labels" / split, root / name / "labels")
+        data = root / "data.yaml"
+        data.write_text("train: ../train/images\nval: ../valid/images\n\nnc: 1\nnames: ['seedling']\n\n"
+                        "roboflow:\n  workspace: lab\n  project: toy\n  version: 1\n  license: CC BY 4.0\n")
+        monkeypatch.chdir(tmp_path)
+    out = tmp_path / "run"
+    r = CliRunner().invoke(cli, ["train", "--data", str(data), "--model", "yolov5n", "--img", str(SIZE), "--epochs",
+                                 "1", "--batch", "4", "--workers", "0", "--out", str(out), "--quiet"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(cli, ["val", "--weights", str(out / "best.pt"), "--data", str(data), "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert "val: 2 images" in r.output
