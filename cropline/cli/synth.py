@@ -220,6 +220,38 @@ def frame(out: Path, force: bool, lateral_mm: float, forward_mm: float, heading_
                f"{rendered.n_maize_visible()} maize plants visible, {len(rendered.plants)} plants drawn")
 
 
+@synth.command("forward-dataset")
+@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="New dataset folder.")
+@click.option("-n", "n_images", type=Count(1, 1_000_000), default=1000, show_default=True, help="Images to render.")
+@click.option("--seed", type=Count(0, 2**31), default=0, show_default=True,
+              help="Every draw follows from it (the same seed and -n give the same dataset).")
+@click.option("--val-fraction", type=Number(0, 1, max_open=True), default=0.15, show_default=True)
+@click.option("--max-side-px", type=Count(64, 4096), default=None, help="Downscale each drawn camera to this side.")
+@click.option("--min-box-px", type=Number(0, 100), default=4.0, show_default=True,
+              help="Drop plant boxes whose short side is smaller (near the horizon).")
+@click.option("--force", is_flag=True, help="Replace an earlier dataset folder.")
+@click.option("--progress/--no-progress", default=True, show_default=True)
+def forward_dataset(out: Path, n_images: int, seed: int, val_fraction: float, max_side_px: int | None,
+                    min_box_px: float, force: bool, progress: bool) -> None:
+    """A YOLO dataset of forward (cab-camera) views: random cameras, mounts, fields, light; exact maize boxes.
+
+    Writes images/, labels/, dataset.yaml and views.csv (every image's draw). See cropline.synth.forward_dataset.
+
+    \b
+    Example:
+      cropline synth forward-dataset --out runs/datasets/forward -n 2000 --seed 0
+      cropline train --data runs/datasets/forward/dataset.yaml --model yolov5n --img 416
+    """
+    from cropline.synth.forward_dataset import ForwardDatasetSpec, build_forward_dataset
+
+    counts = build_forward_dataset(out, ForwardDatasetSpec(n_images=n_images, seed=seed, val_fraction=val_fraction,
+                                                           max_side_px=max_side_px, min_box_px=min_box_px),
+                                   force=force, progress=progress)
+    for split, c in counts.items():
+        click.echo(f"{split}: {c['images']} images, {c['boxes']} maize boxes")
+    click.echo(f"wrote {out}/dataset.yaml")
+
+
 try:
     from cropline.cli.synth_drone import drone
 except ModuleNotFoundError as exc:  # the drone command is built separately; skip only its own absence
