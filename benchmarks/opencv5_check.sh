@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
 # Run cropline's OpenCV-dependent tests under OpenCV 5.x in a throwaway venv (the project venv pins 4.x).
 #
-#   bash benchmarks/opencv5_check.sh            # venv in /tmp/cv5, reused when it exists
+#   bash benchmarks/opencv5_check.sh            # venv in .venv-cv5 (repo root), reused when it exists
 #   CV5_VENV=/somewhere bash benchmarks/opencv5_check.sh
 #
 # torch is pinned to the CPU build (an unpinned torch pulls a multi-GB CUDA build); every other pin comes from
 # constraints.txt minus its opencv line. The result of the last run is in docs/opencv5.md.
 set -euo pipefail
 REPO="$(cd "$(dirname "$0")/.." && pwd)"
-VENV="${CV5_VENV:-/tmp/cv5}"
+VENV="${CV5_VENV:-$REPO/.venv-cv5}"
 if [ ! -x "$VENV/bin/python" ]; then
     python3 -m venv "$VENV"
     grep -v '^opencv' "$REPO/constraints.txt" > "$VENV/constraints-no-opencv.txt"

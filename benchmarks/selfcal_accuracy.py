@@ -16,7 +16,7 @@ to the rows is only observable on average over such a stretch (see :mod:`croplin
 
 Usage::
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/selfcal_accuracy.py --cases 12 --out /tmp/selfcal_bench
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/selfcal_accuracy.py --cases 12 --out runs/selfcal_bench
 """
 
 from __future__ import annotations
