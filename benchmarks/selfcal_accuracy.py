@@ -174,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", type=int, default=12)
     ap.add_argument("--seed", type=int, default=2026)
-    ap.add_argument("--out", type=Path, default=Path("/tmp/selfcal_bench"))
+    ap.add_argument("--out", type=Path, default=Path("runs/selfcal_bench"))
     ap.add_argument("--colmap", action="store_true", help="Also run the pycolmap path (slow: ~1 min a case).")
     ap.add_argument("--no-offset", action="store_true", help="Skip the offset RMSE runs.")
     ap.add_argument("--no-drift", action="store_true", help="Skip the drift test.")
