@@ -18,7 +18,8 @@ from cropline.rows.fit import FIT_METHODS
 @click.option("--eval-v-frac", type=Number(0.05, 1.0), default=0.9, show_default=True,
               help="Image-space mode: image row (fraction of the height) where the offset is measured.")
 @click.option("--detector", "detector_spec", default="classical", show_default=True,
-              help="classical[:exg|exgr|hsv] or trained weights (.pt, .onnx, .engine).")
+              help="classical[:exg|exgr|hsv], forward (the shipped cab-camera model), drone (the shipped maize_uav "
+                   "model), or trained weights (.pt, .onnx, .engine).")
 @click.option("--fit", "fit_method", type=click.Choice(FIT_METHODS), default="joint", show_default=True,
               help="Row fit on the ground plane.")
 @click.option("--anchor", type=click.Choice(["mask", "bottom", "center"]), default="mask", show_default=True,

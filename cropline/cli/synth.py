@@ -229,10 +229,12 @@ def frame(out: Path, force: bool, lateral_mm: float, forward_mm: float, heading_
 @click.option("--max-side-px", type=Count(64, 4096), default=None, help="Downscale each drawn camera to this side.")
 @click.option("--min-box-px", type=Number(0, 100), default=4.0, show_default=True,
               help="Drop plant boxes whose short side is smaller (near the horizon).")
+@click.option("--crop-far/--keep-far", default=True, show_default=True,
+              help="Cut each image below its lowest dropped plant, so no plant in the picture is unlabelled.")
 @click.option("--force", is_flag=True, help="Replace an earlier dataset folder.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def forward_dataset(out: Path, n_images: int, seed: int, val_fraction: float, max_side_px: int | None,
-                    min_box_px: float, force: bool, progress: bool) -> None:
+                    min_box_px: float, crop_far: bool, force: bool, progress: bool) -> None:
     """A YOLO dataset of forward (cab-camera) views: random cameras, mounts, fields, light; exact maize boxes.
 
     Writes images/, labels/, dataset.yaml and views.csv (every image's draw). See cropline.synth.forward_dataset.
@@ -245,8 +247,12 @@ def forward_dataset(out: Path, n_images: int, seed: int, val_fraction: float, ma
     from cropline.synth.forward_dataset import ForwardDatasetSpec, build_forward_dataset
 
     counts = build_forward_dataset(out, ForwardDatasetSpec(n_images=n_images, seed=seed, val_fraction=val_fraction,
-                                                           max_side_px=max_side_px, min_box_px=min_box_px),
+                                                           max_side_px=max_side_px, min_box_px=min_box_px,
+                                                           crop_far=crop_far),
                                    force=force, progress=progress)
+    redrawn = counts.pop("redrawn", 0)
+    if redrawn:
+        click.echo(f"{redrawn} views drawn again: their far-field crop left under 30% of the image")
     for split, c in counts.items():
         click.echo(f"{split}: {c['images']} images, {c['boxes']} maize boxes")
     click.echo(f"wrote {out}/dataset.yaml")

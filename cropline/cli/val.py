@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from cropline.cli.types import IMG_SIZE, Count, Device, Number
+from cropline.cli.types import IMG_SIZE, Count, Device, Grid, Number
 
 
 @click.command()
@@ -21,13 +21,18 @@ from cropline.cli.types import IMG_SIZE, Count, Device, Number
 @click.option("--per-source", is_flag=True,
               help="Also count plants per source plot, tiles stitched back (needs tiles.csv + counts.csv).")
 @click.option("--plots", is_flag=True, help="With --out: also draw the F1 curve and a mosaic of predictions.")
+@click.option("--slice", "slice_mode", type=click.Choice(["auto", "on", "off"]), default="auto", show_default=True,
+              help="Cut images much larger than the training images into tiles like them, detect per tile, stitch "
+                   "(auto: when an image is over 1.5x a training image along an axis).")
+@click.option("--slice-px", type=Grid(32, 100_000, metavar="WxH"), default=None,
+              help="Tile size for --slice [default: the training images' median size, from the checkpoint].")
 @click.option("--device", type=Device(), default="cpu", show_default=True)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Write metrics.json, pr_curve.png and counts CSVs here (--plots: f1_curve.png, predictions.jpg).")
 @click.option("--force", is_flag=True, help="Replace an existing --out.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshold, max_det, count_conf, count_iou,
-        per_source, plots, device, out_dir, force, quiet) -> None:
+        per_source, plots, slice_mode, slice_px, device, out_dir, force, quiet) -> None:
     """Evaluate a checkpoint on a dataset split.
 
     \b
@@ -42,8 +47,11 @@ def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshol
     count_nms = NmsConfig(conf_threshold=count_conf, iou_threshold=count_iou, max_det=max_det)
     report = run_val(weights, data, split=split, img_size=img_size, batch_size=batch_size, nms=nms,
                      count_nms=count_nms, per_source=per_source, figures=plots, device=device, out_dir=out_dir, force=force,
-                     progress=not quiet)
+                     progress=not quiet, slice_mode=slice_mode, slice_px=slice_px)
     d = report.result.detection
+    if report.sliced_tile_px is not None:
+        tw, th = report.sliced_tile_px
+        click.echo(f"sliced: images detected in {tw}x{th} tiles and stitched (--slice off to letterbox them whole)")
     click.echo(f"{split}: {d.num_images} images, {int(d.num_targets.sum())} boxes: P {d.precision:.3f} "
                f"R {d.recall:.3f} mAP@0.5 {d.map50:.3f} mAP@0.5:0.95 {d.map50_95:.3f}")
     c = report.result.counting

@@ -1,5 +1,6 @@
 """Build a detector from a command-line spec: ``classical[:INDEX]``, a weights file (``.pt``, ``.onnx``, ``.engine``)
-or the name of shipped weights (``yolov5n-maize`` → ``weights/yolov5n-maize.pt``, see :mod:`cropline.resources`)."""
+or the name of shipped weights (``yolov5n-maize`` → ``weights/yolov5n-maize.pt``, see :mod:`cropline.resources`),
+or a role (``forward`` → the cab-camera model, ``drone`` → the maize_uav model; :data:`ALIASES`)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,9 @@ from cropline.errors import InputError
 from cropline.resources import find_shipped, list_shipped
 
 CLASSICAL_INDICES = ("exg", "exgr", "hsv")
+#: Role names for shipped weights: ``--detector forward`` is the cab-camera (forward-view) model, ``drone`` the
+#: nadir model trained on maize_uav tiles. The files and their model cards are in ``weights/``.
+ALIASES = {"forward": "yolov5n-forward", "drone": "yolov5n-maize"}
 
 
 def build_detector(spec: str, *, conf: float | None = None, img_size: int | None = None,
@@ -29,6 +33,12 @@ def build_detector(spec: str, *, conf: float | None = None, img_size: int | None
                              field="--detector")
         return ClassicalDetector(index=index)
     path = find_shipped("weights", spec)
+    if path is None and spec in ALIASES:
+        path = find_shipped("weights", ALIASES[spec])
+        if path is None:
+            raise InputError(f"--detector {spec} means the shipped weights {ALIASES[spec]}.pt, which this "
+                             "installation lacks (weights ship in the repository checkout, not the wheel)",
+                             field="--detector", hint="pass a weights file, or --detector classical")
     if path is None:
         shipped = ", ".join(list_shipped("weights"))
         raise InputError("no such weights file (or use --detector classical)", path=Path(spec), field="--detector",

@@ -383,3 +383,47 @@ def validate(model, loader, names: tuple[str, ...], nms, *, device="cpu", count_
         model.train(was_training)
     return ValResult(detection.evaluate(), counting.evaluate() if any_points else None,
                      time.perf_counter() - start)
+
+
+def validate_detector(detector, count_detector, images, names: tuple[str, ...], *, progress: bool = False,
+                      desc: str = "val") -> ValResult:
+    """Like :func:`validate`, but image by image through deployed :class:`~cropline.detect.base.Detector` s, in
+    each image's own pixels.
+
+    This is the path for images much larger than the training tiles: ``detector`` is then a
+    :class:`~cropline.detect.sliced.SlicedDetector` that cuts each image like the training tiles and stitches
+    the boxes back, so mAP and counts describe what ``cropline predict`` reports on the whole image. ``detector``
+    carries the mAP thresholds (conf 0.001), ``count_detector`` the counting ones (conf 0.25). IoU is computed in
+    the original pixels against the YOLO labels.
+    """
+    import time
+
+    from tqdm import tqdm
+
+    from cropline.datasets.formats import (
+        label_path_for_image,
+        points_path_for_image,
+        read_points,
+        read_yolo_labels,
+        yolo_to_boxes,
+    )
+    from cropline.datasets.images import read_image_bgr
+
+    start = time.perf_counter()
+    detection = DetectionEvaluator(names)
+    counting = None
+    for path in tqdm(list(images), desc=desc, disable=not progress, leave=False):
+        path = Path(path)
+        image = read_image_bgr(path)
+        wh = (image.shape[1], image.shape[0])
+        gt = yolo_to_boxes(read_yolo_labels(label_path_for_image(path), num_classes=len(names)), wh)
+        d = detector(image)
+        detection.process(d.xyxy_px, d.confidence, d.class_id, gt.xyxy_px, gt.class_id)
+        points_file = points_path_for_image(path)
+        if points_file.is_file():
+            if counting is None:
+                counting = CountEvaluator(0.0)  # count_detector has applied its own threshold
+            c = count_detector(image)
+            counting.process(path.stem, c.xyxy_px, c.confidence, read_points(points_file))
+    return ValResult(detection.evaluate(), counting.evaluate() if counting is not None else None,
+                     time.perf_counter() - start)

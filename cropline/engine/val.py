@@ -19,7 +19,7 @@ from cropline.datasets.formats import load_dataset_yaml
 from cropline.detect.nms import NmsConfig
 from cropline.detect.yolo import YoloDetector
 from cropline.engine.data import DetectionDataset, collate
-from cropline.engine.evaluate import ValResult, plot_f1_curve, plot_pr_curve, validate
+from cropline.engine.evaluate import ValResult, plot_f1_curve, plot_pr_curve, validate, validate_detector
 from cropline.engine.plots import PlotCounts, count_plots
 from cropline.errors import ConfigError
 from cropline.fileio import atomic_dir, atomic_open
@@ -39,6 +39,7 @@ class ValReport:
     result: ValResult
     plots: PlotCounts | None
     out_dir: Path | None
+    sliced_tile_px: tuple[int, int] | None = None  # the tile size when the images were sliced
 
     def summary_dict(self) -> dict:
         out = {k: float(v) for k, v in self.result.as_dict().items()}
@@ -53,13 +54,20 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
             batch_size: int = 16, nms: NmsConfig | None = None, count_nms: NmsConfig | None = None,
             per_source: bool = False, figures: bool = False, mosaic_images: int = 16,
             device: str = "cpu", out_dir: str | Path | None = None, force: bool = False,
-            progress: bool = True) -> ValReport:
+            progress: bool = True, slice_mode: str = "auto",
+            slice_px: tuple[int, int] | None = None) -> ValReport:
     """Evaluate ``weights`` on ``split`` of the dataset YAML ``data``; write a report to ``out_dir`` if given.
 
     mAP uses ``nms`` (default conf 0.001, IoU 0.6); counts use ``count_nms`` (default conf 0.25, IoU 0.45:
     the boxes ``cropline predict`` would report). ``per_source`` also counts plants per source plot (tiles
     stitched back); ``figures`` adds ``f1_curve.png`` and ``predictions.jpg`` (a mosaic of the first
     ``mosaic_images`` images with the counting boxes) to the PR curve.
+
+    ``slice_mode`` (``auto``/``on``/``off``, as ``cropline predict --slice``): images much larger than the
+    training images (size recorded in the checkpoint, or ``slice_px``) are cut into tiles like the training
+    tiles, detected per tile and stitched back (:class:`~cropline.detect.sliced.SlicedDetector`), so the
+    metrics and counts are those of the whole image. ``auto`` does this only when some image of the split is
+    more than 1.5x a tile along an axis; the batched letterbox path is used otherwise.
     """
     nms = nms or NmsConfig(conf_threshold=0.001, iou_threshold=0.6, max_det=300)
     count_nms = count_nms or NmsConfig()
@@ -69,19 +77,27 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
     if dataset_spec.nc != spec.num_classes:
         raise ConfigError(f"the dataset has {dataset_spec.nc} classes, the model {spec.num_classes}",
                           path=data, field="nc")
-    dataset = DetectionDataset(dataset_spec.require_images(split), size, num_classes=spec.num_classes, cache=False)
-    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate, num_workers=0)
+    images = dataset_spec.require_images(split)
     model = model.to(torch.device(device))
-    result = validate(model, loader, spec.names, nms, device=device, count_nms=count_nms, progress=progress)
+    sliced = _sliced_detectors(model, spec, size, nms, count_nms, device, images, weights, slice_mode, slice_px)
+    if sliced is not None:
+        result = validate_detector(*sliced, images, spec.names, progress=progress)
+    else:
+        dataset = DetectionDataset(images, size, num_classes=spec.num_classes, cache=False)
+        loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate, num_workers=0)
+        result = validate(model, loader, spec.names, nms, device=device, count_nms=count_nms, progress=progress)
     plot_counts = None
     if per_source:
         detector = YoloDetector(model, spec.names, size, count_nms, device)
         plot_counts = count_plots(detector, data, split, progress=progress)
-    report = ValReport(result, plot_counts, None)
+    tile = tuple(sliced[0].tile_wh_px) if sliced is not None else None
+    report = ValReport(result, plot_counts, None, tile)
     if out_dir is None:
         return report
     with atomic_dir(out_dir, force=force) as tmp:
         summary = {"weights": str(weights), "data": str(data), "split": split, "img_size": size,
+                   "sliced": sliced is not None,
+                   "slice_px": list(sliced[0].tile_wh_px) if sliced is not None else None,
                    "conf_threshold": nms.conf_threshold, "iou_threshold": nms.iou_threshold,
                    "count_conf_threshold": count_nms.conf_threshold, "count_iou_threshold": count_nms.iou_threshold,
                    **report.summary_dict()}
@@ -98,7 +114,33 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
         if plot_counts is not None:
             _write_counts(tmp / "plot_counts.csv", plot_counts.plots, plot_counts.true_counts,
                           plot_counts.predicted_counts, "plot")
-    return ValReport(result, plot_counts, Path(out_dir))
+    return ValReport(result, plot_counts, Path(out_dir), tile)
+
+
+def _sliced_detectors(model, spec, size, nms, count_nms, device, images, weights, slice_mode, slice_px):
+    """The (mAP, counting) sliced detectors when this split is to be sliced, else ``None``."""
+    if slice_mode == "off":
+        return None
+    from PIL import Image
+
+    from cropline.detect.sliced import SlicedDetector
+    from cropline.models.checkpoint import training_image_wh
+
+    tile = tuple(slice_px) if slice_px else training_image_wh(weights)
+    if tile is None:
+        if slice_mode == "on":
+            raise ConfigError("this checkpoint does not record its training image size; give --slice-px WxH",
+                              path=weights, field="--slice")
+        return None
+    detectors = tuple(SlicedDetector(YoloDetector(model, spec.names, size, n, device), tile, mode=slice_mode)
+                      for n in (nms, count_nms))
+    if slice_mode == "auto":
+        def image_wh(path):
+            with Image.open(path) as im:
+                return im.size
+        if all(detectors[0].grid(image_wh(p)) is None for p in images):
+            return None
+    return detectors
 
 
 def _write_counts(path: Path, keys, true, pred, label: str) -> None:

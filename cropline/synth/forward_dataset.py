@@ -17,7 +17,11 @@ Varied per image (ranges in :class:`ForwardDatasetSpec` and :func:`random_view`)
 
 Labels: one class, ``maize``; weeds are drawn but not labelled (they are what the detector must ignore). Boxes
 smaller than ``min_box_px`` on their short side are dropped: near the horizon a seedling is a few pixels, and
-a box there teaches noise.
+a box there teaches noise. Dropping a box but keeping its plant in the picture would teach the opposite lie
+(a plant labelled as background), so by default (``crop_far``) the image is cut below the lowest dropped plant:
+what remains is the near field, where every maize plant is labelled. A first run that kept the far field
+(600 images, ~280 boxes an image, most under 8 px) plateaued at val mAP@0.5 0.16; the row fit needs the near
+plants, not the horizon.
 """
 
 from __future__ import annotations
@@ -45,6 +49,8 @@ from cropline.synth.texture import TextureSpec
 SIZES_PX = ((640, 480), (856, 480), (800, 600), (1280, 720))
 STAGES = ("V1", "V2", "V3", "V4", "V5", "V6")
 ROW_SPACINGS_MM = (450.0, 500.0, 600.0, 750.0, 762.0, 900.0)
+MIN_KEPT_SHARE = 0.3  # a far-field crop must keep this share of the image height, else the view is drawn again
+MAX_REDRAWS = 20
 SOILS_RGB = ((140, 130, 120), (120, 100, 82), (96, 82, 70), (150, 120, 95), (110, 108, 104))  # BGR-ish tones
 
 
@@ -58,6 +64,7 @@ class ForwardDatasetSpec:
     sizes_px: tuple[tuple[int, int], ...] = SIZES_PX
     max_side_px: int | None = None  # downscale every draw to at most this (fast tests, small models)
     min_box_px: float = 4.0
+    crop_far: bool = True  # cut the image below the lowest dropped (too small) plant; see the module docstring
     jpeg_quality: tuple[int, int] = (55, 95)
 
     def __post_init__(self) -> None:
@@ -123,8 +130,9 @@ def random_view(rng: np.random.Generator, spec: ForwardDatasetSpec, index: int) 
                 noise_dn=float(rng.uniform(0.0, 6.0)), jpeg_quality=int(rng.integers(lo, hi + 1)))
 
 
-def render_view(view: View, min_box_px: float) -> tuple[np.ndarray, ImageBoxes]:
-    """The image (after JPEG round trip) and its maize boxes."""
+def render_view(view: View, min_box_px: float, crop_far: bool = False) -> tuple[np.ndarray, ImageBoxes]:
+    """The image (after JPEG round trip) and its maize boxes; ``crop_far`` cuts off the rows of the image that
+    hold maize smaller than ``min_box_px``, so no plant left in the picture is unlabelled."""
     scene = FieldScene(view.field, view.camera.model())
     frame = scene.render(view.lateral_mm, view.forward_mm, view.heading_deg, motion_blur_mm=view.motion_blur_mm,
                          noise_dn=view.noise_dn, noise_seed=view.field.seed)
@@ -133,12 +141,25 @@ def render_view(view: View, min_box_px: float) -> tuple[np.ndarray, ImageBoxes]:
     p = frame.plants
     xyxy = p.xyxy_px
     side = np.minimum(xyxy[:, 2] - xyxy[:, 0], xyxy[:, 3] - xyxy[:, 1]) if len(xyxy) else np.zeros(0)
-    keep = (p.kind == KIND_MAIZE) & (side >= min_box_px)
+    maize = p.kind == KIND_MAIZE
+    keep = maize & (side >= min_box_px)
     h, w = image.shape[:2]
-    return image, ImageBoxes(xyxy[keep], np.zeros(int(keep.sum()), np.int64), (w, h))
+    xyxy = xyxy[keep]
+    # a plant cut by the image border is small only because it is cut: it does not mark the far field
+    inside = (p.xyxy_px[:, 0] > 1) & (p.xyxy_px[:, 1] > 1) & (p.xyxy_px[:, 2] < w - 1) & (p.xyxy_px[:, 3] < h - 1)
+    small = maize & ~keep & inside
+    if crop_far and small.any():
+        y_cut = int(min(h - 1, max(0.0, np.ceil(p.xyxy_px[small, 3].max()))))
+        image = np.ascontiguousarray(image[y_cut:])
+        xyxy = xyxy.copy()
+        xyxy[:, [1, 3]] = np.clip(xyxy[:, [1, 3]] - y_cut, 0.0, h - y_cut)
+        # a large plant cut by the line stays labelled when enough of it is left to look like a plant
+        xyxy = xyxy[(xyxy[:, 3] - xyxy[:, 1]) >= min_box_px]
+        h = h - y_cut
+    return image, ImageBoxes(xyxy, np.zeros(len(xyxy), np.int64), (w, h))
 
 
-VIEW_COLUMNS = ("image", "split", "width_px", "height_px", "fx_px", "k1", "height_mm", "pitch_deg", "roll_deg",
+VIEW_COLUMNS = ("image", "split", "width_px", "height_px", "kept_height_px", "fx_px", "k1", "height_mm", "pitch_deg", "roll_deg",
                 "yaw_deg", "lateral_mm", "heading_deg", "stage", "row_spacing_mm", "plant_spacing_mm",
                 "weeds_per_m2", "missing_rate", "straw_cover", "brightness", "sun_elevation_deg", "cloud_shadow",
                 "tractor_shadow", "motion_blur_mm", "noise_dn", "jpeg_quality", "boxes")
@@ -152,14 +173,19 @@ def build_forward_dataset(out: str | Path, spec: ForwardDatasetSpec, *, force: b
     rng = np.random.default_rng(spec.seed)
     n_val = int(round(spec.n_images * spec.val_fraction))
     counts = {"train": [0, 0], "val": [0, 0]}  # images, boxes
+    redrawn = 0
     with atomic_dir(out, force=force) as tmp:
         with open(tmp / "views.csv", "w", newline="") as fh:
             table = csv.writer(fh)
             table.writerow(VIEW_COLUMNS)
             for i in tqdm(range(spec.n_images), desc="forward dataset", unit="img", disable=not progress):
                 split = "val" if i < n_val else "train"  # every draw is independent: the first ones are val
-                view = random_view(rng, spec, i)
-                image, boxes = render_view(view, spec.min_box_px)
+                for _ in range(MAX_REDRAWS):  # a crop that leaves a sliver (tiny seedlings everywhere): draw again
+                    view = random_view(rng, spec, i)
+                    image, boxes = render_view(view, spec.min_box_px, spec.crop_far)
+                    if image.shape[0] >= MIN_KEPT_SHARE * view.camera.intrinsics.height_px:
+                        break
+                    redrawn += 1
                 name = f"fwd_{spec.seed}_{i:06d}"
                 (tmp / "images" / split).mkdir(parents=True, exist_ok=True)
                 cv2.imwrite(str(tmp / "images" / split / f"{name}.jpg"), image, [cv2.IMWRITE_JPEG_QUALITY, 97])
@@ -168,7 +194,7 @@ def build_forward_dataset(out: str | Path, spec: ForwardDatasetSpec, *, force: b
                 counts[split][1] += len(boxes.class_id)
                 c, m, f = view.camera.intrinsics, view.camera.mount, view.field
                 k1 = float(c.dist_coeffs[0]) if c.dist_coeffs.size else 0.0
-                table.writerow([f"images/{split}/{name}.jpg", split, c.width_px, c.height_px, round(c.fx, 2),
+                table.writerow([f"images/{split}/{name}.jpg", split, c.width_px, c.height_px, image.shape[0], round(c.fx, 2),
                                 round(k1, 4), round(m.height_mm), round(m.pitch_deg, 2), round(m.roll_deg, 2),
                                 round(m.yaw_deg, 2), round(view.lateral_mm, 1), round(view.heading_deg, 2), f.stage,
                                 f.row_spacing_mm, round(f.plant_spacing_mm), round(f.weeds_per_m2, 2),
@@ -184,4 +210,6 @@ def build_forward_dataset(out: str | Path, spec: ForwardDatasetSpec, *, force: b
             fh.write("# cropline synth forward-dataset: forward-view maize seedlings, exact boxes (views.csv)\n"
                      f"# seed {spec.seed}, {spec.n_images} images\n"
                      "path: .\ntrain: images/train\nval: images/val\nnames:\n  0: maize\n")
-    return {split: {"images": n, "boxes": b} for split, (n, b) in counts.items()}
+    out_counts: dict = {split: {"images": n, "boxes": b} for split, (n, b) in counts.items()}
+    out_counts["redrawn"] = redrawn
+    return out_counts

@@ -82,3 +82,40 @@ def test_shipped_model_counts_a_whole_plot_when_sliced() -> None:
         whole, cut = len(base(image)), len(sliced(image))
         assert sliced.last_tiles >= 4
         assert whole < 0.3 * truth and abs(cut - truth) <= 0.2 * truth, (plot, whole, cut, truth)
+
+
+def test_val_slices_whole_plots_and_counts_them(tmp_path: Path) -> None:
+    """`cropline val` on whole plots: sliced by default (counts near the truth), letterboxed whole with --slice off."""
+    if not PLOTS.is_dir():
+        pytest.skip(f"needs the shared maize_uav data at {PLOTS}")
+    import shutil
+
+    import cv2
+    from click.testing import CliRunner
+
+    from cropline.cli import cli
+
+    for plot in ("500004", "500005"):
+        for folder in ("images", "points", "labels"):
+            (tmp_path / folder / "val").mkdir(parents=True, exist_ok=True)
+        shutil.copy(PLOTS / "images" / f"{plot}.jpg", tmp_path / "images" / "val")
+        shutil.copy(PLOTS / "points" / f"{plot}.txt", tmp_path / "points" / "val")
+        h, w = cv2.imread(str(PLOTS / "images" / f"{plot}.jpg")).shape[:2]
+        uv = np.loadtxt(PLOTS / "points" / f"{plot}.txt", delimiter=",", ndmin=2)
+        lines = [f"0 {u / w:.6f} {v / h:.6f} {30 / w:.6f} {30 / h:.6f}" for u, v in uv]
+        (tmp_path / "labels" / "val" / f"{plot}.txt").write_text("\n".join(lines) + "\n")
+    (tmp_path / "data.yaml").write_text("path: .\ntrain: images/val\nval: images/val\nnames:\n  0: maize\n")
+    weights = str(REPO / "weights" / "yolov5n-maize.pt")
+    common = ["val", "--weights", weights, "--data", str(tmp_path / "data.yaml"), "--quiet"]
+    sliced = CliRunner().invoke(cli, common + ["--out", str(tmp_path / "sliced")])
+    whole = CliRunner().invoke(cli, common + ["--slice", "off", "--out", str(tmp_path / "whole")])
+    assert sliced.exit_code == 0 and whole.exit_code == 0, sliced.output + whole.output
+    assert "sliced: images detected in 516x458 tiles" in sliced.output and "sliced:" not in whole.output
+    import json
+
+    s = json.loads((tmp_path / "sliced" / "metrics.json").read_text())
+    wh = json.loads((tmp_path / "whole" / "metrics.json").read_text())
+    truth = np.mean([len((PLOTS / "points" / f"{p}.txt").read_text().split()) for p in ("500004", "500005")])
+    assert s["sliced"] and not wh["sliced"]
+    assert s["count_mae"] < 0.2 * truth < wh["count_mae"], (s["count_mae"], wh["count_mae"], truth)
+    assert s["recall"] > 2 * wh["recall"]

@@ -77,6 +77,20 @@ def test_detector_by_shipped_name(elsewhere):
         build_detector("no-such-model")
 
 
+def test_detector_by_role(elsewhere):
+    """``--detector forward`` / ``drone`` name the shipped cab-camera and drone models, from any folder."""
+    from cropline.detect.factory import ALIASES, build_detector
+    from cropline.detect.yolo import YoloDetector
+
+    for role, name in ALIASES.items():
+        if (REPO / "weights" / f"{name}.pt").is_file():
+            det = build_detector(role)
+            assert isinstance(det, YoloDetector) and det.names == ("maize",)
+        else:
+            with pytest.raises(InputError, match=f"--detector {role} means the shipped weights {name}.pt"):
+                build_detector(role)
+
+
 @pytest.mark.slow
 def test_readme_bench_from_a_temp_folder(elsewhere):
     """The README's ``cropline bench`` line (default --calib), with few frames."""

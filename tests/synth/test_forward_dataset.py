@@ -39,3 +39,27 @@ def test_forward_dataset_boxes_hold_green_plants(tmp_path: Path) -> None:
     assert again.exit_code == 0
     first = sorted((out / "labels" / "train").iterdir())[0]
     assert first.read_text() == (tmp_path / "fwd2" / "labels" / "train" / first.name).read_text()  # deterministic
+
+
+def test_far_field_is_cut_below_the_smallest_plant() -> None:
+    """crop_far keeps only the near field, where every maize plant is labelled; keep_far keeps the whole view."""
+    from cropline.synth.forward_dataset import ForwardDatasetSpec, random_view, render_view
+
+    spec = ForwardDatasetSpec(n_images=1, seed=3, max_side_px=320, min_box_px=8.0)
+    rng = np.random.default_rng(3)
+    for _ in range(10):  # as the dataset builder does: a view whose near field is a sliver is drawn again
+        view = random_view(rng, spec, 0)
+        near, near_boxes = render_view(view, 8.0, crop_far=True)
+        h = view.camera.intrinsics.height_px
+        if near.shape[0] >= 0.3 * h:
+            break
+    full, full_boxes = render_view(view, 8.0, crop_far=False)
+    assert full.shape[0] == h and near.shape[0] < h and near.shape[1] == full.shape[1]
+    cut = h - near.shape[0]
+    assert np.array_equal(near, full[cut:])  # the near field is the bottom of the same picture
+    sides = np.minimum(np.diff(near_boxes.xyxy_px[:, [0, 2]]), np.diff(near_boxes.xyxy_px[:, [1, 3]]))
+    assert len(near_boxes.xyxy_px) > 0 and np.all(sides >= 8.0 - 1e-9)
+    assert np.all(near_boxes.xyxy_px[:, 1] >= 0) and np.all(near_boxes.xyxy_px[:, 3] <= near.shape[0])
+    # every plant labelled in the full view whose box lies below the cut is labelled in the near field too
+    below = full_boxes.xyxy_px[full_boxes.xyxy_px[:, 1] >= cut]
+    assert len(near_boxes.xyxy_px) >= len(below)
