@@ -172,6 +172,11 @@ MODEL_CONFIGS: dict[str, YoloConfig] = {
     "yolov5s": YoloConfig(depth_multiple=0.33, width_multiple=0.50),
     "tia-yolov5n": YoloConfig(depth_multiple=0.33, width_multiple=0.25, **_TIA),
     "tia-yolov5s": YoloConfig(depth_multiple=0.33, width_multiple=0.50, **_TIA),
+    # the ablation (benchmarks/tia_ablation.py): TIA-YOLOv5n with one of its three additions taken out
+    "tia-yolov5n-no-transformer": YoloConfig(depth_multiple=0.33, width_multiple=0.25,
+                                             **{**_TIA, "backbone_transformer": False}),
+    "tia-yolov5n-no-cffi": YoloConfig(depth_multiple=0.33, width_multiple=0.25, **{**_TIA, "fusion": "concat"}),
+    "tia-yolov5n-no-asff": YoloConfig(depth_multiple=0.33, width_multiple=0.25, **{**_TIA, "asff": False}),
 }
 
 

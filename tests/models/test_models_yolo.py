@@ -36,7 +36,15 @@ def test_unknown_model_lists_valid_names():
         build_model("yolov9")
     for name in ("yolov5n", "yolov5s", "tia-yolov5n", "tia-yolov5s"):
         assert name in str(err.value)
-    assert set(list_models()) == {"yolov5n", "yolov5s", "tia-yolov5n", "tia-yolov5s"}
+    assert set(list_models()) == {"yolov5n", "yolov5s", "tia-yolov5n", "tia-yolov5s", "tia-yolov5n-no-transformer",
+                                  "tia-yolov5n-no-cffi", "tia-yolov5n-no-asff"}
+
+
+@pytest.mark.parametrize(("name", "missing"), [("tia-yolov5n-no-transformer", C3TR), ("tia-yolov5n-no-cffi", CFFI),
+                                               ("tia-yolov5n-no-asff", ASFF)])
+def test_ablation_variants_lack_exactly_one_addition(name, missing):
+    kinds = {type(m) for m in build_model(name).modules()}
+    assert missing not in kinds and ({C3TR, CFFI, ASFF} - {missing}) <= kinds
 
 
 @pytest.mark.parametrize("name", ["yolov5n", "tia-yolov5n"])
