@@ -37,6 +37,8 @@ from cropline.engine.augment import AugmentConfig
               help="Probability of pasting plant pixels from another image.")
 @click.option("--flipud", type=Number(0, 1), default=AugmentConfig.flipud, show_default=True, help="Vertical flip probability.")
 @click.option("--no-augment", is_flag=True, help="Turn every augmentation off.")
+@click.option("--weights", "init_weights", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Start from this checkpoint (transfer): tensors whose name and shape match are copied.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="runs/train", show_default=True)
 @click.option("--force", is_flag=True, help="Replace the contents of a non-empty --out.")
 @click.option("--resume", "resume_path", type=click.Path(exists=True, dir_okay=False),
@@ -45,7 +47,7 @@ from cropline.engine.augment import AugmentConfig
 @out_exists_ok("resume_path")
 def train(data, model_name, img_size, epochs, batch_size, nominal_batch, optimizer, lr0, lrf, schedule,
           warmup_epochs, seed, workers, device, val_every, checkpoint_every, cache, mosaic, copy_paste, flipud,
-          no_augment, out_dir, force, resume_path, quiet) -> None:
+          no_augment, init_weights, out_dir, force, resume_path, quiet) -> None:
     """Train a detector; writes last.pt, best.pt, metrics.csv and curves.png to --out.
 
     \b
@@ -69,7 +71,7 @@ def train(data, model_name, img_size, epochs, batch_size, nominal_batch, optimiz
             batch_size=batch_size, nominal_batch=nominal_batch, optimizer=optimizer, lr0=lr0, lrf=lrf,
             schedule=schedule, warmup_epochs=warmup_epochs, seed=seed, workers=workers, device=device,
             val_every=val_every, checkpoint_every=checkpoint_every, cache="auto" if cache is None else cache,
-            augment=augment)
+            augment=augment, init_weights=str(Path(init_weights).resolve()) if init_weights else None)
         result = train_run(config, out_dir, force=force, progress=not quiet)
     if result.rank != 0:  # under torchrun only rank 0 reports
         return

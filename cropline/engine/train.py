@@ -82,6 +82,9 @@ class TrainConfig:
         cache: keep resized images in RAM (``"auto"``: if under 4 GiB).
         device: ``"auto"``, ``"cpu"``, ``"cuda"`` (under torchrun: the local rank's GPU).
         augment, loss: see :class:`~cropline.engine.augment.AugmentConfig`, :class:`~cropline.engine.loss.LossConfig`.
+        init_weights: a checkpoint to start from (transfer learning): every tensor whose name and shape match
+            is copied, the rest keep their fresh initialisation (:func:`init_from_checkpoint`). A resumed run
+            ignores it (its state comes from ``last.pt``).
     """
 
     data: str
@@ -112,6 +115,7 @@ class TrainConfig:
     device: str = "auto"
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     loss: LossConfig = field(default_factory=LossConfig)
+    init_weights: str | None = None
 
     def __post_init__(self) -> None:
         model_config(self.model)  # unknown names fail here, listing the valid ones
@@ -236,7 +240,8 @@ def _worker_init(_worker_id: int) -> None:
 class _Run:
     """One training process's state; :meth:`fit` runs (or continues) the epochs."""
 
-    def __init__(self, config: TrainConfig, out_dir: Path, *, progress: bool = True) -> None:
+    def __init__(self, config: TrainConfig, out_dir: Path, *, progress: bool = True,
+                 resuming: bool = False) -> None:
         from cropline.datasets.formats import load_dataset_yaml
 
         self.config, self.out_dir, self.progress = config, out_dir, progress
@@ -254,7 +259,13 @@ class _Run:
         spec.require_images("train")
         self.names = spec.names
         torch.manual_seed(config.seed)
-        model = build_model(config.model, num_classes=len(self.names), img_size=config.img_size).to(self.device)
+        model = build_model(config.model, num_classes=len(self.names), img_size=config.img_size)
+        self.init_report = init_from_checkpoint(model, config.init_weights) if config.init_weights and not resuming \
+            else None
+        if self.init_report and self.env.is_main:
+            r = self.init_report
+            tqdm.write(f"started from {r['from']}: {r['copied']} of {r['of']} tensors copied")
+        model = model.to(self.device)
         self.spec = ModelSpec(config.model, model.config, len(self.names), config.img_size, self.names)
         self.data_info = {"image_wh_px": _median_image_wh(spec.images("train"))}
         self.model: nn.Module = model
@@ -512,13 +523,31 @@ def resume(last_pt: str | Path, *, progress: bool = True, stop_after_batches: in
     config = TrainConfig.from_dict(state["config"])
     if int(state["epoch"]) >= config.epochs:
         raise InputError(f"this run already finished its {config.epochs} epochs", path=last_pt)
-    run = _Run(config, last_pt.parent, progress=progress)
+    run = _Run(config, last_pt.parent, progress=progress, resuming=True)
     run.load_training_state(state)
     try:
         return run.fit(stop_after_batches=stop_after_batches)
     finally:
         if run.env.distributed and torch.distributed.is_initialized():
             torch.distributed.destroy_process_group()
+
+
+def init_from_checkpoint(model: nn.Module, path: str | Path) -> dict:
+    """Copy into ``model`` every tensor of checkpoint ``path`` whose name and shape match; returns the counts.
+
+    The usual transfer start (YOLOv5's ``--weights``): a detector trained on drone tiles gives a forward-view
+    model its low-level filters; a head with another number of classes keeps its fresh initialisation. Refuses
+    a checkpoint that matches nothing, which is another architecture rather than a start.
+    """
+    _, payload = read_checkpoint(path)
+    src = payload["state_dict"]
+    own = model.state_dict()
+    matched = {k: v.to(own[k].dtype) for k, v in src.items() if k in own and tuple(v.shape) == tuple(own[k].shape)}
+    if not matched:
+        raise ConfigError("no tensor of this checkpoint fits the model being trained", path=path,
+                          field="--weights")
+    model.load_state_dict(matched, strict=False)
+    return {"copied": len(matched), "of": len(own), "from": str(path)}
 
 
 def _median_image_wh(images, sample: int = 200) -> list[int]:

@@ -178,3 +178,40 @@ def test_exports_people_have_train_and_validate_as_they_are(toy_yaml, tmp_path, 
     r = CliRunner().invoke(cli, ["val", "--weights", str(out / "best.pt"), "--data", str(data), "--quiet"])
     assert r.exit_code == 0, r.output
     assert "val: 2 images" in r.output
+
+
+def test_transfer_start_copies_matching_tensors(tmp_path):
+    """--weights: a fresh model takes every tensor whose name and shape match; TIA takes the shared backbone."""
+    from pathlib import Path
+
+    from cropline.engine.train import init_from_checkpoint
+    from cropline.models.yolo import build_model
+
+    shipped = Path(__file__).resolve().parents[2] / "weights" / "yolov5n-maize.pt"
+    if not shipped.is_file():
+        pytest.skip("no shipped weights in this checkout")
+    _, payload = read_checkpoint(shipped)
+    plain = build_model("yolov5n", num_classes=1, img_size=SIZE)
+    report = init_from_checkpoint(plain, shipped)
+    assert report["copied"] == report["of"] == len(payload["state_dict"])
+    assert all(torch.equal(v, payload["state_dict"][k].float()) for k, v in plain.state_dict().items())
+    tia = build_model("tia-yolov5n", num_classes=1, img_size=SIZE)
+    part = init_from_checkpoint(tia, shipped)
+    assert 0 < part["copied"] < part["of"]
+    stem = "stage1.conv.weight" if "stage1.conv.weight" in payload["state_dict"] else next(iter(payload["state_dict"]))
+    assert torch.equal(tia.state_dict()[stem], payload["state_dict"][stem].float())
+
+
+def test_train_cli_starts_from_weights(toy_yaml, tmp_path):
+    from pathlib import Path
+
+    shipped = Path(__file__).resolve().parents[2] / "weights" / "yolov5n-maize.pt"
+    if not shipped.is_file():
+        pytest.skip("no shipped weights in this checkout")
+    r = CliRunner().invoke(cli, ["train", "--data", str(toy_yaml), "--model", "yolov5n", "--img", str(SIZE),
+                                 "--epochs", "1", "--batch", "4", "--workers", "0", "--weights", str(shipped),
+                                 "--quiet", "--out", str(tmp_path / "t")])
+    assert r.exit_code == 0, r.output
+    assert "tensors copied" in r.output
+    _, state = read_checkpoint(tmp_path / "t" / "last.pt")
+    assert state["training"]["config"]["init_weights"] == str(shipped.resolve())
