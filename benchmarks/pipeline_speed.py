@@ -14,9 +14,10 @@ The reference is any git revision (``--ref``): its ``cropline/`` is extracted wi
 temporary folder and imported from there in a child process; the working tree's runs in another. Children
 alternate round by round (ref, new, new, ref, …) so that the ratios are fair on a noisy shared machine; each
 child renders nothing (the drives are rendered once into ``--drives``, an mp4 each, so codec artefacts are in)
-and runs every frame once after a short warm-up. Timings per frame: wall clock and this thread's CPU time
-(``--cpu-time`` tables the latter: on an overloaded machine it is closer to what an idle core takes), the
-pipeline's own stage split (``FrameResult.latency_ms``: detect, project, fit, filter).
+and runs every frame once after a short warm-up. Timings per frame: wall clock, or with ``--cpu-time`` this
+thread's CPU time (on an overloaded machine closer to what an idle core takes), for the whole frame and for the
+pipeline's own stage split (``FrameResult.latency_ms``: detect, project, fit, filter). ``--overlay FILE …``: the
+new variant is the reference plus only those working-tree files (others' unfinished edits left out).
 
 Same result: every frame's boxes (count and max corner difference, px), raw offset (the per-frame measurement)
 and filtered offset (mm) of the two variants are compared and the largest differences printed.
@@ -36,6 +37,7 @@ import argparse  # noqa: E402
 import io  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
+import shutil  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tarfile  # noqa: E402
@@ -134,6 +136,9 @@ def child(args: argparse.Namespace) -> None:
 
     assert Path(cropline.__file__).resolve().is_relative_to(Path(args.src).resolve()), cropline.__file__
     cv2.setNumThreads(args.threads[0])
+    wall = time.perf_counter
+    if args.cpu_time:  # the pipeline's own stage timings (perf_counter) become this thread's CPU time
+        time.perf_counter = time.thread_time
     result = {}
     for name, kind, video, speed in cases(args.drives, not args.no_video):
         frames = read_frames(video, args.frames)
@@ -154,9 +159,9 @@ def child(args: argparse.Namespace) -> None:
         stage = np.zeros((n, len(STAGES)))
         boxes, counts = [], np.zeros(n, np.int64)
         for i, img in enumerate(frames):
-            c0, t0 = time.thread_time(), time.perf_counter()
+            c0, t0 = time.thread_time(), wall()
             res = pipe.process(img, i / 30.0, i)
-            t1, c1 = time.perf_counter(), time.thread_time()
+            t1, c1 = wall(), time.thread_time()
             rec["wall_ms"][i], rec["cpu_ms"][i] = (t1 - t0) * 1000, (c1 - c0) * 1000
             stage[i] = [res.latency_ms[s] for s in STAGES]
             if res.measurement is not None:
@@ -258,6 +263,9 @@ def main() -> None:
     ap.add_argument("--drives", type=Path, default=ROOT / "runs" / "pipeline_speed_drives")
     ap.add_argument("--no-video", action="store_true", help="skip the real video even if present")
     ap.add_argument("--cpu-time", action="store_true", help="table thread CPU time instead of wall time")
+    ap.add_argument("--overlay", nargs="+", default=None, metavar="FILE",
+                    help="new = the reference with only these working-tree files (paths from the repository root, "
+                         "under cropline/) instead of the whole working tree: leaves out others' unfinished edits")
     ap.add_argument("--json", type=Path, default=None, help="write the numbers here")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--src", type=Path, default=ROOT, help=argparse.SUPPRESS)
@@ -277,6 +285,11 @@ def main() -> None:
     summary: dict = {"ref": args.ref, "rounds": args.rounds, "threads": {}}
     with tempfile.TemporaryDirectory() as tmp:
         src = {"ref": extract(args.ref, Path(tmp) / "ref"), "new": ROOT}
+        if args.overlay:  # the reference plus only these files of the working tree
+            src["new"] = extract(args.ref, Path(tmp) / "new")
+            for name in args.overlay:
+                (src["new"] / name).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(ROOT / name, src["new"] / name)
         for threads in args.threads:
             runs: dict[str, list[dict]] = {"ref": [], "new": []}
             for r in range(args.rounds):
@@ -285,7 +298,7 @@ def main() -> None:
                     cmd = [sys.executable, __file__, "--child", "--src", str(src[variant]), "--out", str(out),
                            "--threads", str(threads), "--warmup", str(args.warmup), "--drives", str(args.drives)]
                     cmd += (["--frames", str(args.frames)] if args.frames else []) + (
-                        ["--no-video"] if args.no_video else [])
+                        ["--no-video"] if args.no_video else []) + (["--cpu-time"] if args.cpu_time else [])
                     subprocess.run(cmd, check=True, cwd=tmp)
                     with np.load(out) as z:
                         runs[variant].append(dict(z))

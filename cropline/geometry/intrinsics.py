@@ -71,6 +71,11 @@ class CameraIntrinsics:
         return cls(k, np.asarray(dist_coeffs, dtype=np.float64), width_px, height_px)
 
     @property
+    def _no_distortion(self) -> bool:
+        """All distortion coefficients zero (but present) and no skew: OpenCV's undistortion is a scaling."""
+        return bool(self.dist_coeffs.size and self.camera_matrix[0, 1] == 0.0 and not self.dist_coeffs.any())
+
+    @property
     def fx(self) -> float:
         return float(self.camera_matrix[0, 0])
 
@@ -116,6 +121,18 @@ class CameraIntrinsics:
             x = (uv[:, 0, 0] - k[0, 2] - k[0, 1] * (uv[:, 0, 1] - k[1, 2]) / k[1, 1]) / k[0, 0]
             y = (uv[:, 0, 1] - k[1, 2]) / k[1, 1]
             return np.column_stack((x, y))
+        if self._no_distortion:
+            # what OpenCV computes with all-zero coefficients, bit for bit (it multiplies by 1/f; its distortion
+            # step, tilt and rectification are then exact identities, and a non-finite coordinate makes both
+            # NaN), without its per-point iteration
+            k = self.camera_matrix
+            out = np.empty((len(uv), 2))
+            np.multiply(uv[:, 0, 0] - k[0, 2], 1.0 / k[0, 0], out=out[:, 0])
+            np.multiply(uv[:, 0, 1] - k[1, 2], 1.0 / k[1, 1], out=out[:, 1])
+            bad = ~np.isfinite(out.sum(axis=1))
+            if bad.any():
+                out[bad] = np.nan
+            return out
         out = undistort_points_iter(uv, self.camera_matrix, self.dist_coeffs, _UNDISTORT_CRITERIA)
         return out.reshape(-1, 2)
 

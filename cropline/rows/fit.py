@@ -224,9 +224,10 @@ def estimate_row_pattern(xy_mm: np.ndarray, weight: np.ndarray, cfg: RowFitConfi
         angles = centre + np.arange(-cfg.tracking_window_deg, cfg.tracking_window_deg + 1e-9, cfg.heading_step_deg)
         angles = np.clip(angles, -cfg.max_heading_deg, cfg.max_heading_deg)
     slopes = np.tan(np.radians(angles))
-    lateral = x[None, :] - slopes[:, None] * y[None, :]
-    phase = np.exp(2j * np.pi * lateral / s)
-    resultant = phase @ w
+    # the phasor of X − b·Y is that of X times that of −b·Y: the X part (with the weights) once for every slope
+    wx = w * np.exp((2j * np.pi / s) * x)
+    ky = (-2j * np.pi / s) * y
+    resultant = np.exp(np.multiply.outer(slopes, ky)) @ wx
     best = int(np.argmax(np.abs(resultant)))
     # refine the slope by golden-section search within one grid step of the best candidate
     step = math.radians(cfg.heading_step_deg)
@@ -234,7 +235,7 @@ def estimate_row_pattern(xy_mm: np.ndarray, weight: np.ndarray, cfg: RowFitConfi
     lo, hi = math.tan(best_angle - step), math.tan(best_angle + step)
 
     def conc(b: float) -> float:
-        return float(abs(np.exp(2j * np.pi * (x - b * y) / s) @ w))
+        return float(abs(np.exp(b * ky) @ wx))
 
     g = (math.sqrt(5) - 1) / 2
     a, b = min(lo, hi), max(lo, hi)
@@ -250,7 +251,7 @@ def estimate_row_pattern(xy_mm: np.ndarray, weight: np.ndarray, cfg: RowFitConfi
             c2 = a + g * (b - a)
             f2 = conc(c2)
     slope = 0.5 * (a + b)
-    r = np.exp(2j * np.pi * (x - slope * y) / s) @ w
+    r = np.exp(slope * ky) @ wx
     phase_x0 = float(np.angle(r) / (2 * np.pi) * s)
     return phase_x0, float(slope), float(abs(r))
 
@@ -389,51 +390,105 @@ def _joint_irls(xy: np.ndarray, w: np.ndarray, p0: np.ndarray, cfg: RowFitConfig
     p = np.array(p0[: degree + 1], dtype=np.float64)
     if len(p) < degree + 1:
         p = np.concatenate((p, np.zeros(degree + 1 - len(p))))
-    y = xy[:, 1]
-    near = y <= y_limit_mm
+    x, y = xy[:, 0], xy[:, 1]
+    near = None if y_limit_mm == math.inf else y <= y_limit_mm
+    # a residual under the Tukey scale is inside its row's band already when the scale is below the band
+    band_implied = near is None and c < cfg.band_fraction * s * (1 - 1e-9) and cfg.max_rows >= 0
     cov = np.full((degree + 1, degree + 1), np.nan)
     tw = np.zeros(len(xy))
+    a = np.empty((len(xy), degree + 1))
+    a[:, 0] = 1.0
+    yy = 0.5 * y * y if degree > 1 else None
+    last = None  # what the covariance of the last iteration's solution needs (computed once, after the loop)
     for _ in range(iterations):
-        k, inside, res = _assign_poly(xy, p, cfg)
-        tw = np.where(inside & near & (np.abs(res) < c), (1 - (res / c) ** 2) ** 2, 0.0) * w
-        if tw.sum() <= 0 or np.count_nonzero(tw) < degree + 2:
+        # the assignment of _assign_poly, without its copies: row k, residual to it, inside the band
+        line = p[0] + p[1] * y
+        rel = (x - (line + p[2] * yy if degree > 1 else line)) / s
+        k = np.rint(rel)
+        res = (rel - k) * s
+        if band_implied:
+            use = (np.abs(res) < c) & (np.abs(k) <= cfg.max_rows)
+        else:
+            use = (np.abs(rel - k) <= cfg.band_fraction) & (np.abs(k) <= cfg.max_rows) & (np.abs(res) < c)
+            if near is not None:
+                use &= near
+        u = res / c
+        u *= u
+        np.subtract(1.0, u, out=u)
+        u *= u
+        tw = np.where(use, u, 0.0)
+        tw *= w
+        sw = float(tw.sum())
+        nnz = int(np.count_nonzero(tw))
+        if sw <= 0 or nnz < degree + 2:
             return None
-        sw = tw.sum()
-        yc = (tw * y).sum() / sw
-        if (tw * (y - yc) ** 2).sum() / sw < 50.0**2:  # rows need at least ~decimetres of extent
+        yc = float(tw @ y) / sw
+        t = y - yc
+        if float(tw @ (t * t)) / sw < 50.0**2:  # rows need at least ~decimetres of extent
             return None
-        t = (y - yc) / 1000.0  # metres about the weighted centre: a well-conditioned design
-        cols = [np.ones_like(t), t] + ([0.5 * t * t] if degree > 1 else [])
-        a = np.column_stack(cols)
-        target = xy[:, 0] - k * s
-        sq = np.sqrt(tw)
-        ata = (a * tw[:, None]).T @ a
-        try:
-            q = np.linalg.solve(ata, (a * tw[:, None]).T @ target)
-        except np.linalg.LinAlgError:
+        t /= 1000.0  # metres about the weighted centre: a well-conditioned design
+        a[:, 1] = t
+        if degree > 1:
+            np.multiply(t, 0.5 * t, out=a[:, 2])
+        target = x - k * s
+        atw = a.T * tw
+        ata = atw @ a
+        q = _solve_small(ata.tolist(), (atw @ target).tolist())
+        if q is None:
             return None
         # back to X = x0 + slope·Y + ½κY² (Y in mm)
         b_m = q[1] / 1000.0
         kap = q[2] / 1e6 if degree > 1 else 0.0
         new = np.array([q[0] - b_m * yc + 0.5 * kap * yc * yc, b_m - kap * yc] + ([kap] if degree > 1 else []))
-        r = (target - a @ q) * sq
-        dof = max(np.count_nonzero(tw) - len(q), 1)
-        sigma2 = float((r * r).sum() / max(sw, 1e-12) * np.count_nonzero(tw) / dof)
-        cov_q = np.linalg.pinv(ata) * sigma2 * sw / max(np.count_nonzero(tw), 1)
-        # Jacobian of new w.r.t. q
-        jac = np.zeros((len(new), len(q)))
-        jac[0, 0] = 1.0
-        jac[0, 1], jac[1, 1] = -yc / 1000.0, 1 / 1000.0
-        if degree > 1:
-            jac[0, 2], jac[1, 2], jac[2, 2] = 0.5 * yc * yc / 1e6, -yc / 1e6, 1 / 1e6
-        cov = jac @ cov_q @ jac.T
+        last = (ata, target - a @ np.array(q), tw, sw, nnz, yc, len(q))
         converged = abs(new[0] - p[0]) < 1e-3 and abs(new[1] - p[1]) < 1e-7 and (
             degree < 2 or abs(new[2] - p[2]) < 1e-12)
         p = new
         if converged:
             break
+    if last is not None:
+        ata, resid, tw_last, sw, nnz, yc, n_q = last
+        r = resid * np.sqrt(tw_last)
+        dof = max(nnz - n_q, 1)
+        sigma2 = float((r * r).sum() / max(sw, 1e-12) * nnz / dof)
+        cov_q = np.linalg.pinv(ata) * sigma2 * sw / max(nnz, 1)
+        # Jacobian of p w.r.t. q
+        jac = np.zeros((len(p), n_q))
+        jac[0, 0] = 1.0
+        jac[0, 1], jac[1, 1] = -yc / 1000.0, 1 / 1000.0
+        if degree > 1:
+            jac[0, 2], jac[1, 2], jac[2, 2] = 0.5 * yc * yc / 1e6, -yc / 1e6, 1 / 1e6
+        cov = jac @ cov_q @ jac.T
     k, inside, _ = _assign_poly(xy, p, cfg)
     return _JointSolution(p, cov, k, inside, tw)
+
+
+def _solve_small(m: list[list[float]], rhs: list[float]) -> list[float] | None:
+    """``m⁻¹·rhs`` for a small (2×2, 3×3) system, Gaussian elimination with partial pivoting in Python floats
+    (what ``np.linalg.solve`` does, without its per-call overhead, which dominated an IRLS iteration); ``None`` for
+    a singular or non-finite system."""
+    n = len(rhs)
+    m = [row[:] + [rhs[i]] for i, row in enumerate(m)]
+    for col in range(n):
+        piv = max(range(col, n), key=lambda i: abs(m[i][col]))
+        if not m[piv][col] != 0.0 or not math.isfinite(m[piv][col]):
+            return None
+        m[col], m[piv] = m[piv], m[col]
+        pr = m[col]
+        inv = 1.0 / pr[col]
+        for i in range(col + 1, n):
+            f = m[i][col] * inv
+            if f != 0.0:
+                row = m[i]
+                for j in range(col, n + 1):
+                    row[j] -= f * pr[j]
+    out = [0.0] * n
+    for i in range(n - 1, -1, -1):
+        acc = m[i][n]
+        for j in range(i + 1, n):
+            acc -= m[i][j] * out[j]
+        out[i] = acc / m[i][i]
+    return out if all(math.isfinite(v) for v in out) else None
 
 
 def _curve_start(xy: np.ndarray, w: np.ndarray, line: _JointSolution, cfg: RowFitConfig) -> np.ndarray:
@@ -451,16 +506,17 @@ def _curve_start(xy: np.ndarray, w: np.ndarray, line: _JointSolution, cfg: RowFi
     k_step = max(0.2 * s / max(span, 1000.0) ** 2, kmax / 60.0)
     kappas = np.arange(-kmax, kmax + 1e-15, k_step)
     d_slope = np.tan(np.radians(np.arange(-2.0, 2.0 + 1e-9, 0.25)))
-    best, best_val = (line.p[0], line.p[1], 0.0), -1.0
-    for kap in kappas:
-        slopes = line.p[1] - kap * y_mean + d_slope
-        lateral = x[None, :] - slopes[:, None] * y[None, :] - 0.5 * kap * y * y
-        r = np.exp(2j * np.pi * lateral / s) @ wn
-        j = int(np.argmax(np.abs(r)))
-        if abs(r[j]) > best_val:
-            best_val = float(abs(r[j]))
-            phase = float(np.angle(r[j]) / (2 * np.pi) * s)
-            best = (phase, float(slopes[j]), float(kap))
+    # the phasor of X − slope·Y − ½κY², slope = p₁ − κ·ȳ + δ, factorises into one of X − p₁·Y, one of
+    # κ·(ȳ·Y − ½Y²) and one of −δ·Y: the (κ, δ) grid of resultants is one matrix product
+    k2 = 2j * np.pi / s
+    base = wn * np.exp(k2 * (x - line.p[1] * y))
+    bend = np.exp(np.multiply.outer(kappas, k2 * (y_mean * y - 0.5 * y * y)))
+    tilt = np.exp(np.multiply.outer(-k2 * y, d_slope))
+    r = (bend * base) @ tilt
+    # the first best (κ, then δ), as a scan over κ keeping a strictly better one would find
+    i, j = divmod(int(np.argmax(np.abs(r))), len(d_slope))
+    kap = float(kappas[i])
+    best = (float(np.angle(r[i, j]) / (2 * np.pi) * s), float(line.p[1] - kap * y_mean + d_slope[j]), kap)
     phase, slope, kap = best
     # the row through x0 nearest the line's target row (at the points' centre, where both agree best)
     x_line = line.p[0] + line.p[1] * y_mean

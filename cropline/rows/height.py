@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cropline.rows.fit import RowCurveTractor, RowFit
+from cropline.rows.fit import RowCurveTractor, RowFit, _solve_small
 
 #: Heights the estimator may report (mm): below the soil by a little (a drooping leaf's tip as the anchor) to a
 #: tall crop.
@@ -122,7 +122,7 @@ def _height_step(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: RowFit, row
     q = (slope_i * (c[1] - y) - (c[0] - x)) / (c[2] - assumed_height_mm)
     if np.ptp(q) < 0.05:  # the rows all lie at the same side distance: no leverage
         return None
-    yc = float(np.average(y, weights=w))
+    yc = float((y * w).sum() / w.sum())  # = np.average(y, weights=w)
     t = (y - yc) / 1000.0
     cols = [np.ones_like(t), t] + ([0.5 * t * t] if kappa != 0.0 else []) + [q]
     a = np.column_stack(cols)
@@ -131,11 +131,11 @@ def _height_step(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: RowFit, row
     tw = w.copy()
     # Tukey re-weighting on the height-corrected residuals, from a wide scale (rows moved by the wrong height)
     for cst in (0.35 * row_spacing_mm, 0.2 * row_spacing_mm, 1.5 * inlier_mm, 1.5 * inlier_mm):
-        ata = (a * tw[:, None]).T @ a
-        try:
-            sol = np.linalg.solve(ata, (a * tw[:, None]).T @ target)
-        except np.linalg.LinAlgError:
+        atw = a.T * tw
+        sol = _solve_small((atw @ a).tolist(), (atw @ target).tolist())
+        if sol is None:  # singular, or not finite (then no residual would be under the scale either)
             return None
+        sol = np.array(sol)
         res = target - a @ sol
         tw = np.where(np.abs(res) < cst, (1 - (res / cst) ** 2) ** 2, 0.0) * w
         if np.count_nonzero(tw) < len(cols) + 4:

@@ -68,11 +68,13 @@ def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: flo
     above ``ridge_fraction`` of its maximum. Boxes without mask pixels fall back to their centre.
 
     The box is ``[int(u1), ceil(u2)]`` × ``[int(v1), ceil(v2)]`` (one pixel past the detector's exclusive corner,
-    clipped to the image). One distance transform for the image; then all boxes at once, with no Python loop
-    over boxes (a frame has hundreds): every box row is a contiguous slice of the flattened transform, so the
-    pixels of all boxes are one gather, each box's maximum a ``maximum.reduceat`` over its rows, and the ridge
-    sums one ``bincount`` each over the pixels at or above their box's threshold. Overlapping boxes each see all
-    their pixels, as a per-box crop does. Same points as cropping box by box, up to float rounding (float64 sums
+    clipped to the image). One distance transform for the image; then the small boxes all at once, with no
+    Python loop over them (a frame has hundreds): every box row is a contiguous slice of the flattened
+    transform, so the pixels of all boxes are one gather, each box's maximum a ``maximum.reduceat`` over its
+    rows, and the ridge sums one ``bincount`` each over the pixels at or above their box's threshold; the few
+    large boxes (over :data:`_MASK_POINTS_CROP_PX` pixels, most of the pixels) each by three OpenCV passes over
+    its crop (maximum, threshold, moments), cheaper than gathering them. Overlapping boxes each see all their
+    pixels, as a per-box crop does. Same points as cropping box by box, up to float rounding (float64 sums
     instead of float32 ones: below 1e-4 px).
     """
     boxes = np.asarray(xyxy_px, dtype=np.float64).reshape(-1, 4)
@@ -86,11 +88,21 @@ def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: flo
     bw = np.maximum(np.minimum(np.ceil(boxes[:, 2]).astype(np.int64) + 1, w) - a, 0)
     bh = np.maximum(np.minimum(np.ceil(boxes[:, 3]).astype(np.int64) + 1, h) - b, 0)
     bh[bw == 0] = 0
+    area = bw * bh
+    # a large box costs more in the gather than in OpenCV's own passes over its crop; a small one the other way
+    big = area > _MASK_POINTS_CROP_PX
+    for i in np.flatnonzero(big):
+        uv = _ridge_centroid_crop(dist[b[i]:b[i] + bh[i], a[i]:a[i] + bw[i]], ridge_fraction)
+        if uv is not None:
+            out[i] = (a[i] + uv[0] + 0.5, b[i] + uv[1] + 0.5)
+    small = np.flatnonzero(~big)
+    if len(small) == 0:
+        return out
     # boxes in chunks of at most _MASK_POINTS_CHUNK_PX pixels together (memory), usually one chunk
-    cum = np.cumsum(bw * bh)
+    cum = np.cumsum(area[small])
     chunk = cum // _MASK_POINTS_CHUNK_PX
     for c in np.unique(chunk):
-        sel = np.flatnonzero(chunk == c)
+        sel = small[chunk == c]
         ok, uv = _ridge_centroids(dist, a[sel], b[sel], bw[sel], bh[sel], ridge_fraction)
         out[sel[ok]] = uv[ok]
     return out
@@ -98,6 +110,25 @@ def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: flo
 
 #: Box pixels gathered at once by :func:`mask_points_uv` (a 640×480 frame with hundreds of boxes has ~0.3 M).
 _MASK_POINTS_CHUNK_PX = 1 << 22
+#: Boxes larger than this (pixels) are measured on their own crop (:func:`_ridge_centroid_crop`): a rendered
+#: 640×480 frame has ~250 boxes, of which the ~7 above this hold 60 % of the box pixels; a box costs OpenCV about
+#: as much as the gather of ~500 pixels.
+_MASK_POINTS_CROP_PX = 1024
+
+
+def _ridge_centroid_crop(crop: np.ndarray, ridge_fraction: float) -> tuple[float, float] | None:
+    """The ridge centroid of one box's crop of the distance transform (float32), relative to the crop's corner;
+    ``None`` without a mask pixel. The same threshold as :func:`_ridge_centroids` (``ridge_fraction`` × the
+    maximum, rounded to float32, pixels at or above it); sums in float64 by ``cv2.moments`` (another order than
+    ``bincount``'s: the same point up to ~1e-12 px)."""
+    peak = cv2.minMaxLoc(crop)[1]
+    if not peak > 0:
+        return None
+    threshold = np.float32(ridge_fraction * float(np.float32(peak)))
+    # THRESH_TOZERO keeps the pixels strictly above its threshold: the float32 just below ours keeps those at it
+    _, ridge = cv2.threshold(crop, float(np.nextafter(threshold, np.float32(-np.inf))), 0.0, cv2.THRESH_TOZERO)
+    m = cv2.moments(ridge)
+    return m["m10"] / m["m00"], m["m01"] / m["m00"]
 
 
 def _ridge_centroids(dist: np.ndarray, a: np.ndarray, b: np.ndarray, bw: np.ndarray, bh: np.ndarray,
