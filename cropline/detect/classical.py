@@ -104,7 +104,8 @@ def vegetation_index(image_bgr: np.ndarray, index: VegetationIndex = "exg", *, m
     the values are bit-identical to it (which matters: Otsu's threshold lands on index values, and a 1-ulp change
     of every pixel moves it and flips mask pixels), only several times faster — a few passes over uint8/uint16
     planes and float32 results instead of NumPy's float32 copy of the image, strided channel views and
-    temporaries. ``2g − r`` is one rounding either way, so ``cv2.addWeighted`` may compute it.
+    temporaries, in strips of rows small enough that those planes stay in the cache. ``2g − r`` is one rounding
+    either way, so ``cv2.addWeighted`` may compute it.
 
     Args:
         image_bgr: ``(H, W, 3)`` uint8 BGR image.
@@ -121,18 +122,32 @@ def vegetation_index(image_bgr: np.ndarray, index: VegetationIndex = "exg", *, m
         hue = hsv[..., 0]
         green = (hue >= HSV_GREEN_HUE[0]) & (hue <= HSV_GREEN_HUE[1]) & ~dark
         return np.where(green, hsv[..., 1].astype(np.float32) / 255.0, np.float32(0.0))
+    h, w = image.shape[:2]
+    value = np.empty((h, w), np.float32)
+    rows = max(1, _STRIP_PX // w)
+    for top in range(0, h, rows):  # in strips, so that every plane below stays in the cache (the same values)
+        _index_strip(image[top:top + rows], index, min_brightness, value[top:top + rows])
+    return value
+
+
+#: Pixels per strip of :func:`vegetation_index`: its dozen per-pixel planes stay in the cache. Over whole 640×480
+#: frames the same passes (index and Otsu together) took 2.2× as long on a busy 2-core machine.
+_STRIP_PX = 32768
+
+
+def _index_strip(image: np.ndarray, index: VegetationIndex, min_brightness: float, out: np.ndarray) -> None:
+    """``"exg"``/``"exgr"`` of a strip of the image into ``out`` (float32, the strip's shape)."""
     b, g, r = cv2.split(image)
     total = cv2.add(cv2.add(b, g, dtype=cv2.CV_16U), r, dtype=cv2.CV_32F)  # exact: sums of three integers
     darkest = cv2.minMaxLoc(total)[0]
     # dark pixels get 0 below; a zero total must not divide (the value is discarded)
     safe = cv2.max(total, 1.0) if darkest < 1.0 else total
     bn, gn, rn = (cv2.divide(c, safe, dtype=cv2.CV_32F) for c in (b, g, r))
-    value = cv2.subtract(cv2.addWeighted(gn, 2.0, rn, -1.0, 0.0), bn)  # (2g − r) − b, rounded as NumPy does
+    cv2.subtract(cv2.addWeighted(gn, 2.0, rn, -1.0, 0.0), bn, dst=out)  # (2g − r) − b, rounded as NumPy does
     if index == "exgr":
-        value = value - (1.4 * rn - gn)
+        out -= 1.4 * rn - gn
     if darkest < np.float32(min_brightness):
-        value[total < np.float32(min_brightness)] = 0.0
-    return value
+        out[total < np.float32(min_brightness)] = 0.0
 
 
 def otsu_threshold(values: np.ndarray, *, bins: int = OTSU_BINS) -> float:
