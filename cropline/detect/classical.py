@@ -56,6 +56,7 @@ import cv2
 import numpy as np
 
 from cropline.detect.base import Detections
+from cropline.detect.workspace import work_buffer
 from cropline.errors import InputError
 
 VegetationIndex = Literal["exg", "exgr", "hsv"]
@@ -122,8 +123,12 @@ def vegetation_index(image_bgr: np.ndarray, index: VegetationIndex = "exg", *, m
         hue = hsv[..., 0]
         green = (hue >= HSV_GREEN_HUE[0]) & (hue <= HSV_GREEN_HUE[1]) & ~dark
         return np.where(green, hsv[..., 1].astype(np.float32) / 255.0, np.float32(0.0))
+    return _exg_into(image, index, min_brightness, np.empty(image.shape[:2], np.float32))
+
+
+def _exg_into(image: np.ndarray, index: VegetationIndex, min_brightness: float, value: np.ndarray) -> np.ndarray:
+    """``"exg"``/``"exgr"`` of a checked image into ``value`` (float32 ``(H, W)``); returns ``value``."""
     h, w = image.shape[:2]
-    value = np.empty((h, w), np.float32)
     rows = max(1, _STRIP_PX // w)
     for top in range(0, h, rows):  # in strips, so that every plane below stays in the cache (the same values)
         _index_strip(image[top:top + rows], index, min_brightness, value[top:top + rows])
@@ -393,7 +398,8 @@ class ClassicalDetector:
         min_area = max(self.min_area_px_floor, self.min_area_frac * h * w)
         max_area = self.max_area_frac * h * w
         empty = PlantComponents(mask, thr, float("nan"), Detections.empty(self.names), np.zeros(0, bool))
-        n_labels, labels = cv2.connectedComponents(mask_u8, connectivity=8)
+        n_labels, labels = cv2.connectedComponents(mask_u8, labels=work_buffer("labels", (h, w), np.int32),
+                                                   connectivity=8, ltype=cv2.CV_32S)
         runs = _Runs.of(mask_u8, labels)
         if runs is None:
             return empty
@@ -416,7 +422,9 @@ class ClassicalDetector:
         piece_px = np.maximum(thickness, plant_size)
         split = elongated & (length > self.split_length_ratio * piece_px)
         n_pieces = np.where(split, np.maximum(1, np.rint(length / piece_px)).astype(np.int64), 1)
-        units = comps.units(keep, split, n_pieces, length, cv2.integral(index_img, sdepth=cv2.CV_64F))
+        integral = cv2.integral(index_img, sum=work_buffer("integral", (h + 1, w + 1), np.float64),
+                                sdepth=cv2.CV_64F)
+        units = comps.units(keep, split, n_pieces, length, integral)
         ok = (units.count >= min_area) & (units.count <= max_area)
         ok &= ~units.split | (units.across <= self.max_piece_aspect * np.repeat(piece_px, n_pieces))
         contrast = self.contrast_scale or DEFAULT_CONTRAST_SCALE[self.index]
@@ -726,7 +734,11 @@ def _segment(image_bgr: np.ndarray, index: VegetationIndex, threshold: Threshold
     The mask stays uint8 (what OpenCV's morphology and labelling take) and is 0/1, so that ``mask.view(bool)`` is
     the bool mask without another pass.
     """
-    values = vegetation_index(image_bgr, index, min_brightness=min_brightness)
+    if index in ("exg", "exgr"):  # into a scratch array: the index does not leave the detector
+        image = _check_image(image_bgr)
+        values = _exg_into(image, index, min_brightness, work_buffer("index", image.shape[:2], np.float32))
+    else:
+        values = vegetation_index(image_bgr, index, min_brightness=min_brightness)
     floor = DEFAULT_MIN_INDEX[index] if min_index is None else float(min_index)
     if threshold == "otsu":
         fast = _otsu_float32(values)  # the index is finite: no range check

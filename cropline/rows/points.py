@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from cropline.detect.base import Detections
+from cropline.detect.workspace import work_buffer
 from cropline.geometry.camera import CameraModel
 
 Anchor = Literal["center", "bottom", "mask"]
@@ -81,7 +82,8 @@ def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: flo
     out = np.column_stack(((boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2))  # the fallback
     if len(boxes) == 0:
         return out
-    dist = cv2.distanceTransform(np.ascontiguousarray(mask, dtype=np.uint8), cv2.DIST_L2, 3)
+    src = np.ascontiguousarray(mask, dtype=np.uint8)
+    dist = cv2.distanceTransform(src, cv2.DIST_L2, 3, dst=work_buffer("distance", src.shape, np.float32))
     h, w = dist.shape
     a = np.maximum(boxes[:, 0].astype(np.int64), 0)
     b = np.maximum(boxes[:, 1].astype(np.int64), 0)
