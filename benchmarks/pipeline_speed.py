@@ -16,7 +16,9 @@ alternate round by round (ref, new, new, ref, …) so that the ratios are fair o
 child renders nothing (the drives are rendered once into ``--drives``, an mp4 each, so codec artefacts are in)
 and runs every frame once after a short warm-up. Timings per frame: wall clock, or with ``--cpu-time`` this
 thread's CPU time (on an overloaded machine closer to what an idle core takes), for the whole frame and for the
-pipeline's own stage split (``FrameResult.latency_ms``: detect, project, fit, filter). ``--overlay FILE …``: the
+pipeline's own stage split (``FrameResult.latency_ms``: detect, project, fit, filter) and, in a second pass
+over the frames, the detector's (``benchmarks/classical_speed.py``'s split: index, threshold, morphology,
+components, split, mask points; ``mask points`` is part of ``project`` in the pipeline). ``--overlay FILE …``: the
 new variant is the reference plus only those working-tree files (others' unfinished edits left out).
 
 Same result: every frame's boxes (count and max corner difference, px), raw offset (the per-frame measurement)
@@ -51,6 +53,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CAMERA = ROOT / "calibration" / "d435_paper.yaml"
 VIDEO = ROOT.parent / "shared" / "data" / "maize_video" / "field_rows_856x480_60fps.mp4"
 STAGES = ("detect", "project", "fit", "filter")
+DETECT_STAGES = ("index", "threshold", "morphology", "components", "split", "mask points")
 #: (name, pipeline, speed km/h, row shape (kind, kwargs), sensor width px)
 DRIVES = (("straight 0.63 km/h", "calib", 0.63, ("straight", {}), 640),
           ("straight 1.56 km/h", "calib", 1.56, ("straight", {}), 640),
@@ -135,6 +138,10 @@ def child(args: argparse.Namespace) -> None:
     from cropline.offset.pipeline import OffsetPipeline, PipelineConfig
 
     assert Path(cropline.__file__).resolve().is_relative_to(Path(args.src).resolve()), cropline.__file__
+    sys.path.insert(1, str(ROOT / "benchmarks"))
+    import classical_speed as staged  # its stage split, on this cropline's detector and mask points
+
+    assert Path(staged.new.__file__).resolve().is_relative_to(Path(args.src).resolve()), staged.new.__file__
     cv2.setNumThreads(args.threads[0])
     wall = time.perf_counter
     if args.cpu_time:  # the pipeline's own stage timings (perf_counter) become this thread's CPU time
@@ -174,6 +181,14 @@ def child(args: argparse.Namespace) -> None:
         result[f"{name}|stages"] = stage
         result[f"{name}|boxes"] = np.concatenate(boxes) if boxes else np.zeros((0, 4))
         result[f"{name}|counts"] = counts
+        # the detector's own stages (benchmarks/classical_speed.py's split of ClassicalDetector.analyse)
+        det = ClassicalDetector()
+        det_stage = np.zeros((n, len(DETECT_STAGES)))
+        for i, img in enumerate(frames):
+            clock = staged.Clock()
+            staged.new_stages(img, det, clock)
+            det_stage[i] = [clock.ms.get(s, 0.0) for s in DETECT_STAGES]
+        result[f"{name}|det_stages"] = det_stage
     np.savez(args.out, **result)
 
 
@@ -212,15 +227,17 @@ def report(runs: dict[str, list[dict]], case_list: list, threads: int, cpu: bool
         print("| stage | ref p50 | ref p99 | new p50 | new p99 | ref/new p50 | new FPS (p50) |")
         print("|---|---|---|---|---|---|---|")
         rows = {}
-        for label, idx in (("pipeline", None), *((s, i) for i, s in enumerate(STAGES))):
+        stage_rows = [("pipeline", "", None), *((s, "stages", i) for i, s in enumerate(STAGES)),
+                      *((f"detect: {s}", "det_stages", i) for i, s in enumerate(DETECT_STAGES))]
+        for label, key, idx in stage_rows:
             vals = {}
             for v in ("ref", "new"):
                 parts = []
                 for r in runs[v]:
                     for nm in names:
-                        parts.append(r[f"{nm}|{clock}"] if idx is None else r[f"{nm}|stages"][:, idx])
+                        parts.append(r[f"{nm}|{clock}"] if idx is None else r[f"{nm}|{key}"][:, idx])
                 vals[v] = np.concatenate(parts)
-            if kind == "flat" and label == "project":
+            if kind == "flat" and label in ("project", "detect: mask points"):
                 continue
             o50, o99, n50, n99 = pct(vals["ref"], 50), pct(vals["ref"], 99), pct(vals["new"], 50), pct(vals["new"], 99)
             fps = f"{1000 / n50:.0f}" if label == "pipeline" else ""
