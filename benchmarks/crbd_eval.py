@@ -3,8 +3,8 @@
 Three reports, from one process:
 
 1. **CRDA** on every CRBD image (``../shared/data/crbd``): ours and the shipped TMGEM results, over the straight
-   images, the curved ones and all of them, and over the two interleaved halves (defaults were chosen looking at
-   the even-indexed half; the odd-indexed half is the held-out check).
+   images, the curved ones and all of them, and so again within each of the two interleaved halves (defaults were
+   chosen looking at the even-indexed half; the odd-indexed half is the held-out check).
 2. **Stage cost** at CRBD's 320×240 and at 640×480 (real video frames resized): vegetation mask, the whole
    classical detector, the row detector; medians over frames, and each stage as a ratio of the detector's time
    *measured in the same run* (these machines are shared and noisy: ratios travel, absolute numbers do not).
@@ -38,9 +38,10 @@ def crda_report() -> dict:
     report = run_crbd(CRBD, "ours", progress=True)
     scores = report.scores
     halves = {}
-    for name, part in (("even_half_tuning", scores[0::2]), ("odd_half_held_out", scores[1::2])):
-        halves[name] = {"images": len(part), "ours": float(np.mean([s.crda for s in part])),
-                        "tmgem": float(np.mean([s.crda_tmgem for s in part]))}
+    for name, half in (("even_half_tuning", "even"), ("odd_half_held_out", "odd")):
+        halves[name] = {"images": report.count(half=half),
+                        **{f"{who}_{kind or 'all'}": report.mean(kind, tmgem=who == "tmgem", half=half)
+                           for who in ("ours", "tmgem") for kind in ("straight", "curved", None)}}
     wins = float(np.mean([s.crda > s.crda_tmgem for s in scores]))
     return {**report.summary(), **halves, "fraction_of_images_ours_better": wins,
             "ours_seconds_per_image_median": statistics.median(s.seconds for s in scores)}

@@ -53,6 +53,9 @@ def crbd(folder, method, out_dir, index, annotate, force, quiet) -> None:
     click.echo(f"CRDA ({method}): straight {summary['crda_straight']:.4f} ({summary['straight_images']} images)  "
                f"curved {summary['crda_curved']:.4f} ({summary['curved_images']})  "
                f"all {summary['crda_all']:.4f} ({summary['images']})")
+    click.echo("  halves (position in classification.txt; the defaults were tuned on the even one, the odd one is "
+               "held out): " + "  ".join(f"{half} straight {summary[f'{half}_crda_straight']:.4f} curved "
+                                         f"{summary[f'{half}_crda_curved']:.4f}" for half in ("even", "odd")))
     if "tmgem_crda_all" in summary and method != "tmgem":
         click.echo(f"CRDA (tmgem): straight {summary['tmgem_crda_straight']:.4f}  curved "
                    f"{summary['tmgem_crda_curved']:.4f}  all {summary['tmgem_crda_all']:.4f}")

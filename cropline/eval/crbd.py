@@ -37,6 +37,9 @@ Method = Literal["ours", "tmgem"]
 METHODS: tuple[str, ...] = ("ours", "tmgem")
 #: Rows per image row that CRBD scores.
 ROWS_SCORED = 3
+#: The two interleaved halves of CRBD (by position in ``classification.txt``): the detector's defaults were tuned
+#: on the even one; the odd one is the held-out check.
+HALVES: tuple[str, ...] = ("even", "odd")
 #: Annotated images are drawn this many times larger than CRBD's 320×240.
 ANNOTATION_SCALE = 2
 
@@ -73,13 +76,21 @@ class CrbdReport:
     method: str
     scores: tuple[CrbdImageScore, ...]
 
-    def mean(self, kind: str | None = None, *, tmgem: bool = False) -> float:
-        """Mean CRDA over all images (``kind=None``) or one kind; ``tmgem=True`` for TMGEM's column."""
-        values = [s.crda_tmgem if tmgem else s.crda for s in self.scores if kind is None or s.kind == kind]
+    def mean(self, kind: str | None = None, *, tmgem: bool = False, half: str | None = None) -> float:
+        """Mean CRDA over all images (``kind=None``) or one kind; ``tmgem=True`` for TMGEM's column; ``half``
+        ``"even"`` or ``"odd"``: only the images at even (0, 2, …) or odd positions of ``classification.txt``."""
+        values = [s.crda_tmgem if tmgem else s.crda for s in self._select(kind, half)]
         return float(np.mean(values)) if values else math.nan
 
-    def count(self, kind: str | None = None) -> int:
-        return sum(1 for s in self.scores if kind is None or s.kind == kind)
+    def count(self, kind: str | None = None, half: str | None = None) -> int:
+        return len(self._select(kind, half))
+
+    def _select(self, kind: str | None, half: str | None) -> list[CrbdImageScore]:
+        if half not in (None, *HALVES):
+            raise ValueError(f"half must be None, 'even' or 'odd', got {half!r}")
+        start = {None: 0, "even": 0, "odd": 1}[half]
+        step = 1 if half is None else 2
+        return [s for s in self.scores[start::step] if kind is None or s.kind == kind]
 
     def summary(self) -> dict[str, float | int | str]:
         """The headline numbers, as plain values for JSON."""
@@ -91,6 +102,9 @@ class CrbdReport:
         if any(math.isfinite(s.crda_tmgem) for s in self.scores):
             out.update(tmgem_crda_all=self.mean(tmgem=True), tmgem_crda_straight=self.mean("straight", tmgem=True),
                        tmgem_crda_curved=self.mean("curved", tmgem=True))
+        for half in HALVES:
+            for kind in ("straight", "curved", None):
+                out[f"{half}_crda_{kind or 'all'}"] = self.mean(kind, half=half)
         return out
 
 

@@ -11,7 +11,11 @@ with ``u_implement`` the image column of the implement's centre line (the image 
 tractor's centre line looking straight ahead). This is the paper's Eq. 8–10 with its resolution ``R`` measured in
 every frame instead of assumed; it is exact for a camera without roll above flat ground, at the depth of
 ``v_eval``. Heading needs the focal length: with ``hfov_deg`` given, ``ψ = atan((u_vp − c_x)/f_x)`` from the
-vanishing point's column; otherwise heading is NaN (and the filter tracks the offset alone).
+vanishing point's column; otherwise heading is NaN (and the filter tracks the offset alone). The focal length
+also turns the image model's curvature term into the rows' curvature on the ground
+(:meth:`~cropline.rows.image_rows.ImageRows.ground_curvature_per_spacing`, reported as the measurement's
+``curvature_1pm``, 0 when the straight model was chosen); without it that is NaN, not a claim of straight rows.
+The filter's curvature tracker is not fed from image space (its ``curvature_data_1pm`` stays NaN).
 """
 
 from __future__ import annotations
@@ -146,13 +150,17 @@ class ImageSpacePipeline:
                 if pred is not None:
                     k = round((offset_mm - pred[0]) / cfg.row_spacing_mm)
                     offset_mm -= k * cfg.row_spacing_mm
-                heading = math.nan
-                if cfg.hfov_deg is not None and np.all(np.isfinite(rows.vanishing_point_uv_px)):
+                heading = curvature = math.nan
+                if cfg.hfov_deg is not None:
                     fx = (w / 2) / math.tan(math.radians(cfg.hfov_deg) / 2)
-                    heading = math.degrees(math.atan((rows.vanishing_point_uv_px[0] - w / 2) / fx))
+                    if np.all(np.isfinite(rows.vanishing_point_uv_px)):
+                        heading = math.degrees(math.atan((rows.vanishing_point_uv_px[0] - w / 2) / fx))
+                    # the rows' ground curvature at the evaluation row, from the image model's curvature term
+                    curvature = rows.ground_curvature_per_spacing(v, fx) * 1000.0 / cfg.row_spacing_mm
                 n_rows = int(np.sum(np.any(np.isfinite(rows.u_px), axis=0)))
                 confidence, n_target = image_rows_confidence(rows, dets.centers_uv_px)
-                meas = OffsetMeasurement(offset_mm, heading, confidence, n_target, n_rows, math.nan)
+                meas = OffsetMeasurement(offset_mm, heading, confidence, n_target, n_rows, math.nan,
+                                         curvature_1pm=curvature)
         if meas is None:
             return no_measurement(NO_ROWS, dets, "no rows found in the image", rows)
         out = self.filter.step(time_s, meas)

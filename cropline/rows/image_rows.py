@@ -5,10 +5,27 @@ vanishing point on the horizon. Without roll, every image row ``v`` is the image
 depth, so the rows cross it at *equally spaced* ``u``: row ``k`` lies at ``u_k(v) = c(v) + k·d(v)``, with the
 spacing ``d(v)`` linear in ``v`` (zero on the horizon) and, for straight rows, the centre row ``c(v)`` linear too
 — and then all rows meet in one vanishing point ``(c(v_h), v_h)`` by construction. (This is how the Crop Row
-Benchmark Dataset parameterises its ground truth.) Curved rows bend ``c(v)``; lens distortion and uneven ground
-bend ``d(v)`` a little. So the final model is ``c(v)`` a polynomial of degree
-:attr:`ImageRowDetector.center_degree` (3) and ``d(v)`` one of degree :attr:`ImageRowDetector.spacing_degree`
-(2), reached from the straight, single-vanishing-point model.
+Benchmark Dataset parameterises its ground truth.) Lens distortion and uneven ground bend ``d(v)`` a little: it
+is a polynomial of degree :attr:`ImageRowDetector.spacing_degree` (2).
+
+**Curved rows, through the same vanishing-point geometry.** A pinhole camera at height ``h``, pitched down by
+``θ``, without roll, sees the ground point ``(X, Y)`` (lateral, forward) at ``u − u_0 = X·s·cos θ / h`` and
+``Y = A/s + B`` with ``s = v − v_h`` (``A = f·h/cos²θ``, ``B = −h·tan θ``): image row ``s`` is the ground line at
+distance ``Y(s)``, and dividing by ``s`` undoes the perspective across it. Parallel ground rows that share one
+curvature ``κ``, ``X_k(Y) = a + k·D + b·Y + ½·κ·Y²``, therefore appear as
+
+    u_k(v) = α + (β + k·δ)·s + γ/s,    γ = ½·κ·A²·cos θ / h,
+
+the straight rows through the vanishing point plus one term ``γ/s``, *the same for every row* (it does not depend
+on ``k``); a curvature that changes with the distance (``+ ⅙·κ'·Y³``) adds a term in ``1/s²``. So ``c(v)`` is
+the straight row plus up to :attr:`ImageRowDetector.center_degree` − 1 such terms (:class:`_Center`: with
+``x = (v_ref − v)/scale`` and ``m = s/s_ref``, the terms ``x²/m`` and ``x³/m²``, which span the same functions as
+``1/s`` and ``1/s²`` with the straight ones), and ``v_h`` is the spacing line's horizon (step 3): the curve and
+the spacing share it. With ``q = 0`` (no horizon, a top-down view) the terms become the polynomial ``x², x³``:
+the ground seen without perspective. Which model, straight or curved, is chosen by an information criterion on
+the bands' row phases (:meth:`ImageRowDetector._criterion`, BIC by default), not by a flag: a curvature term
+has to earn its parameter. :attr:`ImageRows.curve_terms` says which model it was, and
+:meth:`ImageRows.ground_curvature_per_spacing` turns ``γ`` back into ``κ`` given the focal length.
 
 How it is found, on a vegetation mask (or rasterised plant points) reduced to ``work_width_px``:
 
@@ -21,17 +38,23 @@ How it is found, on a vegetation mask (or rasterised plant points) reduced to ``
    gaps (half the contrast), at ``2·d`` the "gaps" fall on rows (≈ 0).
 3. **Spacing line.** ``d(v) = d_b·(1 − q·(v_b − v))`` over a grid of the bottom spacing ``d_b`` and the
    inverse horizon distance ``q`` (parallel rows are ``q = 0``), maximising the summed band scores: one global
-   choice, so a band full of weeds cannot pick its own period.
+   choice, so a band full of weeds cannot pick its own period. Then each band's own period is read off near that
+   line (the peak of its Fourier magnitude within ± :attr:`ImageRowDetector.spacing_refine`, too narrow to reach
+   a harmonic) and ``d(v)`` is their robust weighted fit of degree ``spacing_degree`` (:meth:`_measure_spacing`).
 4. **Straight centre row.** With ``d(v)`` fixed, each band's Fourier phase says where the rows are modulo
    ``d(v)``. A Hough-like search over the slope and the bottom position of a straight ``c(v)`` maximises the
    bands' phase agreement ``Σ w_b cos(2π (c(v_b) − φ_b) / d_b)``.
 5. **Curves.** Each band's phase is unwrapped to the comb tooth nearest the current ``c(v)``, bands further than
-   ``inlier_frac·d`` are dropped, and ``c(v)`` is refitted (degree 1, then ``center_degree``). Finally ``c(v)``
-   and ``d(v)`` are polished together (:func:`_refine_joint`, or :func:`_polish_newton` when tracking); the
-   polish is kept only if its rows sit on more vegetation (comb contrast) than the unpolished ones.
+   ``inlier_frac·d`` are dropped, and ``c(v)`` is refitted: the straight model, then with one and with two
+   curvature terms, each started from the one before. A curved model is first grown from the bottom up
+   (:meth:`ImageRowDetector._grow`): the lower half of the bands seeds it and each band above is wrapped to the
+   tooth its fit below predicts — a row bending away towards the horizon is followed instead of being wrapped
+   onto a neighbour's tooth. The criterion picks one of the three. Finally ``c(v)`` (its terms fixed) and ``d(v)``
+   are polished together (:func:`_refine_joint`, or :func:`_polish_newton` when tracking); the polish is kept only
+   if its rows sit on more vegetation (comb contrast) than the unpolished ones.
 
 Above the highest band that supported the fit, ``c(v)`` and ``d(v)`` continue along their tangents (a polynomial
-extrapolates badly); above the horizon (``d < min_spacing_px``) there are no rows and ``u`` is NaN. Row 0 is the
+extrapolates badly, and the curvature terms grow without bound towards the horizon); above the horizon (``d < min_spacing_px``) there are no rows and ``u`` is NaN. Row 0 is the
 row nearest the image centre at the bottom of the image.
 
 Confidence, in ``[0, 1]``: the Michelson contrast ``(rows − gaps) / (rows + gaps)`` of the band profiles sampled
@@ -43,7 +66,8 @@ that hold vegetation. Bare gaps between clean rows, found all the way up, give �
 search the whole image again (steps 2–4 cost most of the time: a Fourier grid over ~240 periods, a spacing-line
 search over ~10 000 lines and a Hough search over ~20 000 centre rows): step 3 runs on the periods within
 :attr:`ImageRowDetector.track_spacing_window` of the previous ``d(v)`` only, step 4 is replaced by the previous
-``c(v)``, onto which step 5 re-wraps the bands' phases, and the polish is a few damped Newton steps
+``c(v)``, onto which step 5 re-wraps the bands' phases (and the criterion lets the model gain or lose one
+curvature term from frame to frame; step 3's per-band periods are skipped), and the polish is a few damped Newton steps
 (:func:`_polish_newton`, with the exact Hessian) instead of BFGS. Consecutive video frames differ by a few
 pixels, well inside these windows and the basin of the polish, so this lands where the full search would — and
 never on the far harmonics the full search sometimes jumps to on a weedy frame. It is checked, not trusted: the
@@ -87,6 +111,11 @@ class ImageRows:
         observed_v_px: shape ``(2,)`` float64, ``(top, bottom)`` of the image rows whose bands supported the fit.
         confidence: in ``[0, 1]``, see the module docstring.
         image_size_wh: ``(W, H)`` pixels.
+        curve_terms: curvature terms of the model the information criterion chose: 0 straight rows, 1 a ground
+            parabola (one curvature shared by all rows), 2 a curvature that changes with the distance.
+        bend_px2: shape ``(H,)`` float64: ``∂²g/∂w²`` of the rows' ground curve as the image shows it (input
+            pixels²), with ``w = 1/(v − v_h)`` (``v_h`` the model's horizon) and ``g = (u − u_0)·w``: 0 for straight
+            rows; NaN where undefined (no horizon, above it). See :meth:`ground_curvature_per_spacing`.
     """
 
     u_px: np.ndarray
@@ -98,6 +127,31 @@ class ImageRows:
     observed_v_px: np.ndarray
     confidence: float
     image_size_wh: tuple[int, int]
+    curve_terms: int = 0
+    bend_px2: np.ndarray | None = None
+
+    def ground_curvature_per_spacing(self, v: int, focal_px: float) -> float:
+        """Curvature ``∂²X/∂Y²`` of the rows on the ground at image row ``v``, in units of 1/row spacing (divide by
+        the spacing in metres for 1/m; positive: the rows bend to the right ahead), for a pinhole camera without
+        roll of focal length ``focal_px`` (pixels) and principal point at the image centre.
+
+        Flat ground seen by such a camera: ``u − u_0 = X·(v − v_h)·cos θ / h`` and ``Y = A/(v − v_h) + B``, so
+        ``X = g(w)/κ`` with ``g`` and ``w`` as in :attr:`bend_px2`, ``κ = cos θ / h = d'(v) / D`` (the spacing's
+        slope over the ground spacing ``D``) and ``A = f/(κ cos θ)``: ``∂²X/∂Y² = g''(w)·d'·cos²θ / (D·f²)``. The
+        pitch ``θ`` comes from the horizon, ``tan θ = (H/2 − v_h)/f``. NaN without a horizon or above it, 0 for
+        straight rows.
+        """
+        height = len(self.center_u_px)
+        if self.bend_px2 is None or not 0 <= v < height or not math.isfinite(self.horizon_v_px) or focal_px <= 0:
+            return math.nan
+        bend = float(self.bend_px2[v])
+        d = self.spacing_px
+        lo, hi = max(v - 2, 0), min(v + 2, height - 1)
+        if not (math.isfinite(bend) and np.isfinite(d[lo]) and np.isfinite(d[hi]) and hi > lo):
+            return math.nan
+        slope = float(d[hi] - d[lo]) / (hi - lo)
+        tan_pitch = (height / 2 - self.horizon_v_px) / focal_px
+        return bend * slope / (focal_px * focal_px * (1.0 + tan_pitch * tan_pitch))
 
     def row_u_px(self, k: int) -> np.ndarray:
         """``u`` of row ``k`` in every image row, shape ``(H,)``; computed from ``c`` and ``d`` for any ``k``."""
@@ -178,8 +232,18 @@ class ImageRowDetector:
         min_horizon_gap_frac: the horizon lies at least this fraction of the image height above the lowest band
             with vegetation.
         horizon_steps: grid steps of the horizon search (see :meth:`_fit_spacing`).
-        center_degree: polynomial degree of ``c(v)``: 1 straight rows; 3 (default) follows the curved rows of
-            CRBD (2 leaves the median CRBD ground truth 0.14 row spacings away somewhere, 3 0.07).
+        center_degree: the richest model of ``c(v)`` (see the module docstring): 1 straight rows only; 2 also
+            rows with one shared ground curvature; 3 (default) also a curvature that changes with the distance.
+            The information criterion chooses among them, per image (and per frame when tracking).
+        curve_penalty: the criterion's price of a parameter, in units of BIC's ``log N`` (``N`` bands): 1 is
+            BIC; more keeps straight rows straight more often, less follows curves more readily.
+        phase_noise_floor: the bands' row phases are taken to be no better than this (in row spacings) when the
+            criterion weighs a residual: on clean synthetic rows a curvature term would otherwise "explain"
+            residuals far below what a real image can resolve.
+        spacing_refine: each band's own period is looked for within ± this fraction of the spacing line (step 3;
+            0 keeps the line).
+        grow_seed: the fraction of the bands with rows, from the bottom, that seeds a curved model before it is
+            grown upwards band by band (1: no growing).
         spacing_degree: polynomial degree of ``d(v)`` in the final polish (1 = exact perspective of flat ground;
             2 absorbs lens distortion and ground that is not flat).
         refine_joint: polish ``c(v)`` and ``d(v)`` together after the comb fit (see :func:`_refine_joint`).
@@ -230,6 +294,10 @@ class ImageRowDetector:
     track_min_bands: float = 0.6
     track_max_spacing_change: float = 0.15
     track_spacing_window: float = 0.08
+    curve_penalty: float = 1.0
+    phase_noise_floor: float = 0.02
+    spacing_refine: float = 0.1
+    grow_seed: float = 0.5
     _state: _TrackState = field(default_factory=_TrackState, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -350,14 +418,65 @@ class ImageRowDetector:
         spacing = self._fit_spacing(score, periods, v_band, active, h)
         if spacing is None:
             return None
+        # the curvature terms share the spacing line's horizon: m(v) = d(v) / d(h) on the line
+        q = float(spacing[0] / np.polyval(spacing, h))
+        if self.spacing_refine > 0:
+            spacing = self._measure_spacing(b, spacing, active)
         d_band = np.polyval(spacing, v_band)
         prior = self._band_phases(b, d_band, active)
         if prior is None:
             return None
         active, d_band, coeff, phase, weight = prior
-        straight = self._fit_straight(coeff, d_band, v_band, weight, w)
-        coeffs, inliers = self._refine_center(straight, phase, d_band, v_band, weight)
-        return self._finish(b, coeffs, spacing, inliers & (weight > 0), active, polish="bfgs")
+        slope, intercept = self._fit_straight(coeff, d_band, v_band, weight, w)
+        straight = _Center.line(slope, intercept, q, float(h), float(h))
+        center, inliers = self._refine_center(straight, phase, d_band, v_band, weight)
+        return self._finish(b, center, spacing, inliers & (weight > 0), active, polish="bfgs")
+
+    def _measure_spacing(self, b: _Bands, line: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """``d(v)`` from each band's own period (step 3b): the peak of the band's Fourier magnitude within
+        ± :attr:`spacing_refine` of the spacing line ``line`` (a phase-free measure, so it needs no centre row yet,
+        and too narrow a window to reach a harmonic), fitted by a polynomial of degree :attr:`spacing_degree` in
+        ``v``, weighted by the peak magnitude, bands more than 3 robust standard deviations off dropped. Returns
+        ``np.polyval`` coefficients, or ``line`` when too few bands answer or the fit leaves the window."""
+        degree = self.spacing_degree
+        d_line = np.polyval(line, b.v_band)
+        ok = active & (d_line >= b.periods[0])
+        if ok.sum() <= degree + 2:
+            return line
+        steps = 21
+        scan = np.linspace(1 - self.spacing_refine, 1 + self.spacing_refine, steps)
+        d_scan = d_line[ok, None] * scan[None, :]  # (B, S)
+        theta = (2 * np.pi * b.u[None, None, :] / d_scan[..., None]).astype(np.float32)
+        prof = b.centred[ok].astype(np.float32)
+        re = np.einsum("bsw,bw->bs", np.cos(theta), prof)
+        im = np.einsum("bsw,bw->bs", np.sin(theta), prof)
+        mag = np.hypot(re, im).astype(np.float64)
+        peak = np.argmax(mag, axis=1)
+        inner = (peak > 0) & (peak < steps - 1)  # a peak on the window's edge is no peak
+        i = np.clip(peak, 1, steps - 2)
+        rows = np.arange(len(i))
+        y0, y1, y2 = mag[rows, i - 1], mag[rows, i], mag[rows, i + 1]
+        curv = y0 - 2 * y1 + y2
+        # the vertex of the parabola through the peak and its neighbours
+        frac = np.where(curv < 0, 0.5 * (y0 - y2) / np.where(curv < 0, curv, -1.0), 0.0)
+        d_meas = d_line[ok] * (scan[i] + np.clip(frac, -1.0, 1.0) * (scan[1] - scan[0]))
+        v = b.v_band[ok]
+        keep = inner.copy()
+        coef = line
+        for _ in range(4):
+            if keep.sum() <= degree + 1:
+                return line
+            coef = np.polyfit(v[keep], d_meas[keep], degree, w=np.sqrt(y1[keep]) / d_meas[keep])
+            r = d_meas / np.polyval(coef, v) - 1.0
+            sigma = 1.4826 * float(np.median(np.abs(r[keep]))) + 1e-6
+            new = inner & (np.abs(r) < 3 * sigma)
+            if np.array_equal(new, keep):
+                break
+            keep = new
+        # where it was measured, the fit stays near the measurements' window around the line
+        if np.max(np.abs(np.polyval(coef, v[keep]) / d_line[ok][keep] - 1.0)) > 2 * self.spacing_refine:
+            return line
+        return coef
 
     def _band_phases(self, b: _Bands, d_band: np.ndarray, active: np.ndarray, *, fast: bool = False
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
@@ -375,8 +494,8 @@ class ImageRowDetector:
             return None
         return active, d_band, coeff, phase, weight
 
-    def _finish(self, b: _Bands, coeffs: np.ndarray, spacing: np.ndarray, used: np.ndarray,
-                active: np.ndarray, *, polish: str, polish_from: tuple[np.ndarray, np.ndarray] | None = None
+    def _finish(self, b: _Bands, center: _Center, spacing: np.ndarray, used: np.ndarray,
+                active: np.ndarray, *, polish: str, polish_from: tuple[_Center, np.ndarray] | None = None
                 ) -> _Fit | None:
         """Polish (``"bfgs"``: :func:`_refine_joint`; ``"newton"``: :func:`_polish_newton`), number the rows and
         score the fit. ``coeffs``, ``spacing``: ``c(v)``, ``d(v)`` as ``np.polyval`` coefficients (work px);
@@ -390,22 +509,22 @@ class ImageRowDetector:
         top = float(v_band[used].min() - b.band / 2)
         bottom = float(v_band[used].max() + b.band / 2)
         domain = (top, bottom)
-        center, spacing_poly = np.asarray(coeffs, dtype=np.float64), np.asarray(spacing, dtype=np.float64)
+        spacing_poly = np.asarray(spacing, dtype=np.float64)
         models = [(center, spacing_poly)]
         if self.refine_joint:
             if polish == "bfgs":
                 models.append(_refine_joint(b.centred, b.u, v_band, active, center, spacing_poly, domain,
-                                            self.center_degree, self.spacing_degree, self.polish_iterations))
+                                            self.spacing_degree, self.polish_iterations))
             else:
                 c0, d0 = (center, spacing_poly) if polish_from is None else polish_from
                 models.append(_polish_newton(b.centred, b.u, v_band, active, c0, d0, domain,
-                                             self.center_degree, self.spacing_degree, self.track_iterations))
+                                             self.spacing_degree, self.track_iterations))
         # every comb the decisions below need, in one call: per model its own rows, and the two combs of twice its
         # spacing (one on each half of its rows) for the harmonic check of a tracked fit
         v_used = v_band[used]
         phases, periods, valid = [], [], []
         for c_m, d_m in models:
-            c_b, d_b = np.polyval(c_m, v_used), np.polyval(d_m, v_used)
+            c_b, d_b = c_m(v_used), np.polyval(d_m, v_used)
             valid.append(bool(np.all(d_b > 1.0)))
             d_b = np.maximum(d_b, 1.0)
             phases += [np.mod(c_b, d_b), np.mod(c_b, 2 * d_b), np.mod(c_b + d_b, 2 * d_b)]
@@ -421,8 +540,7 @@ class ImageRowDetector:
                 pick = 1
         center, spacing_poly = models[pick]
         # row 0 is the one nearest the image centre at the bottom
-        shift = np.round((w / 2 - np.polyval(center, h)) / np.polyval(spacing_poly, h))
-        center = np.polyadd(center, shift * spacing_poly)
+        shift = int(np.round((w / 2 - float(center(float(h)))) / np.polyval(spacing_poly, h)))
         d_used = np.polyval(spacing_poly, v_used)
         if np.any(d_used <= 0):
             return None
@@ -434,7 +552,7 @@ class ImageRowDetector:
         # two within a few tens of per cent of each other now and then, hence the margin.
         own, twice = float(contrast[3 * pick]), float(max(contrast[3 * pick + 1], contrast[3 * pick + 2]))
         return _Fit(center, spacing_poly, (top, bottom), float(np.clip(confidence, 0.0, 1.0)), int(used.sum()),
-                    own > 0 and twice < _HARMONIC_MARGIN * own)
+                    own > 0 and twice < _HARMONIC_MARGIN * own, shift)
 
     def _fit_tracked(self, b: _Bands, image_shape: tuple[int, int]) -> _Fit | None:
         """Warm-started fit of the next video frame, falling back to the full search (and remembering the result).
@@ -478,9 +596,18 @@ class ImageRowDetector:
         if prior is None:
             return None
         active, d_band, _, phase, weight = prior
-        coeffs, inliers = self._refine_center(prev.center, phase, d_band, b.v_band, weight, degrees=(self.center_degree,))
-        return self._finish(b, coeffs, spacing, inliers & (weight > 0), active, polish="newton",
-                            polish_from=(prev.center, prev.spacing))
+        # the model may gain or lose a term from one frame to the next, as the criterion says (a curve coming up)
+        n_prev = prev.center.terms
+        candidates = tuple(n for n in (n_prev - 1, n_prev, n_prev + 1) if 2 <= n <= self.center_degree + 1)
+        center, inliers = self._refine_center(prev.center, phase, d_band, b.v_band, weight, terms=candidates)
+        # the polish starts from the previous frame's rows: with a new term at 0 when the model grew (the same rows);
+        # from this frame's refit when it lost one
+        if center.terms >= n_prev:
+            start = prev.center.with_coef(np.concatenate([prev.center.coef, np.zeros(center.terms - n_prev)]))
+        else:
+            start = center
+        return self._finish(b, center, spacing, inliers & (weight > 0), active, polish="newton",
+                            polish_from=(start, prev.spacing))
 
     def _local_scores(self, b: _Bands, d_prev: np.ndarray, active: np.ndarray) -> np.ndarray:
         """The band scores of step 2, shape ``(B, P)``, but only at the periods within
@@ -598,8 +725,9 @@ class ImageRowDetector:
         return np.array([d_b * q_best, d_b * (1.0 - q_best * v_lo)])
 
     def _fit_straight(self, coeff: np.ndarray, d_band: np.ndarray, v_band: np.ndarray, weight: np.ndarray,
-                      w: int) -> np.ndarray:
-        """The straight centre row ``c(v) = c_b + a·(v − v_b)`` whose comb best agrees with every band's phase.
+                      w: int) -> tuple[float, float]:
+        """The straight centre row ``c(v) = c_b + a·(v − v_b)`` whose comb best agrees with every band's phase,
+        as ``(slope, intercept)`` of ``c(v) = slope·v + intercept``.
 
         A Hough-like search over the slope ``a`` and the bottom position ``c_b`` (one period around the image
         centre) of ``Σ_b weight_b · cos(2π (c(v_b) − φ_b) / d_b)``; with ``d(v)`` linear, all the rows it implies
@@ -617,29 +745,96 @@ class ImageRowDetector:
         agreement = np.real(np.einsum("ab,bc->ac", tilt * phasor[None, :], shift))  # (A, C)
         ia, ic = np.unravel_index(int(np.argmax(agreement)), agreement.shape)
         a, c_b = float(slopes[ia]), float(offsets[ic])
-        return np.array([a, c_b - a * v_ref])
+        return a, c_b - a * v_ref
 
-    def _refine_center(self, coeffs: np.ndarray, phase: np.ndarray, d_band: np.ndarray, v_band: np.ndarray,
-                       weight: np.ndarray, degrees: tuple[int, ...] | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Re-wrap each band's phase to the comb tooth nearest the current fit and refit ``c(v)`` on the bands
-        within ``inlier_frac·d``, raising the degree to :attr:`center_degree` (``degrees``: the degrees to go
-        through; a tracked fit starts curved already); returns ``(coeffs, inliers)``."""
+    def _refine_center(self, start: _Center, phase: np.ndarray, d_band: np.ndarray, v_band: np.ndarray,
+                       weight: np.ndarray, terms: tuple[int, ...] | None = None) -> tuple[_Center, np.ndarray]:
+        """Fit ``c(v)`` to the bands' phases for each model and keep the one the information criterion prefers
+        (:meth:`_criterion`); returns ``(center, inliers)``.
+
+        ``terms`` ``None`` (a single image): the models of 2 … ``center_degree + 1`` terms of :class:`_Center`
+        in turn, each started from the one before, a curved one grown upwards first (:meth:`_grow`). Given
+        (tracking), those numbers of terms, each started from ``start``. Then, for each: re-wrap every band's phase
+        to the comb tooth nearest the current fit and refit on the bands within ``inlier_frac·d`` (weighted least
+        squares of the residuals in spacings), a few rounds."""
         good = weight > 0
-        inliers = np.zeros(len(phase), bool)
-        for degree in (sorted({1, self.center_degree}) if degrees is None else degrees):
+        sequence = tuple(range(2, self.center_degree + 2)) if terms is None else terms
+        full = start.basis(v_band, max(max(sequence), start.terms))
+        coef = start.coef
+        best: tuple[float, np.ndarray, np.ndarray] | None = None
+        last_inliers = np.zeros(len(phase), bool)
+        for n in sequence:
+            basis = full[:, :n]
+            predicted = full[:, :len(coef)] @ coef
+            if terms is None and n > 2 and self.grow_seed < 1:
+                predicted = self._grow(basis, predicted, phase, d_band, weight)
+            c, inliers = None, np.zeros(len(phase), bool)
             for _ in range(self.refine_iterations):
-                predicted = np.polyval(coeffs, v_band)
                 c_band = phase + np.round((predicted - phase) / d_band) * d_band
                 new = good & (np.abs(c_band - predicted) <= self.inlier_frac * d_band)
-                if new.sum() <= degree:
+                if new.sum() <= n:
                     break
-                coeffs = np.polyfit(v_band[new], c_band[new], degree, w=np.sqrt(weight[new]))
+                c = _weighted_fit(basis[new], c_band[new], weight[new] / d_band[new] ** 2)
+                predicted = basis @ c
                 if np.array_equal(new, inliers):
                     break
                 inliers = new
-        if len(coeffs) < self.center_degree + 1:
-            coeffs = np.concatenate([np.zeros(self.center_degree + 1 - len(coeffs)), coeffs])
-        return coeffs, inliers
+            if c is None:
+                continue
+            last_inliers = inliers
+            score = self._criterion(basis @ c, phase, d_band, weight, n)
+            if best is None or score < best[0]:
+                best = (score, c, inliers)
+            if terms is None:
+                coef = c  # the next model starts from this one
+        if best is None:
+            return start, last_inliers
+        return start.with_coef(best[1]), best[2]
+
+    def _grow(self, basis: np.ndarray, predicted: np.ndarray, phase: np.ndarray, d_band: np.ndarray,
+              weight: np.ndarray) -> np.ndarray:
+        """A curved row followed upwards: the lowest :attr:`grow_seed` of the bands that show rows, where they
+        agree with ``predicted`` (the simpler model's fit), seed the model ``basis``; then band by band upwards,
+        each band's phase is wrapped to the comb tooth nearest the model fitted to the bands accepted below it,
+        and accepted if within ``inlier_frac·d``. A row that bends away from the simpler model towards the horizon
+        is followed this way, where re-wrapping every band onto the simpler model puts the upper bands on the
+        neighbouring rows' teeth. Returns the grown model's ``c`` at every band (``predicted`` if too few bands)."""
+        n = basis.shape[1]
+        idx = np.flatnonzero(weight > 0)  # bottom band first
+        if len(idx) < n + 2:
+            return predicted
+        c_band = phase + np.round((predicted - phase) / d_band) * d_band
+        agree = np.abs(c_band - predicted) <= self.inlier_frac * d_band
+        fit_w = weight / d_band ** 2
+        accepted = np.zeros(len(phase), bool)
+        seed = int(len(idx) * self.grow_seed)
+        accepted[idx[:seed]] = agree[idx[:seed]]
+        for k in idx[seed:]:
+            if accepted.sum() <= n:
+                accepted[k] = agree[k]
+                continue
+            c = _weighted_fit(basis[accepted], c_band[accepted], fit_w[accepted])
+            guess = float(basis[k] @ c)
+            tooth = phase[k] + np.round((guess - phase[k]) / d_band[k]) * d_band[k]
+            if abs(tooth - guess) <= self.inlier_frac * d_band[k]:
+                accepted[k], c_band[k] = True, tooth
+        if accepted.sum() <= n:
+            return predicted
+        return basis @ _weighted_fit(basis[accepted], c_band[accepted], fit_w[accepted])
+
+    def _criterion(self, predicted: np.ndarray, phase: np.ndarray, d_band: np.ndarray, weight: np.ndarray,
+                   n_params: int) -> float:
+        """Information criterion of a centre row over the bands that show rows (lower is better):
+        ``N·log(σ² + phase_noise_floor²) + curve_penalty·k·log N`` (BIC at penalty 1: ``k`` parameters, ``N``
+        bands), ``σ²`` the mean weighted squared phase residual — in spacings, to the nearest comb tooth, clipped
+        at ``inlier_frac`` (an outlier band costs the same for every model)."""
+        good = weight > 0
+        r = (phase - predicted)[good] / d_band[good]
+        r = np.minimum(np.abs(r - np.round(r)), self.inlier_frac)
+        w = weight[good]
+        n = max(int(good.sum()), 2)
+        mse = float(np.sum(w * r * r) / max(float(w.sum()), 1e-12)) + self.phase_noise_floor ** 2
+        return n * math.log(max(mse, 1e-12)) + self.curve_penalty * n_params * math.log(n)
 
 
 #: A tracked fit is taken for the harmonic ``d/2`` when a comb of twice its spacing has this much more contrast.
@@ -652,12 +847,113 @@ class _Fit:
     (plain arrays, not :class:`~numpy.polynomial.Polynomial`: its per-call overhead was a third of a tracked
     frame)."""
 
-    center: np.ndarray
+    center: _Center
     spacing: np.ndarray
     observed_v: tuple[float, float]
     confidence: float
     bands: int = 0  # bands that supported the fit
     not_harmonic: bool = True  # no comb of twice its spacing has _HARMONIC_MARGIN × its rows' contrast
+    shift: int = 0  # row 0 is the model's row + shift: u_0(v) = center(v) + shift·d(v)
+
+    def center_u(self, v: np.ndarray | float) -> np.ndarray:
+        """``u`` of row 0 (work px) at ``v``: the model's row moved by ``shift`` spacings."""
+        return self.center(v) + self.shift * np.polyval(self.spacing, v)
+
+
+@dataclass(frozen=True)
+class _Center:
+    """The centre row ``c(v)`` of the vanishing-point model, straight or curved, in work pixels.
+
+    ``c(v) = Σ_j coef_j φ_j(v)`` on ``φ = (1, x, x²/m, x³/m²)`` (the first ``len(coef)`` of them), with
+    ``x = (v_ref − v) / scale`` and ``m(v) = 1 − q·(v_ref − v) = (v − v_h) / (v_ref − v_h)``, the perspective
+    factor of a horizon at ``v_h`` (``q = 0``: parallel rows, ``m = 1``). Two terms are the straight row through the
+    vanishing point; three, a row whose ground curve is a parabola (one shared curvature); four, a curvature that
+    changes linearly with distance. See the module docstring for where the terms come from.
+    """
+
+    coef: np.ndarray
+    q: float
+    v_ref: float
+    scale: float
+
+    @property
+    def terms(self) -> int:
+        return len(self.coef)
+
+    def basis(self, v: np.ndarray, terms: int | None = None) -> np.ndarray:
+        """``φ_j(v)``, shape ``(len(v), terms)``."""
+        n = self.terms if terms is None else terms
+        v = np.asarray(v, dtype=np.float64)
+        x = (self.v_ref - v) / self.scale
+        out = np.empty(v.shape + (n,))
+        out[..., 0] = 1.0
+        if n > 1:
+            out[..., 1] = x
+        if n > 2:
+            m = np.maximum(1.0 - self.q * (self.v_ref - v), _MIN_PERSPECTIVE)
+            out[..., 2] = x * x / m
+            if n > 3:
+                out[..., 3] = x * x * x / (m * m)
+        return out
+
+    def __call__(self, v: np.ndarray | float) -> np.ndarray:
+        return self.basis(np.asarray(v, dtype=np.float64)) @ self.coef
+
+    def slope(self, v: float) -> float:
+        """``dc/dv`` at ``v``."""
+        x = (self.v_ref - v) / self.scale
+        dx = -1.0 / self.scale
+        value = 0.0 if self.terms < 2 else self.coef[1] * dx
+        if self.terms > 2:
+            m = max(1.0 - self.q * (self.v_ref - v), _MIN_PERSPECTIVE)
+            dm = self.q
+            value += self.coef[2] * (2 * x * dx * m - x * x * dm) / (m * m)
+            if self.terms > 3:
+                value += self.coef[3] * (3 * x * x * dx * m - 2 * x ** 3 * dm) / m ** 3
+        return float(value)
+
+    def bend(self, v: np.ndarray) -> np.ndarray:
+        """``∂²g/∂w²`` at ``v`` (work pixels²; see :attr:`ImageRows.bend_px2`): with ``s = v − v_h``,
+        ``s_ref = v_ref − v_h = 1/q``, the term ``x²/m`` is ``s_ref·(s_ref·w − 1)²/scale²`` in ``g`` and ``x³/m²``
+        is ``s_ref²·(s_ref·w − 1)³/scale³``; the straight terms add nothing. NaN without a horizon (``q ≤ 0``)
+        or at and above it."""
+        v = np.asarray(v, dtype=np.float64)
+        if self.terms <= 2:
+            return np.zeros(v.shape)
+        if self.q <= 0:
+            return np.full(v.shape, np.nan)
+        s_ref = 1.0 / self.q
+        s = v - (self.v_ref - s_ref)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out = np.full(v.shape, 2.0 * self.coef[2] * s_ref ** 3 / self.scale ** 2)
+            if self.terms > 3:
+                out = out + 6.0 * self.coef[3] * s_ref ** 4 * (s_ref / s - 1.0) / self.scale ** 3
+        return np.where(s > 0, out, np.nan)
+
+    def with_coef(self, coef: np.ndarray) -> _Center:
+        return _Center(np.asarray(coef, dtype=np.float64), self.q, self.v_ref, self.scale)
+
+    @classmethod
+    def line(cls, slope: float, intercept: float, q: float, v_ref: float, scale: float) -> _Center:
+        """The straight row ``c(v) = slope·v + intercept``."""
+        return cls(np.array([slope * v_ref + intercept, -slope * scale]), q, v_ref, scale)
+
+
+#: ``m(v)`` is held above this: the curvature terms grow without bound towards the horizon (``m = 0``).
+_MIN_PERSPECTIVE = 1e-3
+
+
+def _weighted_fit(basis: np.ndarray, target: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Weighted least squares: the coefficients minimising ``Σ weight·(basis @ c − target)²``.
+
+    By the normal equations (a few bands, at most four well-scaled columns: ~10× cheaper than an SVD, which
+    matters on a tracked frame), the SVD only if they are singular."""
+    weighted = basis * weight[:, None]
+    try:
+        return np.linalg.solve(weighted.T @ basis, weighted.T @ target)
+    except np.linalg.LinAlgError:
+        sw = np.sqrt(weight)
+        return np.linalg.lstsq(basis * sw[:, None], target * sw, rcond=None)[0]
 
 
 def _area_band_profiles(weights: np.ndarray, h: int, w: int, band: int, n_bands: int) -> np.ndarray:
@@ -756,21 +1052,22 @@ def _sample(profiles: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 def _refine_joint(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active: np.ndarray,
-                  center: np.ndarray, spacing: np.ndarray, domain: tuple[float, float], center_degree: int,
-                  spacing_degree: int, max_iterations: int) -> tuple[np.ndarray, np.ndarray]:
-    """Polish ``c(v)`` and ``d(v)`` together, raising them to their full degrees, by maximising the profiles'
+                  center: _Center, spacing: np.ndarray, domain: tuple[float, float],
+                  spacing_degree: int, max_iterations: int) -> tuple[_Center, np.ndarray]:
+    """Polish ``c(v)`` and ``d(v)`` together, raising ``d(v)`` to its full degree, by maximising the profiles'
     agreement with the rows: ``Σ_b Σ_u p̃_b(u) · cos(2π (u − c(v_b)) / d(v_b))`` (``p̃`` the windowed, mean-free
     band profiles). Started from the comb fit, this local optimum is the right one; the cosine objective alone
     would not tell a period from its harmonics, which is why the comb search comes first.
 
-    ``center``, ``spacing``: ``np.polyval`` coefficients; the search runs on coefficients in the window
-    ``[−1, 1]`` of ``domain`` (the observed rows), where they are of similar size.
+    ``center``: the model (its terms stay as they are, only the coefficients move); ``spacing``: ``np.polyval``
+    coefficients, searched in the window ``[−1, 1]`` of ``domain`` (the observed rows), where they are of similar
+    size.
     """
     x = (2 * v_band[active] - domain[0] - domain[1]) / (domain[1] - domain[0])  # in the polynomials' window
     prof = centred[active]
-    basis_c = np.vander(x, center_degree + 1, increasing=True)  # (B, nc)
+    basis_c = center.basis(v_band[active])  # (B, nc)
     basis_d = np.vander(x, spacing_degree + 1, increasing=True)
-    c0 = _to_window(center, domain, center_degree + 1)
+    c0 = center.coef
     d0 = _to_window(spacing, domain, spacing_degree + 1)
     scale = max(float(np.abs(prof).sum()), 1e-12)
     d_floor = 2.0
@@ -792,12 +1089,12 @@ def _refine_joint(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active
     start = np.concatenate([c0, d0])
     result = minimize(negative_agreement, start, jac=True, method="BFGS", options={"maxiter": max_iterations, "gtol": 1e-4})
     best = result.x if result.fun <= negative_agreement(start)[0] else start
-    return _from_window(best[:len(c0)], domain), _from_window(best[len(c0):], domain)
+    return center.with_coef(best[:len(c0)]), _from_window(best[len(c0):], domain)
 
 
 def _polish_newton(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active: np.ndarray,
-                   center: np.ndarray, spacing: np.ndarray, domain: tuple[float, float], center_degree: int,
-                   spacing_degree: int, max_iterations: int) -> tuple[np.ndarray, np.ndarray]:
+                   center: _Center, spacing: np.ndarray, domain: tuple[float, float],
+                   spacing_degree: int, max_iterations: int) -> tuple[_Center, np.ndarray]:
     """The polish of :func:`_refine_joint` (same objective, same degrees) by damped Newton steps, for tracking.
 
     The objective ``F = Σ_b Σ_u p̃_b(u) cos θ_bu``, ``θ = 2π (u − c_b) / d_b``, depends on the parameters only
@@ -814,10 +1111,10 @@ def _polish_newton(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, activ
     if len(prof) == 0 or max_iterations <= 0:
         return center, spacing
     x = (2 * v_band[active] - domain[0] - domain[1]) / (domain[1] - domain[0])  # in the polynomials' window
-    nc, nd = center_degree + 1, spacing_degree + 1
-    basis_c = np.vander(x, nc, increasing=True)  # (B, nc)
+    nc, nd = center.terms, spacing_degree + 1
+    basis_c = center.basis(v_band[active])  # (B, nc)
     basis_d = np.vander(x, nd, increasing=True)
-    params = np.concatenate([_to_window(center, domain, nc), _to_window(spacing, domain, nd)])
+    params = np.concatenate([center.coef, _to_window(spacing, domain, nd)])
     two_pi, d_floor = 2 * np.pi, 2.0
     uu = u[None, :]
     prof32 = prof.astype(np.float32)
@@ -881,7 +1178,7 @@ def _polish_newton(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, activ
         if not improved or np.max(np.abs(step)) < 1e-2 or iteration == max_iterations - 1:
             break
         value, grad, hess = evaluate(params)  # the derivatives where the next step starts
-    return _from_window(params[:nc], domain), _from_window(params[nc:], domain)
+    return center.with_coef(params[:nc]), _from_window(params[nc:], domain)
 
 
 def _substitute(coef: np.ndarray, alpha: float, beta: float) -> np.ndarray:
@@ -914,13 +1211,14 @@ def _to_image_rows(fit: _Fit, width: int, height: int, sx: float, sy: float, min
     v_in = np.arange(height) + 0.5
     v_work = v_in * sy
     top_work = fit.observed_v[0]
-    c_top = float(np.polyval(fit.center, top_work))
-    slope_top = float(np.polyval(np.polyder(fit.center), top_work))
     d_top = float(np.polyval(fit.spacing, top_work))
     d_slope_top = float(np.polyval(np.polyder(fit.spacing), top_work))
+    c_top = float(fit.center_u(top_work))
+    slope_top = fit.center.slope(top_work) + fit.shift * d_slope_top
     above = v_work < top_work
-    # above the observed rows both curves continue along their tangents: a polynomial extrapolates badly
-    c_work = np.where(above, c_top + slope_top * (v_work - top_work), np.polyval(fit.center, v_work))
+    # above the observed rows both curves continue along their tangents: a polynomial extrapolates badly, and the
+    # curvature terms grow without bound towards the horizon
+    c_work = np.where(above, c_top + slope_top * (v_work - top_work), fit.center_u(np.maximum(v_work, top_work)))
     d_work = np.where(above, d_top + d_slope_top * (v_work - top_work), np.polyval(fit.spacing, v_work))
     center = c_work / sx
     spacing = d_work / sx
@@ -948,4 +1246,7 @@ def _to_image_rows(fit: _Fit, width: int, height: int, sx: float, sy: float, min
     k = np.arange(k_lo, k_hi + 1, dtype=np.int64)
     u = center[:, None] + k[None, :] * spacing[:, None]
     observed = np.array([fit.observed_v[0] / sy, fit.observed_v[1] / sy])
-    return ImageRows(u, k, center, spacing, float(horizon), vp, observed, fit.confidence, (width, height))
+    bend = fit.center.bend(v_work) / (sx * sy)  # ∂²g/∂w² scales as 1/(sx·sy) from work to input pixels
+    bend = np.where(sky, np.nan, bend)
+    return ImageRows(u, k, center, spacing, float(horizon), vp, observed, fit.confidence, (width, height),
+                     fit.center.terms - 2, bend)

@@ -42,6 +42,27 @@ def straight_rows(u_vp=150.0, v_h=-40.0, slope=0.4, spacing_per_px=0.35):
     return (lambda v: u_vp + slope * (v - v_h)), (lambda v: spacing_per_px * (v - v_h))
 
 
+def pinhole_rows(curvature_1pm=0.0, *, focal_px=300.0, pitch_deg=25.0, height_m=1.2, spacing_m=0.45,
+                 offset_m=0.1, slope=0.02, w=320, h=240):
+    """``c(v)``, ``d(v)`` of ground rows ``X_k(Y) = offset + k·spacing + slope·Y + ½·κ·Y²`` (metres; parallel,
+    one shared curvature ``κ``) seen by a pinhole camera without roll, pitched down, principal point at the image
+    centre: each image row is inverted to its ground distance ``Y`` and the rows projected, independently of the
+    detector's own derivation. Row 0 passes ``offset_m`` right of the camera."""
+    pitch = np.radians(pitch_deg)
+    u0, v0 = w / 2, h / 2
+
+    def ground_y(v):
+        return height_m * (focal_px * np.cos(pitch) - (v - v0) * np.sin(pitch)) / (
+            (v - v0) * np.cos(pitch) + focal_px * np.sin(pitch))
+
+    def u_of(k, v):
+        y = ground_y(v)
+        x = offset_m + k * spacing_m + slope * y + 0.5 * curvature_1pm * y * y
+        return u0 + focal_px * x / (y * np.cos(pitch) + height_m * np.sin(pitch))
+
+    return (lambda v: u_of(0, v)), (lambda v: u_of(1, v) - u_of(0, v))
+
+
 def assert_rows_match(rows: ImageRows, c_of_v, d_of_v, v_from: int, *, tol_c_frac: float, tol_d_frac: float):
     v = np.arange(v_from, len(rows.center_u_px))
     vc = v + 0.5
@@ -85,6 +106,60 @@ def test_default_model_follows_curved_rows_with_weeds_and_missing_plants():
     # CRBD's tolerance is a tenth of the spacing; ask for well inside it
     assert_rows_match(rows, c, d, 40, tol_c_frac=0.05, tol_d_frac=0.05)
     assert rows.confidence > 0.3
+
+
+@pytest.mark.parametrize("curvature_1pm", [0.02, -0.01])
+def test_curved_ground_rows_choose_the_curved_model_and_give_their_curvature(curvature_1pm):
+    # a ground parabola through a pinhole is c(v) = α + β·s + γ/s (s = v − v_h): the model's curvature term
+    c, d = pinhole_rows(curvature_1pm)
+    for seed in range(2):
+        mask = render(c, d, v_top=20, missing=0.15, weeds=30, seed=seed) > 0.5
+        rows = ImageRowDetector()(mask)
+        assert rows is not None and rows.curve_terms >= 1
+        assert_rows_match(rows, c, d, 30, tol_c_frac=0.05, tol_d_frac=0.05)
+        # 4.5 m ahead; the model with a changing curvature (curve_terms 2, which the criterion sometimes picks
+        # here) pins it down less well at the ends of the view
+        kappa = rows.ground_curvature_per_spacing(120, 300.0) / 0.45
+        assert kappa == pytest.approx(curvature_1pm, rel=0.35), kappa
+        # the parabola alone: one curvature all the way, 6 m and 1.6 m ahead
+        parabola = ImageRowDetector(center_degree=2)(mask)
+        assert parabola.curve_terms == 1
+        for v in (100, 200):
+            kappa = parabola.ground_curvature_per_spacing(v, 300.0) / 0.45
+            assert kappa == pytest.approx(curvature_1pm, rel=0.15), (v, kappa)
+        # the straight model alone does not follow the rows
+        with pytest.raises(AssertionError):
+            assert_rows_match(ImageRowDetector(center_degree=1)(mask), c, d, 30, tol_c_frac=0.05, tol_d_frac=0.05)
+
+
+def test_straight_rows_choose_the_straight_model():
+    c, d = pinhole_rows(0.0)
+    for seed in range(3):
+        rows = ImageRowDetector()(render(c, d, v_top=20, missing=0.15, weeds=30, seed=seed) > 0.5)
+        assert rows.curve_terms == 0 and rows.ground_curvature_per_spacing(200, 300.0) == 0.0
+        assert_rows_match(rows, c, d, 30, tol_c_frac=0.03, tol_d_frac=0.03)
+    c, d = straight_rows()
+    for seed in range(3):
+        rows = ImageRowDetector()(render(c, d, missing=0.1, weeds=20, seed=seed))
+        assert rows.curve_terms == 0, seed
+        np.testing.assert_array_equal(rows.bend_px2[np.isfinite(rows.spacing_px)], 0.0)
+    # no horizon, no ground curvature (a top-down view)
+    top = ImageRowDetector()(render(lambda v: 150.0 + 0 * v, lambda v: 55.0 + 0 * v, v_top=0))
+    assert np.isnan(top.ground_curvature_per_spacing(200, 300.0))
+
+
+def test_tracking_takes_up_a_curve_that_comes_along():
+    tracker = ImageRowDetector()
+    paths, terms = [], []
+    for i, kappa in enumerate([0.0] * 3 + [0.004 * j for j in range(1, 6)] + [0.02] * 4):
+        c, d = pinhole_rows(kappa)
+        rows = tracker(render(c, d, v_top=20, missing=0.1, weeds=20, seed=i) > 0.5)
+        paths.append(tracker.last_path)
+        terms.append(rows.curve_terms)
+        assert_rows_match(rows, c, d, 30, tol_c_frac=0.06, tol_d_frac=0.06)
+    assert terms[:3] == [0, 0, 0] and terms[-1] >= 1
+    assert paths[0] == "cold" and set(paths[1:]) == {"warm"}  # the model grew while tracking
+    assert rows.ground_curvature_per_spacing(200, 300.0) / 0.45 == pytest.approx(0.02, rel=0.3)
 
 
 def test_row_zero_is_the_row_nearest_the_image_centre_at_the_bottom():
@@ -270,6 +345,24 @@ def test_real_crbd_straight_rows_beat_tmgem():
         rows = detect_crbd_rows(cv2.imread(str(it.image_path)))
         ours.append(crda(rows.adjacent_u_px(3), gt).value)
         tmgem.append(crda(read_tmg(it.tmg_path), gt).value)
+    assert np.mean(ours) > np.mean(tmgem) + 0.03, (np.mean(ours), np.mean(tmgem))
+
+
+@pytest.mark.skipif(not (CRBD / "gt").is_dir(), reason=f"real CRBD data not found at {CRBD}")
+def test_real_crbd_curved_rows_need_the_curved_model():
+    from cropline.eval.crbd import CrbdOptions, detect_crbd_rows, list_crbd
+    from cropline.eval.crda import crda, read_crp, read_tmg
+
+    items = [it for it in list_crbd(CRBD) if it.kind == "curved"][1::6]  # 20 of the 117
+    straight_only = CrbdOptions(rows=ImageRowDetector(center_degree=1))
+    ours, straight, tmgem = [], [], []
+    for it in items:
+        gt, image = read_crp(it.gt_path), cv2.imread(str(it.image_path))
+        ours.append(crda(detect_crbd_rows(image).adjacent_u_px(3), gt).value)
+        straight.append(crda(detect_crbd_rows(image, straight_only).adjacent_u_px(3), gt).value)
+        tmgem.append(crda(read_tmg(it.tmg_path), gt).value)
+    # measured: ours 0.80, straight rows only 0.70, TMGEM 0.73
+    assert np.mean(ours) > np.mean(straight) + 0.05, (np.mean(ours), np.mean(straight))
     assert np.mean(ours) > np.mean(tmgem) + 0.03, (np.mean(ours), np.mean(tmgem))
 
 
