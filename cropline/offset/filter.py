@@ -1,46 +1,66 @@
 """Temporal filter for the offset: an adaptive IMM Kalman filter with gating, coasting and an explicit lost state.
 
-State ``[offset_mm, heading_deg]`` of the implement relative to the target row. No single motion model fits every
-drive (a tractor holding its line, one drifting across the row, one entering a bend, a renderer or a field that
-wanders differently from the one the noise was tuned on), so a small bank runs in parallel and is mixed by each
-model's likelihood of the measurements (Interacting Multiple Models, Blom & Bar-Shalom 1988):
+The output is ``[offset_mm, heading_deg]`` of the implement relative to the target row.
 
-* ``still`` — offset and heading held (``F = I``), the nominal process noise. All the models share that noise
-  (``still_factor`` 1) so that their likelihoods compare their *means*: with a quarter of the variance for
-  ``still`` the bank favoured it for its small covariance whatever its bias, and an implement 1.5 m behind the
-  origin fell 5 mm behind the truth on a rendered drive (worse than raw);
-* ``lateral_rate`` — the offset drifts with the heading, ``d' = d + V·Δt·ψ`` (the previous filter's model);
-* ``curvature`` — as ``lateral_rate``, and the rows bend under an unsteered tractor: ``ψ' = ψ − κ·V·Δt``,
-  ``d' −= ½·κ·(V·Δt)²``, with ``κ`` from the curvature tracker;
-* ``turn`` — as ``lateral_rate``, with the tractor turning at its recent yaw rate ``ψ̇`` (smoothed from the
-  filtered heading): ``ψ' = ψ + ψ̇·Δt`` and an implement ``L`` ahead of the tractor origin (negative behind,
-  ``lever_arm_mm``) swings sideways by ``L·ψ̇·Δt``. Without it a filter lags an implement 1.5 m behind the
-  origin by the swing (5 mm at 5 km/h on a rendered S-bend: worse than raw);
-* ``pass_through`` — a random walk of ``pass_through_factor`` times the nominal strength (``F = I``): the
-  filter's output follows the measurement closely. It is what keeps the filter from ever lagging far behind a manoeuvre the other
-  models do not expect (the filtered offset worse than the raw one).
+**Motion model** (adaptive). The state is ``[d, ψ, c]``: the offset ``d`` (mm), the heading ``ψ`` relative to the
+row at the implement (degrees) and ``c = dψ/ds``, how fast that heading turns per metre travelled (degrees per
+metre: the tractor's steering relative to the row's own bend). Over a step of ``s = V·Δt``::
 
-The measurement noise is estimated online from the innovations (Mehra 1970: ``R ≈ E[ν νᵀ] − H P⁻ Hᵀ``, averaged
-with a forgetting factor), as a scale on the nominal ``offset_meas_mm``/``heading_meas_deg`` of each component,
-bounded to ``[adapt_min, adapt_max]``; the measurement's confidence still divides the noise per frame. The
-floor ``adapt_min = 0.5`` is a compromise measured both ways: the per-frame errors of a row fit are correlated in
-time (the same plants stay in view for many frames), so their innovations understate the noise that matters and a
-much smaller ``R`` only makes the filter follow them (``adapt_min`` 0.3: 0.2–1.0 mm RMS lost on rendered drives
-against the floor 0.5); a floor of 1 (no lowering) left the filter 0.3–0.7 mm behind the raw offset on synthetic
-drives whose measurements are 6–12× more precise than nominal. Noisier measurements than nominal raise ``R`` up to
-``adapt_max``. (The
-Sage–Husa form from the post-update residuals was tried first: a filter that follows the measurement makes small
-residuals, which shrink ``R``, which makes it follow more; on rendered drives it lost up to 2.5 mm RMS.) Curvature (``κ``, 1/m) has its own random-walk
-tracker fed by each frame's own curvature estimate; :meth:`OffsetFilter.curvature_prior` gives the row fit its
-prediction, and the output reports it (``curvature_1pm``) for delay compensation along the curve.
+    ψ' = ψ + c·s,    d' = d + s·ψ̄ + L·Δψ,    c' = c + w
 
-Without the speed the heading cannot move the offset and ``lateral_rate``/``curvature`` reduce to random walks.
+with ``ψ̄`` the heading over the step and ``L`` the implement's forward position (``lever_arm_mm``, negative
+behind the tractor origin: it swings the other way when the tractor turns). ``c`` is a random walk in distance
+(``steer_process_deg_per_m`` per √m, plus ``steer_time_deg_per_m`` per √s for steering at low speed), and ``d``,
+``ψ`` get small random walks in time (``slip_process_mm``, ``heading_slip_deg``: what the kinematics leave out).
+Row curvature needs no input: a bend turns the relative heading, which ``c`` follows. The previous filter let
+``d`` and ``ψ`` wander as random walks (60 mm and 4° per √s): it could not tell a turning tractor from noise, so it
+either followed the measurement or lagged behind a turn (filtered worse than raw on rendered drives). Without a
+speed the kinematics say nothing; ``d`` and ``ψ`` are random walks of ``offset_process_mm`` and
+``heading_process_deg``.
+
+**Model bank** (Interacting Multiple Models, Blom & Bar-Shalom 1988), mixed by each model's likelihood of the
+measurements:
+
+* ``steady`` — the noise above, the measurement as the row fit says;
+* ``line_doubt`` — the same motion, but a straight-line fit is doubted: its noise gets the curvature it may have
+  left out (below). A far-looking camera's first frames on a 500 m bend took the line (40 mm off at an implement
+  6 m behind the plants) and the filter then needed a second to believe the curve that followed; on straight rows
+  the doubt only blurs good lines (and made the filter worse than raw on some rendered drives), so the likelihoods
+  decide frame by frame;
+* ``manoeuvre`` — ``manoeuvre_factor`` times the process noise: a sudden correction is followed, not averaged.
+
+**Measurement noise.** A ground-plane measurement carries the row fit's own errors
+(:func:`cropline.offset.measure.offset_covariance`): the offset at an implement behind the view is an extrapolation,
+so its error is the slope's times the distance ``L_p`` from the points' centre — offset and heading errors are
+anti-correlated (−0.9 … −0.99 on rendered drives: *most of the offset error at the implement is heading error*).
+The filter uses the full 2×2 covariance, written in the basis where it is diagonal (the lateral position at the
+points' centre, the slope), each part scaled by ``fit_noise_scale`` times an online factor. A straight line leaves
+out whatever curvature the rows have: ``½·κ·L_p²`` on the offset and ``κ·L_p`` on the heading; ``line_doubt`` adds
+that as a covariance along that direction with ``E[κ²]`` from the frame's own curvature estimate shrunk towards a
+field prior ``N(0, field_curvature_1pm²)``. Measurements without the fit's covariance (image-space mode, synthetic
+ones) use the nominal ``offset_meas_mm`` and ``heading_meas_deg`` divided by ``max(confidence, 0.05)``.
+
+**Adaptation** (Mehra 1970). The online factor is ``E[ν νᵀ] − H P⁻ Hᵀ`` of the innovations, per component of that
+diagonal basis, averaged with forgetting ``noise_forgetting`` and divided by the measurement's own variance;
+bounded to ``fit_adapt`` (relative to ``fit_noise_scale``) or to ``[adapt_min, adapt_max]`` for the nominal noise.
+The filter's own post-update residuals (Sage–Husa) are not used: a filter that follows the measurement makes small
+residuals, which shrink ``R``, which makes it follow more (tried before: up to 2.5 mm RMS lost on rendered drives).
+Colour in the measurement errors (the same plants stay in view for many frames) was tried as two augmented AR(1)
+states, and the curvature a line leaves out as a persistent (Schmidt "consider") state: both lowered the mean error
+a little and made the worst drives worse, so neither is used.
+
+Curvature (``κ``, 1/m) has its own random-walk tracker fed by each frame's own curvature estimate;
+:meth:`OffsetFilter.curvature_prior` gives the row fit its prediction, and the output reports it
+(``curvature_1pm``) for delay compensation along the curve.
+
+``FilterConfig(adaptive=False)`` is the previous fixed filter exactly: one Kalman filter over ``[d, ψ]``,
+``d' = d + V·Δt·ψ``, random walks of ``offset_process_mm``/``heading_process_deg`` and the nominal noise.
 
 Measurements are gated: one more than ``gate_sigma`` standard deviations away from every model's prediction (the
-union of the models' validation regions), or farther than
-``jump_fraction`` of a row spacing from the prediction (a jump to the neighbouring row), is rejected. Without an
-accepted measurement the filter *coasts* on its prediction for at most ``max_coast_s``, then declares the row
-**lost** and reports no offset — it never guesses silently.
+union of the models' validation regions), or farther than ``jump_fraction`` of a row spacing from the prediction
+(a jump to the neighbouring row), is rejected. Without an accepted measurement the filter *coasts* on its
+prediction for at most ``max_coast_s``, then declares the row **lost** and reports no offset — it never guesses
+silently.
 
 Garbage in does not poison the state: a measurement whose offset or confidence is not finite is ignored (reason
 ``"measurement not finite"``), and a frame time that is not finite or runs backwards does not move the filter's
@@ -58,8 +78,9 @@ from cropline.offset.measure import OffsetMeasurement
 
 TRACKING, COASTING, LOST = "tracking", "coasting", "lost"
 
-
-MODELS = ("still", "lateral_rate", "curvature", "turn", "pass_through")
+#: The adaptive filter's motion models (:attr:`FilterOutput.model` names the most likely one).
+MODELS = ("steady", "line_doubt", "manoeuvre")
+_RAD = math.pi / 180.0
 
 
 @dataclass(frozen=True)
@@ -67,28 +88,41 @@ class FilterConfig:
     """Noise and state-machine parameters.
 
     Attributes:
-        offset_process_mm: random-walk strength of the offset, mm per √s (the ``lateral_rate`` model's).
-        heading_process_deg: random-walk strength of the heading, degrees per √s.
+        offset_process_mm: random-walk strength of the offset, mm per √s (the fixed filter's; the adaptive one's
+            when the speed is unknown).
+        heading_process_deg: random-walk strength of the heading, degrees per √s (as ``offset_process_mm``).
         offset_meas_mm, heading_meas_deg: nominal measurement noise of a confidence-1 measurement; divided by
-            ``max(confidence, 0.05)`` for weaker ones and scaled by the online estimate.
+            ``max(confidence, 0.05)`` for weaker ones (and scaled online in the adaptive filter). The adaptive
+            filter uses them only for measurements that do not carry the row fit's covariance.
         gate_sigma: Mahalanobis gate (2 degrees of freedom).
         jump_fraction: reject a measurement this fraction of a row spacing or more from the prediction.
         max_coast_s: coast at most this long without an accepted measurement, then report lost.
         min_confidence: measurements below this confidence are ignored.
         acquire_confidence: a lost filter restarts only on a measurement at least this confident.
-        adaptive: estimate the measurement noise online and mix the model bank; ``False``: the ``lateral_rate``
-            model alone with the nominal noise (the previous filter).
-        pass_through_factor: process noise (standard deviation) of the ``pass_through`` model, times the nominal.
-        still_factor: process noise (standard deviation) of the ``still`` model, times the nominal.
+        adaptive: the IMM over ``[d, ψ, c]`` with the fit's measurement noise scaled online; ``False``: the
+            previous fixed filter.
         model_stay: probability that the motion model stays the same from one frame to the next (IMM).
-        noise_forgetting: forgetting factor ``b`` of the measurement-noise estimate (0.9 … 0.99; memory
-            ``1/(1 − b)`` frames).
-        adapt_min, adapt_max: bounds of the measurement-noise scale (on the variance).
+        noise_forgetting: forgetting factor ``b`` of the measurement-noise estimate (memory ``1/(1 − b)`` frames).
+        adapt_min, adapt_max: bounds of the online scale of the nominal measurement noise (on the variance).
+        steer_process_deg_per_m: random walk of ``c`` (deg/m) per √m travelled.
+        steer_time_deg_per_m: random walk of ``c`` per √s (steering while slow).
+        slip_process_mm, heading_slip_deg: random walks of ``d`` (mm/√s) and ``ψ`` (deg/√s) with a known speed.
+        steer_initial_deg_per_m: prior standard deviation of ``c`` when the filter starts.
+        manoeuvre_factor: the ``manoeuvre`` model's process noise (standard deviation), times the ``steady`` one's.
+        manoeuvre_factor_no_speed: the same without a speed, where the ``steady`` model is already a random walk
+            of the nominal strength (the previous bank's pass-through factor).
+        fit_noise_scale: the row fit's error variances (lateral at the points' centre, slope) times this.
+        fit_adapt: bounds of the online factor on ``fit_noise_scale``.
+        field_curvature_1pm: prior standard deviation of a field's row curvature (1/m; 0.002 is a 500 m radius),
+            for what a straight line leaves out.
         curvature_process_1pm: random-walk strength of the curvature tracker, 1/m per √m travelled (a field's
             rows bend with the distance, not the time; an S-curve of 300 mm over 60 m changes its curvature by
             3·10⁻⁴ /m per m). Without a speed, 0.3 m/s is assumed.
         curvature_correlation_mm: frames closer than this in distance travelled see mostly the same plants: the
             tracker counts their curvature estimates as one (their variance scaled by this over the step).
+
+    The adaptive filter's parameters were chosen on the rendered drives of two cameras (the paper's D435 and
+    ``benchmarks/cameras/tune_c_1024x576.yaml``), see ``benchmarks/rows_curved.py``.
     """
 
     offset_process_mm: float = 60.0
@@ -101,12 +135,20 @@ class FilterConfig:
     min_confidence: float = 0.05
     acquire_confidence: float = 0.25
     adaptive: bool = True
-    pass_through_factor: float = 2.0
-    still_factor: float = 1.0
-    model_stay: float = 0.9
+    model_stay: float = 0.8
     noise_forgetting: float = 0.97
     adapt_min: float = 0.5
     adapt_max: float = 4.0
+    steer_process_deg_per_m: float = 10.0
+    steer_time_deg_per_m: float = 1.0
+    slip_process_mm: float = 5.0
+    heading_slip_deg: float = 0.2
+    steer_initial_deg_per_m: float = 2.0
+    manoeuvre_factor: float = 4.0
+    manoeuvre_factor_no_speed: float = 1.5
+    fit_noise_scale: float = 2.0
+    fit_adapt: tuple[float, float] = (0.25, 4.0)
+    field_curvature_1pm: float = 0.002
     curvature_process_1pm: float = 3e-4
     curvature_correlation_mm: float = 300.0
 
@@ -168,40 +210,40 @@ class CurvatureTracker:
         return None if self.k is None else (self.k, math.sqrt(self.var))
 
 
-def _model_transition(t_s_dt: float, v_mm: float, kappa_per_mm: float, cfg: FilterConfig,
-                      yaw_rate_dps: float = 0.0, lever_arm_mm: float = 0.0
-                      ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """``(F, u, Q)`` of each model in :data:`MODELS` for one step: ``x' = F x + u``, noise ``Q``."""
-    dt = t_s_dt
-    step = v_mm * dt
-    q_nom = np.diag([cfg.offset_process_mm**2 * dt, cfg.heading_process_deg**2 * dt])
-    eye = np.eye(2)
-    rate = np.array([[1.0, step * math.pi / 180.0], [0.0, 1.0]])  # d' = d + V·dt·ψ (small ψ, ψ in degrees)
-    zero = np.zeros(2)
-    bend = np.array([-0.5 * kappa_per_mm * step * step, -math.degrees(kappa_per_mm * step)])
-    turn_rad = math.radians(yaw_rate_dps * dt)
-    turn = np.array([(0.5 * step + lever_arm_mm) * turn_rad, yaw_rate_dps * dt])
-    return [(eye, zero, cfg.still_factor**2 * q_nom), (rate, zero, q_nom), (rate, bend, q_nom),
-            (rate, turn, q_nom), (eye, zero, cfg.pass_through_factor**2 * q_nom)]
+@dataclass(frozen=True)
+class _Noise:
+    """One measurement's noise: ``r`` (2×2, offset mm / heading deg), the lever ``lh`` (mm of offset per degree of
+    slope error: the basis where ``r`` is diagonal) and the unscaled variances ``base`` in that basis."""
+
+    r: np.ndarray
+    lh: float
+    base: np.ndarray
+    fitted: bool
+    r_doubt: np.ndarray | None = None
+
+    def of_model(self, j: int) -> np.ndarray:
+        return self.r_doubt if (j == 1 and self.r_doubt is not None) else self.r
 
 
 class OffsetFilter:
-    """Adaptive IMM Kalman filter over ``[offset_mm, heading_deg]`` with gating and lost-row detection."""
+    """Adaptive IMM Kalman filter over ``[offset_mm, heading_deg]`` (and the steering ``c``) with gating and
+    lost-row detection."""
 
     def __init__(self, config: FilterConfig | None = None, *, row_spacing_mm: float = 600.0,
                  lever_arm_mm: float = 0.0) -> None:
-        """``lever_arm_mm``: the implement's forward position in the tractor frame (negative behind the origin),
-        for the ``turn`` model's swing."""
+        """``lever_arm_mm``: the implement's forward position in the tractor frame (negative behind the origin):
+        it swings sideways when the tractor turns."""
         self.config = config or FilterConfig()
         self.row_spacing_mm = row_spacing_mm
         self.lever_arm_mm = float(lever_arm_mm) if math.isfinite(lever_arm_mm) else 0.0
+        self.dim = 3 if self.config.adaptive else 2
+        self._h = np.eye(self.dim)[:2]
         self.x: np.ndarray | None = None
-        self.p = np.eye(2)
+        self.p = np.eye(self.dim)
         self.t_last: float | None = None
         self.t_last_update: float | None = None
         self.heading_known = False  # False while only heading-less (image-space) measurements came in
         self.time_errors = 0  # frames whose time was not finite or earlier than the previous frame's
-        self._nominal_r_unit = np.ones(2)
         self.curvature = CurvatureTracker(self.config.curvature_process_1pm, self.config.curvature_correlation_mm)
         self._reset_bank()
 
@@ -210,12 +252,9 @@ class OffsetFilter:
         self.mu = np.full(n, 1.0 / n)  # model probabilities
         self.xs: list[np.ndarray] = []
         self.ps: list[np.ndarray] = []
-        self.yaw_rate_dps = 0.0  # smoothed rate of the filtered heading (the turn model)
-        self._last_heading: tuple[float, float] | None = None  # (t, heading) at the last accepted update
-        self.noise_scale = np.ones(2)  # innovation-based estimate of R / R_nominal, per component
+        self.noise_scale = np.ones(2)  # innovation-based factor on the measurement noise, per component
         self._noise_updates = 0
-        self._nu2 = np.zeros(2)  # running means (forgetting) of the normalised squared innovation and of H P⁻ Hᵀ
-        self._hph = np.zeros(2)
+        self._excess = np.zeros(2)  # running mean (forgetting) of (ν² − H P⁻ Hᵀ) / variance, per component
 
     @property
     def state(self) -> str:
@@ -231,27 +270,47 @@ class OffsetFilter:
 
     def _combine(self) -> None:
         """The bank's combined estimate and its covariance (spread of the models included)."""
+        if len(self.xs) == 1:
+            self.x, self.p = self.xs[0], self.ps[0]
+            return
         x = sum(m * xi for m, xi in zip(self.mu, self.xs, strict=True))
         p = sum(m * (pi + np.outer(xi - x, xi - x)) for m, xi, pi in zip(self.mu, self.xs, self.ps, strict=True))
         self.x, self.p = np.asarray(x, dtype=np.float64), np.asarray(p, dtype=np.float64)
+
+    def _transitions(self, dt: float, speed_mps: float | None) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(F, Q)`` of each model for one step."""
+        cfg = self.config
+        v = speed_mps if speed_mps is not None and speed_mps > 0 else 0.0
+        step = v * 1000.0 * dt  # mm travelled
+        if not cfg.adaptive:  # the previous filter: d' = d + V·Δt·ψ (ψ in degrees), random walks
+            f = np.array([[1.0, step * _RAD], [0.0, 1.0]])
+            return [(f, np.diag([cfg.offset_process_mm**2 * dt, cfg.heading_process_deg**2 * dt]))]
+        s_m = step / 1000.0
+        # ψ' = ψ + c·s;  d' = d + s·(ψ + ½c·s) + L·c·s  (radians of the degrees)
+        f = np.array([[1.0, step * _RAD, _RAD * s_m * (0.5 * step + self.lever_arm_mm)],
+                      [0.0, 1.0, s_m],
+                      [0.0, 0.0, 1.0]])
+        if v > 0:
+            g = f[:, 2]  # how a change of c at the start of the step moves the state
+            q = np.outer(g, g) * (cfg.steer_process_deg_per_m**2 * s_m + cfg.steer_time_deg_per_m**2 * dt)
+            q += np.diag([cfg.slip_process_mm**2 * dt, cfg.heading_slip_deg**2 * dt, 0.0])
+        else:
+            q = np.diag([cfg.offset_process_mm**2 * dt, cfg.heading_process_deg**2 * dt,
+                         cfg.steer_time_deg_per_m**2 * dt])
+        factor = cfg.manoeuvre_factor if v > 0 else cfg.manoeuvre_factor_no_speed
+        return [(f, q), (f, q), (f, q * factor**2)]
 
     def predict(self, t_s: float, speed_mps: float | None) -> None:
         if self.x is None or self.t_last is None:
             self.t_last = t_s
             return
         dt = max(t_s - self.t_last, 0.0)
-        cfg = self.config
         self.curvature.predict(t_s, speed_mps)
-        est = self.curvature.estimate()
-        kappa = est[0] / 1000.0 if est is not None else 0.0
-        models = _model_transition(dt, (speed_mps or 0.0) * 1000.0, kappa, cfg, self.yaw_rate_dps,
-                                   self.lever_arm_mm)
-        if not cfg.adaptive:
-            models = [models[1]]
+        models = self._transitions(dt, speed_mps)
         n = len(models)
         # IMM mixing: each model starts from a blend of all, weighted by the chance it switched from them
         if n > 1:
-            stay = cfg.model_stay
+            stay = self.config.model_stay
             trans = np.full((n, n), (1 - stay) / (n - 1))
             np.fill_diagonal(trans, stay)
             c = trans.T @ self.mu
@@ -265,8 +324,8 @@ class OffsetFilter:
             self.mu = c
         else:
             xs0, ps0 = self.xs, self.ps
-        self.xs = [f @ x + u for (f, u, _), x in zip(models, xs0, strict=True)]
-        self.ps = [f @ p @ f.T + q for (f, _, q), p in zip(models, ps0, strict=True)]
+        self.xs = [f @ x for (f, _), x in zip(models, xs0, strict=True)]
+        self.ps = [f @ p @ f.T + q for (f, q), p in zip(models, ps0, strict=True)]
         self._combine()
         self.t_last = t_s
 
@@ -283,42 +342,81 @@ class OffsetFilter:
         scale = 1.0 / max(confidence, 0.05)
         return np.array([(cfg.offset_meas_mm * scale) ** 2, (cfg.heading_meas_deg * scale) ** 2])
 
-    def _track_yaw_rate(self, t_s: float, smoothing: float = 0.3) -> None:
-        """Exponentially smoothed rate of the filtered heading between accepted updates (deg/s)."""
-        if not (self.heading_known and math.isfinite(self.x[1])):
-            return
-        if self._last_heading is not None and t_s > self._last_heading[0]:
-            rate = (float(self.x[1]) - self._last_heading[1]) / (t_s - self._last_heading[0])
-            self.yaw_rate_dps += smoothing * (float(np.clip(rate, -30.0, 30.0)) - self.yaw_rate_dps)
-        self._last_heading = (t_s, float(self.x[1]))
+    def _noise(self, m: OffsetMeasurement) -> _Noise:
+        """The measurement's noise (see the module docstring), with the current online factor."""
+        cfg = self.config
+        if not cfg.adaptive:
+            return _Noise(np.diag(self._nominal_r(m.confidence)), 0.0, np.ones(2), False)
+        o_std, h_std, rho = m.offset_std_mm, m.heading_std_deg, m.offset_heading_corr
+        fitted = all(math.isfinite(v) for v in (o_std, h_std, rho)) and o_std > 0 and h_std > 0
+        if fitted:
+            var_s = h_std * h_std
+            lh = rho * o_std / h_std  # mm of offset per degree of slope error
+            base = np.array([o_std * o_std * max(1.0 - rho * rho, 1e-6), var_s])
+            scale = cfg.fit_noise_scale * self.noise_scale
+        else:
+            base, lh, scale = self._nominal_r(m.confidence), 0.0, self.noise_scale
+        vc, vs = scale * base
+        r = np.array([[vc + lh * lh * vs, lh * vs], [lh * vs, vs]])
+        r_doubt = None
+        if fitted and m.curvature_1pm == 0.0 and lh != 0.0:
+            var_k = self._curvature_left_out(m)
+            if var_k > 0:
+                lever_m = lh / _RAD / 1000.0  # metres from the points' centre to the implement (negative: behind)
+                j = np.array([500.0 * lever_m * lever_m, math.degrees(lever_m)])  # per 1/m of curvature
+                r_doubt = r + np.outer(j, j) * var_k
+        return _Noise(r, lh, base, fitted, r_doubt)
 
-    def _adapt_noise(self, z: np.ndarray, obs: np.ndarray) -> None:
-        """Innovation-based measurement-noise estimate (per component, as a scale on the nominal)."""
+    def _curvature_left_out(self, m: OffsetMeasurement) -> float:
+        """``E[κ²]`` (1/m²) of rows the fit took as straight: the frame's own curvature estimate shrunk towards
+        the field prior ``N(0, field_curvature_1pm²)``, squared, plus its posterior variance (the prior alone
+        when the frame did not try a curve)."""
+        tau2 = self.config.field_curvature_1pm**2
+        k, sd = m.curvature_data_1pm, m.curvature_data_std_1pm
+        if not (math.isfinite(k) and math.isfinite(sd) and sd > 0):
+            return tau2
+        post_var = 1.0 / (1.0 / tau2 + 1.0 / (sd * sd))
+        post = k / (sd * sd) * post_var
+        return post * post + post_var
+
+    def _adapt_noise(self, nu: np.ndarray, obs: np.ndarray, noise: _Noise) -> None:
+        """Innovation-based factor on the measurement noise (Mehra): ``E[ν νᵀ] − H P⁻ Hᵀ`` over the measurement's
+        own variance, in the basis where the fit's noise is diagonal (lateral at the points' centre, slope)."""
         cfg = self.config
         b = cfg.noise_forgetting
         self._noise_updates += 1
         d = (1 - b) / (1 - b ** (self._noise_updates + 1))
-        base = np.maximum(self._nominal_r_unit, 1e-12)
-        nu = np.where(obs, np.nan_to_num(z) - self.x, 0.0)
-        self._nu2 = np.where(obs, (1 - d) * self._nu2 + d * nu**2 / base, self._nu2)
-        self._hph = np.where(obs, (1 - d) * self._hph + d * np.diag(self.p) / base, self._hph)
+        t = np.array([[1.0, -noise.lh], [0.0, 1.0]])
+        nu_t = t @ nu
+        hp = t @ self.p[:2, :2] @ t.T
+        if not obs[1]:  # no heading: the offset alone, in the offset's own terms
+            nu_t[0], hp[0, 0] = nu[0], self.p[0, 0]
+        e = (nu_t**2 - np.diag(hp)) / np.maximum(noise.base, 1e-12)
+        self._excess = np.where(obs, (1 - d) * self._excess + d * e, self._excess)
         if self._noise_updates >= 5:  # a few frames before the estimate means anything
-            self.noise_scale = np.where(obs, np.clip(self._nu2 - self._hph, cfg.adapt_min, cfg.adapt_max),
-                                        self.noise_scale)
+            if noise.fitted:
+                lo, hi = cfg.fit_adapt
+                est = self._excess / cfg.fit_noise_scale
+            else:
+                lo, hi = cfg.adapt_min, cfg.adapt_max
+                est = self._excess
+            self.noise_scale = np.where(obs, np.clip(est, lo, hi), self.noise_scale)
 
-    def _update(self, z: np.ndarray, obs: np.ndarray, r_diag: np.ndarray) -> None:
+    def _update(self, z: np.ndarray, obs: np.ndarray, noise: _Noise) -> None:
         """Fold an accepted measurement into every model and re-weight the models."""
-        h = np.eye(2)[obs]
-        r = np.diag(r_diag[obs])
+        h = self._h[obs]
+        eye = np.eye(self.dim)
         like = np.empty(len(self.xs))
         for j, (xj, pj) in enumerate(zip(self.xs, self.ps, strict=True)):
+            rr = noise.of_model(j)[np.ix_(obs, obs)]
             innov = z[obs] - h @ xj
-            s = h @ pj @ h.T + r
+            s = h @ pj @ h.T + rr
             k = pj @ h.T @ np.linalg.inv(s)
             self.xs[j] = xj + k @ innov
-            self.ps[j] = (np.eye(2) - k @ h) @ pj
-            d2 = float(innov @ np.linalg.solve(s, innov))
-            like[j] = math.exp(-0.5 * min(d2, 700.0)) / math.sqrt(max(np.linalg.det(2 * math.pi * s), 1e-300))
+            self.ps[j] = (eye - k @ h) @ pj
+            if len(self.xs) > 1:
+                d2 = float(innov @ np.linalg.solve(s, innov))
+                like[j] = math.exp(-0.5 * min(d2, 700.0)) / math.sqrt(max(np.linalg.det(2 * math.pi * s), 1e-300))
         if len(self.xs) > 1:
             mu = self.mu * like
             self.mu = mu / mu.sum() if mu.sum() > 0 and np.all(np.isfinite(mu)) else np.full(len(mu), 1 / len(mu))
@@ -343,14 +441,20 @@ class OffsetFilter:
             measurement, reason = None, "low confidence"
         if measurement is not None:
             z = np.array([measurement.offset_mm, measurement.heading_deg])
-            nominal = self._nominal_r(measurement.confidence)
-            self._nominal_r_unit = nominal
-            r_diag = nominal * self.noise_scale
+            noise = self._noise(measurement)
             if self.x is None:
                 if measurement.confidence >= cfg.acquire_confidence:
-                    x0 = np.where(np.isfinite(z), z, 0.0)
+                    x0 = np.zeros(self.dim)
+                    x0[:2] = np.where(np.isfinite(z), z, 0.0)
+                    p0 = np.zeros((self.dim, self.dim))
+                    p0[:2, :2] = noise.r if noise.r_doubt is None else noise.r_doubt
+                    if not math.isfinite(z[1]):  # no heading yet: a wide prior, uncorrelated with the offset
+                        p0[0, 1] = p0[1, 0] = 0.0
+                        p0[1, 1] = max(p0[1, 1], cfg.heading_process_deg**2)
+                    if self.dim > 2:
+                        p0[2, 2] = cfg.steer_initial_deg_per_m**2
                     self.xs = [x0.copy() for _ in self.mu]
-                    self.ps = [np.diag(nominal) for _ in self.mu]
+                    self.ps = [p0.copy() for _ in self.mu]
                     self._combine()
                     self.t_last = self.t_last_update = t_s
                     accepted = True
@@ -359,29 +463,27 @@ class OffsetFilter:
             else:
                 # a measurement without a heading (image-space mode, no focal length) updates the offset only
                 obs = np.isfinite(z)
-                h = np.eye(2)[obs]
+                h = self._h[obs]
                 innov = z[obs] - h @ self.x
                 # the gate is the union of the models' validation regions: a manoeuvre that only the
-                # pass-through model expects is still a measurement, not an outlier
-                d2 = min(float((z[obs] - h @ xj) @ np.linalg.solve(h @ pj @ h.T + np.diag(r_diag[obs]),
+                # manoeuvre model expects is still a measurement, not an outlier
+                d2 = min(float((z[obs] - h @ xj) @ np.linalg.solve(h @ pj @ h.T + noise.of_model(j)[np.ix_(obs, obs)],
                                                                    z[obs] - h @ xj))
-                         for xj, pj in zip(self.xs, self.ps, strict=True))
+                         for j, (xj, pj) in enumerate(zip(self.xs, self.ps, strict=True)))
                 if abs(innov[0]) >= cfg.jump_fraction * self.row_spacing_mm:
                     reason = "jump to a neighbouring row rejected"
                 elif d2 > cfg.gate_sigma**2:
                     reason = f"outlier rejected ({math.sqrt(d2):.1f} sigma)"
                 else:
                     if cfg.adaptive:
-                        self._adapt_noise(z, obs)
-                        r_diag = nominal * self.noise_scale
-                    self._update(z, obs, r_diag)
-                    self._track_yaw_rate(t_s)
+                        self._adapt_noise(np.where(obs, np.nan_to_num(z) - self.x[:2], 0.0), obs, noise)
+                        noise = self._noise(measurement)
+                    self._update(z, obs, noise)
                     self.t_last_update = t_s
                     accepted = True
             if accepted:
                 self.curvature.predict(t_s, speed_mps)
-                self.curvature.update(getattr(measurement, "curvature_data_1pm", math.nan),
-                                      getattr(measurement, "curvature_data_std_1pm", math.nan))
+                self.curvature.update(measurement.curvature_data_1pm, measurement.curvature_data_std_1pm)
         if accepted and math.isfinite(measurement.heading_deg):
             self.heading_known = True
         if self.x is not None and self.t_last_update is not None and t_s - self.t_last_update > cfg.max_coast_s:

@@ -14,8 +14,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from cropline.geometry.frames import RowLineTractor
-from cropline.rows.fit import FittedRow, RowCurveTractor, RowFit, RowFitConfig
+from cropline.rows.fit import UNASSIGNED, FittedRow, RowCurveTractor, RowFit, RowFitConfig
 
 
 @dataclass(frozen=True)
@@ -32,6 +34,12 @@ class OffsetMeasurement:
         extrapolation_mm: how far behind the target row's nearest plant the offset was taken (0 when inside).
         curvature_data_1pm, curvature_data_std_1pm: this frame's own curvature estimate (whether or not the fit
             chose the curve; NaN when not tried), for the filter's curvature tracker.
+        offset_std_mm, heading_std_deg, offset_heading_corr: the row fit's own error of ``offset_mm`` and
+            ``heading_deg`` and their correlation (:func:`offset_covariance`; NaN when the points were not given).
+            The offset at an implement behind the view is an extrapolation of the fitted row: a slope error
+            ``δ`` moves it by ``L·δ`` (``L`` from the points' centre to the implement, metres), so the two errors
+            are strongly anti-correlated (−0.8 … −0.99 on rendered drives) and a filter that treats them as
+            independent mistakes the heading's error for the offset's.
     """
 
     offset_mm: float
@@ -44,6 +52,9 @@ class OffsetMeasurement:
     extrapolation_mm: float = 0.0
     curvature_data_1pm: float = math.nan
     curvature_data_std_1pm: float = math.nan
+    offset_std_mm: float = math.nan
+    heading_std_deg: float = math.nan
+    offset_heading_corr: float = math.nan
 
 
 #: Plants at which the support terms of :func:`evidence_confidence` reach 1 − 1/e (63 %).
@@ -126,13 +137,90 @@ def row_at(row: FittedRow, y_mm: float, max_extrapolation_mm: float) -> tuple[fl
     return float(line.x_at(y_b)) + slope_b * (y_mm - y_b), slope_b, extra
 
 
-def measure_offset(fit: RowFit, implement_xy_tractor_mm: tuple[float, float], cfg: RowFitConfig) -> OffsetMeasurement | None:
-    """The implement's offset from the target row (row 0), along the row's curve; ``None`` without a target row."""
+def offset_covariance(fit: RowFit, xy_mm: np.ndarray, weight: np.ndarray | None, y_mm: float,
+                      cfg: RowFitConfig) -> tuple[float, float, float] | None:
+    """``(offset_std_mm, heading_std_deg, correlation)`` of the target row's offset and heading at forward position
+    ``y_mm``, from the weighted least-squares error of the fit over its inlier points (``xy_mm``, ``weight``: the
+    points the fit was given); ``None`` when it cannot be computed.
+
+    The joint fit shares one slope (and curvature) over every row: all its inliers count, each against its own
+    row; the other methods fit each row alone: the target row's. About the points' weighted centre ``y_c`` the
+    lateral position and the slope are independent, with errors ``σ_c`` and ``σ_b``; at ``y`` (``L = y_c − y``)
+    the offset's variance is ``σ_c² + L²·σ_b²`` and its covariance with the slope ``−L·σ_b²`` (the offset is
+    ``x_imp − X(y)``). A curve adds its curvature's error (``fit.curvature_std_1pm``, which already holds the
+    tracker's prior) through ``½·L²`` and ``L``; beyond ``max_extrapolation_mm`` the tangent's derivatives are
+    used, as in :func:`row_at`. Residuals along a row are correlated (the same plant's bias, a detector's bias at
+    a range), so these are lower bounds; the filter scales them online.
+    """
+    centre = fit.centre
+    if centre is None or xy_mm is None or len(xy_mm) != len(fit.row_index):
+        return None
+    xy = np.asarray(xy_mm, dtype=np.float64)
+    w = np.ones(len(xy)) if weight is None else np.asarray(weight, dtype=np.float64)
+    use = fit.inlier & (fit.row_index != UNASSIGNED) & np.isfinite(xy).all(axis=1) & (w > 0)
+    if fit.method != "joint":
+        use &= fit.row_index == 0
+    rows = {r.index: r.line for r in fit.rows}
+    use &= np.isin(fit.row_index, list(rows))
+    n = int(np.count_nonzero(use))
+    if n < 4:
+        return None
+    x, y, w, k = xy[use, 0], xy[use, 1], w[use], fit.row_index[use]
+    res = np.empty(n)
+    for idx, line in rows.items():
+        on = k == idx
+        if np.any(on):
+            res[on] = x[on] - np.asarray(line.x_at(y[on]), dtype=np.float64)
+    sw = float(w.sum())
+    yc = float((w * y).sum() / sw)
+    syy = float((w * (y - yc) ** 2).sum())
+    if syy <= 0:
+        return None
+    sigma2 = float((w * res * res).sum()) / max(n - 2, 1) * n / sw  # per unit weight, as the fit's own
+    var_c, var_b = sigma2 / sw, sigma2 / syy  # lateral at y_c (mm²) and slope (per mm², unitless²)
+    line = centre.line
+    kappa = float(getattr(line, "curvature_per_mm", 0.0))
+    slope_e = float(line.slope) + kappa * y_mm if kappa else float(line.slope)
+    y_near = centre.y_min_mm
+    y_t = y_mm
+    if kappa and math.isfinite(y_near) and y_mm < y_near - cfg.max_extrapolation_mm:
+        y_t = y_near - cfg.max_extrapolation_mm  # the tangent's point: the curve is not followed beyond it
+        slope_e = float(line.slope) + kappa * y_t
+    lever = y_mm - yc  # the offset's derivatives: X(y) = X_c + b·(y − y_c) [+ ½κ·((y_t − y_c)² + 2(y_t − y_c)(y − y_t))]
+    var_x = var_c + lever * lever * var_b
+    cov_xb = lever * var_b
+    var_s = var_b
+    k_std = float(fit.curvature_std_1pm) / 1000.0 if kappa else math.nan
+    if kappa and math.isfinite(k_std):
+        jx = 0.5 * (y_t - yc) ** 2 + (y_t - yc) * (y_mm - y_t)
+        js = y_t - yc
+        var_k = k_std * k_std
+        var_x += jx * jx * var_k
+        cov_xb += jx * js * var_k
+        var_s += js * js * var_k
+    # heading = −atan(slope) in degrees; offset = x_imp − X(y)
+    dh = math.degrees(1.0) / (1.0 + slope_e * slope_e)
+    off_std = math.sqrt(var_x)
+    head_std = dh * math.sqrt(var_s)
+    if not (math.isfinite(off_std) and math.isfinite(head_std) and off_std > 0 and head_std > 0):
+        return None
+    corr = float(np.clip(cov_xb / math.sqrt(var_x * var_s), -1.0, 1.0))  # (−X)·(−atan b): same sign as cov(X, b)
+    return off_std, head_std, corr
+
+
+def measure_offset(fit: RowFit, implement_xy_tractor_mm: tuple[float, float], cfg: RowFitConfig,
+                   xy_mm: np.ndarray | None = None, weight: np.ndarray | None = None) -> OffsetMeasurement | None:
+    """The implement's offset from the target row (row 0), along the row's curve; ``None`` without a target row.
+
+    ``xy_mm``/``weight``: the points the fit was given; with them the measurement carries its own error
+    (:func:`offset_covariance`)."""
     centre = fit.centre
     if centre is None:
         return None
     x_imp, y_imp = (float(v) for v in implement_xy_tractor_mm)
     x_row, slope, extra = row_at(centre, y_imp, cfg.max_extrapolation_mm)
+    cov = offset_covariance(fit, xy_mm, weight, y_imp, cfg) if xy_mm is not None else None
+    off_std, head_std, corr = cov if cov is not None else (math.nan, math.nan, math.nan)
     return OffsetMeasurement(
         offset_mm=x_imp - x_row,
         heading_deg=-math.degrees(math.atan(slope)),
@@ -144,4 +232,7 @@ def measure_offset(fit: RowFit, implement_xy_tractor_mm: tuple[float, float], cf
         extrapolation_mm=extra,
         curvature_data_1pm=float(fit.curvature_data_1pm),
         curvature_data_std_1pm=float(fit.curvature_data_std_1pm),
+        offset_std_mm=off_std,
+        heading_std_deg=head_std,
+        offset_heading_corr=corr,
     )

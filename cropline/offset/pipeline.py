@@ -264,7 +264,7 @@ class OffsetPipeline:
             return self._no_measurement(index, time_s, NO_PLANTS, dets, lat, "no plants detected", points=pts)
         reference, slope_prior = self._reference()
         pts, fit, height_est, z_used = self._fit_with_height(pts, z_used, reference, slope_prior, index)
-        meas = measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row)
+        meas = measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row, pts.xy_tractor_mm, pts.weight)
         paper = None
         if fit.centre is not None and np.isfinite(self.paper_resolution_px_per_mm):
             on_centre = fit.row_index == 0

@@ -26,9 +26,10 @@ def test_smooths_noise_and_tracks() -> None:
         assert out.state == TRACKING
         if i > 30:
             errs.append(out.offset_mm - truth)
-    # raw noise is 15 mm. 10.5 (was 10.0): the adaptive bank keeps a pass-through model so that it never lags a
-    # manoeuvre, which costs a little smoothing in the steady case (10.2 mm; FilterConfig(adaptive=False): 9.2)
-    assert np.sqrt(np.mean(np.square(errs))) < 10.5
+    # raw noise is 15 mm. No speed is given, so the adaptive bank is a random walk plus a manoeuvre model (1.5×)
+    # that keeps it from lagging a real change, which costs a little smoothing in the steady case (10.5 mm; the
+    # previous bank 10.2; FilterConfig(adaptive=False): 9.2)
+    assert np.sqrt(np.mean(np.square(errs))) < 10.7
 
 
 def test_jump_to_neighbour_row_rejected() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -80,16 +81,16 @@ def test_non_adaptive_is_the_previous_filter() -> None:
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_adaptive_matches_previous_filter_when_steady(seed: int) -> None:
-    """Steady straight driving, where the previous filter was already good: the bank stays within a tolerance."""
+def test_adaptive_beats_previous_filter_when_steady(seed: int) -> None:
+    """Steady straight driving, where the previous filter was already good: the kinematic model smooths more
+    (2.6–2.9 mm against 4.6–5.1 mm, raw 7.1–7.7 mm)."""
     rng = np.random.default_rng(seed)
     t, d, _, meas = _drive("steady", rng)
     new, old = OffsetFilter(), _LegacyFilter(FilterConfig())
     a = np.array([new.step(float(t[i]), meas[i], speed_mps=0.6).offset_mm for i in range(len(t))])
     b = np.array([old.step(float(t[i]), meas[i], 0.6) for i in range(len(t))])
     skip = 15
-    assert _rmse(a[skip:] - b[skip:]) < 2.5  # mm between the two filters' outputs
-    assert _rmse(a[skip:] - d[skip:]) <= 1.1 * _rmse(b[skip:] - d[skip:]) + 0.3
+    assert _rmse(a[skip:] - d[skip:]) <= 0.8 * _rmse(b[skip:] - d[skip:])
 
 
 @pytest.mark.parametrize("kind", ["steady", "wander", "step"])
@@ -185,3 +186,118 @@ def test_delay_compensation_follows_the_curve() -> None:
     msg = hand.message(res)
     expected = 10.0 + 5000.0 * math.tan(math.radians(1.0)) - 0.5 * 0.004e-3 * 5000.0**2
     assert msg.offset_mm == pytest.approx(expected, abs=0.1)
+
+
+# --- measurements that carry the row fit's covariance (as the ground-plane pipeline's do) ---------------------
+
+def _fit_meas(offset: float, heading: float, *, pivot_mm: float, lat_std: float, slope_std_deg: float,
+              curvature: float = 0.0, kappa: float = math.nan, kappa_std: float = math.nan) -> OffsetMeasurement:
+    """A measurement whose error model is a row fit's: the lateral position at the points' centre (``pivot_mm``
+    ahead of the implement) and the slope are independent; the offset at the implement is their extrapolation."""
+    b = math.radians(slope_std_deg)
+    o_std = math.hypot(lat_std, pivot_mm * b)
+    return OffsetMeasurement(offset, heading, 0.9, 20, 3, 10.0, curvature_1pm=curvature,
+                             curvature_data_1pm=kappa, curvature_data_std_1pm=kappa_std, offset_std_mm=o_std,
+                             heading_std_deg=slope_std_deg, offset_heading_corr=-pivot_mm * b / o_std)
+
+
+def _kinematic_drive(rng: np.random.Generator, v_mps: float, n: int = 150, fps: float = 15.0,
+                     lever_mm: float = -1500.0, pivot_mm: float = 5000.0, lat_std: float = 2.0,
+                     slope_std_deg: float = 0.1, colour: float = 0.0, kappa_1pm: float = 0.0,
+                     steer: bool = True):
+    """A tractor weaving along a row (heading a sine in distance, or unsteered on a bend of curvature
+    ``kappa_1pm``): ``(t, truth offset at the implement, truth heading, measurements)``. The implement is
+    ``lever_mm`` ahead of the origin; measurement errors have the fit's structure, with an AR(1) part of
+    correlation ``colour`` from frame to frame (the same plants stay in view)."""
+    t = np.arange(n) / fps
+    s = v_mps * t  # metres travelled
+    if steer:
+        psi = 3.0 * np.sin(2 * np.pi * s / 6.0)  # degrees: 3° over a 6 m period
+    else:
+        psi = 1.0 - np.degrees(kappa_1pm * s)  # unsteered: the row turns away under the tractor
+    x = 20.0 + np.concatenate(([0.0], np.cumsum(np.diff(s) * 1000.0 * np.radians(0.5 * (psi[1:] + psi[:-1])))))
+    d = x + lever_mm * np.radians(psi)
+    e_c, e_b = np.zeros(n), np.zeros(n)
+    for i in range(n):
+        w_c, w_b = rng.normal(0, lat_std), rng.normal(0, slope_std_deg)
+        e_c[i] = colour * e_c[i - 1] + math.sqrt(1 - colour**2) * w_c if i else w_c
+        e_b[i] = colour * e_b[i - 1] + math.sqrt(1 - colour**2) * w_b if i else w_b
+    meas = [_fit_meas(d[i] + e_c[i] + pivot_mm * math.radians(e_b[i]), psi[i] - e_b[i], pivot_mm=pivot_mm,
+                      lat_std=lat_std, slope_std_deg=slope_std_deg, curvature=kappa_1pm,
+                      kappa=kappa_1pm + rng.normal(0, 0.001), kappa_std=0.001)
+            for i in range(n)]
+    return t, d, psi, meas
+
+
+@pytest.mark.parametrize("v_mps", [0.43, 1.4, 4.2])
+@pytest.mark.parametrize("colour", [0.0, 0.7])
+@pytest.mark.parametrize("seed", range(3))
+def test_fit_measurements_never_worse_than_raw(v_mps: float, colour: float, seed: int) -> None:
+    """Known truth, the fit's error structure (offset error = lateral error + 5 m × slope error), a weaving
+    tractor at 1.56, 5 and 15 km/h, white or time-correlated errors: the filtered offset and heading are never
+    worse than the raw ones, and clearly better when the errors are white."""
+    rng = np.random.default_rng(10 * seed + int(10 * v_mps))
+    t, d, psi, meas = _kinematic_drive(rng, v_mps, colour=colour)
+    f = OffsetFilter(lever_arm_mm=-1500.0)
+    outs = [f.step(float(t[i]), meas[i], speed_mps=v_mps) for i in range(len(t))]
+    off = np.array([o.offset_mm for o in outs])
+    head = np.array([o.heading_deg for o in outs])
+    raw_o = np.array([m.offset_mm for m in meas])
+    raw_h = np.array([m.heading_deg for m in meas])
+    assert all(o.state == TRACKING for o in outs)
+    assert _rmse(off - d) <= _rmse(raw_o - d)
+    assert _rmse(head - psi) <= _rmse(raw_h - psi)
+    if colour == 0.0:
+        assert _rmse(off - d) <= 0.7 * _rmse(raw_o - d)
+
+
+def test_heading_error_is_not_taken_for_offset() -> None:
+    """The offset at an implement 5 m behind the plants' centre inherits 5 m × the slope error: with the fit's
+    correlation the filter removes most of it; treating the two errors as independent it cannot."""
+    errs = {}
+    for correlated in (True, False):
+        rng = np.random.default_rng(5)
+        t, d, _, meas = _kinematic_drive(rng, 1.4)
+        if not correlated:
+            meas = [replace(m, offset_heading_corr=0.0) for m in meas]
+        f = OffsetFilter(lever_arm_mm=-1500.0)
+        out = np.array([f.step(float(t[i]), meas[i], speed_mps=1.4).offset_mm for i in range(len(t))])
+        errs[correlated] = _rmse(out[15:] - d[15:])
+    assert errs[True] < 0.8 * errs[False]
+
+
+def test_a_line_on_a_bend_is_doubted_until_the_curve_comes() -> None:
+    """A far-looking camera's first frames on a 500 m bend: the fit took a line, which at an implement 6 m behind
+    the plants' centre is ½·κ·L² = 36 mm off (and κ·L = 0.69° in heading); then the curve is chosen. The filter
+    follows the curve within a few frames instead of averaging the bad start in."""
+    rng = np.random.default_rng(3)
+    kappa, pivot = 0.002, 6000.0
+    t, d, psi, meas = _kinematic_drive(rng, 1.4, n=45, pivot_mm=pivot, kappa_1pm=kappa)
+    bias_o, bias_h = 0.5 * kappa * (pivot / 1000.0) ** 2 * 1000.0, -math.degrees(kappa * pivot / 1000.0)
+    meas = [replace(m, offset_mm=m.offset_mm + bias_o, heading_deg=m.heading_deg + bias_h, curvature_1pm=0.0)
+            if i < 3 else m for i, m in enumerate(meas)]
+    f = OffsetFilter(lever_arm_mm=-1500.0)
+    out = np.array([f.step(float(t[i]), meas[i], speed_mps=1.4).offset_mm for i in range(len(t))])
+    raw = np.array([m.offset_mm for m in meas])
+    assert np.mean(raw[:3] - d[:3]) > 25.0
+    assert abs(np.mean(out[8:] - d[8:])) < 3.0  # the bad start is not averaged in
+    assert _rmse(out[8:] - d[8:]) < 0.7 * _rmse(raw[8:] - d[8:])
+    assert _rmse(out - d) <= _rmse(raw - d)
+
+
+def test_steering_state_recovers_the_bend() -> None:
+    """An unsteered tractor on a 200 m bend: the heading relative to the row turns by −κ per metre, which the
+    filter's steering state ``c`` (deg/m) recovers; the curvature tracker recovers κ."""
+    rng = np.random.default_rng(8)
+    kappa = 0.005
+    t, d, _, meas = _kinematic_drive(rng, 2.0, n=150, kappa_1pm=kappa, steer=False)
+    f = OffsetFilter(lever_arm_mm=-1500.0)
+    outs, steer = [], []
+    for i in range(len(t)):
+        outs.append(f.step(float(t[i]), meas[i], speed_mps=2.0))
+        steer.append(f.x[2])
+    assert np.mean(steer[50:]) == pytest.approx(-math.degrees(kappa), rel=0.1)  # −0.29 deg/m
+    assert outs[-1].curvature_1pm == pytest.approx(kappa, abs=1e-3)
+    off = np.array([o.offset_mm for o in outs])
+    raw = np.array([m.offset_mm for m in meas])
+    assert _rmse(off[30:] - d[30:]) < 0.6 * _rmse(raw[30:] - d[30:])
