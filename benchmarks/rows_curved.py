@@ -1,20 +1,33 @@
-"""Curved rows, plant heights, other cameras: offset and heading accuracy, raw and filtered, before and after.
+"""Curved rows, plant heights, other cameras: offset and heading accuracy, raw and filtered, side by side.
 
 Each case renders a short synthetic drive (``cropline.synth``: exact truth along the curve at the implement), runs
 the classical detector and the ground-plane pipeline over the mp4 twice and scores both against the truth:
 
 * ``before`` — the previous pipeline: straight rows only, the fixed Kalman filter (``FilterConfig(adaptive=False)``)
   and the plant point's height from the box shapes (``height_estimator="boxes"``);
-* ``after`` — curved rows chosen by model selection, the adaptive IMM filter, the row-based height.
+* ``after`` — curved rows chosen by model selection, the adaptive filter, the row-based height.
 
 For each: offset RMSE and p95 of ``|error|`` (mm) and heading RMSE (deg), raw (per frame) and filtered, over the
-frames where both exist; the filter's lost frames are counted. Cameras: the paper's D435 (tuning camera) and two
-not used for tuning (``benchmarks/cameras/``: 1280×720 fx 900 at 1.8 m / 22° with roll 1°, yaw −1.5°, the
-implement 1.5 m behind; 800×600 fx 600 at 1.2 m / 45°, the implement 0.8 m behind).
+frames where both exist; the filter's lost frames are counted; the filter's median time per frame (ms). Then a summary
+of the aims (issue 17) for the ``after`` pipeline, per camera group: drives where the filtered offset is worse
+than the raw one, the largest filtered RMSE, drives within 5 mm, and the worst ratio of a curved drive's filtered
+RMSE to the straight drive's at the same camera, speed and height.
 
-    python benchmarks/rows_curved.py --out runs/bench_curved              # every case (~15 min on 2 cores)
-    python benchmarks/rows_curved.py --only straight --speeds 1.56        # a quick look
-    python benchmarks/rows_curved.py --out runs/bench_curved --reuse      # re-score the rendered drives
+Cameras (``benchmarks/cameras/``): used for tuning — the paper's D435 (``calibration/d435_paper.yaml``, the
+implement at the tractor origin, 1.5 m behind the first plants it sees) and ``tune_c_1024x576.yaml`` (2.0 m / 25°,
+roll −0.5°, yaw 1°, the implement 2 m behind: a far extrapolation); **not used for tuning** — ``bench_a``
+(1280×720 fx 900 at 1.8 m / 22° with roll 1°, yaw −1.5°, the implement 1.5 m behind) and ``bench_b`` (800×600
+fx 600 at 1.2 m / 45°, the implement 0.8 m behind).
+
+Grids (``--grid``): ``reduced`` (default) — straight, R200, R500 and S300/60 at 1.56, 5 and 15 km/h; the untuned
+cameras at plant heights 0, 150 and 300 mm each, the tuning cameras at 150 mm (and 0 / 300 mm at 5 km/h): 112 drives.
+``full`` — every camera, straight, R200, R500, R1000 and S300/60 at 0.63 … 15 km/h with 150 mm plants, and at
+5 km/h with 0, 60, 150 and 300 mm plants: 180 drives.
+
+    python benchmarks/rows_curved.py --out runs/bench_curved                  # the reduced grid (~40 min, 1 core)
+    python benchmarks/rows_curved.py --out runs/bench_curved --grid full      # ~80 min on 1 core
+    python benchmarks/rows_curved.py --only a1280_straight --workers 1        # a quick look
+    python benchmarks/rows_curved.py --out runs/bench_curved --reuse          # re-score the rendered drives
 """
 
 from __future__ import annotations
@@ -42,12 +55,16 @@ from cropline.synth.trajectory import TrajectorySpec
 
 ROOT = Path(__file__).resolve().parents[1]
 CAMERAS = {"d435": ROOT / "calibration" / "d435_paper.yaml",
+           "c1024": ROOT / "benchmarks" / "cameras" / "tune_c_1024x576.yaml",
            "a1280": ROOT / "benchmarks" / "cameras" / "bench_a_1280x720.yaml",
            "b800": ROOT / "benchmarks" / "cameras" / "bench_b_800x600.yaml"}
+TUNING = ("d435", "c1024")  # the filter's and the curve choice's parameters were chosen on these
+UNTUNED = ("a1280", "b800")
 SHAPES = {"straight": RowShape(), "R200": RowShape("arc", radius_m=200.0), "R500": RowShape("arc", radius_m=500.0),
           "R1000": RowShape("arc", radius_m=-1000.0), "S300/60": RowShape("s_curve", amplitude_mm=300.0,
                                                                           wavelength_m=60.0)}
 SPEEDS = (0.63, 1.56, 2.25, 5.0, 10.0, 15.0)
+HEIGHTS = (0.0, 60.0, 150.0, 300.0)
 
 
 @dataclass(frozen=True)
@@ -66,12 +83,26 @@ class Case:
         return f"{self.camera}_{self.shape.replace('/', '-')}_{self.speed_kmh:g}kmh_{h}"
 
 
-def cases(speeds: tuple[float, ...]) -> list[Case]:
-    out = [Case("d435", "straight", v, None) for v in speeds]
-    out += [Case("d435", "R500", v, None) for v in speeds]
-    out += [Case("d435", s, v, None) for s in ("R200", "R1000", "S300/60") for v in (1.56, 10.0) if v in speeds]
-    out += [Case("d435", s, 1.56, h) for s in ("straight", "R500") for h in (0.0, 60.0, 150.0, 300.0)]
-    out += [Case(c, s, 5.0, None) for c in ("a1280", "b800") for s in ("straight", "R500", "S300/60")]
+def cases(grid: str = "reduced", speeds: tuple[float, ...] | None = None) -> list[Case]:
+    """The drives of a grid (see the module docstring); ``speeds`` keeps only those."""
+    out: list[Case] = []
+    if grid == "reduced":
+        for cam in (*TUNING, *UNTUNED):
+            for shape in ("straight", "R200", "R500", "S300/60"):
+                for v in (1.56, 5.0, 15.0):
+                    for h in (0.0, 150.0, 300.0):
+                        if cam in TUNING and h != 150.0 and v != 5.0:
+                            continue
+                        out.append(Case(cam, shape, v, h))
+    elif grid == "full":
+        for cam in (*TUNING, *UNTUNED):
+            for shape in SHAPES:
+                out += [Case(cam, shape, v, 150.0) for v in SPEEDS]
+                out += [Case(cam, shape, 5.0, h) for h in HEIGHTS if h != 150.0]
+    else:
+        raise ValueError(f"grid must be 'reduced' or 'full', got {grid!r}")
+    if speeds is not None:
+        out = [c for c in out if c.speed_kmh in speeds]
     return out
 
 
@@ -87,7 +118,7 @@ def _run_pipeline(drive: Path, config: PipelineConfig) -> dict:
     gt = read_ground_truth(drive / "ground_truth.csv")
     pipe = OffsetPipeline(ClassicalDetector(), cam.model(), config)
     cap = cv2.VideoCapture(str(drive / "drive.mp4"))
-    raw_o, raw_h, fil_o, fil_h, kap, ext, hgt = ([] for _ in range(7))
+    raw_o, raw_h, fil_o, fil_h, kap, ext, hgt, fms = ([] for _ in range(8))
     i = 0
     while True:
         ok, image = cap.read()
@@ -102,16 +133,19 @@ def _run_pipeline(drive: Path, config: PipelineConfig) -> dict:
         kap.append(m.curvature_1pm if m else math.nan)
         ext.append(m.extrapolation_mm if m else math.nan)
         hgt.append(r.point_height_mm)
+        fms.append(r.latency_ms["filter"])
         i += 1
     raw_o, raw_h, fil_o, fil_h = (np.array(a) for a in (raw_o, raw_h, fil_o, fil_h))
     both = np.isfinite(raw_o) & np.isfinite(fil_o)
     return {"frames": i, "lost": int(np.count_nonzero(~np.isfinite(fil_o))),
             "raw_offset": _stats(raw_o[both]), "filtered_offset": _stats(fil_o[both]),
             "raw_heading": _stats(raw_h[both]), "filtered_heading": _stats(fil_h[both]),
+            "raw_offset_errors_mm": [float(v) for v in raw_o], "filtered_offset_errors_mm": [float(v) for v in fil_o],
             "curvature_1pm_mean": float(np.nanmean(kap)) if np.any(np.isfinite(kap)) else math.nan,
             "curvature_truth_1pm": float(np.mean(gt["curvature_1pm"])),
             "extrapolation_mm_max": float(np.nanmax(ext)) if np.any(np.isfinite(ext)) else math.nan,
-            "point_height_mm_end": float(hgt[-1]) if hgt else math.nan}
+            "point_height_mm_end": float(hgt[-1]) if hgt else math.nan,
+            "filter_ms_median": float(np.median(fms)) if fms else math.nan}
 
 
 def run_case(case: Case, out: Path, reuse: bool = False) -> dict:
@@ -148,10 +182,11 @@ def table(results: list[dict]) -> str:
     for r in results:
         c, b, a = r["case"], r["before"], r["after"]
         h = "V4" if c["height_mm"] is None else f"{c['height_mm']:g} mm"
+        worse = " **(worse)**" if a["filtered_offset"]["rmse"] > a["raw_offset"]["rmse"] else ""
         lines.append(
             f"| {c['camera']} | {c['shape']} | {c['speed_kmh']:g} | {h} | "
             f"{b['raw_offset']['rmse']:.1f} / {b['filtered_offset']['rmse']:.1f} | "
-            f"{a['raw_offset']['rmse']:.1f} / {a['filtered_offset']['rmse']:.1f} | "
+            f"{a['raw_offset']['rmse']:.1f} / {a['filtered_offset']['rmse']:.1f}{worse} | "
             f"{a['raw_offset']['p95']:.1f} / {a['filtered_offset']['p95']:.1f} | "
             f"{a['raw_heading']['rmse']:.2f} / {a['filtered_heading']['rmse']:.2f} | "
             f"{a['curvature_1pm_mean']:+.4f} / {a['curvature_truth_1pm']:+.4f} | {a['point_height_mm_end']:.0f} | "
@@ -159,23 +194,76 @@ def table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def aims(results: list[dict], key: str = "after") -> dict:
+    """Issue 17's aims for ``results[*][key]``: per camera group, drives where filtered > raw (offset RMSE; and
+    heading), the largest filtered RMSE, drives ≤ 5 mm, and the worst curved/straight ratio of filtered RMSEs at
+    the same camera, speed and plant height."""
+    groups = {"tuning cameras": [r for r in results if r["case"]["camera"] in TUNING],
+              "untuned cameras": [r for r in results if r["case"]["camera"] not in TUNING]}
+    out = {}
+    for name, rs in groups.items():
+        if not rs:
+            continue
+        f = [r[key]["filtered_offset"]["rmse"] for r in rs]
+        raw = [r[key]["raw_offset"]["rmse"] for r in rs]
+        straight = {(r["case"]["camera"], r["case"]["speed_kmh"], r["case"]["height_mm"]):
+                    r[key]["filtered_offset"]["rmse"] for r in rs if r["case"]["shape"] == "straight"}
+        ratios = [(r[key]["filtered_offset"]["rmse"] / straight[k], r["name"]) for r in rs
+                  if r["case"]["shape"] != "straight"
+                  and (k := (r["case"]["camera"], r["case"]["speed_kmh"], r["case"]["height_mm"])) in straight]
+        worse = [r["name"] for r, a, b in zip(rs, f, raw, strict=True) if a > b]
+        out[name] = {
+            "drives": len(rs),
+            "filtered_worse_than_raw": len(worse), "worse_drives": worse,
+            "heading_filtered_worse_than_raw": sum(r[key]["filtered_heading"]["rmse"] > r[key]["raw_heading"]["rmse"]
+                                                   for r in rs),
+            "max_filtered_rmse_mm": float(np.nanmax(f)), "max_filtered_rmse_drive": rs[int(np.nanargmax(f))]["name"],
+            "drives_within_5mm": int(np.sum(np.asarray(f) <= 5.0)),
+            "mean_filtered_over_raw": float(np.nanmean(np.asarray(f) / np.asarray(raw))),
+            "max_curved_over_straight": max(ratios)[0] if ratios else math.nan,
+            "max_curved_over_straight_drive": max(ratios)[1] if ratios else "",
+            "curved_within_1.5x_of_straight": sum(q <= 1.5 for q, _ in ratios), "curved_drives": len(ratios),
+            "filter_ms_median": float(np.nanmedian([r[key]["filter_ms_median"] for r in rs])),
+        }
+    return out
+
+
+def aims_text(summary: dict) -> str:
+    lines = []
+    for name, s in summary.items():
+        lines.append(
+            f"{name}: {s['drives']} drives; filtered worse than raw on {s['filtered_worse_than_raw']} "
+            f"{s['worse_drives'] if s['worse_drives'] else ''}(heading: {s['heading_filtered_worse_than_raw']}); "
+            f"max filtered RMSE {s['max_filtered_rmse_mm']:.1f} mm ({s['max_filtered_rmse_drive']}); "
+            f"≤ 5 mm on {s['drives_within_5mm']}; mean filtered/raw {s['mean_filtered_over_raw']:.2f}; "
+            f"curved/straight ≤ 1.5 on {s['curved_within_1.5x_of_straight']} of {s['curved_drives']} "
+            f"(worst {s['max_curved_over_straight']:.2f}, {s['max_curved_over_straight_drive']}); "
+            f"filter {s['filter_ms_median']:.3f} ms/frame (median)")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("runs/bench_curved"))
-    ap.add_argument("--speeds", type=float, nargs="+", default=list(SPEEDS))
+    ap.add_argument("--grid", choices=("reduced", "full"), default="reduced")
+    ap.add_argument("--speeds", type=float, nargs="+", default=None, help="keep only these speeds (km/h)")
     ap.add_argument("--only", nargs="*", help="keep cases whose name contains any of these")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--reuse", action="store_true", help="keep a drive already rendered with the same spec")
     ap.add_argument("--duration-s", type=float, default=2.0, help="length of each drive")
     args = ap.parse_args()
-    todo = [replace(c, duration_s=args.duration_s) for c in cases(tuple(args.speeds))]
+    todo = [replace(c, duration_s=args.duration_s)
+            for c in cases(args.grid, tuple(args.speeds) if args.speeds else None)]
     if args.only:
         todo = [c for c in todo if any(s in c.name for s in args.only)]
     args.out.mkdir(parents=True, exist_ok=True)
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         results = list(pool.map(run_case, todo, [args.out] * len(todo), [args.reuse] * len(todo)))
-    (args.out / "results.json").write_text(json.dumps(results, indent=1))
+    summary = {"after": aims(results), "before": aims(results, "before")}
+    (args.out / "results.json").write_text(json.dumps({"results": results, "aims": summary}, indent=1))
     print(table(results))
+    print("\nAims (after):\n" + aims_text(summary["after"]))
+    print("\nAims (before: straight rows, fixed filter, box height):\n" + aims_text(summary["before"]))
 
 
 if __name__ == "__main__":
