@@ -283,7 +283,7 @@ class OffsetFilter:
         v = speed_mps if speed_mps is not None and speed_mps > 0 else 0.0
         step = v * 1000.0 * dt  # mm travelled
         if not cfg.adaptive:  # the previous filter: d' = d + V·Δt·ψ (ψ in degrees), random walks
-            f = np.array([[1.0, step * _RAD], [0.0, 1.0]])
+            f = np.array([[1.0, step * math.pi / 180.0], [0.0, 1.0]])
             return [(f, np.diag([cfg.offset_process_mm**2 * dt, cfg.heading_process_deg**2 * dt]))]
         s_m = step / 1000.0
         # ψ' = ψ + c·s;  d' = d + s·(ψ + ½c·s) + L·c·s  (radians of the degrees)
