@@ -121,9 +121,10 @@ def drives_report(specs: dict[str, str], out: Path, speed_kmh: float, duration_s
         cam = load_camera_file(drive / "camera.yaml")
         for name, det_spec in specs.items():
             run_dir = out / f"run_{cam_path.stem}_{name}"
-            run_offset(open_source(str(drive / "drive.mp4")),
-                       calibrated_pipeline(cam, detector(det_spec), PipelineConfig(speed_mps=speed_kmh / 3.6)),
-                       run_dir, force=True, write_video=False, progress=False)
+            imp = tuple(cam.implement_xy_tractor_mm)  # the truth is at the implement, as the CLI measures it
+            config = PipelineConfig(speed_mps=speed_kmh / 3.6, implement_xy_tractor_mm=imp)
+            run_offset(open_source(str(drive / "drive.mp4")), calibrated_pipeline(cam, detector(det_spec), config),
+                       run_dir, force=True, write_video=False, progress=False, implement_xy_tractor_mm=imp)
             f = evaluate_offset(run_dir / "offsets.csv", drive / "ground_truth.csv")
             r = evaluate_offset(run_dir / "offsets.csv", drive / "ground_truth.csv", offset_column="raw_offset_mm",
                                 heading_column="raw_heading_deg")
