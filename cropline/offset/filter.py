@@ -35,9 +35,10 @@ so its error is the slope's times the distance ``L_p`` from the points' centre �
 anti-correlated (−0.9 … −0.99 on rendered drives: *most of the offset error at the implement is heading error*).
 The filter uses the full 2×2 covariance, written in the basis where it is diagonal (the lateral position at the
 points' centre, the slope), each part scaled by ``fit_noise_scale`` times an online factor. A straight line leaves
-out whatever curvature the rows have: ``½·κ·L_p²`` on the offset and ``κ·L_p`` on the heading; ``line_doubt`` adds
-that as a covariance along that direction with ``E[κ²]`` from the frame's own curvature estimate shrunk towards a
-field prior ``N(0, field_curvature_1pm²)``. Measurements without the fit's covariance (image-space mode, synthetic
+out whatever curvature the rows have: ``½·κ·L_p²`` on the offset and ``κ·L_p`` on the heading; ``line_doubt`` reads
+a line measurement as off by that much, with ``κ`` the frame's own curvature estimate shrunk towards a field prior
+``N(0, field_curvature_1pm²)`` (its mean corrects the measurement, its variance is added along that direction;
+each model starts from the first measurement as it reads it). Measurements without the fit's covariance (image-space mode, synthetic
 ones) use the nominal ``offset_meas_mm`` and ``heading_meas_deg`` divided by ``max(confidence, 0.05)``.
 
 **Adaptation** (Mehra 1970). The online factor is ``E[ν νᵀ] − H P⁻ Hᵀ`` of the innovations, per component of that
@@ -220,9 +221,13 @@ class _Noise:
     base: np.ndarray
     fitted: bool
     r_doubt: np.ndarray | None = None
+    shift: np.ndarray | None = None
 
     def of_model(self, j: int) -> np.ndarray:
         return self.r_doubt if (j == 1 and self.r_doubt is not None) else self.r
+
+    def z_of_model(self, z: np.ndarray, j: int) -> np.ndarray:
+        return z - self.shift if (j == 1 and self.shift is not None) else z
 
 
 class OffsetFilter:
@@ -358,26 +363,27 @@ class OffsetFilter:
             base, lh, scale = self._nominal_r(m.confidence), 0.0, self.noise_scale
         vc, vs = scale * base
         r = np.array([[vc + lh * lh * vs, lh * vs], [lh * vs, vs]])
-        r_doubt = None
+        r_doubt = shift = None
         if fitted and m.curvature_1pm == 0.0 and lh != 0.0:
-            var_k = self._curvature_left_out(m)
+            mean_k, var_k = self._curvature_left_out(m)
             if var_k > 0:
                 lever_m = lh / _RAD / 1000.0  # metres from the points' centre to the implement (negative: behind)
                 j = np.array([500.0 * lever_m * lever_m, math.degrees(lever_m)])  # per 1/m of curvature
                 r_doubt = r + np.outer(j, j) * var_k
-        return _Noise(r, lh, base, fitted, r_doubt)
+                shift = j * mean_k
+        return _Noise(r, lh, base, fitted, r_doubt, shift)
 
-    def _curvature_left_out(self, m: OffsetMeasurement) -> float:
-        """``E[κ²]`` (1/m²) of rows the fit took as straight: the frame's own curvature estimate shrunk towards
-        the field prior ``N(0, field_curvature_1pm²)``, squared, plus its posterior variance (the prior alone
-        when the frame did not try a curve)."""
+    def _curvature_left_out(self, m: OffsetMeasurement) -> tuple[float, float]:
+        """``(mean, variance)`` (1/m, 1/m²) of the curvature that rows the fit took as straight may have: the
+        frame's own curvature estimate shrunk towards the field prior ``N(0, field_curvature_1pm²)`` (the prior
+        alone when the frame did not try a curve)."""
         tau2 = self.config.field_curvature_1pm**2
         k, sd = m.curvature_data_1pm, m.curvature_data_std_1pm
         if not (math.isfinite(k) and math.isfinite(sd) and sd > 0):
-            return tau2
+            return 0.0, tau2
         post_var = 1.0 / (1.0 / tau2 + 1.0 / (sd * sd))
         post = k / (sd * sd) * post_var
-        return post * post + post_var
+        return post, post_var
 
     def _adapt_noise(self, nu: np.ndarray, obs: np.ndarray, noise: _Noise) -> None:
         """Innovation-based factor on the measurement noise (Mehra): ``E[ν νᵀ] − H P⁻ Hᵀ`` over the measurement's
@@ -409,7 +415,7 @@ class OffsetFilter:
         like = np.empty(len(self.xs))
         for j, (xj, pj) in enumerate(zip(self.xs, self.ps, strict=True)):
             rr = noise.of_model(j)[np.ix_(obs, obs)]
-            innov = z[obs] - h @ xj
+            innov = noise.z_of_model(z, j)[obs] - h @ xj
             s = h @ pj @ h.T + rr
             k = pj @ h.T @ np.linalg.inv(s)
             self.xs[j] = xj + k @ innov
@@ -453,7 +459,11 @@ class OffsetFilter:
                         p0[1, 1] = max(p0[1, 1], cfg.heading_process_deg**2)
                     if self.dim > 2:
                         p0[2, 2] = cfg.steer_initial_deg_per_m**2
-                    self.xs = [x0.copy() for _ in self.mu]
+                    self.xs = []
+                    for j in range(len(self.mu)):  # each model from the measurement as it reads it
+                        xj = x0.copy()
+                        xj[:2] = np.where(np.isfinite(z), noise.z_of_model(z, j), 0.0)
+                        self.xs.append(xj)
                     self.ps = [p0.copy() for _ in self.mu]
                     self._combine()
                     self.t_last = self.t_last_update = t_s
@@ -467,8 +477,8 @@ class OffsetFilter:
                 innov = z[obs] - h @ self.x
                 # the gate is the union of the models' validation regions: a manoeuvre that only the
                 # manoeuvre model expects is still a measurement, not an outlier
-                d2 = min(float((z[obs] - h @ xj) @ np.linalg.solve(h @ pj @ h.T + noise.of_model(j)[np.ix_(obs, obs)],
-                                                                   z[obs] - h @ xj))
+                d2 = min(float((noise.z_of_model(z, j)[obs] - h @ xj) @ np.linalg.solve(
+                    h @ pj @ h.T + noise.of_model(j)[np.ix_(obs, obs)], noise.z_of_model(z, j)[obs] - h @ xj))
                          for j, (xj, pj) in enumerate(zip(self.xs, self.ps, strict=True)))
                 if abs(innov[0]) >= cfg.jump_fraction * self.row_spacing_mm:
                     reason = "jump to a neighbouring row rejected"
