@@ -6,12 +6,12 @@ or its tests imports it.
 
 Setup (about 6 GB, mostly the CUDA torch wheel that the torchvision pairing needs; it runs on the CPU)::
 
-    python3 -m venv /tmp/ulv
-    /tmp/ulv/bin/pip install torch==2.14.1 torchvision==0.29.1        # one release pair (PITFALLS.md)
-    /tmp/ulv/bin/pip install ultralytics 'opencv-python-headless<5' numpy onnx onnxruntime
-    /tmp/ulv/bin/pip install --no-deps -e /work/main                  # cropline itself, without touching torch
-    /tmp/ulv/bin/pip install click pyyaml scipy tqdm matplotlib pyserial pillow
-    /tmp/ulv/bin/python benchmarks/ultralytics_compare.py --img 416 640 --rounds 20 --threads 1
+    python3 -m venv .venv-ultralytics                                  # in the checkout (git-ignored)
+    .venv-ultralytics/bin/pip install torch==2.14.1 torchvision==0.29.1   # one release pair (PITFALLS.md)
+    .venv-ultralytics/bin/pip install ultralytics 'opencv-python-headless<5' numpy onnx onnxruntime
+    .venv-ultralytics/bin/pip install --no-deps -e .                    # cropline itself, without touching torch
+    .venv-ultralytics/bin/pip install click pyyaml scipy tqdm matplotlib pyserial pillow
+    .venv-ultralytics/bin/python benchmarks/ultralytics_compare.py --img 416 640 --rounds 20 --threads 1
 
 No weights can be downloaded here, so the Ultralytics model is built from ``yolov5nu.yaml`` with ``nc=1`` (random
 weights). Random weights find no boxes at conf 0.25, which would make Ultralytics' NMS free; both sides are

@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/yolo_speed.py                       # all sections, shipped yolov5n-maize
     .venv/bin/python benchmarks/yolo_speed.py --sections nms,pre --rounds 30
-    .venv/bin/python benchmarks/yolo_speed.py --sections map --data /tmp/maize_uav_ds/dataset.yaml
+    .venv/bin/python benchmarks/yolo_speed.py --sections map --data runs/datasets/maize_uav/dataset.yaml
 
 Each comparison runs its variants *interleaved* (A B C, A B C, ...) in one process so that the machine's load
 drifts over all of them alike, and reports medians and the ratio to the first ("old") variant. The shared dev
