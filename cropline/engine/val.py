@@ -121,8 +121,7 @@ def _sliced_detectors(model, spec, size, nms, count_nms, device, images, weights
     """The (mAP, counting) sliced detectors when this split is to be sliced, else ``None``."""
     if slice_mode == "off":
         return None
-    from PIL import Image
-
+    from cropline.datasets.images import image_size_wh
     from cropline.detect.sliced import SlicedDetector
     from cropline.models.checkpoint import training_image_wh
 
@@ -134,12 +133,8 @@ def _sliced_detectors(model, spec, size, nms, count_nms, device, images, weights
         return None
     detectors = tuple(SlicedDetector(YoloDetector(model, spec.names, size, n, device), tile, mode=slice_mode)
                       for n in (nms, count_nms))
-    if slice_mode == "auto":
-        def image_wh(path):
-            with Image.open(path) as im:
-                return im.size
-        if all(detectors[0].grid(image_wh(p)) is None for p in images):
-            return None
+    if slice_mode == "auto" and all(detectors[0].grid(image_size_wh(p)) is None for p in images):
+        return None
     return detectors
 
 
