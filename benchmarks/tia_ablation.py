@@ -3,8 +3,9 @@
 Each (model, seed) is trained with the same recipe (``cropline train``, one torch thread), then validated on the
 test split of the grouped split (``cropline val --split test --per-source``: mAP@0.5, per-plot count MAE with
 the tiles stitched back). ``--equal-time`` adds yolov5n runs given as many epochs as fit in tia-yolov5n's median
-training time (epoch time only, validation excluded), so the comparison is at equal epochs *and* at equal
-wall-clock. Every run is counted: a run that fails is listed as failed, never dropped. Finished runs are
+training time (epoch time only, validation excluded), or in ``--time-ratio`` times its own (the per-image ratio
+measured side by side by ``benchmarks/train_throughput.py``; runs trained hours apart on a shared machine saw
+different loads), so the comparison is at equal epochs *and* at equal wall-clock. Every run is counted: a run that fails is listed as failed, never dropped. Finished runs are
 skipped on a rerun (resumable): delete a run's folder to redo it.
 
     python benchmarks/tia_ablation.py --data runs/datasets/maize_uav/dataset.yaml --epochs 10 --seeds 0 1 2 \\
@@ -83,6 +84,9 @@ def main() -> None:
     ap.add_argument("--img", type=int, default=256)
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--equal-time", action="store_true", help="Add yolov5n runs at tia-yolov5n's training time.")
+    ap.add_argument("--time-ratio", type=float, default=None,
+                    help="tia-yolov5n's training time per image over yolov5n's, measured side by side "
+                         "(benchmarks/train_throughput.py); default: the ratio of the runs' median epoch times")
     ap.add_argument("--out", type=Path, default=Path("runs/ablation"))
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -94,8 +98,13 @@ def main() -> None:
     if args.equal_time:
         t = {m: [r["train_seconds"] for r in rows if r["model"] == m and "failed" not in r]
              for m in ("yolov5n", "tia-yolov5n")}
-        if t["yolov5n"] and t["tia-yolov5n"]:
-            epochs = max(1, round(args.epochs * statistics.median(t["tia-yolov5n"]) / statistics.median(t["yolov5n"])))
+        # runs trained at different times saw different loads on a shared machine, so their wall times are not
+        # comparable; a ratio measured side by side (--time-ratio) is the fairer budget
+        ratio = args.time_ratio
+        if ratio is None and t["yolov5n"] and t["tia-yolov5n"]:
+            ratio = statistics.median(t["tia-yolov5n"]) / statistics.median(t["yolov5n"])
+        if ratio is not None:
+            epochs = max(1, round(args.epochs * ratio))
             for seed in args.seeds:
                 rows.append(train_and_val("yolov5n", seed, epochs, args, "yolov5n-equal-time"))
                 print(json.dumps(rows[-1]), flush=True)
