@@ -20,6 +20,10 @@ from cropline.rows.fit import FIT_METHODS
 @click.option("--detector", "detector_spec", default="classical", show_default=True,
               help="classical[:exg|exgr|hsv], forward (the shipped cab-camera model), drone (the shipped maize_uav "
                    "model), or trained weights (.pt, .onnx, .engine).")
+@click.option("--work-scale", type=Number(0.1, 1.0), default=1.0, show_default=True,
+              help="Classical detector: segment a copy of each frame resized by this factor and map the plants "
+                   "back (0.5: about 1.4x the frames per second on one core; other detections, accuracy measured in "
+                   "docs/performance.md). 1: the full frame.")
 @click.option("--fit", "fit_method", type=click.Choice(FIT_METHODS), default="joint", show_default=True,
               help="Row fit on the ground plane.")
 @click.option("--anchor", type=click.Choice(["mask", "bottom", "center"]), default="mask", show_default=True,
@@ -72,7 +76,7 @@ from cropline.rows.fit import FIT_METHODS
               help="Serve the cab display web page at [HOST:]PORT (host 127.0.0.1; port 0: a free one).")
 @click.option("--serve-public", is_flag=True,
               help="Allow --serve/--foxglove on a non-loopback address (no authentication: a warning is printed).")
-def offset(source: str, calib_path: str | None, height_estimator: str, curvature: bool, filter_kind: str, hfov_deg: float | None, eval_v_frac: float, detector_spec: str, fit_method: str, anchor: str, point_height_mm: float | None, row_spacing_mm: float,
+def offset(source: str, calib_path: str | None, work_scale: float, height_estimator: str, curvature: bool, filter_kind: str, hfov_deg: float | None, eval_v_frac: float, detector_spec: str, fit_method: str, anchor: str, point_height_mm: float | None, row_spacing_mm: float,
            implement_forward_mm: float | None, implement_lateral_mm: float | None, speed_kmh: float | None,
            fps: float | None, max_frames: int | None, conf: float | None, img_size: int | None,
            send_spec: str | None, delay_comp: bool, gt_csv: str | None, out_dir: str, force: bool, no_video: bool,
@@ -109,7 +113,7 @@ def offset(source: str, calib_path: str | None, height_estimator: str, curvature
 
         read_ground_truth_csv(gt_csv)
     speed_mps = None if speed_kmh is None else speed_kmh / 3.6
-    detector = build_detector(detector_spec, conf=conf, img_size=img_size)
+    detector = build_detector(detector_spec, conf=conf, img_size=img_size, work_scale=work_scale)
     camera = None
     if calib_path is not None:
         from cropline.resources import find_shipped
@@ -121,8 +125,8 @@ def offset(source: str, calib_path: str | None, height_estimator: str, curvature
         imp_x, imp_y = 0.0, 0.0
     implement = (imp_x if implement_lateral_mm is None else implement_lateral_mm,
                  imp_y if implement_forward_mm is None else implement_forward_mm)
-    run_config = {"detector": detector_spec, "row_spacing_mm": row_spacing_mm, "speed_mps": speed_mps,
-                  "implement_xy_tractor_mm": list(implement)}
+    run_config = {"detector": detector_spec, "work_scale": work_scale, "row_spacing_mm": row_spacing_mm,
+                  "speed_mps": speed_mps, "implement_xy_tractor_mm": list(implement)}
     if camera is not None:
         from cropline.offset.filter import FilterConfig
 

@@ -88,6 +88,11 @@ class PlantComponents:
         plant_size_px: the plant length used to split long components, pixels.
         detections: the detections (pieces of split components included).
         split: shape ``(N,)`` bool, True where a detection is a piece of a longer component.
+        work_mask: with ``work_scale < 1``, the mask at the working resolution (``mask`` is it upsampled): the
+            plant points are measured on it (:func:`cropline.rows.points.mask_points_uv`'s ``mask_scale``), a
+            quarter of the pixels at 0.5; ``None`` at full resolution.
+        work_scale_uv: the working resolution's scale, ``work_mask`` pixels per input pixel across and down
+            (they differ by the rounding of the working size).
     """
 
     mask: np.ndarray
@@ -95,6 +100,12 @@ class PlantComponents:
     plant_size_px: float
     detections: Detections
     split: np.ndarray
+    work_mask: np.ndarray | None = None
+    work_scale_uv: tuple[float, float] = (1.0, 1.0)
+
+    def point_mask(self) -> tuple[np.ndarray, tuple[float, float]]:
+        """``(mask, scale_uv)`` to measure plant points on: the working-resolution mask when there is one."""
+        return (self.mask, (1.0, 1.0)) if self.work_mask is None else (self.work_mask, self.work_scale_uv)
 
 
 def vegetation_index(image_bgr: np.ndarray, index: VegetationIndex = "exg", *, min_brightness: float = 30.0) -> np.ndarray:
@@ -456,7 +467,8 @@ class ClassicalDetector:
         det = comp.detections
         boxes = det.xyxy_px * np.array([sx, sy, sx, sy])
         return PlantComponents(mask, comp.threshold, comp.plant_size_px * max(sx, sy),
-                               Detections(boxes, det.confidence, det.class_id, det.names), comp.split)
+                               Detections(boxes, det.confidence, det.class_id, det.names), comp.split,
+                               work_mask=comp.mask, work_scale_uv=(size[0] / w, size[1] / h))
 
     def _mask(self, image_bgr: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
         if self.work_scale < 1:

@@ -17,12 +17,13 @@ ALIASES = {"forward": "yolov5n-forward", "drone": "yolov5n-maize"}
 
 
 def build_detector(spec: str, *, conf: float | None = None, img_size: int | None = None,
-                   backend: str | None = None) -> Detector:
+                   backend: str | None = None, work_scale: float = 1.0) -> Detector:
     """``"classical"`` (ExG + Otsu), ``"classical:exgr"``, a path to trained weights, or shipped weights by name.
 
     A path that exists wins over a shipped file of the same name. ``.pt`` runs through PyTorch; ``.onnx`` and
     ``.engine`` go through :mod:`cropline.detect.backends` (ONNX Runtime, OpenCV DNN or TensorRT, chosen by
-    ``backend``).
+    ``backend``). ``work_scale`` (classical only): the working resolution, see
+    :class:`~cropline.detect.classical.ClassicalDetector`; a network's is its input size (``img_size``).
     """
     if spec == "classical" or spec.startswith("classical:"):
         from cropline.detect.classical import ClassicalDetector
@@ -31,7 +32,10 @@ def build_detector(spec: str, *, conf: float | None = None, img_size: int | None
         if index not in CLASSICAL_INDICES:
             raise InputError(f"unknown vegetation index {index!r}; expected one of {', '.join(CLASSICAL_INDICES)}",
                              field="--detector")
-        return ClassicalDetector(index=index)
+        return ClassicalDetector(index=index, work_scale=work_scale)
+    if work_scale != 1.0:
+        raise InputError("--work-scale applies to the classical detector; a network's working resolution is its "
+                         "input size", field="--work-scale", hint="use --img for a YOLO detector")
     path = find_shipped("weights", spec)
     if path is None and spec in ALIASES:
         path = find_shipped("weights", ALIASES[spec])

@@ -246,17 +246,18 @@ class OffsetPipeline:
             return self._no_measurement(index, time_s, problem[0], empty, lat, problem[1])
 
         t0 = time.perf_counter()
-        mask = None
+        mask, mask_scale = None, (1.0, 1.0)
         analyse = getattr(self.detector, "analyse", None)
         if analyse is not None and cfg.anchor == "mask":  # the classical detector shares its vegetation mask
             comp = analyse(image_bgr)
-            dets, mask = comp.detections, comp.mask
+            dets = comp.detections
+            mask, mask_scale = comp.point_mask()
         else:
             dets = self.detector(image_bgr)
         t1 = time.perf_counter()
         height = self._point_height(dets)
         pts = plant_points(dets, self.model, anchor=cfg.anchor, mask=mask, point_height_mm=height,
-                           max_range_mm=cfg.max_range_mm)
+                           max_range_mm=cfg.max_range_mm, mask_scale_uv=mask_scale)
         z_used = anchor_height_mm(cfg.anchor, height, mask is not None)
         t2 = time.perf_counter()
         lat["detect"], lat["project"] = (t1 - t0) * 1000, (t2 - t1) * 1000

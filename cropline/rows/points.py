@@ -64,9 +64,14 @@ class PlantPoints:
         return PlantPoints(self.uv_px[mask], self.xy_tractor_mm[mask], self.weight[mask], self.det_index[mask])
 
 
-def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: float = 0.7) -> np.ndarray:
+def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: float = 0.7,
+                   mask_scale_uv: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
     """The thickest part of the mask in each box, shape ``(N, 2)``: weighted centroid of the distance transform
     above ``ridge_fraction`` of its maximum. Boxes without mask pixels fall back to their centre.
+
+    ``mask_scale_uv``: the mask's pixels per image pixel (across, down) when it is a resized copy (the classical
+    detector's ``work_scale``): the boxes are scaled onto it and the points back, so the distance transform and
+    the gathers run on its pixels only. (A pixel ``[i, i + 1)`` maps to ``[i·s, (i + 1)·s)``, as an area resize.)
 
     The box is ``[int(u1), ceil(u2)]`` × ``[int(v1), ceil(v2)]`` (one pixel past the detector's exclusive corner,
     clipped to the image). One distance transform for the image; then the small boxes all at once, with no
@@ -79,6 +84,10 @@ def mask_points_uv(mask: np.ndarray, xyxy_px: np.ndarray, *, ridge_fraction: flo
     instead of float32 ones: below 1e-4 px).
     """
     boxes = np.asarray(xyxy_px, dtype=np.float64).reshape(-1, 4)
+    su, sv = (float(v) for v in mask_scale_uv)
+    if (su, sv) != (1.0, 1.0):
+        scale = np.array([su, sv, su, sv])
+        return mask_points_uv(mask, boxes * scale, ridge_fraction=ridge_fraction) / scale[:2]
     out = np.column_stack(((boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2))  # the fallback
     if len(boxes) == 0:
         return out
@@ -170,14 +179,16 @@ def _ridge_centroids(dist: np.ndarray, a: np.ndarray, b: np.ndarray, bw: np.ndar
     return ok, uv
 
 
-def anchor_points_uv(detections: Detections, anchor: Anchor, mask: np.ndarray | None = None) -> np.ndarray:
-    """Image points of the chosen anchor, shape ``(N, 2)``; ``"mask"`` without a mask falls back to ``"bottom"``."""
+def anchor_points_uv(detections: Detections, anchor: Anchor, mask: np.ndarray | None = None,
+                     mask_scale_uv: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
+    """Image points of the chosen anchor, shape ``(N, 2)``; ``"mask"`` without a mask falls back to ``"bottom"``.
+    ``mask_scale_uv``: see :func:`mask_points_uv`."""
     if anchor == "center":
         return detections.centers_uv_px
     if anchor == "bottom" or (anchor == "mask" and mask is None):
         return detections.bottom_centers_uv_px
     if anchor == "mask":
-        return mask_points_uv(mask, detections.xyxy_px)
+        return mask_points_uv(mask, detections.xyxy_px, mask_scale_uv=mask_scale_uv)
     raise ValueError(f"anchor must be one of {', '.join(ANCHORS)}, got {anchor!r}")
 
 
@@ -220,13 +231,14 @@ def estimate_plant_height_mm(detections: Detections, model: CameraModel, *, max_
 
 def plant_points(detections: Detections, model: CameraModel, *, anchor: Anchor = "bottom",
                  mask: np.ndarray | None = None, point_height_mm: float = DEFAULT_POINT_HEIGHT_MM,
-                 max_range_mm: float = 12_000.0) -> PlantPoints:
+                 max_range_mm: float = 12_000.0, mask_scale_uv: tuple[float, float] = (1.0, 1.0)) -> PlantPoints:
     """Project detections onto the tractor frame, dropping points beyond ``max_range_mm`` ahead of the camera.
 
     Far points carry little lateral information (a pixel covers decimetres there) but can dominate a fit.
-    ``mask`` (bool ``(H, W)``) is the detector's vegetation mask, used by ``anchor="mask"``.
+    ``mask`` (bool ``(H, W)``) is the detector's vegetation mask, used by ``anchor="mask"``; ``mask_scale_uv``
+    its pixels per image pixel when it is at a working resolution (:func:`mask_points_uv`).
     """
-    uv = anchor_points_uv(detections, anchor, mask)
+    uv = anchor_points_uv(detections, anchor, mask, mask_scale_uv)
     z = anchor_height_mm(anchor, point_height_mm, mask is not None)
     xy = model.pixel_to_plane(uv, z) if len(uv) else np.zeros((0, 2))
     ok = np.isfinite(xy[:, 0]) & ((xy[:, 1] - model.mount.forward_mm) <= max_range_mm)

@@ -52,6 +52,25 @@ def test_offset_on_rendered_drive(drive: Path, tmp_path: Path) -> None:
     assert float(rows[0]["offset_mm"]) < -40
 
 
+def test_reduced_working_resolution_tracks_the_row(drive: Path, tmp_path: Path) -> None:
+    """``--work-scale 0.5`` (segment a half-size copy, points on its mask, mapped back) still tracks the drive; with
+    a network it is refused with one line (a network's working size is ``--img``)."""
+    run = tmp_path / "half"
+    result = CliRunner().invoke(cli, ["offset", str(drive / "drive.mp4"), "--calib", str(drive / "camera.yaml"),
+                                      "--speed-kmh", "2.25", "--work-scale", "0.5", "--out", str(run), "--quiet",
+                                      "--no-video"])
+    assert result.exit_code == 0, result.output
+    ev = evaluate_offset(run / "offsets.csv", drive / "ground_truth.csv")
+    # RMSE 2.5 mm here (1.7 at full resolution); two outlier frames coast, none is lost
+    assert ev.frames_joined == 45 and ev.lost_row_frames <= 2 and ev.states.get("lost", 0) == 0, ev.lines()
+    assert ev.offset_mm.rmse < 8.0, ev.lines()
+    assert json.loads((run / "summary.json").read_text())["config"]["work_scale"] == 0.5
+    refused = CliRunner().invoke(cli, ["offset", str(drive / "drive.mp4"), "--detector", "forward",
+                                       "--work-scale", "0.5", "--out", str(tmp_path / "net")])
+    assert refused.exit_code == 2 and "--work-scale" in refused.output, refused.output
+    assert refused.output.count("\n") == 1 and not (tmp_path / "net").exists()
+
+
 def test_bad_frames_are_marked_and_the_run_goes_on(drive: Path, tmp_path: Path) -> None:
     frames = tmp_path / "frames"
     frames.mkdir()

@@ -17,6 +17,7 @@ from cropline.detect.classical import (
     vegetation_mask,
 )
 from cropline.errors import InputError
+from cropline.rows.points import mask_points_uv
 
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 SOIL_BGR = (70, 95, 120)
@@ -289,3 +290,10 @@ def test_reduced_working_resolution_maps_results_back_to_the_input():
         assert np.any(np.all(np.abs(det.xyxy_px - [u - 6, v - 6, u + 7, v + 7]) <= 2, axis=1)), (u, v)
     with pytest.raises(InputError, match="work_scale"):
         ClassicalDetector(work_scale=0.0)
+    # the plant points are measured on the working mask, and land on the discs in input pixels
+    mask, scale = analysis.point_mask()
+    assert mask.shape == (img.shape[0] // 2, img.shape[1] // 2) and scale == (0.5, 0.5)
+    uv = mask_points_uv(mask, det.xyxy_px, mask_scale_uv=scale)
+    for u, v in CENTRES:
+        assert np.min(np.hypot(uv[:, 0] - u - 0.5, uv[:, 1] - v - 0.5)) < 1.5, (u, v)
+    assert ClassicalDetector().analyse(img).point_mask()[1] == (1.0, 1.0)

@@ -151,9 +151,9 @@ def test_parse_tier_never_crashes(path, inputs, data) -> None:
 
 RUN_TIER_OPTIONS = {
     ("offset",): ["--row-spacing-mm", "--speed-kmh", "--fps", "--eval-v-frac", "--hfov-deg", "--point-height-mm",
-                  "--implement-forward-mm", "--implement-lateral-mm", "--max-frames", "--conf"],
+                  "--implement-forward-mm", "--implement-lateral-mm", "--max-frames", "--conf", "--work-scale"],
     ("offset", "calibrated"): ["--row-spacing-mm", "--speed-kmh", "--point-height-mm", "--implement-forward-mm",
-                               "--implement-lateral-mm"],
+                               "--implement-lateral-mm", "--work-scale"],
     ("geometry", "footprint"): ["--max-range-mm", "--paper-fov"],
     ("calibrate", "mount"): ["--height-mm", "--pitch-deg", "--roll-deg", "--yaw-deg", "--lateral-mm",
                              "--forward-mm", "--max-range-mm"],
@@ -207,6 +207,8 @@ def test_run_tier_never_crashes(key, inputs, data) -> None:
     (["offset", "V", "--out", "O", "--eval-v-frac", "2"], "'--eval-v-frac'"),
     (["offset", "V", "--out", "O", "--hfov-deg", "180"], "'--hfov-deg'"),
     (["offset", "V", "--out", "O", "--img-size", "-32"], "'--img' / '--img-size'"),
+    (["offset", "V", "--out", "O", "--work-scale", "0"], "'--work-scale': 0 is out of range"),
+    (["offset", "V", "--out", "O", "--work-scale", "1.5"], "allowed: [0.1, 1]"),
     (["train", "--lr0", "nan"], "'--lr0': nan is not a finite number"),
     (["train", "--workers", "-1"], "'--workers'"),
     (["train", "--batch", "0"], "'--batch'"),

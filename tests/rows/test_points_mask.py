@@ -62,3 +62,21 @@ def test_a_disc_points_at_its_centre():
     cv2.circle(mask.view(np.uint8), (25, 32), 8, 1, -1)
     point = mask_points_uv(mask, np.array([[17.0, 24.0, 34.0, 41.0]]))[0]
     np.testing.assert_allclose(point, [25.5, 32.5], atol=0.05)
+
+
+def test_points_on_a_working_resolution_mask_map_back_to_the_image():
+    """A half-size mask (as ``ClassicalDetector(work_scale=0.5)`` keeps) gives the full mask's points, in image
+    pixels, within the working pixel: the boxes are scaled onto it and the points back."""
+    full = np.zeros((240, 320), np.uint8)
+    centres = [(60.0, 50.0), (200.0, 120.0), (120.0, 200.0)]
+    for u, v in centres:  # pixel centres at integer + 0.5: the circle's centre pixel is (u - 0.5, v - 0.5)
+        cv2.circle(full, (int(u - 0.5), int(v - 0.5)), 14, 1, -1)
+    half = cv2.resize(full, (160, 120), interpolation=cv2.INTER_AREA) >= 1
+    boxes = np.array([[u - 16, v - 16, u + 16, v + 16] for u, v in centres])
+    at_full = mask_points_uv(full.astype(bool), boxes)
+    at_half = mask_points_uv(half, boxes, mask_scale_uv=(0.5, 0.5))
+    assert np.abs(at_full - np.array(centres)).max() < 0.6
+    assert np.abs(at_half - at_full).max() < 1.0
+    # a box on no mask keeps its centre, in image pixels
+    empty = mask_points_uv(half, np.array([[250.0, 10.0, 270.0, 30.0]]), mask_scale_uv=(0.5, 0.5))
+    np.testing.assert_allclose(empty, [[260.0, 20.0]])
