@@ -108,6 +108,7 @@ def build_cases(root: Path) -> list[Case]:
         "synth frame": lambda: ["synth", "frame", "--out", out(".png")],
         "synth video": lambda: ["synth", "video", "--out", str(root / "a_file" / "x")],
         "synth drone": lambda: ["synth", "drone", "--out", str(root / "a_file" / "x")],
+        "synth forward-dataset": lambda: ["synth", "forward-dataset", "--out", str(root / "a_file" / "x")],
         "dataset tile": lambda: ["dataset", "tile", str(SAMPLE), "--out", out(), "--no-progress"],
         "dataset split": lambda: ["dataset", "split", str(SAMPLE), "--out", out(), "--no-progress"],
         "train": lambda: ["train", "--data", str(root / "missing.yaml"), "--out", out()],

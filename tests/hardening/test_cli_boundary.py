@@ -108,6 +108,7 @@ def _parse_tier_args(path: tuple[str, ...], inp: dict[str, Path]) -> list[str]:
         ("synth", "video"): ["--out", blocked],
         ("synth", "frame"): ["--out", blocked + ".png"],
         ("synth", "drone"): ["--out", blocked],
+        ("synth", "forward-dataset"): ["--out", blocked],
         ("dataset", "tile"): [str(SAMPLE), "--out", blocked],
         ("dataset", "split"): [str(SAMPLE), "--out", blocked],
         ("train",): ["--data", str(REPO / "datasets" / "maize_paper.yaml"), "--out", blocked],
@@ -127,7 +128,8 @@ def _parse_tier_args(path: tuple[str, ...], inp: dict[str, Path]) -> list[str]:
     return args[path]
 
 
-PARSE_TIER = [("offset",), ("synth", "video"), ("synth", "frame"), ("synth", "drone"), ("dataset", "tile"),
+PARSE_TIER = [("offset",), ("synth", "video"), ("synth", "frame"), ("synth", "drone"), ("synth", "forward-dataset"),
+              ("dataset", "tile"),
               ("dataset", "split"), ("train",), ("val",), ("predict",), ("export",), ("bench",),
               ("calibrate", "mount"), ("calibrate", "intrinsics"), ("simulate", "run"), ("simulate", "step"),
               ("eval", "crbd"), ("gnss", "xte"), ("geometry", "footprint"), ("model", "info")]
