@@ -11,7 +11,8 @@ Run it in the separate Ultralytics environment (AGPL; never a cropline dependenc
 ``benchmarks/ultralytics_compare.py``. Ultralytics' model is ``yolov5nu.yaml`` with random weights (nothing can be
 downloaded here), which at conf 0.25 finds no boxes, so its NMS is free. cropline runs the shipped cab-camera
 model ``weights/yolov5n-forward.pt`` (tens of boxes per frame, each going through NMS, plant points and the
-row fit). Both take the frame as a BGR array, and both letterbox it themselves.
+row fit). Both take the frame as a BGR array, and both letterbox it themselves; cropline's ONNX is exported for each
+camera's frame size (``cropline export --frame-size``: the rectangular input its torch path letterboxes to).
 
     .venv-ultralytics/bin/python benchmarks/ultralytics_pipeline.py --img 416 640 --rounds 40 --threads 1
 """
@@ -81,16 +82,17 @@ def main() -> None:
         ul = YOLO("yolov5nu.yaml", task="detect")
         ul.model = DetectionModel("yolov5nu.yaml", nc=1, verbose=False)
         ul.model.names = {0: "maize"}
-        onnx = tmp / f"forward_{size}.onnx"
-        export_onnx(WEIGHTS, onnx, OnnxExportConfig(img_size=size))
-        detectors = {"torch": YoloDetector.from_checkpoint(WEIGHTS, img_size=size, threads=None),
-                     "onnxruntime": load_backend_detector(onnx, backend="onnxruntime-cpu", img_size=size,
-                                                          threads=args.threads)}
-        pipes = {}
-        for backend, det in detectors.items():
-            pipes[("calibrated", backend)] = OffsetPipeline(det, camera)
-            pipes[("image space", backend)] = ImageSpacePipeline(det)
         frames = {"calibrated": narrow, "image space": wide}
+        torch_det = YoloDetector.from_checkpoint(WEIGHTS, img_size=size, threads=None)  # rect letterbox
+        pipes = {("calibrated", "torch"): OffsetPipeline(torch_det, camera),
+                 ("image space", "torch"): ImageSpacePipeline(torch_det)}
+        for mode, fr in frames.items():
+            # ONNX exported for this camera's frames (`cropline export --frame-size`): static, rectangular
+            onnx = tmp / f"forward_{size}_{fr[0].shape[1]}x{fr[0].shape[0]}.onnx"
+            export_onnx(WEIGHTS, onnx, OnnxExportConfig(img_size=size, frame_hw=fr[0].shape[:2]))
+            det = load_backend_detector(onnx, backend="onnxruntime-cpu", img_size=size, threads=args.threads)
+            pipes[(mode, "onnxruntime")] = (OffsetPipeline(det, camera) if mode == "calibrated"
+                                            else ImageSpacePipeline(det))
         variants = {("ultralytics", "calibrated"): lambda k: ul.predict(narrow[k], imgsz=size, conf=0.25,
                                                                          device="cpu", verbose=False),
                     ("ultralytics", "image space"): lambda k: ul.predict(wide[k], imgsz=size, conf=0.25,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from cropline.cli.types import IMG_SIZE, Count, Number
+from cropline.cli.types import IMG_SIZE, Count, Grid, Number
 
 
 @click.command()
@@ -14,6 +14,9 @@ from cropline.cli.types import IMG_SIZE, Count, Number
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="Output file [default: beside WEIGHTS; engines get the TensorRT version in the name].")
 @click.option("--img", "img_size", type=IMG_SIZE, default=None, help="Square input size [default: the training size].")
+@click.option("--frame-size", "frame_wh", type=Grid(16, 16384), default=None,
+              help="The camera's frame size: export a rectangular static input for it instead of a square (long "
+                   "side --img, e.g. 856x480 at 416 -> 416x256: fewer padded pixels, the same boxes).")
 @click.option("--opset", type=Count(13, 30), default=17, show_default=True, help="ONNX opset (>= 13).")
 @click.option("--dynamic", is_flag=True, help="Symbolic batch/height/width (ONNX Runtime; not for static engines).")
 @click.option("--half", is_flag=True, help="FP16 ONNX graph (engines are always built from the FP32 graph).")
@@ -39,7 +42,7 @@ from cropline.cli.types import IMG_SIZE, Count, Number
               help="Dataset YAML: also report mAP of PyTorch, ONNX Runtime (and the engine) on its val split.")
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 @click.option("--quiet", is_flag=True, help="Less output (no TensorRT build log).")
-def export(weights, fmt, out, img_size, opset, dynamic, half, simplify, nms_in_graph, nms_conf, nms_iou, max_det,
+def export(weights, fmt, out, img_size, frame_wh, opset, dynamic, half, simplify, nms_in_graph, nms_conf, nms_iou, max_det,
            exporter, precision, calib_data, calib_count, workspace, dla_core, check_images, check_count, no_check,
            map_data, force, quiet) -> None:
     """Export WEIGHTS (.pt; for --format engine also .onnx) and check the result.
@@ -51,6 +54,7 @@ def export(weights, fmt, out, img_size, opset, dynamic, half, simplify, nms_in_g
     \b
     Examples:
       cropline export weights/tia-yolov5n-maize.pt --img 640 --check-images datasets/maize_uav/data.yaml
+      cropline export yolov5n-forward --img 416 --frame-size 856x480 --out forward_416x256.onnx
       cropline export weights/tia-yolov5n-maize.pt --format engine --precision fp16     # on the Jetson
       cropline export tia.onnx --format engine --precision int8 --calib-data datasets/maize_uav/data.yaml
     """
@@ -65,7 +69,8 @@ def export(weights, fmt, out, img_size, opset, dynamic, half, simplify, nms_in_g
 
     weights = resolve_shipped("weights", weights, field="WEIGHTS")  # a file, or shipped weights by name
     nms = EfficientNmsConfig(nms_conf, nms_iou, max_det) if nms_in_graph else None
-    onnx_config = OnnxExportConfig(img_size=img_size, opset=opset, dynamic=dynamic, half=half, simplify=simplify,
+    frame_hw = (frame_wh[1], frame_wh[0]) if frame_wh else None
+    onnx_config = OnnxExportConfig(img_size=img_size, frame_hw=frame_hw, opset=opset, dynamic=dynamic, half=half, simplify=simplify,
                                    nms=nms, exporter=exporter)
     calib = tuple(resolve_check_images(calib_data, calib_count)) if calib_data else ()
     engine_config = EngineBuildConfig(precision=precision, workspace_gib=workspace, calibration_images=calib,

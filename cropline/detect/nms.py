@@ -79,14 +79,29 @@ def letterbox(image: np.ndarray, new_hw: tuple[int, int] | int = 640, *, scale_u
     if (new_w, new_h) != (w, h):
         interp = cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA
         image = cv2.resize(image, (new_w, new_h), interpolation=interp)
-    dw, dh = (new_hw[1] - new_w) / 2, (new_hw[0] - new_h) / 2
     if stride:
-        new_hw = (new_h + (new_hw[0] - new_h) % stride, new_w + (new_hw[1] - new_w) % stride)
-        dw, dh = (new_hw[1] - new_w) / 2, (new_hw[0] - new_h) / 2
+        new_hw = _stride_padded_hw((new_h, new_w), new_hw, stride)
+    dw, dh = (new_hw[1] - new_w) / 2, (new_hw[0] - new_h) / 2
     top, left = round(dh - 0.1), round(dw - 0.1)
     bottom, right = new_hw[0] - new_h - top, new_hw[1] - new_w - left
     padded = cv2.copyMakeBorder(image, top, bottom, left, right, cv2.BORDER_CONSTANT, value=(pad_value,) * 3)
     return Letterbox(padded, scale, np.array([left, top], dtype=np.float64), (h, w))
+
+
+def _stride_padded_hw(resized_hw: tuple[int, int], target_hw: tuple[int, int], stride: int) -> tuple[int, int]:
+    """The rectangular letterbox's output: each side of the resized image padded by what is left of the target
+    side modulo ``stride`` (so a target that is a multiple of the stride gives a multiple of the stride)."""
+    return (resized_hw[0] + (target_hw[0] - resized_hw[0]) % stride,
+            resized_hw[1] + (target_hw[1] - resized_hw[1]) % stride)
+
+
+def rect_input_hw(frame_hw: tuple[int, int], img_size: int, stride: int = 32) -> tuple[int, int]:
+    """``(H, W)`` of the network input that :func:`letterbox` with ``stride`` makes of a ``frame_hw`` frame at
+    ``img_size`` (long side ``img_size``, the other padded to a multiple of ``stride``): the shape to export a
+    static graph at for one camera, so the graph runs on as few padded pixels as the eager path."""
+    h, w = frame_hw
+    scale = min(img_size / h, img_size / w)
+    return _stride_padded_hw((round(h * scale), round(w * scale)), (img_size, img_size), stride)
 
 
 def to_input_array(letterboxed_bgr: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:

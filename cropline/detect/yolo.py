@@ -16,6 +16,13 @@ docs/performance.md):
 * **Rectangular letterbox** (``rect=True``): the input is padded only to a multiple of the stride, as
   Ultralytics' ``predict`` does, so a 640 × 480 frame runs at 640 × 480 instead of 640 × 640 (exported ONNX and
   TensorRT graphs keep their static square shape; this is the torch path only).
+* **A frozen TorchScript graph per input shape** on CPU (``jit``): once a shape has come
+  :data:`JIT_AFTER_CALLS` times (a video's frames, a slicer's tiles), the model is traced at that shape and
+  frozen (``torch.jit.freeze``: constants folded, convolutions fused with what follows); later calls of that shape
+  run the frozen graph. 1.3× the eager channels_last speed on the 416×256 input of an 856×480 frame, one thread
+  (``benchmarks/ultralytics_pipeline.py``). A single image never pays the trace; at most :data:`JIT_SHAPES`
+  shapes are kept. Outputs equal the eager ones to float rounding. (TorchScript is deprecated upstream in favour
+  of ``torch.compile``, which needs a C++ compiler at run time; a torch whose tracing fails stays eager.)
 * **Threads**: see :data:`DEFAULT_THREADS_POLICY`.
 
 Thread policy. ``threads="auto"`` (the default) sets torch's intra-op pool to :func:`default_torch_threads`: half
@@ -32,6 +39,8 @@ from __future__ import annotations
 
 import copy
 import os
+import warnings
+from collections import OrderedDict
 from dataclasses import replace
 from pathlib import Path
 from typing import Literal
@@ -44,6 +53,10 @@ from cropline.detect.nms import NmsConfig, letterbox, postprocess, to_input_arra
 from cropline.models.checkpoint import ModelSpec, load_model
 from cropline.models.fuse import fuse_model
 from cropline.models.yolo import YoloV5
+
+#: Calls of one input shape before it gets a frozen graph (``jit``), and how many shapes keep theirs.
+JIT_AFTER_CALLS = 3
+JIT_SHAPES = 4
 
 #: See the module docstring ("Thread policy").
 DEFAULT_THREADS_POLICY = "auto: half the usable CPUs, 1 to 4 intra-op threads"
@@ -79,13 +92,17 @@ class YoloDetector:
         rect: rectangular letterbox (pad to a multiple of the stride only); ``False``: a square ``img_size`` input.
         fuse: fold BatchNorm into the convolutions.
         channels_last: ``None``: on CPU only.
+        jit: frozen TorchScript graphs per input shape (module docstring); ``None``: on CPU only.
         threads: ``"auto"`` (see the module docstring), an integer, or ``None`` (leave torch's setting).
     """
 
     def __init__(self, model: YoloV5, names: tuple[str, ...], img_size: int = 640, nms: NmsConfig | None = None,
                  device: str | torch.device = "cpu", *, rect: bool = True, fuse: bool = True,
-                 channels_last: bool | None = None, threads: int | Literal["auto"] | None = "auto") -> None:
+                 channels_last: bool | None = None, threads: int | Literal["auto"] | None = "auto",
+                 jit: bool | None = None) -> None:
         self.device = torch.device(device)
+        self.jit = self.device.type == "cpu" if jit is None else bool(jit)
+        self._graphs: OrderedDict[tuple[int, ...], torch.jit.ScriptModule | int] = OrderedDict()
         if channels_last is None:
             channels_last = self.device.type == "cpu"
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
@@ -104,20 +121,46 @@ class YoloDetector:
     def from_checkpoint(cls, path: str | Path, img_size: int | None = None, nms: NmsConfig | None = None,
                         device: str | torch.device = "cpu", *, rect: bool = True, fuse: bool = True,
                         channels_last: bool | None = None, threads: int | Literal["auto"] | None = "auto",
-                        **nms_overrides) -> YoloDetector:
+                        jit: bool | None = None, **nms_overrides) -> YoloDetector:
         """Load ``path`` (a ``.pt`` from ``cropline train``); ``img_size`` defaults to the training size."""
         model, spec = load_model(path, img_size)
         if fuse:
             model = fuse_model(model)  # our own copy: fold in place
         nms = replace(nms or NmsConfig(), **nms_overrides)
         return cls(model, spec.names, img_size or spec.img_size, nms, device, rect=rect, fuse=fuse,
-                   channels_last=channels_last, threads=threads)
+                   channels_last=channels_last, threads=threads, jit=jit)
 
     def forward_input(self, input_nchw: np.ndarray) -> np.ndarray:
         """The raw decoded head output ``(B, N, 5 + nc)`` float32 for a ``(B, 3, H, W)`` float input in [0, 1]."""
         x = torch.from_numpy(input_nchw).to(self.device).contiguous(memory_format=self.memory_format)
         with torch.inference_mode():
-            return self.model(x).float().cpu().numpy()
+            return self._network(x).float().cpu().numpy()
+
+    def _network(self, x: torch.Tensor) -> torch.Tensor:
+        """The model, or its frozen graph for ``x``'s shape once that shape is a regular (see ``jit``)."""
+        if not self.jit:
+            return self.model(x)
+        key = tuple(x.shape)
+        entry = self._graphs.get(key, 0)
+        if isinstance(entry, int):
+            if entry + 1 < JIT_AFTER_CALLS:
+                self._graphs[key] = entry + 1
+                return self.model(x)
+            try:
+                with warnings.catch_warnings():  # the head's per-shape grid is a constant of this shape's graph
+                    warnings.simplefilter("ignore", torch.jit.TracerWarning)
+                    for kind in (DeprecationWarning, FutureWarning):  # TorchScript is frozen upstream, not gone
+                        warnings.simplefilter("ignore", kind)
+                    entry = torch.jit.freeze(torch.jit.trace(self.model, x, check_trace=False).eval())
+            except Exception:  # noqa: BLE001 - a torch without (working) TorchScript: stay eager
+                self.jit = False
+                return self.model(x)
+            self._graphs[key] = entry
+            graphs = [k for k, v in self._graphs.items() if not isinstance(v, int)]
+            if len(graphs) > JIT_SHAPES:
+                del self._graphs[graphs[0]]
+        self._graphs.move_to_end(key)
+        return entry(x)
 
     def preprocess(self, image_bgr: np.ndarray):
         """The letterbox and the network input (a buffer reused by the next call) for one BGR image."""

@@ -102,7 +102,7 @@ def _load(paths: Sequence[Path]) -> list[np.ndarray]:
     return [read_image_bgr(p) for p in paths]
 
 
-def _parity_checks(weights: Path | None, onnx_path: Path, images: list[np.ndarray], img_size: int,
+def _parity_checks(weights: Path | None, onnx_path: Path, images: list[np.ndarray], input_hw: tuple[int, int] | None,
                    engine_path: Path | None) -> tuple[list[ParityReport], list[str]]:
     """ONNX Runtime and OpenCV DNN against PyTorch (given the checkpoint); TensorRT against ONNX Runtime."""
     from cropline.detect.backends import load_backend_detector
@@ -115,7 +115,8 @@ def _parity_checks(weights: Path | None, onnx_path: Path, images: list[np.ndarra
     except CroplineError as exc:
         skipped.append(f"onnxruntime-cpu: {exc.detail}")
     if weights is not None:
-        torch_detector = load_backend_detector(weights, backend="torch", img_size=img_size, **kw)
+        torch_detector = load_backend_detector(weights, backend="torch", img_size=max(input_hw) if input_hw else None,
+                                               input_hw=input_hw, **kw)
         if ort_detector is not None:
             checks.append(compare_detectors(torch_detector, ort_detector, images))
         try:
@@ -218,7 +219,7 @@ def export_model(weights: str | Path, request: ExportRequest | None = None, out:
         check_onnx = onnx_path
         notes: list[str] = []
         meta = onnx_result.metadata if onnx_result else None
-        size = meta.input_hw[0] if meta else None
+        size = max(meta.input_hw) if meta else None
         if meta is not None and meta.output == "efficient_nms":
             # only TensorRT runs the plugin: check the same graph without it
             tmp_dir = tempfile.TemporaryDirectory(prefix="cropline-check-")
@@ -227,7 +228,8 @@ def export_model(weights: str | Path, request: ExportRequest | None = None, out:
             notes.append("checked the graph without the EfficientNMS plugin (only TensorRT runs the plugin)")
         engine_path = engine_result.path if engine_result else None
         bar.set_postfix_str(f"backends vs PyTorch on {len(images)} images")
-        checks, skipped = _parity_checks(checkpoint, check_onnx, images, size or 0, engine_path)
+        checks, skipped = _parity_checks(checkpoint, check_onnx, images, meta.input_hw if meta else None,
+                                         engine_path)
         step("parity checked")
         accuracy = _accuracy(checkpoint, check_onnx, engine_path, Path(map_data), size, progress) if map_data else {}
         if map_data:

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Literal
 
 from cropline.detect.backends.metadata import ExportMetadata
+from cropline.detect.nms import rect_input_hw
 from cropline.errors import ConfigError, InputError
 from cropline.export.inspect import GraphReport, inspect_graph
 from cropline.export.metadata import write_onnx_metadata
@@ -57,6 +58,9 @@ class OnnxExportConfig:
 
     Attributes:
         img_size: square input size in px (multiple of 32); ``None``: the checkpoint's training size.
+        frame_hw: ``(H, W)`` of the camera's frames: export a *rectangular* static input instead, the one the
+            rectangular letterbox makes of such frames at ``img_size`` (:func:`cropline.detect.nms.rect_input_hw`;
+            856×480 at 416 → 416×256: 38 % fewer input pixels than 416×416, the same boxes).
         opset: ONNX opset (``>= 13``).
         dynamic: symbolic batch/height/width (see the module docstring).
         half: FP16 weights and activations (input and output become float16).
@@ -66,6 +70,7 @@ class OnnxExportConfig:
     """
 
     img_size: int | None = None
+    frame_hw: tuple[int, int] | None = None
     opset: int = DEFAULT_OPSET
     dynamic: bool = False
     half: bool = False
@@ -89,6 +94,16 @@ class OnnxExportConfig:
             raise ConfigError("the EfficientNMS graph is exported static (batch 1) only", field="--nms")
         if self.img_size is not None and (self.img_size <= 0 or self.img_size % 32):
             raise ConfigError(f"img_size must be a positive multiple of 32, got {self.img_size}", field="--img")
+        if self.frame_hw is not None:
+            if self.dynamic:
+                raise ConfigError("conflicts with --dynamic (a rectangular export is static)",
+                                  field="--frame-size")
+            if len(self.frame_hw) != 2 or min(self.frame_hw) < 1:
+                raise ConfigError(f"frame size must be two positive sides, got {self.frame_hw}", field="--frame-size")
+
+    def input_hw(self, size: int) -> tuple[int, int]:
+        """The graph's input ``(H, W)`` at ``size`` (the img_size, or the checkpoint's): square, or for frame_hw."""
+        return rect_input_hw(self.frame_hw, size) if self.frame_hw is not None else (size, size)
 
 
 @dataclass(frozen=True)
@@ -181,10 +196,11 @@ def export_onnx(weights: str | Path, out_path: str | Path, config: OnnxExportCon
     check_writable(out_path, force=force)
     model, spec = load_model(weights, config.img_size)
     size = config.img_size or spec.img_size
+    hw = config.input_hw(size)
     model = fuse_model(model.float().eval())  # BatchNorm folded into the convolutions: fewer nodes, same outputs
     if config.dynamic:
         model = _dynamic_grid_model(model)
-    example = torch.zeros(1, 3, size, size)
+    example = torch.zeros(1, 3, *hw)
     if config.half:
         model, example = model.half(), example.half()
     with torch.no_grad():
@@ -197,14 +213,14 @@ def export_onnx(weights: str | Path, out_path: str | Path, config: OnnxExportCon
         proto = add_efficient_nms(proto, config.nms, num_classes=spec.num_classes)
     precision = "fp16" if config.half else "fp32"
     metadata = ExportMetadata(
-        model=spec.name, names=spec.names, strides=tuple(int(s) for s in model.detect.strides), input_hw=(size, size),
+        model=spec.name, names=spec.names, strides=tuple(int(s) for s in model.detect.strides), input_hw=hw,
         dynamic=config.dynamic, precision=precision, output="efficient_nms" if config.nms else "decoded",
         nms=config.nms.as_dict() if config.nms else {}, opset=config.opset, exporter=config.exporter,
         source={"file": Path(weights).name, "sha256": file_sha256(weights)},
         versions={"torch": torch.__version__, "onnx": onnx.__version__, "cropline": __version__})
     write_onnx_metadata(proto, metadata)
     proto.producer_name, proto.producer_version = "cropline", __version__
-    proto.doc_string = (f"{spec.name} maize seedling detector ({precision}); input {INPUT_NAME} (1, 3, {size}, {size}) "
+    proto.doc_string = (f"{spec.name} maize seedling detector ({precision}); input {INPUT_NAME} (1, 3, {hw[0]}, {hw[1]}) "
                         "RGB [0, 1] letterboxed; see metadata key 'cropline'")
     try:
         onnx.checker.check_model(proto, full_check=True)

@@ -56,6 +56,39 @@ def test_folded_batchnorm_and_channels_last_give_the_same_boxes(checkpoint):
     assert 0 < len(da) == len(db) and np.abs(da.xyxy_px - db.xyxy_px).max() < 1e-3
 
 
+def test_frozen_graph_per_shape_gives_the_eager_outputs(checkpoint, monkeypatch):
+    """``jit``: a shape seen ``JIT_AFTER_CALLS`` times runs a frozen TorchScript graph with the eager outputs (to
+    float rounding); another shape starts eager; at most ``JIT_SHAPES`` graphs are kept; a torch whose tracing
+    fails stays eager."""
+    from cropline.detect import yolo
+
+    path, _ = checkpoint
+    eager = YoloDetector.from_checkpoint(path, jit=False, threads=None)
+    frozen = YoloDetector.from_checkpoint(path, threads=None)
+    assert frozen.jit  # the default on CPU
+    rng = np.random.default_rng(0)
+    x = to_input_array(letterbox(rng.integers(0, 255, (40, 128, 3), dtype=np.uint8), 64, stride=32).image)
+    for call in range(yolo.JIT_AFTER_CALLS + 1):
+        np.testing.assert_allclose(frozen.forward_input(x), eager.forward_input(x), rtol=1e-4, atol=1e-4)
+        graph = frozen._graphs[tuple(x.shape)]
+        assert isinstance(graph, int) == (call < yolo.JIT_AFTER_CALLS - 1), call
+    for k in range(yolo.JIT_SHAPES + 1):  # more shapes than are kept: the oldest graph goes
+        y = np.zeros((1, 3, 32, 64 + 32 * (k + 1)), np.float32)
+        for _ in range(yolo.JIT_AFTER_CALLS):
+            frozen.forward_input(y)
+    assert sum(not isinstance(v, int) for v in frozen._graphs.values()) == yolo.JIT_SHAPES
+    assert tuple(x.shape) not in frozen._graphs or isinstance(frozen._graphs[tuple(x.shape)], int)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no TorchScript here")
+
+    monkeypatch.setattr(torch.jit, "trace", broken)
+    fallback = YoloDetector.from_checkpoint(path, threads=None)
+    for _ in range(yolo.JIT_AFTER_CALLS + 1):
+        np.testing.assert_allclose(fallback.forward_input(x), eager.forward_input(x), rtol=1e-5, atol=1e-5)
+    assert not fallback.jit
+
+
 def test_wrapping_a_model_does_not_fold_the_callers_copy(checkpoint):
     from cropline.models.fuse import count_batchnorms
 

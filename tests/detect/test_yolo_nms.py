@@ -12,6 +12,7 @@ from cropline.detect.nms import (
     letterbox,
     nms,
     postprocess,
+    rect_input_hw,
     to_input_array,
 )
 
@@ -98,6 +99,17 @@ def test_sweep_nms_handles_thousands_of_candidates_without_a_matrix():
     keep = nms(boxes, score, np.zeros(n, np.int64), 0.45, max_det=n)
     assert keep.tolist() == nms(boxes, score, np.zeros(n, np.int64), 0.45, max_det=n, backend="opencv").tolist()
     assert nms(np.zeros((0, 4)), np.zeros(0), np.zeros(0, np.int64), 0.45).tolist() == []
+
+
+@pytest.mark.parametrize("frame_hw", [(480, 856), (480, 640), (720, 1280), (600, 800), (1080, 1920), (576, 1024),
+                                      (640, 480), (2000, 500), (33, 17)])
+@pytest.mark.parametrize("size", [128, 416, 640])
+def test_rect_input_hw_is_the_rect_letterbox_shape(frame_hw, size):
+    """The shape a graph is exported at for a camera (``cropline export --frame-size``) is exactly what the
+    eager path's rectangular letterbox makes of that camera's frames."""
+    lb = letterbox(np.zeros((*frame_hw, 3), np.uint8), size, stride=32)
+    assert rect_input_hw(frame_hw, size) == lb.image.shape[:2]
+    assert max(lb.image.shape[:2]) == size and lb.image.shape[0] % 32 == 0 and lb.image.shape[1] % 32 == 0
 
 
 def test_rect_letterbox_pads_to_the_stride_only():

@@ -27,6 +27,20 @@ def test_export_writes_checks_and_reports(v5_checkpoint, tmp_path):
     assert again.exit_code == 2 and "refusing to overwrite" in again.output
 
 
+def test_export_for_a_frame_size_is_rectangular_and_checked(v5_checkpoint, tmp_path):
+    out = tmp_path / "rect.onnx"
+    result = CliRunner().invoke(cli, ["export", str(v5_checkpoint), "--frame-size", "640x480", "--out", str(out),
+                                      "--check-count", "1"])
+    assert result.exit_code == 0, result.output
+    assert "input 1x3x96x128" in result.output  # 480·128/640 = 96: no padding at all
+    assert result.output.count("identical boxes on 1/1 images") == 2
+    for bad, fragment in ((["--frame-size", "640x480", "--dynamic"], "conflicts with --dynamic"),
+                          (["--frame-size", "0x480"], "'--frame-size'")):
+        refused = CliRunner().invoke(cli, ["export", str(v5_checkpoint), *bad, "--out", str(tmp_path / "b.onnx")])
+        assert refused.exit_code == 2 and fragment in refused.output, refused.output
+        assert not (tmp_path / "b.onnx").exists()
+
+
 @pytest.mark.skipif(importlib.util.find_spec("tensorrt") is not None, reason="tensorrt is installed here")
 def test_engine_without_tensorrt_exits_3_with_how_to(tia_checkpoint, tmp_path):
     result = CliRunner().invoke(cli, ["export", str(tia_checkpoint), "--format", "engine",

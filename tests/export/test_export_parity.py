@@ -118,3 +118,30 @@ def test_shipped_model_matches_torch_on_real_images(name, real_images, tmp_path)
         report = compare_detectors(reference, candidate, real_images)
         assert report.max_abs_diff_scores <= 1e-4 and report.max_abs_diff_boxes_rel <= 1e-4, report.summary()
         assert report.boxes_reference >= 20 and report.identical_up_to_ties, report.summary()
+
+
+def test_rectangular_export_for_a_camera_gives_the_eager_rect_path_boxes(v5_checkpoint, drone_images, tmp_path):
+    """``frame_hw``: the graph is exported at the shape the rectangular letterbox makes of the camera's frames
+    (wide frames at 128 → 128×64 instead of 128×128), and on those frames ONNX Runtime gives the boxes of the eager
+    torch detector with its own rectangular letterbox."""
+    import cv2
+
+    from cropline.detect.yolo import YoloDetector
+    from cropline.export.onnx_export import OnnxExportConfig, export_onnx
+
+    frames = [cv2.resize(im, (856, 480)) for im in drone_images[:2]]
+    rect = export_onnx(v5_checkpoint, tmp_path / "rect.onnx", OnnxExportConfig(frame_hw=(480, 856)))
+    assert rect.metadata.input_hw == (96, 128)  # 480·128/856 = 71.8 → 72, padded to 96
+    candidate = load_backend_detector(rect.path, backend="onnxruntime-cpu", conf_threshold=CONF)
+    eager = YoloDetector.from_checkpoint(v5_checkpoint, rect=True)
+    eager.nms = candidate.nms
+    n = 0
+    for im in frames:
+        a, b = eager(im), candidate(im)
+        n += len(a)
+        agreement = match_boxes(a, b)
+        assert agreement.identical, agreement
+    assert n >= 20
+    # the graph is static: asking for another size is refused with the re-export hint
+    with pytest.raises(Exception, match="static at 128x96"):
+        load_backend_detector(rect.path, backend="onnxruntime-cpu", img_size=256)

@@ -104,11 +104,13 @@ def resolve_backend_name(path: Path, backend: str | None) -> str:
 
 
 def open_backend(path: str | Path, backend: str | None = None, *, img_size: int | None = None,
-                 threads: int | None = None, spin: bool = True, device: str = "cpu"
-                 ) -> tuple[InferenceBackend, ExportMetadata]:
+                 threads: int | None = None, spin: bool = True, device: str = "cpu",
+                 input_hw: tuple[int, int] | None = None) -> tuple[InferenceBackend, ExportMetadata]:
     """Open ``path`` (``.pt``, ``.onnx`` or ``.engine``) with ``backend``; returns the backend and the model's metadata.
 
-    A static graph accepts only its export size: an ``img_size`` that differs is an error (re-export instead).
+    A static graph accepts only its export size: an ``img_size`` that differs from its long side is an error
+    (re-export instead). ``input_hw`` (torch only): run the checkpoint at this ``(H, W)`` input, e.g. a
+    rectangular graph's, to compare the two.
     """
     path = Path(path)
     if not path.is_file():
@@ -123,7 +125,7 @@ def open_backend(path: str | Path, backend: str | None = None, *, img_size: int 
         spec, _ = read_checkpoint(path)
         from cropline.detect.backends.torch_backend import TorchBackend
 
-        tb = TorchBackend(path, img_size, device=device, threads=threads)
+        tb = TorchBackend(path, img_size, device=device, threads=threads, input_hw=input_hw)
         meta = ExportMetadata(model=spec.name, names=spec.names, strides=(8, 16, 32), input_hw=tb.input_hw,
                               source={"file": path.name})
         return tb, meta
@@ -166,25 +168,28 @@ def open_backend(path: str | Path, backend: str | None = None, *, img_size: int 
 
 
 def _check_size(meta: ExportMetadata, img_size: int | None, path: Path) -> None:
-    if img_size and not meta.dynamic and meta.input_hw != (img_size, img_size):
+    if img_size and not meta.dynamic and max(meta.input_hw) != img_size:
         raise InputError(f"this graph is static at {meta.input_hw[1]}x{meta.input_hw[0]}; it cannot run at {img_size}",
                          path=path, field="--img", hint=f"re-export with `cropline export ... --img {img_size}`")
 
 
 def load_backend_detector(path: str | Path, backend: str | None = None, img_size: int | None = None,
                           conf_threshold: float = 0.25, *, iou_threshold: float = 0.45, max_det: int = 300,
-                          threads: int | None = None, spin: bool = True, device: str = "cpu") -> BackendDetector:
+                          threads: int | None = None, spin: bool = True, device: str = "cpu",
+                          input_hw: tuple[int, int] | None = None) -> BackendDetector:
     """A detector for an exported model (what :func:`cropline.detect.factory.build_detector` calls).
 
     Args:
         path: ``.onnx`` or ``.engine`` (a ``.pt`` works too, through the torch backend).
         backend: ``None`` (by file type) or one of :data:`BACKENDS`.
-        img_size: input size; must match a static graph.
+        img_size: input size; must match a static graph (its long side).
         conf_threshold, iou_threshold, max_det: host NMS (:class:`~cropline.detect.nms.NmsConfig`).
         threads: CPU threads for the backend (see the module docstring).
         spin: let ONNX Runtime's idle threads spin (its default); ``False`` helps on a CPU shared with other work.
             (torch's OpenMP pool has the same choice, only through ``OMP_WAIT_POLICY=PASSIVE`` set before start.)
+        input_hw: torch only, see :func:`open_backend`.
     """
-    runtime, meta = open_backend(path, backend, img_size=img_size, threads=threads, spin=spin, device=device)
+    runtime, meta = open_backend(path, backend, img_size=img_size, threads=threads, spin=spin, device=device,
+                                 input_hw=input_hw)
     nms = NmsConfig(conf_threshold=conf_threshold, iou_threshold=iou_threshold, max_det=max_det)
     return BackendDetector(runtime, meta, nms)

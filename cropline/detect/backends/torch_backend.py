@@ -11,7 +11,7 @@ class TorchBackend:
     """The PyTorch model of a checkpoint, through :class:`~cropline.detect.yolo.YoloDetector`'s forward path."""
 
     def __init__(self, weights: str | Path, img_size: int | None = None, *, device: str = "cpu",
-                 threads: int | None = None) -> None:
+                 threads: int | None = None, input_hw: tuple[int, int] | None = None) -> None:
 
         from cropline.detect.yolo import YoloDetector
 
@@ -19,7 +19,8 @@ class TorchBackend:
         self.detector = YoloDetector.from_checkpoint(weights, img_size=img_size, device=device, rect=False,
                                                      threads=int(threads) if threads else "auto")
         size = self.detector.img_size
-        self.input_hw = (size, size)
+        # a rectangular input (the shape of a graph exported for one camera's frames) runs eagerly as well
+        self.input_hw = tuple(input_hw) if input_hw is not None else (size, size)
         self.name = "torch" if device == "cpu" else f"torch-{device}"
         self.names = self.detector.names
         self.model_name = ""
