@@ -59,6 +59,16 @@ HALF = new.ClassicalDetector(work_scale=0.5)
 NEW_MASK_POINTS = points_module.mask_points_uv
 
 
+def _ref_mask_points_uv(mask, xyxy_px, *, mask_scale_uv=(1.0, 1.0), **kw):
+    """The reference's mask points under today's ``plant_points`` call (full-resolution masks only)."""
+    assert tuple(mask_scale_uv) == (1.0, 1.0), "the reference has no working resolution"
+    return ref.mask_points_uv(mask, xyxy_px, **kw)
+
+
+# today's pipeline asks the detector's components for the mask its points are measured on
+ref.PlantComponents.point_mask = lambda self: (self.mask, (1.0, 1.0))
+
+
 def camera_file(width: int, tmp: Path) -> Path:
     """The paper's camera, or the same one with a wider sensor (same focal length, centred principal point)."""
     if width == 640:
@@ -226,7 +236,7 @@ def run_variant(name: str, frames: list[np.ndarray], model: CameraModel | None, 
     """One pass over the frames with the old or the new implementation, appending per-frame milliseconds."""
     old = name == "old"
     det = ref.ClassicalDetector() if old else new.ClassicalDetector()
-    points_module.mask_points_uv = ref.mask_points_uv if old else NEW_MASK_POINTS  # what plant_points calls
+    points_module.mask_points_uv = _ref_mask_points_uv if old else NEW_MASK_POINTS  # what plant_points calls
     try:
         staged = old_stages if old else new_stages
         for img in frames:

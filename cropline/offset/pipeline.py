@@ -171,7 +171,9 @@ class OffsetPipeline:
         self.config = config or PipelineConfig()
         self.filter = OffsetFilter(self.config.filter, row_spacing_mm=self.config.row.row_spacing_mm,
                                    lever_arm_mm=float(self.config.implement_xy_tractor_mm[1]))
-        self.plant_height_mm: float | None = None  # running estimate when point_height_mm is None
+        # the box estimate of the plants' height (point_height_mm None): smoothed with height_estimator="boxes";
+        # with "rows" the first one seeds the row-based tracker and no more are computed
+        self.plant_height_mm: float | None = None
         self.height_tracker: HeightTracker | None = None  # height_estimator="rows"
         self.min_side_px = min_frame_side_px(detector)
         intr = model.intrinsics
@@ -185,6 +187,8 @@ class OffsetPipeline:
         cfg = self.config
         if cfg.point_height_mm is not None:
             return cfg.point_height_mm
+        if self.height_tracker is not None:  # the box estimate only seeds the row-based one (0.3 ms a frame)
+            return self.height_tracker.height_mm
         measured = estimate_plant_height_mm(dets, self.model)
         if measured is not None:
             a = cfg.height_smoothing

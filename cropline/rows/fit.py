@@ -466,8 +466,27 @@ def _joint_irls(xy: np.ndarray, w: np.ndarray, p0: np.ndarray, cfg: RowFitConfig
 def _solve_small(m: list[list[float]], rhs: list[float]) -> list[float] | None:
     """``m⁻¹·rhs`` for a small (2×2, 3×3) system, Gaussian elimination with partial pivoting in Python floats
     (what ``np.linalg.solve`` does, without its per-call overhead, which dominated an IRLS iteration); ``None`` for
-    a singular or non-finite system."""
+    a singular or non-finite system. 2×2 and 3×3 by Cramer's rule (a fifth of the time; the IRLS solves ~20 a
+    frame), the same solution to rounding for the well-conditioned normal equations of the fits here."""
     n = len(rhs)
+    if n == 2:
+        (a, b), (c, d) = m
+        det = a * d - b * c
+        if det == 0.0 or not math.isfinite(det):
+            return None
+        out = [(d * rhs[0] - b * rhs[1]) / det, (a * rhs[1] - c * rhs[0]) / det]
+        return out if all(math.isfinite(v) for v in out) else None
+    if n == 3:
+        (a, b, c), (d, e, f), (g, h, i) = m
+        c0, c1, c2 = e * i - f * h, f * g - d * i, d * h - e * g  # cofactors of the first row
+        det = a * c0 + b * c1 + c * c2
+        if det == 0.0 or not math.isfinite(det):
+            return None
+        r0, r1, r2 = rhs
+        out = [(r0 * c0 + b * (f * r2 - r1 * i) + c * (r1 * h - e * r2)) / det,
+               (a * (r1 * i - f * r2) + r0 * c1 + c * (d * r2 - r1 * g)) / det,
+               (a * (e * r2 - r1 * h) + b * (r1 * g - d * r2) + r0 * c2) / det]
+        return out if all(math.isfinite(v) for v in out) else None
     m = [row[:] + [rhs[i]] for i, row in enumerate(m)]
     for col in range(n):
         piv = max(range(col, n), key=lambda i: abs(m[i][col]))

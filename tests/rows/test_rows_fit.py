@@ -81,3 +81,22 @@ def test_config_validation() -> None:
         RowFitConfig(row_spacing_mm=-1)
     with pytest.raises(ValueError):
         fit_rows(np.zeros((5, 2)), method="nope")  # type: ignore[arg-type]
+
+
+def test_small_solver_matches_numpy_and_refuses_singular_systems() -> None:
+    """The IRLS's 2×2 / 3×3 (Cramer) and 4×4 (elimination) solver against ``np.linalg.solve`` on random normal
+    equations, and ``None`` for singular or non-finite ones (the fit then reports no rows, never NaN rows)."""
+    from cropline.rows.fit import _solve_small
+
+    rng = np.random.default_rng(1)
+    for n in (2, 3, 4):
+        for _ in range(200):
+            a = rng.normal(size=(n + 5, n)) * rng.uniform(0.1, 100.0, size=n)
+            m, rhs = a.T @ a, rng.normal(size=n)
+            got = np.array(_solve_small(m.tolist(), rhs.tolist()))
+            np.testing.assert_allclose(got, np.linalg.solve(m, rhs), rtol=1e-8, atol=1e-12)
+        singular = np.ones((n, n))
+        assert _solve_small(singular.tolist(), [1.0] * n) is None
+        bad = np.eye(n)
+        bad[0, 0] = np.nan
+        assert _solve_small(bad.tolist(), [1.0] * n) is None
