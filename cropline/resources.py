@@ -14,7 +14,9 @@ Order: a path that exists (relative to the working directory, or absolute) alway
    package data, live only here).
 
 A name may omit the suffix (``d435_paper``, ``yolov5n-maize``) and may carry the leading folder
-(``weights/yolov5n-maize.pt``). A dataset folder name (``maize_uav``) means its ``recipe.yaml``.
+(``weights/yolov5n-maize.pt``). A dataset folder name (``maize_uav``) means its ``recipe.yaml``. Weights also
+answer to a role (:data:`WEIGHT_ROLES`: ``forward``, ``drone``), so ``--weights forward`` and ``--detector
+forward`` mean the same file everywhere.
 """
 
 from __future__ import annotations
@@ -32,6 +34,10 @@ SUFFIXES: dict[str, tuple[str, ...]] = {
     "weights": (".pt", ".onnx", ".engine"),
     "datasets": (".yaml", ".yml"),
 }
+#: Role names for shipped weights: ``forward`` is the cab-camera (forward-view) model, ``drone`` the nadir model
+#: trained on maize_uav tiles. The files and their model cards are in ``weights/``. A file of the role's own name
+#: (``forward.pt``) wins, as any existing name does.
+WEIGHT_ROLES = {"forward": "yolov5n-forward", "drone": "yolov5n-maize"}
 PACKAGE_DATA = Path(__file__).resolve().parent / "data"
 #: The repository checkout this package was imported from (``None`` for an installed wheel).
 CHECKOUT = Path(__file__).resolve().parents[1]
@@ -73,6 +79,8 @@ def find_shipped(kind: ShippedKind, name_or_path: str | Path) -> Path | None:
         for rel in _candidates(kind, str(name_or_path)):
             if (base / rel).is_file():
                 return base / rel
+    if kind == "weights" and str(name_or_path) in WEIGHT_ROLES:
+        return find_shipped(kind, WEIGHT_ROLES[str(name_or_path)])
     return None
 
 
@@ -99,9 +107,13 @@ def resolve_shipped(kind: ShippedKind, name_or_path: str | Path, *, field: str |
     if found is not None:
         return found
     shipped = list_shipped(kind)
+    if kind == "weights" and str(name_or_path) in WEIGHT_ROLES:
+        raise InputError(f"{name_or_path!r} means the shipped weights {WEIGHT_ROLES[str(name_or_path)]}.pt, which "
+                         "this installation lacks (weights ship in the repository checkout, not the wheel)",
+                         path=Path(name_or_path), field=field, hint="pass a weights file")
     hint = f"shipped {kind}: {', '.join(shipped)}" if shipped else None
     raise InputError(f"no such file, and no shipped {kind} file of that name", path=Path(name_or_path),
                      field=field, hint=hint)
 
 
-__all__ = ["SUFFIXES", "find_shipped", "list_shipped", "resolve_shipped", "shipped_dirs"]
+__all__ = ["SUFFIXES", "WEIGHT_ROLES", "find_shipped", "list_shipped", "resolve_shipped", "shipped_dirs"]

@@ -10,7 +10,7 @@ from cropline.cli.types import IMG_SIZE, Count, Device, Grid, Number
 @click.command()
 @click.argument("sources", nargs=-1, required=True, type=click.Path(exists=True))
 @click.option("--weights", required=True, type=click.Path(dir_okay=False),
-              help="Checkpoint (.pt), or shipped weights by name (yolov5n-maize).")
+              help="Checkpoint (.pt), or shipped weights by name or role (yolov5n-maize, forward, drone).")
 @click.option("--img", "img_size", type=IMG_SIZE, default=None, help="Input size [default: the training size].")
 @click.option("--conf", "conf_threshold", type=Number(0, 1), default=0.25, show_default=True, help="Lowest score kept.")
 @click.option("--iou", "iou_threshold", type=Number(0, 1, min_open=True), default=0.45, show_default=True, help="NMS IoU (class-aware).")
@@ -48,16 +48,11 @@ def predict(sources, weights, img_size, conf_threshold, iou_threshold, max_det, 
 
     weights = resolve_shipped("weights", weights, field="--weights")
     detector = YoloDetector.from_checkpoint(weights, img_size=img_size, nms=nms, device=device)
-    if slice_mode != "off":
-        from cropline.detect.sliced import SlicedDetector
-        from cropline.models.checkpoint import training_image_wh
+    from cropline.detect.sliced import SlicedDetector, slicing_tile_px
 
-        tile = tuple(slice_px) if slice_px else training_image_wh(weights)
-        if tile is None and slice_mode == "on":
-            raise click.UsageError("--slice on: this checkpoint does not record its training image size; "
-                                   "give --slice-px WxH")
-        if tile is not None:
-            detector = SlicedDetector(detector, tile, mode=slice_mode)
+    tile = slicing_tile_px(weights, slice_mode, tuple(slice_px) if slice_px else None)
+    if tile is not None:
+        detector = SlicedDetector(detector, tile, mode=slice_mode)
     summary = predict_sources(detector, sources, out_dir, save_txt=save_txt, save_json=save_json,
                               save_images=save_images, force=force, progress=not quiet)
     click.echo(f"{summary.images} images, {summary.frames} video frames, {summary.detections} boxes -> "

@@ -8,7 +8,8 @@ from cropline.cli.types import IMG_SIZE, Count, Device, Grid, Number
 
 
 @click.command()
-@click.option("--weights", required=True, type=click.Path(exists=True, dir_okay=False), help="Checkpoint (.pt).")
+@click.option("--weights", required=True,
+              help="Checkpoint (.pt), or shipped weights by name or role (yolov5n-maize, forward, drone).")
 @click.option("--data", required=True, type=click.Path(exists=True, dir_okay=False), help="Dataset YAML.")
 @click.option("--split", default="val", show_default=True, help="Split to evaluate (train, val, test, …).")
 @click.option("--img", "img_size", type=IMG_SIZE, default=None, help="Input size [default: the training size].")
@@ -42,7 +43,9 @@ def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshol
     """
     from cropline.detect.nms import NmsConfig
     from cropline.engine.val import run_val
+    from cropline.resources import resolve_shipped
 
+    weights = resolve_shipped("weights", weights, field="--weights")
     nms = NmsConfig(conf_threshold=conf_threshold, iou_threshold=iou_threshold, max_det=max_det)
     count_nms = NmsConfig(conf_threshold=count_conf, iou_threshold=count_iou, max_det=max_det)
     report = run_val(weights, data, split=split, img_size=img_size, batch_size=batch_size, nms=nms,

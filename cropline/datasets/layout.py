@@ -9,12 +9,19 @@
     nc: 1
     names: [maize]          # or {0: maize}
     counts: {train: {images: 2520, boxes: 31000}, ...}   # informational, written by `cropline dataset split`
+    image_kind: frames      # optional: "frames" or "tiles" (see below)
 
 The root is resolved as Ultralytics resolves it: no ``path`` (or ``path: .``, what cropline writes) is the YAML's
 folder; another relative ``path`` is looked up under the working directory first, then beside the YAML. A split
 entry that does not exist and starts with ``../`` is also tried without it, so a Roboflow export's ``data.yaml``
 (``train: ../train/images`` beside ``train/``, ``valid/``) reads where it lies. Other keys with a string value
 name extra splits (e.g. ``holdout``) when that folder or list exists.
+
+``image_kind`` says how the images relate to what the model will be shown: ``frames`` — each image is a whole
+camera frame resized to the training size (``cropline synth forward-dataset``), so a larger frame is resized
+too, never tiled; ``tiles`` — crops cut at the camera's native scale (drone tiles), so a larger image is cut
+into tiles like them. Absent: unknown (``predict``/``val`` then tile an image much larger than the training
+images). The trainer records it in the checkpoint (:func:`cropline.models.checkpoint.training_image_kind`).
 
 Labels are found per image with :func:`cropline.datasets.formats.label_path_for_image` (last ``images`` folder →
 ``labels``, suffix → ``.txt``). In a ``.txt`` list, a line starting with ``./`` is relative to the list's
@@ -35,6 +42,8 @@ from cropline.fileio import atomic_open
 
 #: The split names, in the order they are written and reported.
 SPLITS: tuple[str, ...] = ("train", "val", "test")
+#: The values of a dataset YAML's ``image_kind`` (see the module docstring).
+IMAGE_KINDS: tuple[str, ...] = ("frames", "tiles")
 
 
 @dataclass(frozen=True)
@@ -47,6 +56,7 @@ class DatasetSpec:
         names: class names, index = class id.
         counts: the informational ``counts`` block, ``{}`` when absent.
         yaml_path: the file this was read from.
+        image_kind: ``"frames"``, ``"tiles"`` or ``None`` (not stated), see the module docstring.
     """
 
     root: Path
@@ -54,6 +64,7 @@ class DatasetSpec:
     names: tuple[str, ...]
     counts: Mapping[str, Mapping[str, int]] = field(default_factory=dict)
     yaml_path: Path | None = None
+    image_kind: str | None = None
 
     @property
     def nc(self) -> int:
@@ -115,12 +126,17 @@ def load_dataset_yaml(path: str | Path) -> DatasetSpec:
     counts = data.get("counts") or {}
     if not isinstance(counts, dict):
         raise ConfigError(f"expected a mapping split → counts, got {type(counts).__name__}", path=path, field="counts")
-    return DatasetSpec(root=root, splits=splits, names=names, counts=counts, yaml_path=path.resolve())
+    kind = data.get("image_kind")
+    if kind is not None and kind not in IMAGE_KINDS:
+        raise ConfigError(f"expected one of {', '.join(IMAGE_KINDS)}, got {kind!r}", path=path, field="image_kind")
+    return DatasetSpec(root=root, splits=splits, names=names, counts=counts, yaml_path=path.resolve(),
+                       image_kind=kind)
 
 
 #: Top-level keys of dataset YAMLs (cropline's, Ultralytics', Roboflow's) that never name a split.
 _NOT_SPLITS = frozenset({"path", "nc", "names", "counts", "download", "yaml_file", "license", "url", "roboflow",
-                         "channels", "kpt_shape", "flip_idx", "author", "description", "version"})
+                         "channels", "kpt_shape", "flip_idx", "author", "description", "version",
+                         "image_kind"})
 
 
 def _dataset_root(raw, yaml_path: Path) -> Path:
@@ -218,12 +234,17 @@ def _list_split(entry: str | Sequence[str], root: Path, yaml_path: Path, split: 
 
 def write_dataset_yaml(path: str | Path, *, names: Sequence[str], splits: Mapping[str, str],
                        root: str = ".", counts: Mapping[str, Mapping[str, int]] | None = None,
-                       comment: str = "") -> None:
-    """Write the dataset YAML atomically; ``splits`` maps split name → folder or list, relative to ``root``."""
+                       comment: str = "", image_kind: str | None = None) -> None:
+    """Write the dataset YAML atomically; ``splits`` maps split name → folder or list, relative to ``root``;
+    ``image_kind`` (``frames``/``tiles``) when known."""
+    if image_kind is not None and image_kind not in IMAGE_KINDS:
+        raise ValueError(f"image_kind must be one of {IMAGE_KINDS}, got {image_kind!r}")
     data: dict = {"path": root}
     data.update({split: entry for split, entry in splits.items()})
     data["nc"] = len(names)
     data["names"] = list(names)
+    if image_kind is not None:
+        data["image_kind"] = image_kind
     if counts is not None:
         data["counts"] = {split: dict(c) for split, c in counts.items()}
     header = "".join(f"# {line}\n" for line in comment.splitlines())

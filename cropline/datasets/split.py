@@ -217,8 +217,10 @@ def split_into(src: str | Path, out_dir: Path, *, ratios: Sequence[float] | str 
         comment += "\n" + yaml_comment
     yaml_counts = {split: {"images": c["images"], "boxes": c["boxes"], "sources": c["groups"]}
                    for split, c in counts.items()}
+    # tiles.csv is the tiler's manifest: the images are native-scale tiles (predict/val slice larger images)
     write_dataset_yaml(out_dir / DATASET_YAML, names=names, counts=yaml_counts, comment=comment,
-                       splits={split: f"images/{split}" for split in SPLITS})
+                       splits={split: f"images/{split}" for split in SPLITS},
+                       image_kind="tiles" if (src / TILES_CSV).is_file() else None)
     return SplitReport(counts, shared, group, seed, fractions, out_dir / DATASET_YAML)
 
 

@@ -8,12 +8,12 @@ from pathlib import Path
 
 from cropline.detect.base import Detector
 from cropline.errors import InputError
-from cropline.resources import find_shipped, list_shipped
+from cropline.resources import WEIGHT_ROLES, find_shipped, list_shipped
 
 CLASSICAL_INDICES = ("exg", "exgr", "hsv")
-#: Role names for shipped weights: ``--detector forward`` is the cab-camera (forward-view) model, ``drone`` the
-#: nadir model trained on maize_uav tiles. The files and their model cards are in ``weights/``.
-ALIASES = {"forward": "yolov5n-forward", "drone": "yolov5n-maize"}
+#: Role names for shipped weights (:data:`cropline.resources.WEIGHT_ROLES`): ``--detector forward`` is the
+#: cab-camera model, ``drone`` the maize_uav model.
+ALIASES = WEIGHT_ROLES
 
 
 def build_detector(spec: str, *, conf: float | None = None, img_size: int | None = None,
@@ -36,13 +36,11 @@ def build_detector(spec: str, *, conf: float | None = None, img_size: int | None
     if work_scale != 1.0:
         raise InputError("--work-scale applies to the classical detector; a network's working resolution is its "
                          "input size", field="--work-scale", hint="use --img for a YOLO detector")
-    path = find_shipped("weights", spec)
+    path = find_shipped("weights", spec)  # a role name (forward, drone) included
     if path is None and spec in ALIASES:
-        path = find_shipped("weights", ALIASES[spec])
-        if path is None:
-            raise InputError(f"--detector {spec} means the shipped weights {ALIASES[spec]}.pt, which this "
-                             "installation lacks (weights ship in the repository checkout, not the wheel)",
-                             field="--detector", hint="pass a weights file, or --detector classical")
+        raise InputError(f"--detector {spec} means the shipped weights {ALIASES[spec]}.pt, which this "
+                         "installation lacks (weights ship in the repository checkout, not the wheel)",
+                         field="--detector", hint="pass a weights file, or --detector classical")
     if path is None:
         shipped = ", ".join(list_shipped("weights"))
         raise InputError("no such weights file (or use --detector classical)", path=Path(spec), field="--detector",

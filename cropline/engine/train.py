@@ -268,6 +268,8 @@ class _Run:
         model = model.to(self.device)
         self.spec = ModelSpec(config.model, model.config, len(self.names), config.img_size, self.names)
         self.data_info = {"image_wh_px": _median_image_wh(spec.images("train"))}
+        if spec.image_kind is not None:
+            self.data_info["image_kind"] = spec.image_kind
         self.model: nn.Module = model
         self.ema = ModelEMA(model, config.ema_decay, config.ema_tau)
         show = progress and self.env.is_main

@@ -119,17 +119,11 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
 
 def _sliced_detectors(model, spec, size, nms, count_nms, device, images, weights, slice_mode, slice_px):
     """The (mAP, counting) sliced detectors when this split is to be sliced, else ``None``."""
-    if slice_mode == "off":
-        return None
     from cropline.datasets.images import image_size_wh
-    from cropline.detect.sliced import SlicedDetector
-    from cropline.models.checkpoint import training_image_wh
+    from cropline.detect.sliced import SlicedDetector, slicing_tile_px
 
-    tile = tuple(slice_px) if slice_px else training_image_wh(weights)
+    tile = slicing_tile_px(weights, slice_mode, tuple(slice_px) if slice_px else None)
     if tile is None:
-        if slice_mode == "on":
-            raise ConfigError("this checkpoint does not record its training image size; give --slice-px WxH",
-                              path=weights, field="--slice")
         return None
     detectors = tuple(SlicedDetector(YoloDetector(model, spec.names, size, n, device), tile, mode=slice_mode)
                       for n in (nms, count_nms))

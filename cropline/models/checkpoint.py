@@ -149,6 +149,15 @@ def strip_checkpoint(src: str | Path, dst: str | Path, *, half: bool = True, for
                            metrics=payload.get("metrics") if metrics is None else metrics, data=payload.get("data"))
 
 
+def training_image_kind(path: str | Path) -> str | None:
+    """How the training images were made, as the dataset YAML said (``"frames"``: whole camera frames resized,
+    ``"tiles"``: native-scale crops; ``None`` when the checkpoint does not say). See
+    :mod:`cropline.datasets.layout`."""
+    _, payload = read_checkpoint(path)
+    kind = (payload.get("data") or {}).get("image_kind")
+    return kind if kind in ("frames", "tiles") else None
+
+
 def training_image_wh(path: str | Path) -> tuple[int, int] | None:
     """The median training image size recorded in a checkpoint (``None`` for checkpoints that lack it)."""
     _, payload = read_checkpoint(path)

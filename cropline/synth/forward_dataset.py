@@ -209,7 +209,8 @@ def build_forward_dataset(out: str | Path, spec: ForwardDatasetSpec, *, force: b
         with atomic_open(tmp / "dataset.yaml", "w") as fh:
             fh.write("# cropline synth forward-dataset: forward-view maize seedlings, exact boxes (views.csv)\n"
                      f"# seed {spec.seed}, {spec.n_images} images\n"
-                     "path: .\ntrain: images/train\nval: images/val\nnames:\n  0: maize\n")
+                     "path: .\ntrain: images/train\nval: images/val\nnames:\n  0: maize\n"
+                     "image_kind: frames  # whole camera frames, resized: never tile a larger frame\n")
     out_counts: dict = {split: {"images": n, "boxes": b} for split, (n, b) in counts.items()}
     out_counts["redrawn"] = redrawn
     return out_counts

@@ -166,6 +166,23 @@ def test_load_dataset_yaml_resolves_folders_lists_and_names(tmp_path):
         load_dataset_yaml(root / "nonames.yaml")
 
 
+def test_image_kind_is_read_written_and_checked(tmp_path):
+    """``image_kind`` (frames / tiles) round-trips, is not taken for a split, and a wrong value names the field."""
+    from cropline.datasets.layout import write_dataset_yaml
+
+    (tmp_path / "images" / "train").mkdir(parents=True)
+    (tmp_path / "frames").mkdir()  # a folder named like the value must not become a split
+    write_dataset_yaml(tmp_path / "a.yaml", names=["maize"], splits={"train": "images/train"}, image_kind="frames")
+    spec = load_dataset_yaml(tmp_path / "a.yaml")
+    assert spec.image_kind == "frames" and set(spec.splits) == {"train", "val", "test"}
+    write_dataset_yaml(tmp_path / "b.yaml", names=["maize"], splits={"train": "images/train"})
+    assert load_dataset_yaml(tmp_path / "b.yaml").image_kind is None
+    (tmp_path / "c.yaml").write_text("train: images/train\nnames: [maize]\nimage_kind: crops\n")
+    with pytest.raises(ConfigError, match="image_kind") as err:
+        load_dataset_yaml(tmp_path / "c.yaml")
+    assert "frames, tiles" in str(err.value)
+
+
 def test_iou_known_values():
     a = np.array([[0, 0, 10, 10]])
     b = np.array([[5, 0, 15, 10], [20, 20, 30, 30], [0, 0, 10, 10]])

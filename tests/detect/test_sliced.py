@@ -119,3 +119,56 @@ def test_val_slices_whole_plots_and_counts_them(tmp_path: Path) -> None:
     assert s["sliced"] and not wh["sliced"]
     assert s["count_mae"] < 0.2 * truth < wh["count_mae"], (s["count_mae"], wh["count_mae"], truth)
     assert s["recall"] > 2 * wh["recall"]
+
+
+def _checkpoint_with(tmp_path: Path, data: dict | None) -> Path:
+    """A copy of the shipped drone checkpoint whose ``data`` block is ``data`` (None: no block)."""
+    import torch
+
+    payload = torch.load(REPO / "weights" / "yolov5n-maize.pt", weights_only=True)
+    payload.pop("data", None)
+    if data is not None:
+        payload["data"] = data
+    path = tmp_path / f"ckpt_{len(list(tmp_path.iterdir()))}.pt"
+    torch.save(payload, path)
+    return path
+
+
+def test_slicing_follows_how_the_model_was_trained(tmp_path: Path) -> None:
+    """Whole-frame models (forward view) are never sliced by auto; tile models are; --slice-px and on override."""
+    from cropline.detect.sliced import slicing_tile_px
+    from cropline.errors import InputError
+
+    frames = _checkpoint_with(tmp_path, {"image_wh_px": [416, 185], "image_kind": "frames"})
+    tiles = _checkpoint_with(tmp_path, {"image_wh_px": [516, 458], "image_kind": "tiles"})
+    unknown = _checkpoint_with(tmp_path, {"image_wh_px": [516, 458]})
+    bare = _checkpoint_with(tmp_path, None)
+    assert slicing_tile_px(frames, "auto") is None
+    assert slicing_tile_px(frames, "on") == (416, 185)
+    assert slicing_tile_px(frames, "auto", (300, 200)) == (300, 200)
+    assert slicing_tile_px(tiles, "auto") == slicing_tile_px(unknown, "auto") == (516, 458)
+    assert slicing_tile_px(tiles, "off") is None and slicing_tile_px(bare, "auto") is None
+    with pytest.raises(InputError, match="does not record its training image size"):
+        slicing_tile_px(bare, "on")
+
+
+def test_shipped_forward_model_sees_a_1080p_cab_frame_whole(tmp_path: Path) -> None:
+    """`predict --weights forward` on a real 1920x1080 cab frame: resized whole as in training (not cut into ~30
+    tiles at 4.6x the training scale, which boxed leaf fragments: ~1,150 boxes a frame)."""
+    frame = REPO.parent / "shared" / "data" / "maize_video" / "frames" / "900.jpg"
+    if not frame.is_file():
+        pytest.skip(f"needs the shared maize_video frames at {frame.parent}")
+    import json
+
+    from click.testing import CliRunner
+
+    from cropline.cli import cli
+
+    runs = {}
+    for mode in ("auto", "on"):
+        out = tmp_path / mode
+        r = CliRunner().invoke(cli, ["predict", str(frame), "--weights", "forward", "--slice", mode, "--out",
+                                     str(out), "--quiet", "--no-save-images"])
+        assert r.exit_code == 0, r.output
+        runs[mode] = len(json.loads((out / "detections.json").read_text()))
+    assert runs["auto"] < 200 < runs["on"], runs

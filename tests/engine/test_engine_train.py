@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -58,6 +59,18 @@ def test_killed_mid_epoch_and_resumed_gives_identical_weights(toy_yaml, tmp_path
     assert [r["train_total"] for r in straight.history] == [r["train_total"] for r in resumed.history]
     with pytest.raises(Exception, match="already finished"):
         resume(straight.last, progress=False)
+
+
+def test_checkpoint_records_how_the_training_images_were_made(toy_yaml, tmp_path):
+    """The dataset YAML's ``image_kind`` reaches the checkpoint, which ``predict``/``val`` read to decide slicing."""
+    from cropline.models.checkpoint import training_image_kind
+
+    data = Path(toy_yaml).parent / "frames.yaml"
+    data.write_text(Path(toy_yaml).read_text() + "image_kind: frames\n")
+    result = train(_config(data, epochs=1, val_every=1, checkpoint_every=0), tmp_path / "run", progress=False)
+    assert training_image_kind(result.last) == "frames" == training_image_kind(result.best)
+    plain = train(_config(toy_yaml, epochs=1, val_every=1, checkpoint_every=0), tmp_path / "plain", progress=False)
+    assert training_image_kind(plain.last) is None
 
 
 def test_outputs_and_detector_from_best(toy_yaml, tmp_path):

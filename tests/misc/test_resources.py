@@ -91,6 +91,21 @@ def test_detector_by_role(elsewhere):
                 build_detector(role)
 
 
+def test_weights_by_role_in_every_command(elsewhere):
+    """``--weights forward`` (predict, val, export) resolves as ``--detector forward`` does; a file named like the
+    role wins; a role whose file is missing says so."""
+    from cropline.resources import WEIGHT_ROLES, resolve_shipped
+
+    for role, name in WEIGHT_ROLES.items():
+        if (REPO / "weights" / f"{name}.pt").is_file():
+            assert resolve_shipped("weights", role) == REPO / "weights" / f"{name}.pt"
+    own = Path("forward.pt")
+    own.write_bytes(b"x")
+    assert resolve_shipped("weights", "forward.pt") == own
+    with pytest.raises(InputError, match="no such file"):
+        resolve_shipped("weights", "no-such-role")
+
+
 @pytest.mark.slow
 def test_readme_bench_from_a_temp_folder(elsewhere):
     """The README's ``cropline bench`` line (default --calib), with few frames."""
