@@ -106,6 +106,8 @@ def resolve_shipped(kind: ShippedKind, name_or_path: str | Path, *, field: str |
     found = find_shipped(kind, name_or_path)
     if found is not None:
         return found
+    if Path(name_or_path).expanduser().is_dir():
+        raise InputError(f"is a folder; expected a {kind} file", path=Path(name_or_path), field=field)
     shipped = list_shipped(kind)
     if kind == "weights" and str(name_or_path) in WEIGHT_ROLES:
         raise InputError(f"{name_or_path!r} means the shipped weights {WEIGHT_ROLES[str(name_or_path)]}.pt, which "

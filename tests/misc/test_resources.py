@@ -104,6 +104,9 @@ def test_weights_by_role_in_every_command(elsewhere):
     assert resolve_shipped("weights", "forward.pt") == own
     with pytest.raises(InputError, match="no such file"):
         resolve_shipped("weights", "no-such-role")
+    Path("runs").mkdir()
+    with pytest.raises(InputError, match="is a folder"):
+        resolve_shipped("weights", "runs")
 
 
 @pytest.mark.slow
