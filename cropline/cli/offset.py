@@ -45,6 +45,12 @@ from cropline.rows.fit import FIT_METHODS
               help="Implement's forward position in the tractor frame (default: from the camera file, else 0).")
 @click.option("--implement-lateral-mm", type=Number(-10_000, 10_000, unit="mm"), default=None, help="Implement's lateral position.")
 @click.option("--speed-kmh", type=Number(0, 60, unit="km/h"), default=None, help="Forward speed, for the filter and delay compensation.")
+@click.option("--yaw-log", "yaw_log_path", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="With --calib and --speed-kmh: a CSV of the tractor's turn on the video's clock (time_s and "
+                   "yaw_rate_dps from a gyro, or heading_deg from an INS/GNSS), for the ground map: plant points "
+                   "carried behind the view and fitted with each frame's (see docs/rows.md).")
+@click.option("--ground-map-m", type=Number(0.1, 50, unit="m"), default=3.0, show_default=True,
+              help="With --yaw-log: how far behind the view's near edge the ground map keeps plant points.")
 @click.option("--fps", type=Number(0.1, 1000, unit="Hz"), default=None, help="Frame rate for image folders (or to override a video's).")
 @click.option("--max-frames", type=Count(1, 10**9), default=None, help="Stop after this many frames.")
 @click.option("--conf", type=Number(0, 1), default=None, help="Detection confidence threshold for YOLO detectors.")
@@ -82,7 +88,8 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
            send_spec: str | None, delay_comp: bool, gt_csv: str | None, out_dir: str, force: bool, no_video: bool,
            play_fps: float | None, quiet: bool, log_path: str | None = None, log_every: int = 1,
            log_quality: int = 75, foxglove_at: tuple[str, int] | None = None, serve_at: tuple[str, int] | None = None,
-           serve_public: bool = False, check_mount: bool = False) -> None:
+           serve_public: bool = False, check_mount: bool = False, yaw_log_path: str | None = None,
+           ground_map_m: float = 3.0) -> None:
     """Lateral offset of the implement from the centre crop row, frame by frame.
 
     SOURCE is a video file, a folder of images, a camera index (0) or realsense[:SERIAL].
@@ -125,6 +132,14 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
         imp_x, imp_y = 0.0, 0.0
     implement = (imp_x if implement_lateral_mm is None else implement_lateral_mm,
                  imp_y if implement_forward_mm is None else implement_forward_mm)
+    yaw_rates = None
+    if yaw_log_path is not None:  # checked before any frame is read
+        if camera is None or speed_mps is None:
+            raise click.UsageError("--yaw-log needs --calib and --speed-kmh (the ground map is carried on the ground "
+                                   "plane by the speed and the turn)")
+        from cropline.offset.motion import YawRates, read_yaw_log
+
+        yaw_rates = YawRates(read_yaw_log(yaw_log_path))
     run_config = {"detector": detector_spec, "work_scale": work_scale, "row_spacing_mm": row_spacing_mm,
                   "speed_mps": speed_mps, "implement_xy_tractor_mm": list(implement)}
     if camera is not None:
@@ -134,10 +149,11 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
                                 row=RowFitConfig(row_spacing_mm=row_spacing_mm, fit_curvature=curvature),
                                 filter=FilterConfig(adaptive=filter_kind == "adaptive"),
                                 height_estimator=height_estimator, implement_xy_tractor_mm=implement,
-                                speed_mps=speed_mps)
+                                speed_mps=speed_mps, ground_map_mm=ground_map_m * 1000.0 if yaw_rates else 0.0)
         factory = calibrated_pipeline(camera, detector, config)
         run_config.update(mode="ground-plane", camera=calib_path, fit_method=fit_method, anchor=anchor,
-                          height_estimator=height_estimator, curvature=curvature, filter=filter_kind)
+                          height_estimator=height_estimator, curvature=curvature, filter=filter_kind,
+                          yaw_log=yaw_log_path, ground_map_m=ground_map_m if yaw_rates else None)
     else:
         from cropline.offset.filter import FilterConfig
 
@@ -179,7 +195,7 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
         summary = run_offset(src, factory, Path(out_dir), run_config=run_config, implement_xy_tractor_mm=implement,
                              force=force, write_video=not no_video, max_frames=max_frames, send=send,
                              progress=not quiet, ground_truth_csv=Path(gt_csv) if gt_csv else None,
-                             play_fps=play_fps, observers=observers)
+                             play_fps=play_fps, observers=observers, yaw_rates=yaw_rates)
     finally:
         for obs in observers:  # servers stop here too when the run failed before its first frame
             getattr(obs, "stop", lambda: None)()

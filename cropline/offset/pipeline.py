@@ -6,6 +6,7 @@ of the modules it calls, so a benchmark or a test can run any of them alone.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -16,7 +17,8 @@ from cropline.detect.base import Detections, Detector
 from cropline.geometry.camera import CameraModel
 from cropline.offset.filter import FilterConfig, FilterOutput, OffsetFilter
 from cropline.offset.measure import OffsetMeasurement, measure_offset
-from cropline.rows.fit import FitMethod, RowFit, RowFitConfig, fit_rows
+from cropline.rows.fit import UNASSIGNED, FitMethod, RowFit, RowFitConfig, fit_rows
+from cropline.rows.ground_map import GroundMap
 from cropline.rows.height import HeightEstimate, HeightTracker, estimate_point_height, shift_points_to_height
 from cropline.rows.paper import PaperOffset, paper_offset
 from cropline.rows.points import (
@@ -127,6 +129,12 @@ class PipelineConfig:
         implement_xy_tractor_mm: where the offset is evaluated (the implement's reference point).
         speed_mps: forward speed for the filter's motion model (``None``: unknown).
         max_range_mm: ignore plants farther ahead than this.
+        ground_map_mm: keep plant points that have left the view, up to this far behind its near edge, carried
+            along by ``speed_mps`` and the yaw rate given to :meth:`OffsetPipeline.process`, and fit the rows on
+            them too (:mod:`cropline.rows.ground_map`: a longer baseline, and plants at the implement). 0 (default):
+            off. Frames without a yaw rate or speed fit on their own points.
+        ground_map_margin_mm: the map takes each plant from the frame that saw it this far beyond the view's
+            near edge (a plant cut by the image border is not measured well).
     """
 
     fit_method: FitMethod = "joint"
@@ -140,6 +148,8 @@ class PipelineConfig:
     implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0)
     speed_mps: float | None = None
     max_range_mm: float = 12_000.0
+    ground_map_mm: float = 0.0
+    ground_map_margin_mm: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -160,6 +170,7 @@ class FrameResult:
     image_rows: object | None = None  # cropline.rows.image_rows.ImageRows in image-space mode
     point_height_mm: float = math.nan  # the plant point's height used for this frame (ground-plane mode)
     height: HeightEstimate | None = None  # this frame's own estimate of it (height_estimator="rows")
+    map_points: int = 0  # plant points from the ground map in this frame's fit (PipelineConfig.ground_map_mm)
 
 
 class OffsetPipeline:
@@ -176,6 +187,8 @@ class OffsetPipeline:
         self.plant_height_mm: float | None = None
         self.height_tracker: HeightTracker | None = None  # height_estimator="rows"
         self.min_side_px = min_frame_side_px(detector)
+        self.ground_map = (GroundMap(self.config.ground_map_mm, strip_margin_mm=self.config.ground_map_margin_mm)
+                           if self.config.ground_map_mm > 0 else None)
         intr = model.intrinsics
         centre = np.array([[intr.cx, intr.cy]])
         res = model.ground_resolution_mm_per_px(centre)[0, 0]
@@ -203,16 +216,44 @@ class OffsetPipeline:
             self.height_tracker = HeightTracker(guess)
         return self.height_tracker.height_mm
 
+    def _near_edge_mm(self, z_mm: float) -> float:
+        """Forward distance of the view's near edge on the plane ``Z = z_mm``: the farthest ground point of the
+        bottom image row, so that a strip behind it is out of view across the whole width."""
+        intr = self.model.intrinsics
+        u = np.linspace(0.0, intr.width_px, 9)
+        xy = self.model.pixel_to_plane(np.column_stack((u, np.full_like(u, intr.height_px))), z_mm)
+        y = xy[np.isfinite(xy[:, 1]), 1]
+        return float(y.max()) if len(y) else math.inf
+
     def _fit_with_height(self, pts: PlantPoints, z_mm: float, reference: tuple[float, float],
-                         slope_prior: float | None, index: int) -> tuple[PlantPoints, RowFit, HeightEstimate | None, float]:
+                         slope_prior: float | None, index: int,
+                         extra: tuple[np.ndarray, np.ndarray] | None = None
+                         ) -> tuple[PlantPoints, RowFit, HeightEstimate | None, float]:
         """Fit the rows; with the row-based height estimator, estimate the point height from the fit, smooth it,
-        and re-fit at the new height when it moved by more than ``height_refit_mm``."""
+        and re-fit at the new height when it moved by more than ``height_refit_mm``. ``extra``: ground-map points
+        ``(xy, weight)`` fitted with the frame's (after them in the fit's arrays), never moved by the height."""
         cfg = self.config
         prior = self.filter.curvature_prior()
 
         def fit(p: PlantPoints) -> RowFit:
-            return fit_rows(p.xy_tractor_mm, p.weight, method=cfg.fit_method, config=cfg.row,
-                            reference_xy_mm=reference, slope_prior=slope_prior, seed=index, curvature_prior=prior)
+            own = fit_rows(p.xy_tractor_mm, p.weight, method=cfg.fit_method, config=cfg.row,
+                           reference_xy_mm=reference, slope_prior=slope_prior, seed=index, curvature_prior=prior)
+            if extra is None or not len(extra[1]):
+                return own
+            # with the ground map: line or curve as the frame's own points (and the prior) say, and the frame's own
+            # curvature estimate for the tracker; the map's points only lengthen the fit. Carried points have
+            # errors correlated over metres, and let the curve test on all of them find bends in straight rows.
+            n_map = len(extra[1])
+            row_cfg = cfg.row if own.curved else dataclasses.replace(cfg.row, fit_curvature=False)
+            both = fit_rows(np.concatenate((p.xy_tractor_mm, extra[0])), np.concatenate((p.weight, extra[1])),
+                            method=cfg.fit_method, config=row_cfg, reference_xy_mm=reference,
+                            slope_prior=slope_prior, seed=index, curvature_prior=prior)
+            if both.centre is None:  # keep the frame's own fit; the map points take no part
+                return dataclasses.replace(own, row_index=np.concatenate((own.row_index, np.full(n_map, UNASSIGNED))),
+                                           inlier=np.concatenate((own.inlier, np.zeros(n_map, bool))))
+            return dataclasses.replace(both, curvature_data_1pm=own.curvature_data_1pm,
+                                       curvature_data_std_1pm=own.curvature_data_std_1pm,
+                                       curve_evidence=own.curve_evidence if not both.curved else both.curve_evidence)
 
         result = fit(pts)
         tracker = self.height_tracker
@@ -239,12 +280,15 @@ class OffsetPipeline:
         return (imp_x - offset_mm, imp_y), -math.tan(math.radians(heading_deg))
 
     def process(self, image_bgr: np.ndarray | None, time_s: float, index: int = 0, decode_ms: float = 0.0,
-                error: str = "") -> FrameResult:
-        """Run every stage on one frame; a bad frame still advances the filter (it coasts)."""
+                error: str = "", *, yaw_rate_dps: float | None = None) -> FrameResult:
+        """Run every stage on one frame; a bad frame still advances the filter (it coasts). ``yaw_rate_dps``: the
+        tractor's mean yaw rate since the previous frame (a gyro integrated over the interval, °/s, positive turning
+        right), used by the ground map (``ground_map_mm``)."""
         cfg = self.config
         lat = dict.fromkeys(STAGES, 0.0)
         lat["decode"] = decode_ms
         empty = Detections.empty(getattr(self.detector, "names", ("maize",)))
+        mapped = self.ground_map is not None and self.ground_map.advance(time_s, cfg.speed_mps, yaw_rate_dps)
         problem = frame_problem(image_bgr, error, min_side_px=self.min_side_px)
         if problem is not None:
             return self._no_measurement(index, time_s, problem[0], empty, lat, problem[1])
@@ -268,8 +312,22 @@ class OffsetPipeline:
         if len(pts) == 0:
             return self._no_measurement(index, time_s, NO_PLANTS, dets, lat, "no plants detected", points=pts)
         reference, slope_prior = self._reference()
-        pts, fit, height_est, z_used = self._fit_with_height(pts, z_used, reference, slope_prior, index)
-        meas = measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row, pts.xy_tractor_mm, pts.weight)
+        extra, near = None, math.inf
+        if mapped:
+            near = self._near_edge_mm(z_used)
+            extra = self.ground_map.behind(near, z_used)
+        pts, fit, height_est, z_used = self._fit_with_height(pts, z_used, reference, slope_prior, index, extra)
+        n_map = 0 if extra is None else len(extra[1])
+        if n_map:
+            xy_all = np.concatenate((pts.xy_tractor_mm, extra[0]))
+            meas = measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row, xy_all,
+                                  np.concatenate((pts.weight, extra[1])))
+            n = len(pts)  # the result's fit describes this frame's points (drawing, recording)
+            fit = dataclasses.replace(fit, row_index=fit.row_index[:n], inlier=fit.inlier[:n])
+        else:
+            meas = measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row, pts.xy_tractor_mm, pts.weight)
+        if mapped:
+            self.ground_map.add(pts.xy_tractor_mm, pts.weight, near, z_used, self.model.mount.position_tractor_mm)
         paper = None
         if fit.centre is not None and np.isfinite(self.paper_resolution_px_per_mm):
             on_centre = fit.row_index == 0
@@ -284,7 +342,7 @@ class OffsetPipeline:
                                reason_if_none="no target row found" if meas is None else "")
         lat["filter"] = (time.perf_counter() - t3) * 1000
         return FrameResult(index, time_s, status, dets, pts, fit, meas, out, paper, lat, out.reason,
-                           point_height_mm=z_used, height=height_est)
+                           point_height_mm=z_used, height=height_est, map_points=n_map)
 
     def _no_measurement(self, index: int, time_s: float, status: str, dets: Detections, lat: dict[str, float],
                         reason: str, points: PlantPoints | None = None) -> FrameResult:

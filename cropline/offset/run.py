@@ -51,7 +51,7 @@ PipelineFactory = Callable[[int, int], tuple[object, CameraModel | None, str | N
 CSV_COLUMNS = (
     "frame", "time_s", "offset_mm", "heading_deg", "plants", "rows", "confidence", "state", "status",
     "raw_offset_mm", "raw_heading_deg", "paper_offset_mm", "offset_std_mm", "message",
-    "curvature_1pm", "raw_curvature_1pm", "extrapolation_mm", "point_height_mm",
+    "curvature_1pm", "raw_curvature_1pm", "extrapolation_mm", "point_height_mm", "map_points",
     *(f"t_{s}_ms" for s in STAGES), "t_handoff_ms", "t_total_ms", "t_capture_to_handoff_ms",
 )
 
@@ -116,7 +116,7 @@ def _csv_row(r: FrameResult, handoff_ms: float, capture_to_handoff_ms: float = m
         _fmt(r.paper.offset_mm) if r.paper else "", _fmt(o.offset_std_mm), r.message,
         _fmt(getattr(o, "curvature_1pm", math.nan), 6), _fmt(getattr(m, "curvature_1pm", math.nan), 6) if m else "",
         _fmt(getattr(m, "extrapolation_mm", math.nan), 1) if m else "",
-        _fmt(getattr(r, "point_height_mm", math.nan), 1),
+        _fmt(getattr(r, "point_height_mm", math.nan), 1), getattr(r, "map_points", 0),
         *(_fmt(r.latency_ms[s], 3) for s in STAGES), _fmt(handoff_ms, 3), _fmt(total, 3),
         _fmt(capture_to_handoff_ms, 3),
     ]
@@ -278,11 +278,14 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0), force: bool = False, write_video: bool = True, max_frames: int | None = None,
                send: Callable[[FrameResult], None] | None = None, progress: bool = True,
                ground_truth_csv: Path | None = None, live: bool | None = None,
-               play_fps: float | None = None, observers: list[RunObserver] | None = None) -> RunSummary:
+               play_fps: float | None = None, observers: list[RunObserver] | None = None,
+               yaw_rates: Callable[[float], float | None] | None = None) -> RunSummary:
     """Process ``source`` into ``out_dir``; returns the summary (also written there as ``summary.json``).
 
     ``live`` (default: the source's own ``live`` attribute) processes the newest frame and counts dropped ones;
     ``play_fps`` plays a file as a live source at that rate. ``observers`` watch the run (:class:`RunObserver`).
+    ``yaw_rates``: the tractor's mean yaw rate since the previous processed frame, by frame time
+    (:class:`cropline.offset.motion.YawRates`), for the ground-plane pipeline's ground map.
     See the module docstring for what a killed run keeps.
     """
     from tqdm import tqdm
@@ -371,7 +374,8 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                 else:
                     frame_error = frame.error
                 try:
-                    result = pipeline.process(image, frame.time_s, frame.index, frame.decode_ms, frame_error)
+                    motion = {} if yaw_rates is None else {"yaw_rate_dps": yaw_rates(frame.time_s)}
+                    result = pipeline.process(image, frame.time_s, frame.index, frame.decode_ms, frame_error, **motion)
                     consecutive_errors = 0
                 except Exception as exc:  # noqa: BLE001 - recorded per frame; the run goes on
                     summary.internal_errors += 1

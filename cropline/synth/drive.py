@@ -19,6 +19,8 @@ Output folder (written atomically; an existing one is replaced only with ``force
 * ``boxes.csv`` — per frame, the box of every drawn plant at least :data:`BOX_MIN_PX` wide and tall in the image:
   ``frame, plant_id, kind, u1_px, v1_px, u2_px, v2_px, u_contact_px, v_contact_px, x_tractor_mm, y_tractor_mm``
   (detector ground truth; boxes clipped to the image, contact = the ground point's pixel);
+* ``yaw.csv`` — ``time_s, heading_deg``: the tractor's heading in the world (clockwise positive), exact, as an
+  INS would log it (``cropline offset --yaw-log``: the ground map);
 * ``camera.yaml`` — the camera file used; ``drive.json`` — every parameter, the seed and the row count.
 
 Time and distance: the tractor covers path length at ``speed_kmh``; frame ``k`` is at ``time_s = k / fps``. With
@@ -294,6 +296,11 @@ def render_drive(spec: DriveSpec, camera: CameraFile | str | Path | None, out_di
                 gt.writerow((k, f"{poses.time_s[k]:.6f}", f"{tr.distance_mm[k]:.4f}", f"{tr.lateral_mm[k]:.4f}",
                              f"{heading_gt[k]:.6f}", f"{offsets[k]:.4f}", f"{cam_offsets[k]:.4f}", visible[k],
                              f"{kappa_gt[k]:.8f}"))
+        with open(tmp / "yaw.csv", "w", newline="") as fh:  # an INS-style heading log: offset --yaw-log
+            yw = csv.writer(fh)
+            yw.writerow(("time_s", "heading_deg"))
+            for k in range(len(poses)):
+                yw.writerow((f"{poses.time_s[k]:.6f}", f"{head_w[k]:.6f}"))
         _write_plants(tmp / "plants.csv", scene)
         save_camera_file(cam_file, tmp / "camera.yaml", force=True)
         meta = {

@@ -52,6 +52,25 @@ def test_offset_on_rendered_drive(drive: Path, tmp_path: Path) -> None:
     assert float(rows[0]["offset_mm"]) < -40
 
 
+def test_ground_map_from_the_drives_yaw_log(drive: Path, tmp_path: Path) -> None:
+    """``--yaw-log drive/yaw.csv`` (the renderer's heading log): plant points that left the view join the fit
+    (offsets.csv ``map_points``); the run tracks, and a run with and without the map see the same frames."""
+    runs = {}
+    for name, extra in (("off", []), ("on", ["--yaw-log", str(drive / "yaw.csv"), "--ground-map-m", "2"])):
+        run = tmp_path / name
+        result = CliRunner().invoke(cli, ["offset", str(drive / "drive.mp4"), "--calib", str(drive / "camera.yaml"),
+                                          "--speed-kmh", "2.25", "--out", str(run), "--quiet", "--no-video", *extra])
+        assert result.exit_code == 0, result.output
+        runs[name] = (evaluate_offset(run / "offsets.csv", drive / "ground_truth.csv"),
+                      [int(r["map_points"]) for r in csv.DictReader(open(run / "offsets.csv"))])
+    (ev_off, mapped_off), (ev_on, mapped_on) = runs["off"], runs["on"]
+    assert max(mapped_off) == 0 and mapped_on[0] == 0 and max(mapped_on) > 10  # 0.9 m driven: the map fills
+    assert ev_on.frames_joined == ev_off.frames_joined == 45 and ev_on.lost_row_frames <= 1
+    assert ev_on.offset_mm.rmse < 12.0, ev_on.lines()
+    summary = json.loads((tmp_path / "on" / "summary.json").read_text())
+    assert summary["config"]["ground_map_m"] == 2.0
+
+
 def test_reduced_working_resolution_tracks_the_row(drive: Path, tmp_path: Path) -> None:
     """``--work-scale 0.5`` (segment a half-size copy, points on its mask, mapped back) still tracks the drive; with
     a network it is refused with one line (a network's working size is ``--img``)."""

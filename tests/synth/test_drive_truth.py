@@ -107,8 +107,13 @@ def test_drive_ground_truth_offset_is_the_geometry_answer(tmp_path):
     out = result.out_dir
     # the output marker (.cropline-output, cropline.fileio) is a hidden file of every output folder
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["boxes.csv", "camera.yaml", "drive.json", "drive.mp4",
-                                                     "ground_truth.csv", "plants.csv"]
+                                                     "ground_truth.csv", "plants.csv", "yaw.csv"]
     gt = read_ground_truth(out / "ground_truth.csv")
+    from cropline.offset.motion import read_yaw_log
+
+    yaw = read_yaw_log(out / "yaw.csv")  # straight rows: the world heading is the heading to the rows
+    np.testing.assert_allclose(yaw.time_s, gt["time_s"], atol=1e-6)
+    np.testing.assert_allclose(yaw.heading_deg, gt["heading_deg"], atol=1e-5)
     assert list(gt["frame"]) == [0, 1, 2, 3]
     for k in range(4):
         pose = (gt["lateral_mm"][k], gt["heading_deg"][k])
