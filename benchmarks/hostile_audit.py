@@ -195,6 +195,15 @@ def build_cases(root: Path) -> list[Case]:
                           f"--gt: {name}"))
         cases.append(Case("simulate run", ["simulate", "run", "--offsets", str(p), "--runs", "1", "--run-length-m",
                                            "2", "--speeds", "5"], "refuse", f"--offsets: {name}"))
+    yaws = {"binary": b"\x00\xff" * 200, "empty": "", "no header": "0,1\n1,1\n", "one sample": "time_s,yaw_rate_dps\n0,1\n",
+            "times back": "time_s,yaw_rate_dps\n1,0\n0,0\n", "nan rate": "time_s,yaw_rate_dps\n0,nan\n1,0\n",
+            "absurd rate": "time_s,yaw_rate_dps\n0,1e9\n1,0\n", "heading jump": "time_s,heading_deg\n0,0\n1,179\n",
+            "both kinds": "time_s,yaw_rate_dps,heading_deg\n0,0,0\n1,0,0\n"}
+    for name, text in yaws.items():
+        p = root / f"yaw_{name.replace(' ', '_')}.csv"
+        p.write_text(text) if isinstance(text, str) else p.write_bytes(text)
+        cases.append(Case("offset", ["offset", str(video), "--calib", str(PAPER_CAM), "--speed-kmh", "3", "--yaw-log",
+                                     str(p), "--out", out(), "--quiet", "--no-video"], "refuse", f"--yaw-log: {name}"))
     for name, text in {"non-ASCII": "$GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W*6A\n\xff\xfe"
                        "\n", "latitude 91": "$GPGGA,123519,9107.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\n",
                        "binary": "\x00\x01" * 500}.items():
