@@ -14,6 +14,7 @@ from cropline.detect.classical import ClassicalDetector
 from cropline.eval.offset_eval import evaluate_offset
 from cropline.geometry import load_camera_file
 from cropline.geometry.footprint import exact_footprint, paper_footprint
+from cropline.offset.motion import YawRates, read_yaw_log
 from cropline.offset.pipeline import PipelineConfig
 from cropline.offset.run import calibrated_pipeline, run_offset
 from cropline.sources import open_source
@@ -62,6 +63,17 @@ def main(argv: list[str] | None = None) -> int:
                                offset_column="paper_offset_mm")
     print(f"    the paper's image-space Eq. 7-10 on the same frames: offset RMSE {paper_ev.offset_mm.rmse:.1f} mm, "
           f"max {paper_ev.offset_mm.max_abs:.0f} mm")
+    # the same drive with the renderer's heading log: plant points carried behind the view (the ground map)
+    mapped = PipelineConfig(speed_mps=args.speed_kmh / 3.6, implement_xy_tractor_mm=cam.implement_xy_tractor_mm,
+                            ground_map_mm=3000.0)
+    run_offset(open_source(str(out / "drive" / "drive.mp4")), calibrated_pipeline(cam, ClassicalDetector(), mapped),
+               out / "run_ground_map", force=True, write_video=False, progress=False,
+               run_config={"mode": "ground-plane", "detector": "classical", "ground_map_m": 3.0},
+               implement_xy_tractor_mm=cam.implement_xy_tractor_mm,
+               yaw_rates=YawRates(read_yaw_log(out / "drive" / "yaw.csv")))
+    map_ev = evaluate_offset(out / "run_ground_map" / "offsets.csv", out / "drive" / "ground_truth.csv")
+    print(f"    with the drive's heading log (--yaw-log drive/yaw.csv: the ground map): offset RMSE "
+          f"{map_ev.offset_mm.rmse:.1f} mm, max {map_ev.offset_mm.max_abs:.0f} mm")
     total = summary.latency_ms.get("total", {})
     if total:
         print(f"    latency per frame on this machine: p50 {total['p50']:.0f} ms, p99 {total['p99']:.0f} ms")
