@@ -72,10 +72,9 @@ def main() -> None:
         c = count_plots(cached[iou], args.data, "test", progress=False)
         result[name] = {"threshold": t, "iou": iou, "plots": len(c.plots), "mae": c.mae, "rmse": c.rmse,
                         "bias": c.bias}
-    best = best_t
     print(json.dumps(result, indent=1))
     print(f"test plots: MAE {result['test_at_chosen']['mae']:.2f} RMSE {result['test_at_chosen']['rmse']:.2f} "
-          f"(threshold {best:g}, IoU {best_iou:g}, chosen on val) | at 0.25: MAE {result['test_at_0.25']['mae']:.2f} "
+          f"(threshold {best_t:g}, IoU {best_iou:g}, chosen on val) | at 0.25: MAE {result['test_at_0.25']['mae']:.2f} "
           f"RMSE {result['test_at_0.25']['rmse']:.2f} | IntegrateNet 1.62 / 2.28 (its own split)")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -22,12 +22,16 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import pipeline_speed  # noqa: E402  (its frame reader)
 
 REPO = Path(__file__).resolve().parents[1]
 VIDEO = REPO.parent / "shared" / "data" / "maize_video" / "field_rows_856x480_60fps.mp4"
@@ -36,14 +40,7 @@ WEIGHTS = REPO / "weights" / "yolov5n-forward.pt"
 
 
 def read_video(n: int) -> list[np.ndarray]:
-    cap = cv2.VideoCapture(str(VIDEO))
-    out = []
-    while len(out) < n:
-        ok, img = cap.read()
-        if not ok:
-            break
-        out.append(img)
-    cap.release()
+    out = pipeline_speed.read_frames(VIDEO, n)
     if not out:
         raise SystemExit(f"no frames in {VIDEO}: this benchmark needs ../shared/data/maize_video")
     return out

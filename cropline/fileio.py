@@ -297,3 +297,27 @@ def output_complete(path: str | Path) -> bool | None:
         return bool(json.loads(marker.read_text()).get("complete"))
     except (OSError, ValueError, AttributeError):
         return None
+
+
+def read_text(path: str | Path, kind: str, *, name: str = "it", error: type[InputError] = InputError) -> str:
+    """A user's text file (``kind``: "CSV", "YAML" …) as a string, or ``error`` naming the file (and the line):
+    missing, a folder, unreadable (``cannot read {name}: …``), not UTF-8 or holding NUL bytes (binary content).
+    A UTF-8 byte-order mark is dropped."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise error("file not found", path=path) from None
+    except IsADirectoryError:
+        raise error(f"is a folder, not a {kind} file", path=path) from None
+    except OSError as exc:
+        raise error(f"cannot read {name}: {exc.strerror}", path=path) from None
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise error(f"not a text {kind} file (binary content)", path=path,
+                    line=data[:exc.start].count(b"\n") + 1) from None
+    if "\0" in text:
+        raise error(f"not a text {kind} file (binary content: NUL bytes)", path=path,
+                    line=text[:text.index("\0")].count("\n") + 1)
+    return text

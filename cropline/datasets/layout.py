@@ -38,7 +38,7 @@ from pathlib import Path
 import yaml
 
 from cropline.errors import ConfigError
-from cropline.fileio import atomic_open
+from cropline.fileio import atomic_open, read_text
 
 #: The split names, in the order they are written and reported.
 SPLITS: tuple[str, ...] = ("train", "val", "test")
@@ -91,18 +91,7 @@ def load_dataset_yaml(path: str | Path) -> DatasetSpec:
     path = Path(path)
     if path.is_dir():
         raise ConfigError("is a folder; expected a dataset YAML (path/train/val/names)", path=path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"cannot read dataset YAML: {exc.strerror}", path=path) from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ConfigError("not a text YAML file (binary content)", path=path,
-                          line=raw[:exc.start].count(b"\n") + 1) from None
-    if "\0" in text:
-        raise ConfigError("not a text YAML file (binary content: NUL bytes)", path=path,
-                          line=text[:text.index("\0")].count("\n") + 1)
+    text = read_text(path, "YAML", name="dataset YAML", error=ConfigError)
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from cropline.errors import InputError
+from cropline.fileio import read_text
 
 #: The ground-truth columns :func:`read_ground_truth_csv` requires by default (what a plot of the truth needs).
 GROUND_TRUTH_COLUMNS: tuple[str, ...] = ("frame", "time_s", "offset_mm", "heading_deg")
@@ -224,22 +225,7 @@ def read_ground_truth_csv(path: str | Path, *, columns: tuple[str, ...] = GROUND
 
 def _read_csv(path: str | Path, required: tuple[str, ...]) -> list[dict[str, str]]:
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("file not found", path=path) from None
-    except IsADirectoryError:
-        raise InputError("is a folder, not a CSV file", path=path) from None
-    except OSError as exc:
-        raise InputError(f"cannot read it: {exc.strerror}", path=path) from None
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = data[:exc.start].count(b"\n") + 1
-        raise InputError("not a text CSV file (binary content)", path=path, line=line) from None
-    if "\0" in text:
-        raise InputError("not a text CSV file (binary content: NUL bytes)", path=path,
-                         line=text[:text.index("\0")].count("\n") + 1)
+    text = read_text(path, "CSV")
     try:
         reader = csv.DictReader(io.StringIO(text, newline=""))
         fields = reader.fieldnames or []

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from cropline.errors import InputError
+from cropline.fileio import read_text
 
 MAX_RATE_DPS = 360.0
 MAX_HEADING_STEP_DEG = 90.0
@@ -85,16 +86,7 @@ def read_yaw_log(path: str | Path) -> YawLog:
     """Read and check a yaw log (see the module docstring); :class:`~cropline.errors.InputError` naming the file,
     line and column on anything wrong."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read the yaw log: {exc.strerror}", path=path) from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise InputError("not a text CSV file", path=path) from None
-    if "\0" in text:
-        raise InputError("not a text CSV file (NUL bytes)", path=path)
+    text = read_text(path, "CSV", name="the yaw log")
     rows = list(csv.reader(text.splitlines()))
     if not rows:
         raise InputError("empty; expected a header time_s,yaw_rate_dps or time_s,heading_deg", path=path, line=1)
