@@ -74,7 +74,9 @@ never on the far harmonics the full search sometimes jumps to on a weedy frame. 
 image is searched afresh (*re-acquisition*) when the tracked fit loses its rows — its confidence falls below
 :attr:`ImageRowDetector.track_min_ratio` of the recent confidence, too few bands agree with it, its spacing
 jumps, or a comb of twice its spacing fits better (it slid onto the harmonic ``d/2``). A single image (CRBD) is
-fitted with ``warm_start=False``: the full search, exactly as without tracking, whatever came before.
+fitted with ``warm_start=False``: the full search, exactly as without tracking, whatever came before. A
+re-acquisition is the same full search, polished by Newton steps from the comb fit rather than by BFGS
+(:attr:`ImageRowDetector.reacquire_polish`): the same objective, a fifth of the time.
 
 All coordinates are image pixels in the frame of :mod:`cropline.detect.base`: ``u`` right, ``v`` down, origin at
 the top-left corner of the top-left pixel; a value for image row ``v`` (0-based) is taken at ``v + 0.5``.
@@ -265,6 +267,13 @@ class ImageRowDetector:
         track_max_spacing_change: a tracked fit whose spacing moved by more than this fraction in one frame (median
             over the observed rows) is not trusted: the image is searched afresh.
         track_spacing_window: a tracked frame searches row spacings within ± this fraction of the previous ones.
+        reacquire_polish: the polish of a *re-acquisition* (the full search of a video frame whose tracked fit was
+            rejected): ``"newton"`` (default: :func:`_polish_newton` from the comb fit, at most
+            ``reacquire_iterations`` steps) or ``"bfgs"`` (as a single image). With the sparse box centres of a
+            YOLO model the real maize video re-acquires on ~50 of 274 frames, and BFGS took 17 of a
+            re-acquisition's 42 ms; Newton steps with the exact Hessian maximise the same objective in ~3 ms. A
+            single image (CRBD, the first frame) keeps BFGS.
+        reacquire_iterations: at most this many Newton steps for a re-acquisition's polish.
     """
 
     work_width_px: int = 320
@@ -298,9 +307,14 @@ class ImageRowDetector:
     phase_noise_floor: float = 0.02
     spacing_refine: float = 0.1
     grow_seed: float = 0.5
+    reacquire_polish: str = "newton"
+    reacquire_iterations: int = 20
     _state: _TrackState = field(default_factory=_TrackState, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        if self.reacquire_polish not in ("newton", "bfgs"):
+            raise InputError(f"reacquire_polish must be 'newton' or 'bfgs', got {self.reacquire_polish!r}",
+                             field="reacquire_polish")
         if self.center_degree not in (1, 2, 3):
             raise InputError(f"center_degree must be 1, 2 or 3, got {self.center_degree}", field="center_degree")
         if not 0 < self.min_period_frac < self.max_period_frac <= 1:
@@ -399,18 +413,17 @@ class ImageRowDetector:
         centred = (profiles - mass[:, None]) * g.window[None, :]
         return _Bands(h, w, g.band, g.v_band, mass, smooth, centred, g.u, g.periods)
 
-    def _fit_cold(self, b: _Bands) -> _Fit | None:
-        """The full search of one image (steps 2–5 and the BFGS polish), independent of any earlier call."""
+    def _fit_cold(self, b: _Bands, polish: str = "bfgs") -> _Fit | None:
+        """The full search of one image (steps 2–5 and the polish: ``"bfgs"`` or ``"newton"``), independent of any
+        earlier call."""
         h, w = b.height, b.width
         v_band, periods, centred, smooth = b.v_band, b.periods, b.centred, b.smooth
         active = b.mass >= self.min_band_vegetation
         if not active.any():
             return None
         g = self._grid(h, w)
-        # (B, P) through the cached real bases: einsum, not @ — these products are small, and a threaded BLAS on a
-        # busy machine makes them 15× slower
-        grid_re = np.einsum("bw,wp->bp", centred, g.basis_cos)
-        grid_im = -np.einsum("bw,wp->bp", centred, g.basis_sin)
+        grid_re = _matmul(centred, g.basis_cos)  # (B, P) through the cached real bases
+        grid_im = -_matmul(centred, g.basis_sin)
         phase_grid = np.mod(-np.arctan2(grid_im, grid_re) / (2 * np.pi) * periods[None, :], periods[None, :])
         diff, _, teeth = _comb_contrast(smooth, phase_grid, np.broadcast_to(periods, phase_grid.shape))
         score = diff * np.sqrt(teeth)  # a contrast over n teeth is √n-fold better evidence, as a t-score
@@ -430,7 +443,7 @@ class ImageRowDetector:
         slope, intercept = self._fit_straight(coeff, d_band, v_band, weight, w)
         straight = _Center.line(slope, intercept, q, float(h), float(h))
         center, inliers = self._refine_center(straight, phase, d_band, v_band, weight)
-        return self._finish(b, center, spacing, inliers & (weight > 0), active, polish="bfgs")
+        return self._finish(b, center, spacing, inliers & (weight > 0), active, polish=polish)
 
     def _measure_spacing(self, b: _Bands, line: np.ndarray, active: np.ndarray) -> np.ndarray:
         """``d(v)`` from each band's own period (step 3b): the peak of the band's Fourier magnitude within
@@ -518,7 +531,9 @@ class ImageRowDetector:
             else:
                 c0, d0 = (center, spacing_poly) if polish_from is None else polish_from
                 models.append(_polish_newton(b.centred, b.u, v_band, active, c0, d0, domain,
-                                             self.spacing_degree, self.track_iterations))
+                                             self.spacing_degree,
+                                             self.track_iterations if polish_from is not None
+                                             else self.reacquire_iterations))
         # every comb the decisions below need, in one call: per model its own rows, and the two combs of twice its
         # spacing (one on each half of its rows) for the harmonic check of a tracked fit
         v_used = v_band[used]
@@ -572,7 +587,7 @@ class ImageRowDetector:
         else:
             state.last_path = "cold"
         if fit is None:
-            fit = self._fit_cold(b)
+            fit = self._fit_cold(b, "bfgs" if prev is None else self.reacquire_polish)
             state.confidence = fit.confidence if fit is not None else 0.0
         else:
             # a slow average: a fit that drifts off its rows loses confidence faster than this follows
@@ -742,7 +757,9 @@ class ImageRowDetector:
         offsets = w / 2 + np.arange(-0.5, 0.5, 1.0 / max(8, int(np.ceil(d_ref / self.offset_step_px)))) * d_ref
         tilt = np.exp(2j * np.pi * slopes[:, None] * dv[None, :] / d_band[None, :])  # (A, B)
         shift = np.exp(2j * np.pi * offsets[None, :] / d_band[:, None])  # (B, C)
-        agreement = np.real(np.einsum("ab,bc->ac", tilt * phasor[None, :], shift))  # (A, C)
+        lhs = tilt * phasor[None, :]
+        # Re(lhs·shift) as one real product
+        agreement = _matmul(np.hstack((lhs.real, -lhs.imag)), np.vstack((shift.real, shift.imag)))  # (A, C)
         ia, ic = np.unravel_index(int(np.argmax(agreement)), agreement.shape)
         a, c_b = float(slopes[ia]), float(offsets[ic])
         return a, c_b - a * v_ref
@@ -941,6 +958,15 @@ class _Center:
 
 #: ``m(v)`` is held above this: the curvature terms grow without bound towards the horizon (``m = 0``).
 _MIN_PERSPECTIVE = 1e-3
+
+
+def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` of two float64 matrices through OpenCV's ``gemm``, not NumPy: ``@`` goes to a multithreaded BLAS
+    (30–100× slower on a busy machine for products this small, see :mod:`cropline.synth.paint`) and ``einsum``
+    has no fast path for them (the straight-row search's product took 4.9 ms with it, 0.27 ms here; the same
+    values to rounding, ~1e-14)."""
+    return cv2.gemm(np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64), 1.0,
+                    None, 0.0)
 
 
 def _weighted_fit(basis: np.ndarray, target: np.ndarray, weight: np.ndarray) -> np.ndarray:

@@ -287,7 +287,10 @@ def test_tracking_reacquires_after_a_jump():
     rows = tracker(mask)
     assert tracker.last_path == "reacquired"
     assert_rows_match(rows, lambda v: c2(v) + 0.5 * d2(v), d2, 30, tol_c_frac=0.05, tol_d_frac=0.05)
-    np.testing.assert_allclose(rows.center_u_px, ImageRowDetector()(mask).center_u_px)  # as a fresh detector
+    # the full search, as a fresh detector's; polished by Newton steps instead of BFGS (the same objective)
+    fresh = ImageRowDetector()(mask)
+    np.testing.assert_allclose(rows.center_u_px, fresh.center_u_px, atol=0.5)
+    np.testing.assert_allclose(rows.spacing_px, fresh.spacing_px, rtol=0.01)
     tracker(render(lambda v: c2(v) + 0.5 * d2(v) + 1.0, d2, seed=8))
     assert tracker.last_path == "warm"  # and tracks the new rows from there
 
