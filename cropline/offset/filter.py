@@ -255,8 +255,8 @@ class OffsetFilter:
     def _reset_bank(self) -> None:
         n = len(MODELS) if self.config.adaptive else 1
         self.mu = np.full(n, 1.0 / n)  # model probabilities
-        self.xs: list[np.ndarray] = []
-        self.ps: list[np.ndarray] = []
+        self.xs = np.zeros((0, self.dim))  # (models, dim): each model's state
+        self.ps = np.zeros((0, self.dim, self.dim))  # (models, dim, dim): and its covariance
         self.noise_scale = np.ones(2)  # innovation-based factor on the measurement noise, per component
         self._noise_updates = 0
         self._excess = np.zeros(2)  # running mean (forgetting) of (ν² − H P⁻ Hᵀ) / variance, per component
@@ -276,11 +276,11 @@ class OffsetFilter:
     def _combine(self) -> None:
         """The bank's combined estimate and its covariance (spread of the models included)."""
         if len(self.xs) == 1:
-            self.x, self.p = self.xs[0], self.ps[0]
+            self.x, self.p = self.xs[0].copy(), self.ps[0].copy()
             return
-        x = sum(m * xi for m, xi in zip(self.mu, self.xs, strict=True))
-        p = sum(m * (pi + np.outer(xi - x, xi - x)) for m, xi, pi in zip(self.mu, self.xs, self.ps, strict=True))
-        self.x, self.p = np.asarray(x, dtype=np.float64), np.asarray(p, dtype=np.float64)
+        self.x = self.mu @ self.xs
+        dx = self.xs - self.x
+        self.p = np.einsum("i,iab->ab", self.mu, self.ps) + (dx.T * self.mu) @ dx
 
     def _transitions(self, dt: float, speed_mps: float | None) -> list[tuple[np.ndarray, np.ndarray]]:
         """``(F, Q)`` of each model for one step."""
@@ -319,18 +319,16 @@ class OffsetFilter:
             trans = np.full((n, n), (1 - stay) / (n - 1))
             np.fill_diagonal(trans, stay)
             c = trans.T @ self.mu
-            mix = (trans * self.mu[:, None]) / np.maximum(c[None, :], 1e-300)
-            xs0, ps0 = [], []
-            for j in range(n):
-                xj = sum(mix[i, j] * self.xs[i] for i in range(n))
-                pj = sum(mix[i, j] * (self.ps[i] + np.outer(self.xs[i] - xj, self.xs[i] - xj)) for i in range(n))
-                xs0.append(xj)
-                ps0.append(pj)
+            mix = (trans * self.mu[:, None]) / np.maximum(c[None, :], 1e-300)  # (from i, to j)
+            xs0 = mix.T @ self.xs
+            d = self.xs[:, None, :] - xs0[None, :, :]  # (i, j, dim)
+            ps0 = np.einsum("ij,iab->jab", mix, self.ps) + np.einsum("ij,ija,ijb->jab", mix, d, d)
             self.mu = c
         else:
             xs0, ps0 = self.xs, self.ps
-        self.xs = [f @ x for (f, _), x in zip(models, xs0, strict=True)]
-        self.ps = [f @ p @ f.T + q for (f, q), p in zip(models, ps0, strict=True)]
+        f = models[0][0]  # one kinematics for every model; they differ in their process noise
+        self.xs = xs0 @ f.T
+        self.ps = f @ ps0 @ f.T + np.stack([q for _, q in models])
         self._combine()
         self.t_last = t_s
 
@@ -408,22 +406,30 @@ class OffsetFilter:
                 est = self._excess
             self.noise_scale = np.where(obs, np.clip(est, lo, hi), self.noise_scale)
 
+    def _innovations(self, z: np.ndarray, obs: np.ndarray, noise: _Noise
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every model's innovation ``(models, m)``, its covariance ``S`` ``(models, m, m)`` and ``P Hᵀ``
+        ``(models, dim, m)``, for the observed components ``obs``: each model reads the measurement and its noise
+        its own way (``line_doubt``'s differ)."""
+        h = self._h[obs]
+        n = len(self.xs)
+        rr = np.stack([noise.of_model(j) for j in range(n)])[:, obs][:, :, obs]
+        zz = np.stack([noise.z_of_model(z, j) for j in range(n)])[:, obs]
+        pht = self.ps @ h.T
+        return zz - self.xs @ h.T, h @ pht + rr, pht
+
     def _update(self, z: np.ndarray, obs: np.ndarray, noise: _Noise) -> None:
         """Fold an accepted measurement into every model and re-weight the models."""
         h = self._h[obs]
-        eye = np.eye(self.dim)
-        like = np.empty(len(self.xs))
-        for j, (xj, pj) in enumerate(zip(self.xs, self.ps, strict=True)):
-            rr = noise.of_model(j)[np.ix_(obs, obs)]
-            innov = noise.z_of_model(z, j)[obs] - h @ xj
-            s = h @ pj @ h.T + rr
-            k = pj @ h.T @ np.linalg.inv(s)
-            self.xs[j] = xj + k @ innov
-            self.ps[j] = (eye - k @ h) @ pj
-            if len(self.xs) > 1:
-                d2 = float(innov @ np.linalg.solve(s, innov))
-                like[j] = math.exp(-0.5 * min(d2, 700.0)) / math.sqrt(max(np.linalg.det(2 * math.pi * s), 1e-300))
-        if len(self.xs) > 1:
+        n = len(self.xs)
+        innov, s, pht = self._innovations(z, obs, noise)
+        s_inv = np.linalg.inv(s)
+        k = pht @ s_inv
+        self.xs = self.xs + np.einsum("jam,jm->ja", k, innov)
+        self.ps = self.ps - k @ (h @ self.ps)
+        if n > 1:
+            d2 = np.minimum(np.einsum("jm,jmk,jk->j", innov, s_inv, innov), 700.0)
+            like = np.exp(-0.5 * d2) / np.sqrt(np.maximum(np.linalg.det(2 * math.pi * s), 1e-300))
             mu = self.mu * like
             self.mu = mu / mu.sum() if mu.sum() > 0 and np.all(np.isfinite(mu)) else np.full(len(mu), 1 / len(mu))
         self._combine()
@@ -459,12 +465,10 @@ class OffsetFilter:
                         p0[1, 1] = max(p0[1, 1], cfg.heading_process_deg**2)
                     if self.dim > 2:
                         p0[2, 2] = cfg.steer_initial_deg_per_m**2
-                    self.xs = []
+                    self.xs = np.repeat(x0[None], len(self.mu), axis=0)
                     for j in range(len(self.mu)):  # each model from the measurement as it reads it
-                        xj = x0.copy()
-                        xj[:2] = np.where(np.isfinite(z), noise.z_of_model(z, j), 0.0)
-                        self.xs.append(xj)
-                    self.ps = [p0.copy() for _ in self.mu]
+                        self.xs[j, :2] = np.where(np.isfinite(z), noise.z_of_model(z, j), 0.0)
+                    self.ps = np.repeat(p0[None], len(self.mu), axis=0)
                     self._combine()
                     self.t_last = self.t_last_update = t_s
                     accepted = True
@@ -477,9 +481,8 @@ class OffsetFilter:
                 innov = z[obs] - h @ self.x
                 # the gate is the union of the models' validation regions: a manoeuvre that only the
                 # manoeuvre model expects is still a measurement, not an outlier
-                d2 = min(float((noise.z_of_model(z, j)[obs] - h @ xj) @ np.linalg.solve(
-                    h @ pj @ h.T + noise.of_model(j)[np.ix_(obs, obs)], noise.z_of_model(z, j)[obs] - h @ xj))
-                         for j, (xj, pj) in enumerate(zip(self.xs, self.ps, strict=True)))
+                nu, s, _ = self._innovations(z, obs, noise)
+                d2 = float(np.min(np.einsum("jm,jm->j", nu, np.linalg.solve(s, nu[..., None])[..., 0])))
                 if abs(innov[0]) >= cfg.jump_fraction * self.row_spacing_mm:
                     reason = "jump to a neighbouring row rejected"
                 elif d2 > cfg.gate_sigma**2:

@@ -11,6 +11,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from cropline.detect.base import Detections, Detector
@@ -67,14 +68,29 @@ def min_frame_side_px(detector: object | None = None) -> int:
 
 
 def _subsample(image: np.ndarray) -> np.ndarray:
-    """About 160 × 120 pixels of ``image`` (every ``step``-th row and column): the frame checks cost ~0.3 ms at
-    1080p instead of 5 ms, and a mean or a 1 % fraction over 19 000 pixels is as telling as over 2 million."""
+    """About 160 × 120 pixels of ``image`` (every ``step``-th row and column): the frame checks cost ~0.05 ms at
+    640×480 and ~0.3 ms at 1080p instead of 5 ms, and a mean or a 1 % fraction over 19 000 pixels is as telling as
+    over 2 million. A contiguous 8-bit colour frame is picked by OpenCV (the same pixels, a whole number of steps:
+    NumPy's strided copy of 3-byte pixels took 76 µs of the checks' 150 at 640×480)."""
     h, w = image.shape[:2]
     step = max(1, min(h // 120, w // 160))
+    if step > 1 and image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3 and image.flags.c_contiguous:
+        hs, ws = h // step, w // step
+        return cv2.resize(image[: hs * step, : ws * step], (ws, hs), interpolation=cv2.INTER_NEAREST)
     return image[::step, ::step]
 
 
 def _colourless(sample: np.ndarray) -> bool:
+    if sample.dtype == np.uint8 and sample.flags.c_contiguous:  # OpenCV: the same test, a fifth of the time
+        b, g, r = cv2.split(sample)
+        chroma = cv2.subtract(cv2.max(cv2.max(b, g), r), cv2.min(cv2.min(b, g), r))
+        if cv2.countNonZero(cv2.threshold(chroma, NO_COLOUR_CHROMA, 255, cv2.THRESH_BINARY)[1]) <= 0.01 * chroma.size:
+            return True
+
+        def std(x: np.ndarray, y: np.ndarray | None = None) -> float:
+            return float(cv2.meanStdDev(x if y is None else cv2.subtract(x, y, dtype=cv2.CV_16S))[1][0, 0])
+
+        return std(r, g) < NO_COLOUR_TINT_STD and std(b, g) < NO_COLOUR_TINT_STD and std(g) > NO_COLOUR_TEXTURE_STD
     b, g, r = (sample[..., k].astype(np.int16) for k in range(3))
     chroma = np.maximum(np.maximum(b, g), r) - np.minimum(np.minimum(b, g), r)
     if np.count_nonzero(chroma > NO_COLOUR_CHROMA) <= 0.01 * chroma.size:
@@ -102,7 +118,9 @@ def frame_problem(image_bgr: np.ndarray | None, error: str = "", *,
     if min(h, w) < min_side_px:
         return TOO_SMALL, f"frame {w}x{h} is smaller than {min_side_px} px on a side: too small to find plants and rows"
     sample = _subsample(image_bgr)
-    if float(sample.mean()) < BLACK_LEVEL:
+    mean = sum(cv2.mean(sample)[:3]) / 3 if sample.dtype == np.uint8 and sample.ndim == 3 and sample.shape[2] == 3 \
+        else float(sample.mean())
+    if mean < BLACK_LEVEL:
         return BLACK_FRAME, "black frame"
     if image_bgr.ndim == 2 or image_bgr.shape[2] == 1 or _colourless(sample):
         return NO_COLOUR, "grayscale frame: no colour, so no vegetation index (the detectors need colour)"
