@@ -441,8 +441,11 @@ def _joint_irls(xy: np.ndarray, w: np.ndarray, p0: np.ndarray, cfg: RowFitConfig
         kap = q[2] / 1e6 if degree > 1 else 0.0
         new = np.array([q[0] - b_m * yc + 0.5 * kap * yc * yc, b_m - kap * yc] + ([kap] if degree > 1 else []))
         last = (ata, target - a @ np.array(q), tw, sw, nnz, yc, len(q))
-        converged = abs(new[0] - p[0]) < 1e-3 and abs(new[1] - p[1]) < 1e-7 and (
-            degree < 2 or abs(new[2] - p[2]) < 1e-12)
+        # converged when a step moves the offset at the implement by well under 0.1 mm: 0.01 mm at the points,
+        # a slope of 1e-6 (0.007 mm at a 7 m lever), a curvature of 1e-9 /mm (0.025 mm there); tighter bounds
+        # cost ~2 more iterations per call (the re-assigned IRLS converges linearly) for a thousandth of that
+        converged = abs(new[0] - p[0]) < 1e-2 and abs(new[1] - p[1]) < 1e-6 and (
+            degree < 2 or abs(new[2] - p[2]) < 1e-9)
         p = new
         if converged:
             break
