@@ -93,6 +93,34 @@ def test_colour_rules() -> None:
     assert frame_problem(np.zeros((480, 640, 3), np.uint8))[0] == "black_frame"
 
 
+def test_the_fast_frame_checks_agree_with_numpy() -> None:
+    """A contiguous 8-bit frame is checked through OpenCV, any other layout by NumPy: the same verdicts (a frame
+    cut out of a wider one is not contiguous, so it takes the NumPy path)."""
+    rng = np.random.default_rng(7)
+    grey = cv2.cvtColor(cv2.cvtColor(field_frame(), cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
+    cases = [field_frame(seed=3), grey, (field_frame() * 0.04).astype(np.uint8), soil(97, 130),
+             np.clip(grey.astype(np.int16) + (0, 0, 3), 0, 255).astype(np.uint8),  # barely tinted: colourless
+             np.clip(grey.astype(np.int16) + (0, 0, 9), 0, 255).astype(np.uint8),  # one uniform tint
+             np.ascontiguousarray(field_frame()[:, ::-1]), np.full((300, 500, 3), 11, np.uint8),
+             np.full((300, 500, 3), 12, np.uint8)]
+    for _ in range(20):
+        h, w = (int(v) for v in rng.integers(64, 700, 2))
+        img = cv2.resize(field_frame(seed=int(rng.integers(100))), (w, h))
+        if rng.random() < 0.4:
+            img = cv2.cvtColor(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
+        cases.append(img)
+    verdicts = set()
+    for img in cases:
+        wide = np.zeros((img.shape[0], img.shape[1] + 5, 3), np.uint8)
+        wide[:, :img.shape[1]] = img
+        view = wide[:, :img.shape[1]]
+        assert not view.flags.c_contiguous and img.flags.c_contiguous
+        fast, slow = frame_problem(img), frame_problem(view)
+        assert fast == slow, (img.shape, fast, slow)
+        verdicts.add(fast[0] if fast else None)
+    assert verdicts == {None, NO_COLOUR, "black_frame"}  # every verdict was reached both ways
+
+
 def test_detector_scale_sets_the_minimum_side() -> None:
     assert min_frame_side_px(None) == MIN_FRAME_SIDE_PX == 64
     assert min_frame_side_px(SimpleNamespace(img_size=640)) == 64
