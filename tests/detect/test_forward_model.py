@@ -46,4 +46,6 @@ def test_forward_model_finds_plants_the_drone_model_misses() -> None:
     p_fwd, r_fwd = _precision_recall(build_detector("forward", conf=0.25), views)
     p_drone, r_drone = _precision_recall(build_detector("drone", conf=0.25), views)
     assert p_fwd > 0.5 and r_fwd > 0.4, (p_fwd, r_fwd)
-    assert r_fwd > 2 * r_drone, (r_fwd, r_drone)
+    # the drone model retrained at 320 px (session 6) finds more of them than the 256 px one did (0.43 against
+    # the forward model's 0.70 on these four views), still far fewer
+    assert r_fwd > 1.4 * r_drone, (r_fwd, r_drone)

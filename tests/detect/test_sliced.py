@@ -65,7 +65,8 @@ def test_modes() -> None:
 
 
 def test_shipped_model_counts_a_whole_plot_when_sliced() -> None:
-    """A real 2000x500 maize_uav plot: whole, the drone model finds almost nothing; sliced, about every plant."""
+    """A real 2000x500 maize_uav plot: whole, the drone model finds under half the plants; sliced, about every
+    plant."""
     if not PLOTS.is_dir():
         pytest.skip(f"needs the shared maize_uav data at {PLOTS}")
     import cv2
@@ -81,7 +82,7 @@ def test_shipped_model_counts_a_whole_plot_when_sliced() -> None:
         truth = len((PLOTS / "points" / f"{plot}.txt").read_text().split())
         whole, cut = len(base(image)), len(sliced(image))
         assert sliced.last_tiles >= 4
-        assert whole < 0.3 * truth and abs(cut - truth) <= 0.2 * truth, (plot, whole, cut, truth)
+        assert whole < 0.6 * truth and abs(cut - truth) <= 0.2 * truth, (plot, whole, cut, truth)
 
 
 def test_val_slices_whole_plots_and_counts_them(tmp_path: Path) -> None:
@@ -94,6 +95,7 @@ def test_val_slices_whole_plots_and_counts_them(tmp_path: Path) -> None:
     from click.testing import CliRunner
 
     from cropline.cli import cli
+    from cropline.models.checkpoint import training_image_wh
 
     for plot in ("500004", "500005"):
         for folder in ("images", "points", "labels"):
@@ -110,7 +112,8 @@ def test_val_slices_whole_plots_and_counts_them(tmp_path: Path) -> None:
     sliced = CliRunner().invoke(cli, common + ["--out", str(tmp_path / "sliced")])
     whole = CliRunner().invoke(cli, common + ["--slice", "off", "--out", str(tmp_path / "whole")])
     assert sliced.exit_code == 0 and whole.exit_code == 0, sliced.output + whole.output
-    assert "sliced: images detected in 516x458 tiles" in sliced.output and "sliced:" not in whole.output
+    w, h = training_image_wh(weights)
+    assert f"sliced: images detected in {w}x{h} tiles" in sliced.output and "sliced:" not in whole.output
     import json
 
     s = json.loads((tmp_path / "sliced" / "metrics.json").read_text())
