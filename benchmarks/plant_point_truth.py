@@ -25,7 +25,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import math  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -36,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import ground_map  # noqa: E402  (the drives' yaw rate with gyro error)
 
 from cropline.detect.classical import ClassicalDetector  # noqa: E402
-from cropline.geometry import load_camera_file  # noqa: E402
+from cropline.geometry import field_from_tractor_xy, load_camera_file  # noqa: E402
 from cropline.offset.pipeline import OffsetPipeline, PipelineConfig  # noqa: E402
 from cropline.synth.drive import read_ground_truth  # noqa: E402
 
@@ -46,11 +45,8 @@ MAX_RESIDUAL_MM = 100.0
 
 
 def row_residuals(xy_tractor_mm: np.ndarray, pose: tuple[float, float, float], rows_x_mm: np.ndarray) -> np.ndarray:
-    """Field ``x`` of tractor-frame points minus the nearest row's, for the pose ``(lateral, distance, heading°)``
-    (heading positive clockwise: the tractor's ``X = dx·cos ψ − dy·sin ψ``)."""
-    lateral, _distance, heading = pose
-    c, s = math.cos(math.radians(heading)), math.sin(math.radians(heading))
-    x_field = lateral + xy_tractor_mm[:, 0] * c + xy_tractor_mm[:, 1] * s
+    """Field ``x`` of tractor-frame points minus the nearest row's, for the pose ``(lateral, distance, heading°)``."""
+    x_field = field_from_tractor_xy(xy_tractor_mm, *pose)[:, 0]
     nearest = np.abs(x_field[:, None] - rows_x_mm[None, :]).argmin(axis=1)
     return x_field - rows_x_mm[nearest]
 

@@ -282,14 +282,15 @@ class OffsetFilter:
         dx = self.xs - self.x
         self.p = np.einsum("i,iab->ab", self.mu, self.ps) + (dx.T * self.mu) @ dx
 
-    def _transitions(self, dt: float, speed_mps: float | None) -> list[tuple[np.ndarray, np.ndarray]]:
-        """``(F, Q)`` of each model for one step."""
+    def _transitions(self, dt: float, speed_mps: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """``(F, Q)`` for one step: one kinematics ``F`` for every model, and each model's process noise ``Q``
+        stacked ``(models, dim, dim)`` (they differ only there)."""
         cfg = self.config
         v = speed_mps if speed_mps is not None and speed_mps > 0 else 0.0
         step = v * 1000.0 * dt  # mm travelled
         if not cfg.adaptive:  # the previous filter: d' = d + V·Δt·ψ (ψ in degrees), random walks
             f = np.array([[1.0, step * math.pi / 180.0], [0.0, 1.0]])
-            return [(f, np.diag([cfg.offset_process_mm**2 * dt, cfg.heading_process_deg**2 * dt]))]
+            return f, np.diag([cfg.offset_process_mm**2 * dt, cfg.heading_process_deg**2 * dt])[None]
         s_m = step / 1000.0
         # ψ' = ψ + c·s;  d' = d + s·(ψ + ½c·s) + L·c·s  (radians of the degrees)
         f = np.array([[1.0, step * _RAD, _RAD * s_m * (0.5 * step + self.lever_arm_mm)],
@@ -303,7 +304,7 @@ class OffsetFilter:
             q = np.diag([cfg.offset_process_mm**2 * dt, cfg.heading_process_deg**2 * dt,
                          cfg.steer_time_deg_per_m**2 * dt])
         factor = cfg.manoeuvre_factor if v > 0 else cfg.manoeuvre_factor_no_speed
-        return [(f, q), (f, q), (f, q * factor**2)]
+        return f, np.stack((q, q, q * factor**2))
 
     def predict(self, t_s: float, speed_mps: float | None) -> None:
         if self.x is None or self.t_last is None:
@@ -311,8 +312,8 @@ class OffsetFilter:
             return
         dt = max(t_s - self.t_last, 0.0)
         self.curvature.predict(t_s, speed_mps)
-        models = self._transitions(dt, speed_mps)
-        n = len(models)
+        f, qs = self._transitions(dt, speed_mps)
+        n = len(qs)
         # IMM mixing: each model starts from a blend of all, weighted by the chance it switched from them
         if n > 1:
             stay = self.config.model_stay
@@ -326,9 +327,8 @@ class OffsetFilter:
             self.mu = c
         else:
             xs0, ps0 = self.xs, self.ps
-        f = models[0][0]  # one kinematics for every model; they differ in their process noise
         self.xs = xs0 @ f.T
-        self.ps = f @ ps0 @ f.T + np.stack([q for _, q in models])
+        self.ps = f @ ps0 @ f.T + qs
         self._combine()
         self.t_last = t_s
 

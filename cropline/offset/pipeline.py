@@ -67,6 +67,11 @@ def min_frame_side_px(detector: object | None = None) -> int:
     return max(MIN_FRAME_SIDE_PX, need)
 
 
+def _bgr8(image: np.ndarray) -> bool:
+    """An 8-bit 3-channel frame: the frame checks take their OpenCV paths for it."""
+    return image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
+
+
 def _subsample(image: np.ndarray) -> np.ndarray:
     """About 160 × 120 pixels of ``image`` (every ``step``-th row and column): the frame checks cost ~0.05 ms at
     640×480 and ~0.3 ms at 1080p instead of 5 ms, and a mean or a 1 % fraction over 19 000 pixels is as telling as
@@ -74,14 +79,14 @@ def _subsample(image: np.ndarray) -> np.ndarray:
     NumPy's strided copy of 3-byte pixels took 76 µs of the checks' 150 at 640×480)."""
     h, w = image.shape[:2]
     step = max(1, min(h // 120, w // 160))
-    if step > 1 and image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3 and image.flags.c_contiguous:
+    if step > 1 and _bgr8(image) and image.flags.c_contiguous:
         hs, ws = h // step, w // step
         return cv2.resize(image[: hs * step, : ws * step], (ws, hs), interpolation=cv2.INTER_NEAREST)
     return image[::step, ::step]
 
 
 def _colourless(sample: np.ndarray) -> bool:
-    if sample.dtype == np.uint8 and sample.flags.c_contiguous:  # OpenCV: the same test, a fifth of the time
+    if _bgr8(sample) and sample.flags.c_contiguous:  # OpenCV: the same test, a fifth of the time
         b, g, r = cv2.split(sample)
         chroma = cv2.subtract(cv2.max(cv2.max(b, g), r), cv2.min(cv2.min(b, g), r))
         if cv2.countNonZero(cv2.threshold(chroma, NO_COLOUR_CHROMA, 255, cv2.THRESH_BINARY)[1]) <= 0.01 * chroma.size:
@@ -118,8 +123,7 @@ def frame_problem(image_bgr: np.ndarray | None, error: str = "", *,
     if min(h, w) < min_side_px:
         return TOO_SMALL, f"frame {w}x{h} is smaller than {min_side_px} px on a side: too small to find plants and rows"
     sample = _subsample(image_bgr)
-    mean = sum(cv2.mean(sample)[:3]) / 3 if sample.dtype == np.uint8 and sample.ndim == 3 and sample.shape[2] == 3 \
-        else float(sample.mean())
+    mean = sum(cv2.mean(sample)[:3]) / 3 if _bgr8(sample) else float(sample.mean())
     if mean < BLACK_LEVEL:
         return BLACK_FRAME, "black frame"
     if image_bgr.ndim == 2 or image_bgr.shape[2] == 1 or _colourless(sample):
@@ -336,14 +340,11 @@ class OffsetPipeline:
             extra = self.ground_map.behind(near, z_used)
         pts, fit, height_est, z_used = self._fit_with_height(pts, z_used, reference, slope_prior, index, extra)
         n_map = 0 if extra is None else len(extra[1])
-        if n_map:
-            xy_all = np.concatenate((pts.xy_tractor_mm, extra[0]))
-            meas = measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row, xy_all,
-                                  np.concatenate((pts.weight, extra[1])))
-            n = len(pts)  # the result's fit describes this frame's points (drawing, recording)
-            fit = dataclasses.replace(fit, row_index=fit.row_index[:n], inlier=fit.inlier[:n])
-        else:
-            meas = measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row, pts.xy_tractor_mm, pts.weight)
+        xy_fit, w_fit = ((np.concatenate((pts.xy_tractor_mm, extra[0])), np.concatenate((pts.weight, extra[1])))
+                         if n_map else (pts.xy_tractor_mm, pts.weight))
+        meas = measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row, xy_fit, w_fit)
+        if n_map:  # the result's fit describes this frame's points (drawing, recording)
+            fit = dataclasses.replace(fit, row_index=fit.row_index[:len(pts)], inlier=fit.inlier[:len(pts)])
         if mapped:
             self.ground_map.add(pts.xy_tractor_mm, pts.weight, near, z_used, self.model.mount.position_tractor_mm)
         paper = None
