@@ -16,8 +16,10 @@ from cropline.cli.types import IMG_SIZE, Count, Device, Grid, Number
 @click.option("--iou", "iou_threshold", type=Number(0, 1, min_open=True), default=0.45, show_default=True, help="NMS IoU (class-aware).")
 @click.option("--max-det", type=Count(1, 100_000), default=300, show_default=True, help="At most this many boxes per image.")
 @click.option("--classes", type=Count(0, 10_000), multiple=True, help="Keep only these class ids (repeatable).")
-@click.option("--nms", "nms_backend", type=click.Choice(["numpy", "opencv", "torch"]), default="numpy", show_default=True,
-              help="numpy: exact greedy, vectorised (fast); opencv: cv2.dnn.NMSBoxesBatched; torch: alias of numpy.")
+@click.option("--nms", "nms_backend", type=click.Choice(["auto", "numpy", "opencv", "torch"]), default="auto",
+              show_default=True, help="Exact greedy NMS, the same boxes from each: numpy (vectorised), opencv "
+              "(cv2.dnn.NMSBoxesBatched), auto (opencv up to 1,024 candidates, numpy above: the faster), torch "
+              "(alias of numpy).")
 @click.option("--device", type=Device(), default="cpu", show_default=True)
 @click.option("--save-txt/--no-save-txt", default=True, show_default=True, help="YOLO txt per image (+ conf).")
 @click.option("--save-json/--no-save-json", default=True, show_default=True, help="detections.json (COCO results) and predictions.json (boxes, sources, names).")

@@ -30,9 +30,13 @@ from cropline.detect.base import Detections
 #: Grey that YOLOv5 pads with; the network was trained on it, so padding with anything else shifts scores.
 PAD_VALUE = 114
 
-#: ``"numpy"``: vectorised sort-and-sweep (default, :func:`_nms_prefix`); ``"opencv"``: ``cv2.dnn.NMSBoxesBatched``; ``"torch"``: kept
-#: as an alias of ``"numpy"`` (the old torch backend built an N × N IoU matrix, 1.2 GB at 4,032 candidates).
-NmsBackend = Literal["numpy", "opencv", "torch"]
+#: ``"auto"`` (default): ``"opencv"`` up to :data:`_FIRST_PREFIX` candidates, ``"numpy"`` above; ``"numpy"``:
+#: vectorised sort-and-sweep (:func:`_nms_prefix`); ``"opencv"``: ``cv2.dnn.NMSBoxesBatched``; ``"torch"``: kept as an
+#: alias of ``"numpy"`` (the old torch backend built an N × N IoU matrix, 1.2 GB at 4,032 candidates). Measured on
+#: the forward model's candidates of the real maize video (one thread): 350 candidates (conf 0.25) numpy 0.30 ms,
+#: OpenCV 0.11 ms; 1,000: 2.4 / 0.54 ms; 5,500 (conf 0.001, mAP) numpy 2.3 ms, OpenCV 57 ms (it visits every
+#: candidate, where the prefix sweep stops at the best few thousand). The same boxes on all of them.
+NmsBackend = Literal["auto", "numpy", "opencv", "torch"]
 
 
 @dataclass(frozen=True)
@@ -178,7 +182,8 @@ def box_iou(a_xyxy: np.ndarray, b_xyxy: np.ndarray) -> np.ndarray:
 
 def _nms_opencv(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_threshold: float) -> np.ndarray:
     xywh = np.column_stack((xyxy[:, :2], xyxy[:, 2:] - xyxy[:, :2]))
-    keep = cv2.dnn.NMSBoxesBatched(xywh.tolist(), score.tolist(), class_id.tolist(), 0.0, iou_threshold)
+    # a score threshold below every score: the caller has thresholded already (and a 0 score is kept, as by numpy)
+    keep = cv2.dnn.NMSBoxesBatched(xywh.tolist(), score.tolist(), class_id.tolist(), -1.0, iou_threshold)
     return np.asarray(keep, dtype=np.int64).reshape(-1)
 
 
@@ -300,25 +305,29 @@ def _nms_prefix(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_t
 
 
 def nms(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_threshold: float, *,
-        max_det: int = 300, backend: NmsBackend = "numpy") -> np.ndarray:
+        max_det: int = 300, backend: NmsBackend = "auto") -> np.ndarray:
     """Class-aware greedy non-maximum suppression.
 
     A box is dropped when a higher-scoring box *of the same class* overlaps it with IoU above
     ``iou_threshold``. Returns indices of kept boxes, highest score first, at most ``max_det`` of them. The
     backends give the same result: ``"numpy"`` (and its alias ``"torch"``) is :func:`_nms_prefix` (a vectorised
-    sort-and-sweep over only as many of the best candidates as ``max_det`` needs; memory bounded, never ``N × N``), ``"opencv"`` calls ``cv2.dnn.NMSBoxesBatched``.
+    sort-and-sweep over only as many of the best candidates as ``max_det`` needs; memory bounded, never ``N × N``),
+    ``"opencv"`` calls ``cv2.dnn.NMSBoxesBatched``, ``"auto"`` picks the faster for the number of candidates
+    (:data:`NmsBackend`).
     """
     xyxy = np.asarray(xyxy, dtype=np.float64).reshape(-1, 4)
     score = np.asarray(score, dtype=np.float64).reshape(-1)
     class_id = np.asarray(class_id, dtype=np.int64).reshape(-1)
     if len(xyxy) == 0:
         return np.zeros(0, dtype=np.int64)
+    if backend == "auto":
+        backend = "opencv" if len(xyxy) <= _FIRST_PREFIX else "numpy"
     if backend == "opencv":
         keep = _nms_opencv(xyxy, score, class_id, iou_threshold)
     elif backend in ("numpy", "torch"):
         keep = _nms_prefix(xyxy, score, class_id, iou_threshold, max_det)
     else:
-        raise ValueError(f"nms: unknown backend {backend!r}; expected 'numpy', 'opencv' or 'torch'")
+        raise ValueError(f"nms: unknown backend {backend!r}; expected 'auto', 'numpy', 'opencv' or 'torch'")
     keep = keep[np.argsort(-score[keep], kind="stable")]
     return keep[:max_det]
 
@@ -333,7 +342,8 @@ class NmsConfig:
         max_det: at most this many boxes per image, best first.
         multi_label: allow several classes per box (used for mAP with ``nc > 1``).
         classes: keep only these class ids (``None``: all).
-        backend: ``"numpy"`` (vectorised sort-and-sweep, default), ``"opencv"`` or ``"torch"`` (alias of ``"numpy"``).
+        backend: ``"auto"`` (default), ``"numpy"`` (vectorised sort-and-sweep), ``"opencv"`` or ``"torch"`` (alias of
+            ``"numpy"``); see :data:`NmsBackend`.
     """
 
     conf_threshold: float = 0.25
@@ -341,7 +351,7 @@ class NmsConfig:
     max_det: int = 300
     multi_label: bool = False
     classes: tuple[int, ...] | None = None
-    backend: NmsBackend = "numpy"
+    backend: NmsBackend = "auto"
 
 
 def postprocess_input_px(prediction: np.ndarray, config: NmsConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

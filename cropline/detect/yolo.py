@@ -23,6 +23,9 @@ docs/performance.md):
   (``benchmarks/ultralytics_pipeline.py``). A single image never pays the trace; at most :data:`JIT_SHAPES`
   shapes are kept. Outputs equal the eager ones to float rounding. (TorchScript is deprecated upstream in favour
   of ``torch.compile``, which needs a C++ compiler at run time; a torch whose tracing fails stays eager.)
+* **oneDNN Graph fusion** of that frozen graph (:data:`ONEDNN_FUSION`): a further 1.2× on the same input; the
+  fused graph is checked against the eager output once, and the plain frozen graph is used where fusion fails or
+  disagrees (another CPU architecture, another torch).
 * **Threads**: see :data:`DEFAULT_THREADS_POLICY`.
 
 Thread policy. ``threads="auto"`` (the default) sets torch's intra-op pool to :func:`default_torch_threads`: half
@@ -45,11 +48,12 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Literal
 
+import cv2
 import numpy as np
 import torch
 
 from cropline.detect.base import Detections
-from cropline.detect.nms import NmsConfig, letterbox, postprocess, to_input_array
+from cropline.detect.nms import Letterbox, NmsConfig, letterbox, postprocess, to_input_array
 from cropline.models.checkpoint import ModelSpec, load_model
 from cropline.models.fuse import fuse_model
 from cropline.models.yolo import YoloV5
@@ -57,6 +61,11 @@ from cropline.models.yolo import YoloV5
 #: Calls of one input shape before it gets a frozen graph (``jit``), and how many shapes keep theirs.
 JIT_AFTER_CALLS = 3
 JIT_SHAPES = 4
+#: Optimise the frozen CPU graphs with oneDNN Graph fusion (convolution + SiLU + add fused into one kernel):
+#: 13.1 → 10.8 ms for yolov5n at 416×256 on one thread (x86_64, torch 2.13; docs/performance.md, "Session 7").
+ONEDNN_FUSION = True
+#: A frozen graph is used only if its raw outputs (box pixels, scores) match the eager ones this closely.
+JIT_MATCH_ATOL_PX = 1e-2
 
 #: See the module docstring ("Thread policy").
 DEFAULT_THREADS_POLICY = "auto: half the usable CPUs, 1 to 4 intra-op threads"
@@ -115,6 +124,8 @@ class YoloDetector:
         self.rect = bool(rect)
         self.stride = int(max(getattr(getattr(model, "detect", None), "strides", (32,))))
         self._buffer: np.ndarray | None = None
+        self._rgb: np.ndarray | None = None
+        self._hwc: np.ndarray | None = None
         apply_thread_policy(threads)
 
     @classmethod
@@ -132,7 +143,10 @@ class YoloDetector:
 
     def forward_input(self, input_nchw: np.ndarray) -> np.ndarray:
         """The raw decoded head output ``(B, N, 5 + nc)`` float32 for a ``(B, 3, H, W)`` float input in [0, 1]."""
-        x = torch.from_numpy(input_nchw).to(self.device).contiguous(memory_format=self.memory_format)
+        return self._forward(torch.from_numpy(input_nchw))
+
+    def _forward(self, x: torch.Tensor) -> np.ndarray:
+        x = x.to(self.device).contiguous(memory_format=self.memory_format)
         with torch.inference_mode():
             return self._network(x).float().cpu().numpy()
 
@@ -146,34 +160,76 @@ class YoloDetector:
             if entry + 1 < JIT_AFTER_CALLS:
                 self._graphs[key] = entry + 1
                 return self.model(x)
-            try:
-                with warnings.catch_warnings():  # the head's per-shape grid is a constant of this shape's graph
-                    warnings.simplefilter("ignore", torch.jit.TracerWarning)
-                    for kind in (DeprecationWarning, FutureWarning):  # TorchScript is frozen upstream, not gone
-                        warnings.simplefilter("ignore", kind)
-                    entry = torch.jit.freeze(torch.jit.trace(self.model, x, check_trace=False).eval())
-            except Exception:  # noqa: BLE001 - a torch without (working) TorchScript: stay eager
+            eager = self.model(x)
+            entry, out = self._freeze(x, eager)
+            if entry is None:  # a torch without (working) TorchScript: stay eager
                 self.jit = False
-                return self.model(x)
+                return eager
             self._graphs[key] = entry
             graphs = [k for k, v in self._graphs.items() if not isinstance(v, int)]
             if len(graphs) > JIT_SHAPES:
                 del self._graphs[graphs[0]]
+            return out
         self._graphs.move_to_end(key)
         return entry(x)
 
-    def preprocess(self, image_bgr: np.ndarray):
-        """The letterbox and the network input (a buffer reused by the next call) for one BGR image."""
+    def _freeze(self, x: torch.Tensor, eager: torch.Tensor) -> tuple[torch.jit.ScriptModule | None, torch.Tensor]:
+        """The frozen graph of the model at ``x``'s shape and its output for ``x``; ``(None, eager)`` when
+        TorchScript fails. With :data:`ONEDNN_FUSION` (CPU) the graph is first optimised with oneDNN Graph fusion
+        on (the flag is global in torch, so it is on only while this graph is traced and profiled: the profiling
+        executor compiles on the second call and keeps that plan); it is kept only if its output matches the
+        eager ``eager`` within :data:`JIT_MATCH_ATOL_PX`, else the plain frozen graph is used."""
+        fusion = [True, False] if ONEDNN_FUSION and self.device.type == "cpu" else [False]
+        for fused in fusion:
+            before = torch.jit.onednn_fusion_enabled()
+            try:
+                torch.jit.enable_onednn_fusion(fused)
+                with warnings.catch_warnings():  # the head's per-shape grid is a constant of this shape's graph
+                    warnings.simplefilter("ignore", torch.jit.TracerWarning)
+                    for kind in (DeprecationWarning, FutureWarning):  # TorchScript is frozen upstream, not gone
+                        warnings.simplefilter("ignore", kind)
+                    graph = torch.jit.freeze(torch.jit.trace(self.model, x, check_trace=False).eval())
+                    for _ in range(2):  # profile, then compile: later calls run the compiled plan
+                        out = graph(x)
+            except Exception:  # noqa: BLE001 - this variant does not work on this torch/CPU
+                continue
+            finally:
+                torch.jit.enable_onednn_fusion(before)
+            if out.shape == eager.shape and float((out - eager).abs().max()) <= JIT_MATCH_ATOL_PX:
+                return graph, out
+        return None, eager
+
+    def _letterbox(self, image_bgr: np.ndarray) -> Letterbox:
         if image_bgr.ndim != 3 or image_bgr.shape[2] != 3 or image_bgr.dtype != np.uint8:
             raise ValueError(f"YoloDetector: expected a BGR uint8 (H, W, 3) image, got {image_bgr.dtype} "
                              f"{image_bgr.shape}")
-        lb = letterbox(image_bgr, self.img_size, stride=self.stride if self.rect else None)
+        return letterbox(image_bgr, self.img_size, stride=self.stride if self.rect else None)
+
+    def preprocess(self, image_bgr: np.ndarray):
+        """The letterbox and the network input (a buffer reused by the next call) for one BGR image."""
+        lb = self._letterbox(image_bgr)
         self._buffer = to_input_array(lb.image, out=self._buffer)
         return lb, self._buffer
 
+    def _channels_last_input(self, letterboxed_bgr: np.ndarray) -> torch.Tensor:
+        """The network input as a channels_last ``(1, 3, H, W)`` tensor over an ``(H, W, 3)`` float32 RGB buffer
+        (reused): channels_last *is* the image's own pixel order, so this skips :func:`to_input_array`'s planar
+        split and torch's copy back to channels_last (0.4 ms at 416×256). The same values (``uint8 / 255``)."""
+        h, w = letterboxed_bgr.shape[:2]
+        if self._rgb is None or self._rgb.shape != (h, w, 3):
+            self._rgb = np.empty((h, w, 3), np.uint8)
+            self._hwc = np.empty((h, w, 3), np.float32)
+        cv2.cvtColor(letterboxed_bgr, cv2.COLOR_BGR2RGB, dst=self._rgb)
+        np.divide(self._rgb, np.float32(255.0), out=self._hwc, casting="unsafe")
+        return torch.from_numpy(self._hwc).permute(2, 0, 1).unsqueeze(0)
+
     def __call__(self, image_bgr: np.ndarray) -> Detections:
-        lb, x = self.preprocess(image_bgr)
-        prediction = self.forward_input(x)
+        if self.memory_format == torch.channels_last:
+            lb = self._letterbox(image_bgr)
+            prediction = self._forward(self._channels_last_input(lb.image))
+        else:
+            lb, x = self.preprocess(image_bgr)
+            prediction = self.forward_input(x)
         return postprocess(prediction[0], lb, self.nms, self.names)
 
 

@@ -84,6 +84,7 @@ the top-left corner of the top-left pixel; a value for image row ``v`` (0-based)
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -333,9 +334,58 @@ class ImageRowDetector:
         if weights.ndim != 2 or min(weights.shape) < 8:
             raise InputError(f"expected a 2-D vegetation mask of at least 8×8, got shape {weights.shape}",
                              field="vegetation")
-        height, width = weights.shape
+        return self._fit_work(weights, weights.shape, warm_start)
+
+    def from_points(self, points_uv_px: np.ndarray, image_size_wh: tuple[int, int], *,
+                    weights: np.ndarray | None = None, radius_px: float | None = None,
+                    warm_start: bool | None = None) -> ImageRows | None:
+        """Rows through plant points (e.g. detection centres), by drawing them as discs and running the mask
+        method. ``points_uv_px`` shape ``(N, 2)``; ``weights`` shape ``(N,)`` (e.g. confidences), default 1;
+        ``radius_px`` defaults to 1 % of the image width; ``warm_start`` as in :meth:`__call__`.
+
+        The discs are drawn straight onto the reduced ("work") image the mask method would make, at sub-pixel
+        centres with anti-aliased edges (what the area reduction of full-size discs gives, to the edge pixels'
+        rounding; the band profiles agree within ~3 %), so no full-size canvas is drawn and reduced: 0.25 instead
+        of 1.0 ms at 856×480. An image no larger than the work size gets the full-size discs, as before."""
+        width, height = int(image_size_wh[0]), int(image_size_wh[1])
+        if min(width, height) < 8:
+            raise InputError(f"expected an image of at least 8×8, got {width}×{height}", field="image_size_wh")
+        pts = np.asarray(points_uv_px, dtype=np.float64).reshape(-1, 2)
+        w = np.ones(len(pts)) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
+        if len(w) != len(pts):
+            raise ValueError(f"from_points: {len(pts)} points but {len(w)} weights")
+        radius = max(1, round(radius_px if radius_px is not None else 0.01 * width))
+        work_h, work_w = self._work_shape(height, width)
+        ok = np.isfinite(pts).all(axis=1) & np.isfinite(w)
+        if (work_h, work_w) == (height, width):  # no reduction: the discs themselves
+            canvas = np.zeros((height, width), np.float32)
+            for (u, v), wt in zip(np.clip(pts[ok], -(1 << 20), 1 << 20).astype(np.int64).tolist(),
+                                  np.clip(w[ok], 0, 1).tolist(), strict=True):
+                cv2.circle(canvas, (u, v), radius, wt, -1)
+            return self._fit_work(canvas, (height, width), warm_start)
+        sx, sy = work_w / width, work_h / height
+        canvas = np.zeros((work_h, work_w), np.uint8)
+        frac = 1 << _SUBPIXEL_BITS
+        # the disc centre of input pixel (u, v) (cv2.circle's integer centre there) in work pixels, fixed point
+        centres = np.rint(((np.floor(pts[ok]) + 0.5) * (sx, sy) - 0.5) * frac).astype(np.int64)
+        centres = np.clip(centres, -(1 << 20), 1 << 20)
+        r_work = _work_disc_radius(radius, round(math.sqrt(sx * sy), 6))
+        colours = np.rint(np.clip(w[ok], 0, 1) * 255).astype(np.int64)
+        for (cu, cv), colour in zip(centres.tolist(), colours.tolist(), strict=True):
+            cv2.circle(canvas, (cu, cv), r_work, colour, -1, cv2.LINE_AA, _SUBPIXEL_BITS)
+        return self._fit_work(canvas.astype(np.float32) * np.float32(1 / 255), (height, width), warm_start)
+
+    def _work_shape(self, height: int, width: int) -> tuple[int, int]:
+        """The reduced size ``(h, w)`` an image of ``height × width`` is fitted at (:attr:`work_width_px`)."""
         scale = min(1.0, self.work_width_px / width)
-        work_shape = (height, width) if scale >= 1.0 else (max(8, round(height * scale)), max(32, round(width * scale)))
+        return (height, width) if scale >= 1.0 else (max(8, round(height * scale)), max(32, round(width * scale)))
+
+    def _fit_work(self, weights: np.ndarray, image_hw: tuple[int, int], warm_start: bool | None
+                  ) -> ImageRows | None:
+        """The method on ``weights`` (the mask at the image's size ``image_hw``, or already at the work size),
+        results in image pixels."""
+        height, width = image_hw
+        work_shape = self._work_shape(height, width)
         sx, sy = work_shape[1] / width, work_shape[0] / height  # input px → work px
         b = self._bands(weights, work_shape)
         warm = self.track if warm_start is None else warm_start
@@ -343,24 +393,6 @@ class ImageRowDetector:
         if fit is None:
             return None
         return _to_image_rows(fit, width, height, sx, sy, self.min_spacing_px)
-
-    def from_points(self, points_uv_px: np.ndarray, image_size_wh: tuple[int, int], *,
-                    weights: np.ndarray | None = None, radius_px: float | None = None,
-                    warm_start: bool | None = None) -> ImageRows | None:
-        """Rows through plant points (e.g. detection centres), by drawing them as discs and running the mask
-        method. ``points_uv_px`` shape ``(N, 2)``; ``weights`` shape ``(N,)`` (e.g. confidences), default 1;
-        ``radius_px`` defaults to 1 % of the image width; ``warm_start`` as in :meth:`__call__`."""
-        width, height = int(image_size_wh[0]), int(image_size_wh[1])
-        pts = np.asarray(points_uv_px, dtype=np.float64).reshape(-1, 2)
-        w = np.ones(len(pts)) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
-        if len(w) != len(pts):
-            raise ValueError(f"from_points: {len(pts)} points but {len(w)} weights")
-        radius = max(1, round(radius_px if radius_px is not None else 0.01 * width))
-        canvas = np.zeros((height, width), np.float32)
-        for (u, v), wt in zip(pts, w, strict=True):
-            if np.isfinite(u) and np.isfinite(v):
-                cv2.circle(canvas, (int(u), int(v)), radius, float(np.clip(wt, 0, 1)), -1)
-        return self(canvas, warm_start=warm_start)
 
     def reset(self) -> None:
         """Forget the remembered fit: the next call searches the whole image (e.g. a new video)."""
@@ -852,6 +884,33 @@ class ImageRowDetector:
         n = max(int(good.sum()), 2)
         mse = float(np.sum(w * r * r) / max(float(w.sum()), 1e-12)) + self.phase_noise_floor ** 2
         return n * math.log(max(mse, 1e-12)) + self.curve_penalty * n_params * math.log(n)
+
+
+#: Fractional bits of the disc centres and radii :meth:`ImageRowDetector.from_points` draws.
+_SUBPIXEL_BITS = 4
+
+@functools.lru_cache(maxsize=32)
+def _work_disc_radius(radius_px: int, scale: float) -> int:
+    """The fixed-point radius (:data:`_SUBPIXEL_BITS`) of an anti-aliased disc at ``scale`` with the mass of a
+    filled ``radius_px`` disc at full size reduced by that scale. Both rasterisers fill beyond the nominal radius
+    (the full-size disc by ~0.3 px, the anti-aliased edge by ~0.55 px), so the radius is matched by the discs'
+    areas, measured once per size."""
+    frac = 1 << _SUBPIXEL_BITS
+
+    def area(img_side: int, r_fixed: int, aa: bool) -> float:
+        img = np.zeros((img_side, img_side), np.uint8)
+        centre = (img_side // 2) * frac + frac // 2 if aa else img_side // 2
+        cv2.circle(img, (centre, centre), r_fixed, 255, -1, cv2.LINE_AA if aa else cv2.LINE_8,
+                   _SUBPIXEL_BITS if aa else 0)
+        return float(img.sum()) / 255.0
+
+    target = area(2 * radius_px + 8, radius_px, aa=False) * scale * scale
+    side = int(2 * radius_px * scale) + 8
+    lo, hi = 0, max(1, int(np.ceil(radius_px * scale * frac)) + 2 * frac)
+    while hi - lo > 1:  # the area grows with the radius: bisect on the fixed-point radius
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if area(side, mid, aa=True) < target else (lo, mid)
+    return max(1, hi if abs(area(side, hi, True) - target) <= abs(area(side, lo, True) - target) else lo)
 
 
 #: A tracked fit is taken for the harmonic ``d/2`` when a comb of twice its spacing has this much more contrast.

@@ -89,6 +89,38 @@ def test_frozen_graph_per_shape_gives_the_eager_outputs(checkpoint, monkeypatch)
     assert not fallback.jit
 
 
+def test_a_fused_graph_that_fails_or_disagrees_gives_way_to_the_plain_frozen_one(checkpoint, monkeypatch):
+    """oneDNN fusion is tried first and checked against the eager output; where it raises, the plain frozen graph
+    is used (jit stays on); where no frozen graph matches the eager output, the detector stays eager. The global
+    fusion flag is restored either way."""
+    from cropline.detect import yolo
+
+    path, _ = checkpoint
+    eager = YoloDetector.from_checkpoint(path, jit=False, threads=None)
+    x = to_input_array(letterbox(np.random.default_rng(1).integers(0, 255, (40, 128, 3), dtype=np.uint8), 64,
+                                 stride=32).image)
+    real = torch.jit.enable_onednn_fusion
+    asked = []
+
+    def no_fusion(on: bool) -> None:
+        asked.append(on)
+        if on:
+            raise RuntimeError("no oneDNN Graph on this CPU")
+        real(on)
+
+    monkeypatch.setattr(torch.jit, "enable_onednn_fusion", no_fusion)
+    plain = YoloDetector.from_checkpoint(path, threads=None)
+    for _ in range(yolo.JIT_AFTER_CALLS + 1):
+        np.testing.assert_allclose(plain.forward_input(x), eager.forward_input(x), rtol=1e-4, atol=1e-4)
+    assert True in asked and plain.jit and not isinstance(plain._graphs[tuple(x.shape)], int)
+    assert not torch.jit.onednn_fusion_enabled()
+    monkeypatch.setattr(yolo, "JIT_MATCH_ATOL_PX", -1.0)  # nothing can match: stay eager
+    strict = YoloDetector.from_checkpoint(path, threads=None)
+    for _ in range(yolo.JIT_AFTER_CALLS + 1):
+        np.testing.assert_allclose(strict.forward_input(x), eager.forward_input(x), rtol=1e-6, atol=1e-6)
+    assert not strict.jit
+
+
 def test_wrapping_a_model_does_not_fold_the_callers_copy(checkpoint):
     from cropline.models.fuse import count_batchnorms
 

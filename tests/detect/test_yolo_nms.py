@@ -36,7 +36,18 @@ def test_nms_backends_agree_and_are_class_aware():
     score, cls = rng.uniform(0, 1, 300), rng.integers(0, 3, 300)
     a = nms(boxes, score, cls, 0.45, backend="opencv")
     b = nms(boxes, score, cls, 0.45, backend="torch")
-    assert a.tolist() == b.tolist()
+    assert a.tolist() == b.tolist() == nms(boxes, score, cls, 0.45).tolist()  # the default "auto" too
+    # past the prefix "auto" goes to numpy; dense, heavily overlapping candidates, a zero score among them
+    xy = rng.uniform(0, 100, (3000, 2))
+    dense = np.column_stack((xy, xy + rng.uniform(5, 40, (3000, 2))))
+    dense_score = np.round(rng.uniform(0, 1, 3000), 2)  # ties: the lower index wins in every backend
+    dense_score[5] = 0.0
+    kept = {be: nms(dense, dense_score, np.zeros(3000, int), 0.5, max_det=3000, backend=be).tolist()
+            for be in ("opencv", "numpy", "auto")}
+    assert kept["opencv"] == kept["numpy"] == kept["auto"] and len(kept["auto"]) > 50
+    lone = np.array([[0, 0, 10, 10], [50, 50, 60, 60]], float)
+    for be in ("opencv", "numpy"):
+        assert nms(lone, np.array([0.5, 0.0]), np.zeros(2, int), 0.5, backend=be).tolist() == [0, 1]
     assert np.all(np.diff(score[a]) <= 0)  # best first
     kept = boxes[a]
     for c in range(3):  # no two kept boxes of one class overlap beyond the threshold
