@@ -218,6 +218,50 @@ def test_rows_from_plant_points():
     assert_rows_match(rows, c, d, 60, tol_c_frac=0.05, tol_d_frac=0.05)
 
 
+def test_points_of_a_large_image_are_drawn_at_the_work_size_as_the_full_size_discs_reduce():
+    """``from_points`` on an image wider than the work size draws its discs straight at the work size: the band
+    profiles carry the full-size discs' mass (within 2 %) and shape (within 5 %), and the rows are the same as
+    those of the full-size canvas fitted by the mask method."""
+    from cropline.rows.image_rows import _work_disc_radius
+
+    c, d = straight_rows()
+    rng = np.random.default_rng(5)
+    pts = []
+    for v in np.arange(40, 240, 5.0):
+        for k in range(-4, 5):
+            u = c(v) + k * d(v) + rng.normal(0, 0.02 * d(v))
+            if 0 <= u < 320 and rng.random() > 0.1:
+                pts.append((u * 2.675, v * 2.0))  # an 856 × 480 image (a 320 × 179 work size)
+    pts = np.array(pts)
+    weights = rng.uniform(0.3, 1.0, len(pts))
+    canvas = np.zeros((480, 856), np.float32)
+    for (u, v), wt in zip(pts, weights, strict=True):
+        cv2.circle(canvas, (int(u), int(v)), 9, float(wt), -1)
+    det = ImageRowDetector()
+    work = det._work_shape(480, 856)
+    full = det._bands(canvas, work)
+    scale = np.sqrt(work[0] / 480 * work[1] / 856)
+    assert _work_disc_radius(9, round(float(scale), 6)) > 0
+    rows_points = det.from_points(pts, (856, 480), weights=weights, radius_px=9, warm_start=False)
+    rows_canvas = ImageRowDetector()(canvas, warm_start=False)
+    # the same drawing, reduced by from_points' own rasteriser, through the band profiles
+    small = np.zeros(work, np.uint8)
+    r = _work_disc_radius(9, round(float(scale), 6))
+    sx, sy = work[1] / 856, work[0] / 480
+    for (u, v), wt in zip(pts, weights, strict=True):
+        centre = (round(((int(u) + 0.5) * sx - 0.5) * 16), round(((int(v) + 0.5) * sy - 0.5) * 16))
+        cv2.circle(small, centre, r, round(wt * 255), -1, cv2.LINE_AA, 4)
+    drawn = det._bands(small.astype(np.float32) / 255, work)
+    assert abs(drawn.mass.sum() / full.mass.sum() - 1) < 0.02
+    assert np.linalg.norm(drawn.smooth - full.smooth) < 0.05 * np.linalg.norm(full.smooth)
+    assert rows_points is not None and rows_canvas is not None
+    v = np.arange(120, 480)
+    np.testing.assert_allclose(rows_points.center_u_px[v], rows_canvas.center_u_px[v], atol=2.0)
+    np.testing.assert_allclose(rows_points.spacing_px[v], rows_canvas.spacing_px[v], rtol=0.01)
+    assert_rows_match(rows_points, lambda vv: 2.675 * c(vv / 2.0), lambda vv: 2.675 * d(vv / 2.0), 120,
+                      tol_c_frac=0.05, tol_d_frac=0.05)
+
+
 def test_no_rows_means_none_or_no_confidence():
     assert ImageRowDetector()(np.zeros((240, 320), bool)) is None
     assert ImageRowDetector()(np.ones((240, 320), bool)) is None
