@@ -14,7 +14,7 @@ model ``weights/yolov5n-forward.pt`` (tens of boxes per frame, each going throug
 row fit). Both take the frame as a BGR array, and both letterbox it themselves; cropline's ONNX is exported for each
 camera's frame size (``cropline export --frame-size``: the rectangular input its torch path letterboxes to).
 
-    .venv-ultralytics/bin/python benchmarks/ultralytics_pipeline.py --img 416 640 --rounds 40 --threads 1
+    .venv-ultralytics/bin/python benchmarks/ultralytics_pipeline.py --img 416 640 --threads 1   # the whole video
 """
 
 # ruff: noqa: B023 - every closure is timed inside the loop iteration that made it
@@ -49,8 +49,10 @@ def read_video(n: int) -> list[np.ndarray]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--img", nargs="+", type=int, default=[416, 640])
-    ap.add_argument("--rounds", type=int, default=40)
-    ap.add_argument("--warmup", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=None,
+                    help="frames timed after the warm-up (default: the rest of the video; a short window's median "
+                         "depends on how many of its frames re-search the image for rows)")
+    ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
 
@@ -69,7 +71,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(1)
     torch.manual_seed(0)
-    wide = read_video(args.rounds + args.warmup)
+    wide = read_video(args.rounds + args.warmup if args.rounds is not None else 1 << 30)
     narrow = [fit_frame(f, 640, 480) for f in wide]
     camera = load_camera_file(CALIB).model()
     print(f"torch {torch.__version__}, OpenCV {cv2.__version__}, {args.threads} thread(s); {len(wide)} frames of "
@@ -109,16 +111,18 @@ def main() -> None:
                 if k >= args.warmup:
                     times[name].append(ms)
                     boxes[name].append(len(out[0].boxes) if isinstance(out, list) else len(out.detections))
-        print(f"\n{size} px | median ms (p90) | boxes/frame | cropline ÷ Ultralytics (aim ≤ 0.8)")
+        print(f"\n{size} px | median ms (p90) | mean ms | boxes/frame | cropline ÷ Ultralytics: median (aim ≤ 0.8), "
+              f"mean")
         for mode in ("calibrated", "image space"):
             base = statistics.median(times[("ultralytics", mode)])
+            base_mean = statistics.fmean(times[("ultralytics", mode)])
             for who in ("ultralytics", "torch", "onnxruntime"):
                 ts = times[(who, mode)]
                 med = statistics.median(ts)
-                ratio = "" if who == "ultralytics" else f"{med / base:.2f}"
+                ratio = "" if who == "ultralytics" else f"{med / base:.2f}, {statistics.fmean(ts) / base_mean:.2f}"
                 label = "Ultralytics predict" if who == "ultralytics" else f"cropline pipeline, {who}"
                 print(f"  {mode:<12} {label:<32} {med:8.2f} ({np.percentile(ts, 90):7.2f})  "
-                      f"{np.mean(boxes[(who, mode)]):6.1f}  {ratio}")
+                      f"{statistics.fmean(ts):8.2f}  {np.mean(boxes[(who, mode)]):6.1f}  {ratio}")
 
 
 if __name__ == "__main__":
