@@ -47,6 +47,7 @@ by stage, and checks that they agree. ``work_scale < 1`` is a further, opt-in tr
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -83,7 +84,8 @@ class PlantComponents:
     """Intermediate result of :meth:`ClassicalDetector.analyse`, kept for drawing and debugging.
 
     Attributes:
-        mask: shape ``(H, W)`` bool, the cleaned vegetation mask.
+        mask: shape ``(H, W)`` bool, the cleaned vegetation mask (with a ``work_mask``, upsampled from it when first
+            asked for: the ground-plane pipeline never asks, and that upsampling was 0.1 ms of a 6.5 ms frame).
         threshold: the index threshold used (index units; for ``"adaptive"``, the floor under the local means).
         plant_size_px: the plant length used to split long components, pixels.
         detections: the detections (pieces of split components included).
@@ -95,13 +97,21 @@ class PlantComponents:
             (they differ by the rounding of the working size).
     """
 
-    mask: np.ndarray
+    full_mask: np.ndarray | None
     threshold: float
     plant_size_px: float
     detections: Detections
     split: np.ndarray
     work_mask: np.ndarray | None = None
     work_scale_uv: tuple[float, float] = (1.0, 1.0)
+    image_hw: tuple[int, int] | None = None  # the input's size, for the upsampled ``mask`` (``full_mask`` None)
+
+    @functools.cached_property
+    def mask(self) -> np.ndarray:
+        if self.full_mask is not None:
+            return self.full_mask
+        h, w = self.image_hw
+        return cv2.resize(self.work_mask.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).view(bool)
 
     def point_mask(self) -> tuple[np.ndarray, tuple[float, float]]:
         """``(mask, scale_uv)`` to measure plant points on: the working-resolution mask when there is one."""
@@ -463,12 +473,11 @@ class ClassicalDetector:
                        close_px=None if self.close_px is None else max(1, round(self.close_px * s)))
         comp = full.analyse(small)
         sx, sy = w / size[0], h / size[1]
-        mask = cv2.resize(comp.mask.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).view(bool)
         det = comp.detections
         boxes = det.xyxy_px * np.array([sx, sy, sx, sy])
-        return PlantComponents(mask, comp.threshold, comp.plant_size_px * max(sx, sy),
+        return PlantComponents(None, comp.threshold, comp.plant_size_px * max(sx, sy),
                                Detections(boxes, det.confidence, det.class_id, det.names), comp.split,
-                               work_mask=comp.mask, work_scale_uv=(size[0] / w, size[1] / h))
+                               work_mask=comp.mask, work_scale_uv=(size[0] / w, size[1] / h), image_hw=(h, w))
 
     def _mask(self, image_bgr: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
         if self.work_scale < 1:
