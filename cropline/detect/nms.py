@@ -320,6 +320,11 @@ def nms(xyxy: np.ndarray, score: np.ndarray, class_id: np.ndarray, iou_threshold
     class_id = np.asarray(class_id, dtype=np.int64).reshape(-1)
     if len(xyxy) == 0:
         return np.zeros(0, dtype=np.int64)
+    finite = np.isfinite(xyxy).all(axis=1) & np.isfinite(score)
+    if not finite.all():  # a box without finite corners or score is never kept (by any backend)
+        index = np.flatnonzero(finite)
+        return index[nms(xyxy[finite], score[finite], class_id[finite], iou_threshold, max_det=max_det,
+                         backend=backend)]
     if backend == "auto":
         backend = "opencv" if len(xyxy) <= _FIRST_PREFIX else "numpy"
     if backend == "opencv":

@@ -354,21 +354,21 @@ class ImageRowDetector:
         w = np.ones(len(pts)) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
         if len(w) != len(pts):
             raise ValueError(f"from_points: {len(pts)} points but {len(w)} weights")
-        radius = max(1, round(radius_px if radius_px is not None else 0.01 * width))
+        # a disc wider than the image covers it all the same
+        radius = int(np.clip(round(radius_px if radius_px is not None else 0.01 * width), 1, max(width, height)))
         work_h, work_w = self._work_shape(height, width)
         ok = np.isfinite(pts).all(axis=1) & np.isfinite(w)
+        pts = np.clip(pts[ok], -(1 << 20), 1 << 20)  # far off the image: drawn nowhere, in OpenCV's int range
         if (work_h, work_w) == (height, width):  # no reduction: the discs themselves
             canvas = np.zeros((height, width), np.float32)
-            for (u, v), wt in zip(np.clip(pts[ok], -(1 << 20), 1 << 20).astype(np.int64).tolist(),
-                                  np.clip(w[ok], 0, 1).tolist(), strict=True):
+            for (u, v), wt in zip(pts.astype(np.int64).tolist(), np.clip(w[ok], 0, 1).tolist(), strict=True):
                 cv2.circle(canvas, (u, v), radius, wt, -1)
             return self._fit_work(canvas, (height, width), warm_start)
         sx, sy = work_w / width, work_h / height
         canvas = np.zeros((work_h, work_w), np.uint8)
         frac = 1 << _SUBPIXEL_BITS
         # the disc centre of input pixel (u, v) (cv2.circle's integer centre there) in work pixels, fixed point
-        centres = np.rint(((np.floor(pts[ok]) + 0.5) * (sx, sy) - 0.5) * frac).astype(np.int64)
-        centres = np.clip(centres, -(1 << 20), 1 << 20)
+        centres = np.rint(((np.floor(pts) + 0.5) * (sx, sy) - 0.5) * frac).astype(np.int64)
         r_work = _work_disc_radius(radius, round(math.sqrt(sx * sy), 6))
         colours = np.rint(np.clip(w[ok], 0, 1) * 255).astype(np.int64)
         for (cu, cv), colour in zip(centres.tolist(), colours.tolist(), strict=True):

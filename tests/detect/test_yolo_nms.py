@@ -46,8 +46,12 @@ def test_nms_backends_agree_and_are_class_aware():
             for be in ("opencv", "numpy", "auto")}
     assert kept["opencv"] == kept["numpy"] == kept["auto"] and len(kept["auto"]) > 50
     lone = np.array([[0, 0, 10, 10], [50, 50, 60, 60]], float)
-    for be in ("opencv", "numpy"):
+    odd = np.array([[0, 0, 10, 10], [1, 1, 11, 11], [np.nan, 0, 5, 5], [0, 0, np.inf, 5], [20, 20, 30, 30]])
+    for be in ("opencv", "numpy", "auto"):
         assert nms(lone, np.array([0.5, 0.0]), np.zeros(2, int), 0.5, backend=be).tolist() == [0, 1]
+        # a box without finite corners or score is never kept, and does not shift the others' indices
+        assert nms(odd, np.array([0.9, 0.8, 0.7, 0.6, np.nan]), np.zeros(5, int), 0.45, backend=be).tolist() == [0]
+        assert nms(odd[2:], np.array([0.7, 0.6, 0.5]), np.zeros(3, int), 0.45, backend=be).tolist() == [2]
     assert np.all(np.diff(score[a]) <= 0)  # best first
     kept = boxes[a]
     for c in range(3):  # no two kept boxes of one class overlap beyond the threshold

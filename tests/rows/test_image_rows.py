@@ -262,6 +262,21 @@ def test_points_of_a_large_image_are_drawn_at_the_work_size_as_the_full_size_dis
                       tol_c_frac=0.05, tol_d_frac=0.05)
 
 
+def test_points_far_off_the_image_and_absurd_radii_draw_nothing_harmful():
+    c, d = straight_rows()
+    pts = [(c(v) + k * d(v), v) for v in np.arange(40, 240, 5.0) for k in range(-3, 4) if 0 <= c(v) + k * d(v) < 320]
+    pts = np.array(pts) * (2.675, 2.0)
+    hostile = np.vstack([pts, [[1e30, -1e30], [np.nan, 5.0], [-1e300, 1e300]]])
+    weights = np.r_[np.ones(len(pts)), 1.0, 1.0, np.nan]
+    for size in ((856, 480), (320, 240)):
+        scale = np.array(size) / (856, 480)
+        clean = ImageRowDetector().from_points(pts * scale, size, warm_start=False)
+        messy = ImageRowDetector().from_points(hostile * scale, size, weights=weights, warm_start=False)
+        assert clean is not None and messy is not None
+        np.testing.assert_allclose(messy.center_u_px, clean.center_u_px, atol=1e-9)
+        assert ImageRowDetector().from_points(pts * scale, size, radius_px=1e9, warm_start=False) is None
+
+
 def test_no_rows_means_none_or_no_confidence():
     assert ImageRowDetector()(np.zeros((240, 320), bool)) is None
     assert ImageRowDetector()(np.ones((240, 320), bool)) is None
