@@ -204,16 +204,22 @@ def test_a_large_mask_is_fitted_as_its_area_resized_image():
         np.testing.assert_allclose(rows_big.spacing_px[3 * v + 1] / 3, rows_small.spacing_px[v], atol=1e-3)
 
 
+def row_points(c, d, *, step_v: float, seed: int, jitter: float = 0.02, missing: float = 0.1) -> np.ndarray:
+    """Plant points ``(N, 2)`` on the rows ``u_k(v) = c(v) + k·d(v)`` of a 320 × 240 image, every ``step_v`` rows,
+    ``jitter`` spacings off their row, a share ``missing`` left out."""
+    rng = np.random.default_rng(seed)
+    pts = []
+    for v in np.arange(40, 240, step_v):
+        for k in range(-4, 5):
+            u = c(v) + k * d(v) + rng.normal(0, jitter * d(v))
+            if 0 <= u < 320 and rng.random() >= missing:
+                pts.append((u, v))
+    return np.array(pts)
+
+
 def test_rows_from_plant_points():
     c, d = straight_rows()
-    rng = np.random.default_rng(2)
-    pts = []
-    for v in np.arange(40, 240, 6.0):
-        for k in range(-4, 5):
-            u = c(v) + k * d(v) + rng.normal(0, 0.02 * d(v))
-            if 0 <= u < 320 and rng.random() > 0.1:  # 10 % missing plants
-                pts.append((u, v))
-    rows = ImageRowDetector().from_points(np.array(pts), (320, 240), radius_px=3)
+    rows = ImageRowDetector().from_points(row_points(c, d, step_v=6.0, seed=2), (320, 240), radius_px=3)
     assert rows is not None
     assert_rows_match(rows, c, d, 60, tol_c_frac=0.05, tol_d_frac=0.05)
 
@@ -225,15 +231,8 @@ def test_points_of_a_large_image_are_drawn_at_the_work_size_as_the_full_size_dis
     from cropline.rows.image_rows import _work_disc_radius
 
     c, d = straight_rows()
-    rng = np.random.default_rng(5)
-    pts = []
-    for v in np.arange(40, 240, 5.0):
-        for k in range(-4, 5):
-            u = c(v) + k * d(v) + rng.normal(0, 0.02 * d(v))
-            if 0 <= u < 320 and rng.random() > 0.1:
-                pts.append((u * 2.675, v * 2.0))  # an 856 × 480 image (a 320 × 179 work size)
-    pts = np.array(pts)
-    weights = rng.uniform(0.3, 1.0, len(pts))
+    pts = row_points(c, d, step_v=5.0, seed=5) * (2.675, 2.0)  # an 856 × 480 image (a 320 × 179 work size)
+    weights = np.random.default_rng(5).uniform(0.3, 1.0, len(pts))
     canvas = np.zeros((480, 856), np.float32)
     for (u, v), wt in zip(pts, weights, strict=True):
         cv2.circle(canvas, (int(u), int(v)), 9, float(wt), -1)
@@ -264,8 +263,7 @@ def test_points_of_a_large_image_are_drawn_at_the_work_size_as_the_full_size_dis
 
 def test_points_far_off_the_image_and_absurd_radii_draw_nothing_harmful():
     c, d = straight_rows()
-    pts = [(c(v) + k * d(v), v) for v in np.arange(40, 240, 5.0) for k in range(-3, 4) if 0 <= c(v) + k * d(v) < 320]
-    pts = np.array(pts) * (2.675, 2.0)
+    pts = row_points(c, d, step_v=5.0, seed=0, jitter=0.0, missing=0.0) * (2.675, 2.0)
     hostile = np.vstack([pts, [[1e30, -1e30], [np.nan, 5.0], [-1e300, 1e300]]])
     weights = np.r_[np.ones(len(pts)), 1.0, 1.0, np.nan]
     for size in ((856, 480), (320, 240)):
