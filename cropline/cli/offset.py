@@ -49,8 +49,13 @@ from cropline.rows.fit import FIT_METHODS
               help="With --calib and --speed-kmh: a CSV of the tractor's turn on the video's clock (time_s and "
                    "yaw_rate_dps from a gyro, or heading_deg from an INS/GNSS), for the ground map: plant points "
                    "carried behind the view and fitted with each frame's (see docs/rows.md).")
+@click.option("--yaw-stream", "yaw_stream_spec", default=None, metavar="LINK",
+              help="Instead of --yaw-log, for a live source (a camera, or --play-live): a gyro's yaw rate streamed "
+                   "live, one number per line in deg/s (positive turning right), from udp:HOST:PORT (listened on) "
+                   "or serial:PORT[@BAUD]; timed on arrival (see cropline.offset.motion).")
 @click.option("--ground-map-m", type=Number(0.1, 50, unit="m"), default=3.0, show_default=True,
-              help="With --yaw-log: how far behind the view's near edge the ground map keeps plant points.")
+              help="With --yaw-log or --yaw-stream: how far behind the view's near edge the ground map keeps plant "
+                   "points.")
 @click.option("--fps", type=Number(0.1, 1000, unit="Hz"), default=None, help="Frame rate for image folders (or to override a video's).")
 @click.option("--max-frames", type=Count(1, 10**9), default=None, help="Stop after this many frames.")
 @click.option("--conf", type=Number(0, 1), default=None, help="Detection confidence threshold for YOLO detectors.")
@@ -89,7 +94,7 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
            play_fps: float | None, quiet: bool, log_path: str | None = None, log_every: int = 1,
            log_quality: int = 75, foxglove_at: tuple[str, int] | None = None, serve_at: tuple[str, int] | None = None,
            serve_public: bool = False, check_mount: bool = False, yaw_log_path: str | None = None,
-           ground_map_m: float = 3.0) -> None:
+           ground_map_m: float = 3.0, yaw_stream_spec: str | None = None) -> None:
     """Lateral offset of the implement from the centre crop row, frame by frame.
 
     SOURCE is a video file, a folder of images, a camera index (0) or realsense[:SERIAL].
@@ -133,10 +138,13 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
     implement = (imp_x if implement_lateral_mm is None else implement_lateral_mm,
                  imp_y if implement_forward_mm is None else implement_forward_mm)
     yaw_rates = None
-    if yaw_log_path is not None:  # checked before any frame is read
-        if camera is None or speed_mps is None:
-            raise click.UsageError("--yaw-log needs --calib and --speed-kmh (the ground map is carried on the ground "
+    if yaw_log_path is not None and yaw_stream_spec is not None:
+        raise click.UsageError("--yaw-log and --yaw-stream are two sources of the same turn: give one")
+    for given, name in ((yaw_log_path, "--yaw-log"), (yaw_stream_spec, "--yaw-stream")):
+        if given is not None and (camera is None or speed_mps is None):
+            raise click.UsageError(f"{name} needs --calib and --speed-kmh (the ground map is carried on the ground "
                                    "plane by the speed and the turn)")
+    if yaw_log_path is not None:  # checked before any frame is read
         from cropline.offset.motion import YawRates, read_yaw_log
 
         yaw_rates = YawRates(read_yaw_log(yaw_log_path))
@@ -149,11 +157,13 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
                                 row=RowFitConfig(row_spacing_mm=row_spacing_mm, fit_curvature=curvature),
                                 filter=FilterConfig(adaptive=filter_kind == "adaptive"),
                                 height_estimator=height_estimator, implement_xy_tractor_mm=implement,
-                                speed_mps=speed_mps, ground_map_mm=ground_map_m * 1000.0 if yaw_rates else 0.0)
+                                speed_mps=speed_mps,
+                                ground_map_mm=ground_map_m * 1000.0 if yaw_log_path or yaw_stream_spec else 0.0)
         factory = calibrated_pipeline(camera, detector, config)
         run_config.update(mode="ground-plane", camera=calib_path, fit_method=fit_method, anchor=anchor,
                           height_estimator=height_estimator, curvature=curvature, filter=filter_kind,
-                          yaw_log=yaw_log_path, ground_map_m=ground_map_m if yaw_rates else None)
+                          yaw_log=yaw_log_path, yaw_stream=yaw_stream_spec,
+                          ground_map_m=ground_map_m if yaw_log_path or yaw_stream_spec else None)
     else:
         from cropline.offset.filter import FilterConfig
 
@@ -163,6 +173,19 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
         run_config.update(mode="image-space", eval_v_frac=eval_v_frac, hfov_deg=hfov_deg, filter=filter_kind)
         click.echo("no --calib: image-space mode (rows in the image, scaled by the row spacing)", err=True)
     src = open_source(source, fps=fps, max_frames=max_frames)
+    if yaw_stream_spec is not None:
+        if not (getattr(src, "live", False) or play_fps is not None):
+            src.close()
+            raise click.UsageError("--yaw-stream times the rates on arrival, so it needs a live source (a camera, "
+                                   "or --play-live FPS); for a recording give its --yaw-log")
+        from cropline.control.transport import open_listener
+        from cropline.offset.motion import YawStream
+
+        try:
+            yaw_rates = YawStream(open_listener(yaw_stream_spec, field="--yaw-stream"))
+        except BaseException:
+            src.close()
+            raise
     send = None
     transport = None
     if send_spec:
@@ -201,6 +224,7 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
             getattr(obs, "stop", lambda: None)()
         if transport is not None:
             transport.close()
+        getattr(yaw_rates, "close", lambda: None)()
     for warning in summary.warnings:
         click.echo(f"warning: {warning}", err=True)
     states = ", ".join(f"{k} {v}" for k, v in sorted(summary.states.items()))

@@ -39,6 +39,8 @@ DEFAULT_BAUD = 115_200
 DEFAULT_WRITE_TIMEOUT_S = 0.05
 DEFAULT_RECONNECT_INTERVAL_S = 0.5
 _READ_CHUNK = 4096
+#: The longest unfinished text line :meth:`Transport.read_lines` keeps between reads.
+MAX_LINE_BYTES = 256
 
 
 @dataclass
@@ -64,6 +66,7 @@ class Transport:
     def __init__(self) -> None:
         self.decoder = StreamDecoder()
         self.stats = TransportStats()
+        self._line_buffer = b""
 
     @property
     def connected(self) -> bool:
@@ -96,6 +99,14 @@ class Transport:
         messages = self.decoder.feed(self._read(timeout_s))
         self.stats.received += len(messages)
         return messages
+
+    def read_lines(self, timeout_s: float = 0.0) -> list[bytes]:
+        """The complete text lines that arrived (waiting up to ``timeout_s`` for the first bytes), for a link that
+        carries text instead of protocol frames (a gyro's rates); never raises for link errors. A line ends at
+        ``\\n``; an unfinished one waits for the next read (at most :data:`MAX_LINE_BYTES` of it are kept)."""
+        lines = (self._line_buffer + self._read(timeout_s)).split(b"\n")
+        self._line_buffer = lines.pop()[-MAX_LINE_BYTES:]
+        return lines
 
     def close(self) -> None:
         """Release the link; safe to call twice."""
@@ -247,7 +258,14 @@ class UdpTransport(Transport):
             log.warning("UDP send to %s failed: %s", self.spec, exc)
             return False
 
+    def read_lines(self, timeout_s: float = 0.0) -> list[bytes]:
+        """As :meth:`Transport.read_lines`, but a datagram is whole: its last line needs no ``\\n``."""
+        return [line for datagram in self._datagrams(timeout_s) for line in datagram.split(b"\n")]
+
     def _read(self, timeout_s: float) -> bytes:
+        return b"".join(self._datagrams(timeout_s))
+
+    def _datagrams(self, timeout_s: float) -> list[bytes]:
         chunks = []
         try:
             ready, _, _ = select.select([self._sock], [], [], max(timeout_s, 0.0))
@@ -261,7 +279,7 @@ class UdpTransport(Transport):
             pass
         except OSError as exc:
             self.stats.last_error = str(exc)
-        return b"".join(chunks)
+        return chunks
 
     def reply(self, message: Message) -> bool:
         """Listener only: send ``message`` back to whoever sent the last datagram."""
@@ -289,7 +307,7 @@ class SerialTransport(Transport):
 
     def __init__(self, port: str, baudrate: int = DEFAULT_BAUD, *,
                  reconnect_interval_s: float = DEFAULT_RECONNECT_INTERVAL_S,
-                 write_timeout_s: float = DEFAULT_WRITE_TIMEOUT_S) -> None:
+                 write_timeout_s: float = DEFAULT_WRITE_TIMEOUT_S, field: str = "--send") -> None:
         super().__init__()
         import serial  # pyserial is a core dependency; imported here so that `import transport` stays light
 
@@ -306,7 +324,7 @@ class SerialTransport(Transport):
         try:
             self._ser = self._open()
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise InputError(f"cannot open serial port {port}: {exc}", field="--send",
+            raise InputError(f"cannot open serial port {port}: {exc}", field=field,
                              hint="check the cable and the port name (ls /dev/ttyUSB* /dev/ttyACM*) and that you "
                                   "may use it (group dialout)") from None
 
@@ -394,6 +412,34 @@ class SerialTransport(Transport):
                 self._ser = None
 
 
+def _parse_spec(spec: str, field: str, *, min_port: int = 1) -> tuple[str, str, int]:
+    """``(kind, host or serial port, port or baud)`` of a link spec; :class:`InputError` naming ``field``."""
+    kind, sep, rest = spec.partition(":")
+    kind = kind.strip().lower()
+    if not sep:
+        raise InputError(f"link spec {spec!r} has no kind", field=field, hint=SPEC_HELP)
+    if kind == "memory":
+        return kind, "", 0
+    if kind == "udp":
+        host, sep, port_text = rest.rpartition(":")
+        host = host.strip("[]")
+        if not sep or not host or not port_text.isdigit() or not min_port <= int(port_text) < 65536:
+            raise InputError(f"UDP spec {spec!r} needs HOST:PORT with PORT in {min_port}..65535", field=field,
+                             hint=SPEC_HELP)
+        return kind, host, int(port_text)
+    if kind == "serial":
+        port, sep, baud_text = rest.rpartition("@")
+        if not sep:
+            port, baud_text = rest, str(DEFAULT_BAUD)
+        if not port:
+            raise InputError(f"serial spec {spec!r} names no port", field=field, hint=SPEC_HELP)
+        if not baud_text.isdigit() or int(baud_text) <= 0:
+            raise InputError(f"serial spec {spec!r}: baud rate {baud_text!r} is not a positive integer",
+                             field=field, hint=SPEC_HELP)
+        return kind, port, int(baud_text)
+    raise InputError(f"unknown link kind {kind!r} in {spec!r}", field=field, hint=SPEC_HELP)
+
+
 def open_transport(spec: str, **kwargs) -> Transport:
     """Open a link from a spec string: ``serial:PORT[@BAUD]``, ``udp:HOST:PORT``, ``memory:``.
 
@@ -403,26 +449,27 @@ def open_transport(spec: str, **kwargs) -> Transport:
     Raises:
         InputError: the spec is malformed, the host does not resolve, or the serial port does not open.
     """
-    kind, sep, rest = spec.partition(":")
-    kind = kind.strip().lower()
-    if not sep:
-        raise InputError(f"link spec {spec!r} has no kind", field="--send", hint=SPEC_HELP)
+    kind, where, number = _parse_spec(spec, "--send")
     if kind == "memory":
         return MemoryTransport()
     if kind == "udp":
-        host, sep, port_text = rest.rpartition(":")
-        host = host.strip("[]")
-        if not sep or not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
-            raise InputError(f"UDP spec {spec!r} needs HOST:PORT with PORT in 1..65535", field="--send", hint=SPEC_HELP)
-        return UdpTransport(host, int(port_text), **kwargs)
-    if kind == "serial":
-        port, sep, baud_text = rest.rpartition("@")
-        if not sep:
-            port, baud_text = rest, str(DEFAULT_BAUD)
-        if not port:
-            raise InputError(f"serial spec {spec!r} names no port", field="--send", hint=SPEC_HELP)
-        if not baud_text.isdigit() or int(baud_text) <= 0:
-            raise InputError(f"serial spec {spec!r}: baud rate {baud_text!r} is not a positive integer",
-                             field="--send", hint=SPEC_HELP)
-        return SerialTransport(port, int(baud_text), **kwargs)
-    raise InputError(f"unknown link kind {kind!r} in {spec!r}", field="--send", hint=SPEC_HELP)
+        return UdpTransport(where, number, **kwargs)
+    return SerialTransport(where, number, **kwargs)
+
+
+def open_listener(spec: str, *, field: str = "--listen") -> Transport:
+    """The receiving end of a link: ``udp:HOST:PORT`` bound there (PORT 0 picks a free one), ``serial:PORT[@BAUD]``
+    (a serial line reads both ways), ``memory:`` (a loopback; :meth:`MemoryTransport.inject` feeds it).
+
+    Raises:
+        InputError: the spec is malformed (naming ``field``), or the address cannot be bound or the port opened.
+    """
+    kind, where, number = _parse_spec(spec, field, min_port=0)
+    if kind == "memory":
+        return MemoryTransport()
+    if kind == "udp":
+        try:
+            return UdpTransport.listen(where, number)
+        except (OSError, OverflowError) as exc:
+            raise InputError(f"cannot listen on UDP {where}:{number}: {exc}", field=field, hint=SPEC_HELP) from None
+    return SerialTransport(where, number, field=field)

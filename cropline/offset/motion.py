@@ -18,12 +18,26 @@ Checked when read, with the file, the line and the column named: a header with `
 ``yaw_rate_dps`` / ``heading_deg``; at least 2 rows; finite numbers; strictly increasing times; rates within
 ±360 °/s; heading steps within ±90° between samples after unwrapping (a log with gaps or the wrong unit fails
 here rather than bending the map).
+
+**Live** (:class:`YawStream`, ``cropline offset --yaw-stream udp:0.0.0.0:5600`` or ``serial:/dev/ttyACM0@115200``):
+a gyro sends one rate per line, in °/s (positive turning right), e.g. ``0.125\n``, over UDP (one or more lines a
+datagram, the last needing no newline) or a serial line. A sender's clock is not the camera's, so each rate is
+timed when it arrives and each frame at its capture (both on ``time.perf_counter``); a frame gets the mean of the
+rates over the interval since the previous frame, each rate held until the next one arrives. A line that is not
+one finite number within ±360 °/s is counted and dropped (a noisy serial line must not stop the run). When the
+stream was silent for over :data:`STREAM_MAX_GAP_S` within the interval (the gyro stopped, a cable came out) the
+frame gets no rate, and the map is cleared, as outside a log. Arrival timing needs a live source (a camera, or
+``--play-live``): a file read as fast as it decodes has no real time to meet the rates in.
 """
 
 from __future__ import annotations
 
+import collections
 import csv
 import math
+import threading
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +48,10 @@ from cropline.fileio import read_text
 
 MAX_RATE_DPS = 360.0
 MAX_HEADING_STEP_DEG = 90.0
+#: A streamed rate is held at most this long (s): a silent gyro gives no rate rather than a stale one.
+STREAM_MAX_GAP_S = 0.25
+#: How much of a stream is kept (s): far more than any frame interval.
+STREAM_HISTORY_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -67,9 +85,110 @@ class YawRates:
         self.log = log
         self._last: float | None = None
 
-    def __call__(self, time_s: float) -> float | None:
+    def __call__(self, time_s: float, capture_s: float | None = None) -> float | None:
+        """The mean rate since the previous call, by frame time (``capture_s``, the capture instant, is not
+        needed: a log is on the video's clock)."""
         last, self._last = self._last, time_s
         return None if last is None else self.log.mean_rate_dps(last, time_s)
+
+
+@dataclass
+class YawStreamStats:
+    """What a :class:`YawStream` received, for the run's summary."""
+
+    lines: int = 0  # rates taken
+    rejected: int = 0  # lines that were not one finite rate within ±MAX_RATE_DPS
+    frames_without_rate: int = 0  # frames whose interval the stream did not cover
+
+
+class YawStream:
+    """Yaw rates streamed live from a gyro (see the module docstring), read by a background thread.
+
+    ``link``: an open :class:`~cropline.control.transport.Transport` to read text lines from
+    (:func:`~cropline.control.transport.open_listener` makes one from ``udp:HOST:PORT`` or ``serial:PORT[@BAUD]``);
+    ``None`` reads nothing (the rates come through :meth:`feed`, as in tests). ``clock`` must be the clock the
+    frames' capture instants are on (``time.perf_counter``).
+    """
+
+    def __init__(self, link=None, *, max_gap_s: float = STREAM_MAX_GAP_S, history_s: float = STREAM_HISTORY_S,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        self.link = link
+        self.max_gap_s = float(max_gap_s)
+        self.history_s = float(history_s)
+        self.clock = clock
+        self.stats = YawStreamStats()
+        self._samples: collections.deque[tuple[float, float]] = collections.deque()
+        self._lock = threading.Lock()
+        self._last: float | None = None
+        self._stop = threading.Event()
+        self._thread = None
+        if link is not None:
+            self._thread = threading.Thread(target=self._run, name="cropline-yaw-stream", daemon=True)
+            self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            lines = self.link.read_lines(0.05)
+            if lines:
+                self.feed(lines, self.clock())
+
+    def feed(self, lines: list[bytes] | str, arrival_s: float | None = None) -> None:
+        """Take text lines (``bytes`` each, or one ``str`` of lines) that arrived at ``arrival_s`` (default now)."""
+        t = self.clock() if arrival_s is None else float(arrival_s)
+        if isinstance(lines, str):
+            lines = [line.encode("utf-8", "replace") for line in lines.splitlines()]
+        for line in lines:
+            text = line.strip()
+            if not text:
+                continue
+            try:
+                rate = float(text.decode("ascii"))
+            except (UnicodeDecodeError, ValueError):
+                rate = math.nan
+            if not (math.isfinite(rate) and abs(rate) <= MAX_RATE_DPS):
+                self.stats.rejected += 1
+                continue
+            with self._lock:
+                if self._samples and t < self._samples[-1][0]:
+                    t = self._samples[-1][0]  # arrivals never go back in time
+                self._samples.append((t, rate))
+                while self._samples and self._samples[0][0] < t - self.history_s:
+                    self._samples.popleft()
+            self.stats.lines += 1
+
+    def mean_rate_dps(self, t0_s: float, t1_s: float) -> float | None:
+        """The mean of the held rates over ``[t0_s, t1_s]`` (the arrival clock); ``None`` where the interval is
+        empty or a gap in the stream longer than ``max_gap_s`` touches it (before the first rate too)."""
+        if not (math.isfinite(t0_s) and math.isfinite(t1_s) and t1_s > t0_s):
+            return None
+        with self._lock:
+            samples = np.array(self._samples, dtype=np.float64).reshape(-1, 2)
+        ts, rs = samples[:, 0], samples[:, 1]
+        first = int(np.searchsorted(ts, t0_s, side="right")) - 1  # the rate held at t0
+        last = int(np.searchsorted(ts, t1_s, side="right")) - 1  # ... and at t1
+        if first < 0:
+            return None
+        edges = np.concatenate(([t0_s], ts[first + 1:last + 1], [t1_s]))
+        if t0_s - ts[first] > self.max_gap_s or np.max(np.diff(edges)) > self.max_gap_s:
+            return None
+        return float(np.sum(rs[first:last + 1] * np.diff(edges)) / (t1_s - t0_s))
+
+    def __call__(self, time_s: float, capture_s: float | None = None) -> float | None:
+        """The mean rate since the previous call's capture instant (``capture_s``; now when not given)."""
+        t = self.clock() if capture_s is None else float(capture_s)
+        last, self._last = self._last, t
+        rate = None if last is None else self.mean_rate_dps(last, t)
+        if rate is None and last is not None:
+            self.stats.frames_without_rate += 1
+        return rate
+
+    def close(self) -> None:
+        """Stop the reader and close the link; safe to call twice."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        if self.link is not None:
+            self.link.close()
 
 
 def _number(text: str, path: Path, line: int, column: str) -> float:

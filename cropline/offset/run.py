@@ -279,13 +279,14 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                send: Callable[[FrameResult], None] | None = None, progress: bool = True,
                ground_truth_csv: Path | None = None, live: bool | None = None,
                play_fps: float | None = None, observers: list[RunObserver] | None = None,
-               yaw_rates: Callable[[float], float | None] | None = None) -> RunSummary:
+               yaw_rates: Callable[[float, float], float | None] | None = None) -> RunSummary:
     """Process ``source`` into ``out_dir``; returns the summary (also written there as ``summary.json``).
 
     ``live`` (default: the source's own ``live`` attribute) processes the newest frame and counts dropped ones;
     ``play_fps`` plays a file as a live source at that rate. ``observers`` watch the run (:class:`RunObserver`).
-    ``yaw_rates``: the tractor's mean yaw rate since the previous processed frame, by frame time
-    (:class:`cropline.offset.motion.YawRates`), for the ground-plane pipeline's ground map.
+    ``yaw_rates(time_s, capture_s)``: the tractor's mean yaw rate since the previous processed frame, by frame
+    time (:class:`cropline.offset.motion.YawRates`, a log) or capture instant (:class:`~cropline.offset.motion.
+    YawStream`, a live gyro), for the ground-plane pipeline's ground map.
     See the module docstring for what a killed run keeps.
     """
     from tqdm import tqdm
@@ -374,7 +375,7 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                 else:
                     frame_error = frame.error
                 try:
-                    motion = {} if yaw_rates is None else {"yaw_rate_dps": yaw_rates(frame.time_s)}
+                    motion = {} if yaw_rates is None else {"yaw_rate_dps": yaw_rates(frame.time_s, item.capture_s)}
                     result = pipeline.process(image, frame.time_s, frame.index, frame.decode_ms, frame_error, **motion)
                     consecutive_errors = 0
                 except Exception as exc:  # noqa: BLE001 - recorded per frame; the run goes on
@@ -475,6 +476,12 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
         if callable(stats):
             with contextlib.suppress(Exception):
                 summary.handoff = dict(stats())
+        yaw_stats = getattr(yaw_rates, "stats", None)  # a live gyro stream: what it sent, what it missed
+        if yaw_stats is not None:
+            summary.extra["yaw_stream"] = asdict(yaw_stats)
+            if yaw_stats.frames_without_rate:
+                summary.warnings.append(f"yaw stream: {yaw_stats.frames_without_rate} frames without a rate (the "
+                                        f"stream was silent; the ground map was cleared)")
         try:
             plot_run(folder / "offsets.csv", folder / "offset_plot.png", f"cropline offset: {source.description}",
                      ground_truth_csv)

@@ -71,6 +71,50 @@ def test_ground_map_from_the_drives_yaw_log(drive: Path, tmp_path: Path) -> None
     assert summary["config"]["ground_map_m"] == 2.0
 
 
+def test_ground_map_from_a_live_yaw_stream(drive: Path, tmp_path: Path) -> None:
+    """``--yaw-stream udp:...`` with the drive played live: a sender streams the drive's yaw rate (from its
+    heading log) at 100 Hz while the frames come; the map fills as with the log, and the summary counts the
+    stream's lines."""
+    import socket
+    import threading
+    import time
+
+    from cropline.offset.motion import read_yaw_log
+
+    log = read_yaw_log(drive / "yaw.csv")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:  # a free port (freed again for the run)
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    stop = threading.Event()
+
+    def send() -> None:
+        t0 = time.monotonic()
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            while not stop.is_set():
+                t = (time.monotonic() - t0) % float(log.time_s[-1])
+                rate = log.mean_rate_dps(max(t - 0.01, 0.0), t + 0.01) or 0.0
+                tx.sendto(f"{rate:.4f}\n".encode(), ("127.0.0.1", port))
+                time.sleep(0.01)
+
+    sender = threading.Thread(target=send, daemon=True)
+    sender.start()
+    try:
+        run = tmp_path / "live"
+        result = CliRunner().invoke(cli, ["offset", str(drive / "drive.mp4"), "--calib", str(drive / "camera.yaml"),
+                                          "--speed-kmh", "2.25", "--out", str(run), "--quiet", "--no-video",
+                                          "--play-live", "30", "--yaw-stream", f"udp:127.0.0.1:{port}",
+                                          "--ground-map-m", "2"])
+    finally:
+        stop.set()
+        sender.join(timeout=2)
+    assert result.exit_code == 0, result.output
+    mapped = [int(r["map_points"]) for r in csv.DictReader(open(run / "offsets.csv"))]
+    summary = json.loads((run / "summary.json").read_text())
+    assert max(mapped) > 10, mapped
+    assert summary["extra"]["yaw_stream"]["lines"] > 50 and summary["config"]["yaw_stream"].startswith("udp:")
+    assert summary["states"].get("tracking", 0) >= len(mapped) - 3
+
+
 def test_reduced_working_resolution_tracks_the_row(drive: Path, tmp_path: Path) -> None:
     """``--work-scale 0.5`` (segment a half-size copy, points on its mask, mapped back) still tracks the drive; with
     a network it is refused with one line (a network's working size is ``--img``)."""

@@ -94,3 +94,88 @@ def test_offset_cli_refuses_a_yaw_log_without_calibration_or_a_bad_one(tmp_path:
         r = CliRunner().invoke(cli, ["offset", str(video), "--out", str(out), "--quiet", "--no-video", *extra])
         assert r.exit_code == 2 and message in r.output, r.output
         assert "Traceback" not in r.output and not out.exists()
+
+
+def test_a_yaw_stream_gives_the_mean_of_the_held_rates_over_each_interval() -> None:
+    """Rates timed on arrival, each held until the next: a constant, a step (the mean over an interval that
+    straddles it is the time-weighted one), a silent stream (no rate, not a stale one), and lines that are not
+    rates (counted, never raised)."""
+    from cropline.offset.motion import YawStream
+
+    stream = YawStream(max_gap_s=0.25)
+    for k in range(100):  # 2 °/s at 100 Hz over [0, 1), then 4 °/s over [1, 1.5)
+        stream.feed(f"{2.0 if k < 50 else 4.0}\n", arrival_s=0.01 * k * 2 if k < 50 else 1.0 + 0.01 * (k - 50))
+    assert stream.mean_rate_dps(0.2, 0.5) == pytest.approx(2.0)
+    assert stream.mean_rate_dps(0.9, 1.1) == pytest.approx(3.0)  # half at 2, half at 4 (held from 1.0)
+    assert stream.mean_rate_dps(-0.5, 0.1) is None  # before the first rate
+    assert stream.mean_rate_dps(1.4, 1.9) is None  # the stream went silent at 1.49
+    assert stream.mean_rate_dps(0.5, 0.5) is None
+    stream.feed([b"abc", b"nan", b"1e9", b"\xff\xfe", b"  ", b"-1.5"], arrival_s=1.5)
+    assert stream.stats.rejected == 4 and stream.stats.lines == 101
+    assert stream.mean_rate_dps(1.45, 1.55) == pytest.approx(0.5 * 4.0 + 0.5 * -1.5)
+    # frame by frame on the capture clock: the first frame has no previous one; a silent interval is counted
+    assert stream(0.0, capture_s=0.1) is None
+    assert stream(0.033, capture_s=0.4) == pytest.approx(2.0)
+    assert stream(0.066, capture_s=1.9) is None and stream.stats.frames_without_rate == 1
+
+
+def test_a_yaw_stream_over_udp(tmp_path: Path) -> None:
+    """A datagram may hold several lines, and its last needs no newline; the reader thread times them."""
+    import socket
+    import time
+
+    from cropline.control.transport import open_listener
+    from cropline.offset.motion import YawStream
+
+    link = open_listener("udp:127.0.0.1:0", field="--yaw-stream")
+    stream = YawStream(link)
+    try:
+        host, port = link.local_address
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            tx.sendto(b"1.5", (host, port))
+            tx.sendto(b"2.5\n3.5\n", (host, port))
+            tx.sendto(b"bad\n", (host, port))
+        deadline = time.monotonic() + 5.0
+        while stream.stats.lines + stream.stats.rejected < 4 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert stream.stats.lines == 3 and stream.stats.rejected == 1
+    finally:
+        stream.close()
+        stream.close()  # twice is fine
+
+
+@pytest.mark.parametrize(("spec", "match"), [("udp:127.0.0.1", "needs HOST:PORT"), ("tcp:1.2.3.4:5", "unknown link"),
+                                             ("serial:", "names no port"), ("udp:no.such.host.invalid:5600",
+                                                                            "cannot listen")])
+def test_a_bad_yaw_stream_spec_is_named(spec: str, match: str) -> None:
+    from cropline.control.transport import open_listener
+
+    with pytest.raises(InputError, match=match) as err:
+        open_listener(spec, field="--yaw-stream")
+    assert err.value.field == "--yaw-stream"
+
+
+def test_offset_cli_refuses_a_yaw_stream_it_cannot_time(tmp_path: Path) -> None:
+    """One line, exit 2, nothing written: a stream needs a live source, --calib and --speed-kmh, and not a log
+    beside it; a bad link is named."""
+    import cv2
+
+    video = tmp_path / "v.mp4"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 10, (160, 120))
+    for _ in range(3):
+        writer.write(np.full((120, 160, 3), (60, 120, 80), np.uint8))
+    writer.release()
+    log = _write(tmp_path, "time_s,yaw_rate_dps\n0,0\n1,0\n")
+    calib = str(REPO / "calibration" / "d435_paper.yaml")
+    ok = ["--calib", calib, "--speed-kmh", "3"]
+    cases = [
+        (["--yaw-stream", "udp:127.0.0.1:0", *ok], "needs a live source"),
+        (["--yaw-stream", "udp:127.0.0.1:0", "--play-live", "10"], "needs --calib and --speed-kmh"),
+        (["--yaw-stream", "udp:127.0.0.1:0", "--yaw-log", str(log), *ok], "give one"),
+        (["--yaw-stream", "udp:127.0.0.1", "--play-live", "10", *ok], "--yaw-stream"),
+    ]
+    for i, (extra, message) in enumerate(cases):
+        out = tmp_path / f"out{i}"
+        r = CliRunner().invoke(cli, ["offset", str(video), "--out", str(out), "--quiet", "--no-video", *extra])
+        assert r.exit_code == 2 and message in r.output, r.output
+        assert "Traceback" not in r.output and not out.exists()
