@@ -228,29 +228,19 @@ def estimate_row_pattern(xy_mm: np.ndarray, weight: np.ndarray, cfg: RowFitConfi
     wx = w * np.exp((2j * np.pi / s) * x)
     ky = (-2j * np.pi / s) * y
     resultant = np.exp(np.multiply.outer(slopes, ky)) @ wx
-    best = int(np.argmax(np.abs(resultant)))
-    # refine the slope by golden-section search within one grid step of the best candidate
-    step = math.radians(cfg.heading_step_deg)
-    best_angle = math.atan(slopes[best])
-    lo, hi = math.tan(best_angle - step), math.tan(best_angle + step)
-
-    def conc(b: float) -> float:
-        return float(abs(np.exp(b * ky) @ wx))
-
-    g = (math.sqrt(5) - 1) / 2
-    a, b = min(lo, hi), max(lo, hi)
-    c1, c2 = b - g * (b - a), a + g * (b - a)
-    f1, f2 = conc(c1), conc(c2)
-    for _ in range(30):
-        if f1 > f2:
-            b, c2, f2 = c2, c1, f1
-            c1 = b - g * (b - a)
-            f1 = conc(c1)
-        else:
-            a, c1, f1 = c1, c2, f2
-            c2 = a + g * (b - a)
-            f2 = conc(c2)
-    slope = 0.5 * (a + b)
+    conc = np.abs(resultant)
+    best = int(np.argmax(conc))
+    # the peak between grid angles: the vertex of the parabola through the best and its neighbours (the
+    # concentration is smooth over a grid step; the joint fit refines the slope from here on). A golden-section
+    # search to 1e-7 of a step cost 32 more resultants, 0.16 ms a frame, for the same fit to its stop tolerance.
+    angle = math.radians(float(angles[best]))
+    if 0 < best < len(angles) - 1:
+        y0, y1, y2 = conc[best - 1], conc[best], conc[best + 1]
+        curv = y0 - 2 * y1 + y2
+        if curv < 0:
+            angle += math.radians(float(angles[best + 1] - angles[best])) * float(
+                np.clip(0.5 * (y0 - y2) / curv, -1.0, 1.0))
+    slope = math.tan(angle)
     r = np.exp(slope * ky) @ wx
     phase_x0 = float(np.angle(r) / (2 * np.pi) * s)
     return phase_x0, float(slope), float(abs(r))
