@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cropline.rows.fit import RowCurveTractor, RowFit, _solve_small
+from cropline.rows.fit import RowCurveTractor, RowFit, _solve_small, inverse_normal_matrix
 
 #: Heights the estimator may report (mm): below the soil by a little (a drooping leaf's tip as the anchor) to a
 #: tall crop.
@@ -145,7 +145,7 @@ def _height_step(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: RowFit, row
     n = int(np.count_nonzero(good))
     sigma2 = float((tw * res**2).sum() / tw.sum()) * n / max(n - len(cols), 1)
     ata = (a * tw[:, None]).T @ a
-    cov = np.linalg.pinv(ata) * sigma2 * tw.sum() / n
+    cov = inverse_normal_matrix(ata) * sigma2 * tw.sum() / n
     dh = float(sol[-1])
     std = float(math.sqrt(max(cov[-1, -1], 0.0)))
     h = assumed_height_mm + dh

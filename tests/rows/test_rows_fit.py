@@ -100,3 +100,22 @@ def test_small_solver_matches_numpy_and_refuses_singular_systems() -> None:
         bad = np.eye(n)
         bad[0, 0] = np.nan
         assert _solve_small(bad.tolist(), [1.0] * n) is None
+
+
+def test_the_normal_matrix_inverse_is_the_pseudo_inverse_where_it_matters():
+    """``inverse_normal_matrix``: ``inv`` on well-conditioned normal matrices (the same as ``pinv`` within 1e-9),
+    the pseudo-inverse of singular and degenerate ones (no inf, no exception)."""
+    from cropline.rows.fit import inverse_normal_matrix
+
+    rng = np.random.default_rng(3)
+    for n in (2, 3, 4):
+        for _ in range(200):
+            a = rng.normal(size=(int(rng.integers(n, 40)), n)) * rng.uniform(1e-3, 1e3, n)
+            m = a.T @ a
+            ref = np.linalg.pinv(m)
+            assert np.abs(inverse_normal_matrix(m) - ref).max() <= 1e-9 * np.abs(ref).max()
+    ones = np.ones((2, 2))
+    np.testing.assert_allclose(inverse_normal_matrix(ones), np.linalg.pinv(ones))
+    assert np.array_equal(inverse_normal_matrix(np.zeros((3, 3))), np.zeros((3, 3)))
+    nearly = np.diag([1.0, 1e-12])
+    np.testing.assert_allclose(inverse_normal_matrix(nearly), np.linalg.pinv(nearly))
