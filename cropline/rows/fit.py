@@ -533,14 +533,18 @@ def _curve_start(xy: np.ndarray, w: np.ndarray, line: _JointSolution, cfg: RowFi
     span = float(np.quantile(y, 0.95)) if len(y) else 1.0
     # a step that moves the far points by a tenth of the spacing
     k_step = max(0.2 * s / max(span, 1000.0) ** 2, kmax / 60.0)
-    kappas = np.arange(-kmax, kmax + 1e-15, k_step)
-    d_slope = np.tan(np.radians(np.arange(-2.0, 2.0 + 1e-9, 0.25)))
+    n_k = int(np.floor(2 * kmax / k_step + 1e-9)) + 1
+    kappas = -kmax + k_step * np.arange(n_k)
+    # slope offsets δ: ±tan 2° in 16 equal steps (≈ 0.25° each)
+    d_step = math.tan(math.radians(2.0)) / 8
+    d_slope = d_step * np.arange(-8, 9)
     # the phasor of X − slope·Y − ½κY², slope = p₁ − κ·ȳ + δ, factorises into one of X − p₁·Y, one of
-    # κ·(ȳ·Y − ½Y²) and one of −δ·Y: the (κ, δ) grid of resultants is one matrix product
+    # κ·(ȳ·Y − ½Y²) and one of −δ·Y: the (κ, δ) grid of resultants is one matrix product. Both grids are
+    # uniform, so their phasors are powers of one step's (a running product: a tenth of the exponentials)
     k2 = 2j * np.pi / s
     base = wn * np.exp(k2 * (x - line.p[1] * y))
-    bend = np.exp(np.multiply.outer(kappas, k2 * (y_mean * y - 0.5 * y * y)))
-    tilt = np.exp(np.multiply.outer(-k2 * y, d_slope))
+    bend = _phasor_powers(kappas[0] * k2 * (y_mean * y - 0.5 * y * y), k_step * k2 * (y_mean * y - 0.5 * y * y), n_k)
+    tilt = _phasor_powers(-8 * d_step * -k2 * y, d_step * -k2 * y, len(d_slope)).T
     r = (bend * base) @ tilt
     # the first best (κ, then δ), as a scan over κ keeping a strictly better one would find
     i, j = divmod(int(np.argmax(np.abs(r))), len(d_slope))
@@ -551,6 +555,18 @@ def _curve_start(xy: np.ndarray, w: np.ndarray, line: _JointSolution, cfg: RowFi
     x_line = line.p[0] + line.p[1] * y_mean
     x_curve = phase + slope * y_mean + 0.5 * kap * y_mean**2
     return np.array([phase + round((x_line - x_curve) / s) * s, slope, kap])
+
+
+def _phasor_powers(first: np.ndarray, step: np.ndarray, count: int) -> np.ndarray:
+    """``exp(first + k·step)`` for ``k = 0 … count − 1``, shape ``(count, len(first))``, as a running product of
+    ``exp(step)``: two complex exponentials per column instead of ``count`` (a quarter of the time for 17 rows;
+    ~1e-15 relative error per step)."""
+    out = np.empty((count, len(first)), dtype=np.complex128)
+    out[0] = np.exp(first)
+    z = np.exp(step)
+    for k in range(1, count):
+        np.multiply(out[k - 1], z, out=out[k])
+    return out
 
 
 def _fit_curve(xy: np.ndarray, w: np.ndarray, line: _JointSolution, cfg: RowFitConfig,
