@@ -204,6 +204,14 @@ def build_cases(root: Path) -> list[Case]:
         p.write_text(text) if isinstance(text, str) else p.write_bytes(text)
         cases.append(Case("offset", ["offset", str(video), "--calib", str(PAPER_CAM), "--speed-kmh", "3", "--yaw-log",
                                      str(p), "--out", out(), "--quiet", "--no-video"], "refuse", f"--yaw-log: {name}"))
+    live = ["--calib", str(PAPER_CAM), "--speed-kmh", "3", "--play-live", "30", "--quiet", "--no-video"]
+    for spec in ("udp:127.0.0.1", "udp:127.0.0.1:99999", "udp:no.such.host.invalid:5600", "tcp:1.2.3.4:5",
+                 "serial:", "serial:/dev/nonexistent-tty@115200", "serial:/dev/null@-5", "udp::", "", "\x00"):
+        cases.append(Case("offset", ["offset", str(video), "--yaw-stream", spec, *live, "--out", out()], "refuse",
+                          f"--yaw-stream: {spec!r}"))
+    cases.append(Case("offset", ["offset", str(video), "--yaw-stream", "udp:127.0.0.1:0", "--calib", str(PAPER_CAM),
+                                 "--speed-kmh", "3", "--out", out(), "--quiet"], "refuse",
+                      "--yaw-stream on a file read as fast as it decodes"))
     for name, text in {"non-ASCII": "$GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W*6A\n\xff\xfe"
                        "\n", "latitude 91": "$GPGGA,123519,9107.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\n",
                        "binary": "\x00\x01" * 500}.items():
