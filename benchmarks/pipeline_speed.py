@@ -153,8 +153,9 @@ def child(args: argparse.Namespace) -> None:
         def make(kind: str = kind, video: Path = video, speed: float | None = speed):
             if kind == "calib":
                 model = load_camera_file(video.parent / "camera.yaml").model()
-                return OffsetPipeline(ClassicalDetector(), model, PipelineConfig(speed_mps=speed))
-            return ImageSpacePipeline(ClassicalDetector())
+                return OffsetPipeline(ClassicalDetector(work_scale=args.work_scale), model,
+                                      PipelineConfig(speed_mps=speed))
+            return ImageSpacePipeline(ClassicalDetector(work_scale=args.work_scale))
 
         warm = make()
         for i, img in enumerate(frames[:args.warmup]):
@@ -280,6 +281,8 @@ def main() -> None:
     ap.add_argument("--drives", type=Path, default=ROOT / "runs" / "pipeline_speed_drives")
     ap.add_argument("--no-video", action="store_true", help="skip the real video even if present")
     ap.add_argument("--cpu-time", action="store_true", help="table thread CPU time instead of wall time")
+    ap.add_argument("--work-scale", type=float, default=1.0,
+                    help="the classical detector's working resolution (cropline offset --work-scale)")
     ap.add_argument("--overlay", nargs="+", default=None, metavar="FILE",
                     help="new = the reference with only these working-tree files (paths from the repository root, "
                          "under cropline/) instead of the whole working tree: leaves out others' unfinished edits")
@@ -298,7 +301,7 @@ def main() -> None:
     loads = [os.getloadavg()[0]]
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average "
           f"{loads[0]:.1f}; OpenCV {cv2.__version__}, NumPy {np.__version__}; ref {args.ref} vs working tree; "
-          f"{args.rounds} rounds, interleaved")
+          f"{args.rounds} rounds, interleaved; work scale {args.work_scale:g} (the detector's sub-stages: full size)")
     summary: dict = {"ref": args.ref, "rounds": args.rounds, "threads": {}}
     with tempfile.TemporaryDirectory() as tmp:
         src = {"ref": extract(args.ref, Path(tmp) / "ref"), "new": ROOT}
@@ -313,7 +316,8 @@ def main() -> None:
                 for variant in ("ref", "new") if r % 2 == 0 else ("new", "ref"):
                     out = Path(tmp) / f"{variant}_{threads}_{r}.npz"
                     cmd = [sys.executable, __file__, "--child", "--src", str(src[variant]), "--out", str(out),
-                           "--threads", str(threads), "--warmup", str(args.warmup), "--drives", str(args.drives)]
+                           "--threads", str(threads), "--warmup", str(args.warmup), "--drives", str(args.drives),
+                           "--work-scale", str(args.work_scale)]
                     cmd += (["--frames", str(args.frames)] if args.frames else []) + (
                         ["--no-video"] if args.no_video else []) + (["--cpu-time"] if args.cpu_time else [])
                     subprocess.run(cmd, check=True, cwd=tmp)
