@@ -65,8 +65,9 @@ def test_modes() -> None:
 
 
 def test_shipped_model_counts_a_whole_plot_when_sliced() -> None:
-    """A real 2000x500 maize_uav plot: whole, the drone model finds under half the plants; sliced, about every
-    plant."""
+    """A real 2000x500 maize_uav plot: whole (shrunk to the network's input), the drone model misses over a
+    quarter of the plants; sliced like its training tiles, it counts within 20 %, and its error is under a third
+    of the whole image's."""
     if not PLOTS.is_dir():
         pytest.skip(f"needs the shared maize_uav data at {PLOTS}")
     import cv2
@@ -82,7 +83,8 @@ def test_shipped_model_counts_a_whole_plot_when_sliced() -> None:
         truth = len((PLOTS / "points" / f"{plot}.txt").read_text().split())
         whole, cut = len(base(image)), len(sliced(image))
         assert sliced.last_tiles >= 4
-        assert whole < 0.6 * truth and abs(cut - truth) <= 0.2 * truth, (plot, whole, cut, truth)
+        assert whole < 0.75 * truth and abs(cut - truth) <= 0.2 * truth, (plot, whole, cut, truth)
+        assert abs(cut - truth) < (truth - whole) / 3, (plot, whole, cut, truth)
 
 
 def test_val_slices_whole_plots_and_counts_them(tmp_path: Path) -> None:
