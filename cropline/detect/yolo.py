@@ -40,10 +40,12 @@ alone; an integer sets it (process-wide: torch has no per-model pool).
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import os
 import warnings
 from collections import OrderedDict
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Literal
@@ -181,10 +183,9 @@ class YoloDetector:
         eager ``eager`` within :data:`JIT_MATCH_ATOL_PX`, else the plain frozen graph is used."""
         fusion = [True, False] if ONEDNN_FUSION and self.device.type == "cpu" else [False]
         for fused in fusion:
-            before = torch.jit.onednn_fusion_enabled()
             try:
-                torch.jit.enable_onednn_fusion(fused)
-                with warnings.catch_warnings():  # the head's per-shape grid is a constant of this shape's graph
+                with _onednn_fusion() if fused else contextlib.nullcontext(), warnings.catch_warnings():
+                    # the head's per-shape grid is a constant of this shape's graph
                     warnings.simplefilter("ignore", torch.jit.TracerWarning)
                     for kind in (DeprecationWarning, FutureWarning):  # TorchScript is frozen upstream, not gone
                         warnings.simplefilter("ignore", kind)
@@ -193,8 +194,6 @@ class YoloDetector:
                         out = graph(x)
             except Exception:  # noqa: BLE001 - this variant does not work on this torch/CPU
                 continue
-            finally:
-                torch.jit.enable_onednn_fusion(before)
             if out.shape == eager.shape and float((out - eager).abs().max()) <= JIT_MATCH_ATOL_PX:
                 return graph, out
         return None, eager
@@ -231,6 +230,18 @@ class YoloDetector:
             lb, x = self.preprocess(image_bgr)
             prediction = self.forward_input(x)
         return postprocess(prediction[0], lb, self.nms, self.names)
+
+
+@contextlib.contextmanager
+def _onednn_fusion() -> Iterator[None]:
+    """torch's process-wide oneDNN Graph fusion flag on inside the block, restored after (also when the block
+    raises); a torch without the flag raises here, before anything is traced."""
+    before = torch.jit.onednn_fusion_enabled()
+    torch.jit.enable_onednn_fusion(True)
+    try:
+        yield
+    finally:
+        torch.jit.enable_onednn_fusion(before)
 
 
 def load_detector(path: str | Path, **kwargs) -> YoloDetector:

@@ -114,6 +114,15 @@ def test_a_fused_graph_that_fails_or_disagrees_gives_way_to_the_plain_frozen_one
         np.testing.assert_allclose(plain.forward_input(x), eager.forward_input(x), rtol=1e-4, atol=1e-4)
     assert True in asked and plain.jit and not isinstance(plain._graphs[tuple(x.shape)], int)
     assert not torch.jit.onednn_fusion_enabled()
+
+    def missing() -> bool:  # a torch without the flag at all
+        raise AttributeError("module 'torch.jit' has no attribute 'onednn_fusion_enabled'")
+
+    monkeypatch.setattr(torch.jit, "onednn_fusion_enabled", missing)
+    bare = YoloDetector.from_checkpoint(path, threads=None)
+    for _ in range(yolo.JIT_AFTER_CALLS + 1):
+        np.testing.assert_allclose(bare.forward_input(x), eager.forward_input(x), rtol=1e-4, atol=1e-4)
+    assert bare.jit and not isinstance(bare._graphs[tuple(x.shape)], int)
     monkeypatch.setattr(yolo, "JIT_MATCH_ATOL_PX", -1.0)  # nothing can match: stay eager
     strict = YoloDetector.from_checkpoint(path, threads=None)
     for _ in range(yolo.JIT_AFTER_CALLS + 1):
