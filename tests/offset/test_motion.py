@@ -70,9 +70,8 @@ def test_binary_yaw_log(tmp_path: Path) -> None:
         read_yaw_log(path)
 
 
-def test_offset_cli_refuses_a_yaw_log_without_calibration_or_a_bad_one(tmp_path: Path) -> None:
-    """One line, exit 2, nothing written: --yaw-log needs --calib and --speed-kmh, and a bad log fails before any
-    frame is read."""
+def _tiny_video(tmp_path: Path) -> Path:
+    """Three flat green 160 × 120 frames: enough for the CLI to open the source, never to track."""
     import cv2
 
     video = tmp_path / "v.mp4"
@@ -80,6 +79,13 @@ def test_offset_cli_refuses_a_yaw_log_without_calibration_or_a_bad_one(tmp_path:
     for _ in range(3):
         writer.write(np.full((120, 160, 3), (60, 120, 80), np.uint8))
     writer.release()
+    return video
+
+
+def test_offset_cli_refuses_a_yaw_log_without_calibration_or_a_bad_one(tmp_path: Path) -> None:
+    """One line, exit 2, nothing written: --yaw-log needs --calib and --speed-kmh, and a bad log fails before any
+    frame is read."""
+    video = _tiny_video(tmp_path)
     good = _write(tmp_path, "time_s,yaw_rate_dps\n0,0\n1,0\n")
     bad = _write(tmp_path, "time_s,yaw_rate_dps\n0,0\n0,0\n", "bad.csv")
     calib = str(REPO / "calibration" / "d435_paper.yaml")
@@ -158,13 +164,7 @@ def test_a_bad_yaw_stream_spec_is_named(spec: str, match: str) -> None:
 def test_offset_cli_refuses_a_yaw_stream_it_cannot_time(tmp_path: Path) -> None:
     """One line, exit 2, nothing written: a stream needs a live source, --calib and --speed-kmh, and not a log
     beside it; a bad link is named."""
-    import cv2
-
-    video = tmp_path / "v.mp4"
-    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 10, (160, 120))
-    for _ in range(3):
-        writer.write(np.full((120, 160, 3), (60, 120, 80), np.uint8))
-    writer.release()
+    video = _tiny_video(tmp_path)
     log = _write(tmp_path, "time_s,yaw_rate_dps\n0,0\n1,0\n")
     calib = str(REPO / "calibration" / "d435_paper.yaml")
     ok = ["--calib", calib, "--speed-kmh", "3"]
