@@ -67,6 +67,7 @@ class Transport:
         self.decoder = StreamDecoder()
         self.stats = TransportStats()
         self._line_buffer = b""
+        self._line_start = False  # whether the next line read begins at a line start (see read_lines)
 
     @property
     def connected(self) -> bool:
@@ -103,9 +104,16 @@ class Transport:
     def read_lines(self, timeout_s: float = 0.0) -> list[bytes]:
         """The complete text lines that arrived (waiting up to ``timeout_s`` for the first bytes), for a link that
         carries text instead of protocol frames (a gyro's rates); never raises for link errors. A line ends at
-        ``\\n``; an unfinished one waits for the next read (at most :data:`MAX_LINE_BYTES` of it are kept)."""
+        ``\\n``; an unfinished one waits for the next read. A byte stream is joined mid-line (``0.125`` read from
+        its ``25``): so the first line is dropped, and so is a line cut to its last :data:`MAX_LINE_BYTES`."""
         lines = (self._line_buffer + self._read(timeout_s)).split(b"\n")
-        self._line_buffer = lines.pop()[-MAX_LINE_BYTES:]
+        tail = lines.pop()
+        self._line_buffer = tail[-MAX_LINE_BYTES:]
+        if not self._line_start and lines:
+            lines = lines[1:]  # the line the reading began in, or the rest of a cut one
+            self._line_start = True
+        if len(tail) > MAX_LINE_BYTES:
+            self._line_start = False
         return lines
 
     def close(self) -> None:

@@ -201,3 +201,35 @@ def test_serial_after_close_stays_closed() -> None:
     tx.close()
     assert tx.send(OffsetMessage(offset_mm=1.0)) is False
     assert tx.reconnect() is False and not tx.connected
+
+
+def test_text_lines_from_a_byte_stream_start_at_a_line_start() -> None:
+    """``read_lines`` on a byte stream (serial, memory): the line the reading began in is dropped (``0.125`` read
+    from its ``25`` must not become 25 °/s), an unfinished line waits for its newline, and a line cut to its last
+    ``MAX_LINE_BYTES`` is dropped too; a UDP datagram is whole, its last line needing no newline."""
+    import socket
+
+    from cropline.control.transport import MAX_LINE_BYTES, MemoryTransport, open_listener
+
+    link = MemoryTransport()
+    link.inject(b"25\n0.5\n1.5")
+    assert link.read_lines() == [b"0.5"]
+    link.inject(b"\n")
+    assert link.read_lines() == [b"1.5"]
+    link.inject(b"9" * (MAX_LINE_BYTES + 50))
+    assert link.read_lines() == []
+    link.inject(b"12.5\n-7\n")
+    assert link.read_lines() == [b"-7"]
+    udp = open_listener("udp:127.0.0.1:0")
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            tx.sendto(b"0.25", udp.local_address)
+            tx.sendto(b"1\n2\n", udp.local_address)
+        got = []
+        for _ in range(100):
+            got += [line for line in udp.read_lines(0.05) if line]
+            if len(got) >= 3:
+                break
+        assert got == [b"0.25", b"1", b"2"]
+    finally:
+        udp.close()
