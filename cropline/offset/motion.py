@@ -21,10 +21,10 @@ here rather than bending the map).
 
 **Live** (:class:`YawStream`, ``cropline offset --yaw-stream udp:0.0.0.0:5600`` or ``serial:/dev/ttyACM0@115200``):
 a gyro sends one rate per line, in °/s (positive turning right), e.g. ``0.125\n``, over UDP (one or more lines a
-datagram, the last needing no newline) or a serial line (the line it is joined in the middle of is
-dropped). A sender's clock is not the camera's, so each rate is
-timed when it arrives and each frame at its capture (both on ``time.perf_counter``); a frame gets the mean of the
-rates over the interval since the previous frame, each rate held until the next one arrives. A line that is not
+datagram, the last needing no newline) or a serial line (the line the reading joins mid-way is dropped). A
+sender's clock is not the camera's, so each rate is timed when it arrives and each frame at its capture (both on
+``time.perf_counter``); a frame gets the mean of the rates over the interval since the previous frame, each rate
+held until the next one arrives. A line that is not
 one finite number within ±360 °/s is counted and dropped (a noisy serial line must not stop the run). When the
 stream was silent for over :data:`STREAM_MAX_GAP_S` within the interval (the gyro stopped, a cable came out) the
 frame gets no rate, and the map is cleared, as outside a log. Arrival timing needs a live source (a camera, or
