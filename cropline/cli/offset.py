@@ -138,6 +138,7 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
     implement = (imp_x if implement_lateral_mm is None else implement_lateral_mm,
                  imp_y if implement_forward_mm is None else implement_forward_mm)
     yaw_rates = None
+    mapped = yaw_log_path is not None or yaw_stream_spec is not None  # the ground map needs the turn
     if yaw_log_path is not None and yaw_stream_spec is not None:
         raise click.UsageError("--yaw-log and --yaw-stream are two sources of the same turn: give one")
     for given, name in ((yaw_log_path, "--yaw-log"), (yaw_stream_spec, "--yaw-stream")):
@@ -158,12 +159,12 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
                                 filter=FilterConfig(adaptive=filter_kind == "adaptive"),
                                 height_estimator=height_estimator, implement_xy_tractor_mm=implement,
                                 speed_mps=speed_mps,
-                                ground_map_mm=ground_map_m * 1000.0 if yaw_log_path or yaw_stream_spec else 0.0)
+                                ground_map_mm=ground_map_m * 1000.0 if mapped else 0.0)
         factory = calibrated_pipeline(camera, detector, config)
         run_config.update(mode="ground-plane", camera=calib_path, fit_method=fit_method, anchor=anchor,
                           height_estimator=height_estimator, curvature=curvature, filter=filter_kind,
                           yaw_log=yaw_log_path, yaw_stream=yaw_stream_spec,
-                          ground_map_m=ground_map_m if yaw_log_path or yaw_stream_spec else None)
+                          ground_map_m=ground_map_m if mapped else None)
     else:
         from cropline.offset.filter import FilterConfig
 
@@ -174,14 +175,13 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
         click.echo("no --calib: image-space mode (rows in the image, scaled by the row spacing)", err=True)
     src = open_source(source, fps=fps, max_frames=max_frames)
     if yaw_stream_spec is not None:
-        if not (getattr(src, "live", False) or play_fps is not None):
-            src.close()
-            raise click.UsageError("--yaw-stream times the rates on arrival, so it needs a live source (a camera, "
-                                   "or --play-live FPS); for a recording give its --yaw-log")
         from cropline.control.transport import open_listener
         from cropline.offset.motion import YawStream
 
-        try:
+        try:  # the source is open: closed again when the stream cannot be had
+            if not (getattr(src, "live", False) or play_fps is not None):
+                raise click.UsageError("--yaw-stream times the rates on arrival, so it needs a live source (a "
+                                       "camera, or --play-live FPS); for a recording give its --yaw-log")
             yaw_rates = YawStream(open_listener(yaw_stream_spec, field="--yaw-stream"))
         except BaseException:
             src.close()

@@ -24,11 +24,11 @@ a gyro sends one rate per line, in °/s (positive turning right), e.g. ``0.125\n
 datagram, the last needing no newline) or a serial line (the line the reading joins mid-way is dropped). A
 sender's clock is not the camera's, so each rate is timed when it arrives and each frame at its capture (both on
 ``time.perf_counter``); a frame gets the mean of the rates over the interval since the previous frame, each rate
-held until the next one arrives. A line that is not
-one finite number within ±360 °/s is counted and dropped (a noisy serial line must not stop the run). When the
-stream was silent for over :data:`STREAM_MAX_GAP_S` within the interval (the gyro stopped, a cable came out) the
-frame gets no rate, and the map is cleared, as outside a log. Arrival timing needs a live source (a camera, or
-``--play-live``): a file read as fast as it decodes has no real time to meet the rates in.
+held until the next one arrives. A line that is not one finite number within ±360 °/s is counted and dropped (a
+noisy serial line must not stop the run). When the stream was silent for over :data:`STREAM_MAX_GAP_S` within the
+interval (the gyro stopped, a cable came out) the frame gets no rate, and the map is cleared, as outside a log.
+Arrival timing needs a live source (a camera, or ``--play-live``): a file read as fast as it decodes has no real
+time to meet the rates in.
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ MAX_RATE_DPS = 360.0
 MAX_HEADING_STEP_DEG = 90.0
 #: A streamed rate is held at most this long (s): a silent gyro gives no rate rather than a stale one.
 STREAM_MAX_GAP_S = 0.25
-#: How much of a stream is kept (s): far more than any frame interval.
+#: How much of a stream is kept (s) while no frame takes it (each frame drops what it has used).
 STREAM_HISTORY_S = 10.0
 
 
@@ -181,6 +181,9 @@ class YawStream:
         rate = None if last is None else self.mean_rate_dps(last, t)
         if rate is None and last is not None:
             self.stats.frames_without_rate += 1
+        with self._lock:  # the next interval starts at t: only the rate held there and later ones are needed
+            while len(self._samples) > 1 and self._samples[1][0] <= t:
+                self._samples.popleft()
         return rate
 
     def close(self) -> None:

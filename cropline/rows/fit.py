@@ -543,8 +543,9 @@ def _curve_start(xy: np.ndarray, w: np.ndarray, line: _JointSolution, cfg: RowFi
     # uniform, so their phasors are powers of one step's (a running product: a tenth of the exponentials)
     k2 = 2j * np.pi / s
     base = wn * np.exp(k2 * (x - line.p[1] * y))
-    bend = _phasor_powers(kappas[0] * k2 * (y_mean * y - 0.5 * y * y), k_step * k2 * (y_mean * y - 0.5 * y * y), n_k)
-    tilt = _phasor_powers(-8 * d_step * -k2 * y, d_step * -k2 * y, len(d_slope)).T
+    bent = y_mean * y - 0.5 * y * y
+    bend = _phasor_powers(kappas[0] * k2 * bent, k_step * k2 * bent, n_k)
+    tilt = _phasor_powers(d_slope[0] * -k2 * y, d_step * -k2 * y, len(d_slope)).T
     r = (bend * base) @ tilt
     # the first best (κ, then δ), as a scan over κ keeping a strictly better one would find
     i, j = divmod(int(np.argmax(np.abs(r))), len(d_slope))

@@ -889,6 +889,7 @@ class ImageRowDetector:
 #: Fractional bits of the disc centres and radii :meth:`ImageRowDetector.from_points` draws.
 _SUBPIXEL_BITS = 4
 
+
 @functools.lru_cache(maxsize=32)
 def _work_disc_radius(radius_px: int, scale: float) -> int:
     """The fixed-point radius (:data:`_SUBPIXEL_BITS`) of an anti-aliased disc at ``scale`` with the mass of a
