@@ -374,63 +374,84 @@ class _JointSolution:
 def _joint_irls(xy: np.ndarray, w: np.ndarray, p0: np.ndarray, cfg: RowFitConfig, degree: int,
                 y_limit_mm: float = math.inf, iterations: int = 10) -> _JointSolution | None:
     """Parallel rows of known spacing sharing ``p`` (a line, or a curve with one ``κ``); Tukey-biweight IRLS with
-    re-assignment each iteration. Only points with ``Y ≤ y_limit_mm`` are used."""
+    re-assignment each iteration. Only points with ``Y ≤ y_limit_mm`` are used.
+
+    Each iteration solves for ``q``, the rows about the points' mean ``Y₀`` in metres (``X = q₀ + q₁·t + ½q₂·t²``,
+    ``t = (Y − Y₀)/1000``: a well-conditioned basis), from weighted power sums ``Σw·tᵐ`` and ``Σw·x·tᵐ`` — two
+    matrix products over a table of powers made once per call. An iteration is ~20 array operations on a few
+    hundred points, where their per-call overhead, not the arithmetic, is the cost."""
     s = cfg.row_spacing_mm
     c = 1.5 * cfg.inlier_mm  # Tukey scale
-    p = np.array(p0[: degree + 1], dtype=np.float64)
-    if len(p) < degree + 1:
-        p = np.concatenate((p, np.zeros(degree + 1 - len(p))))
+    n_q = degree + 1
+    p = np.array(p0[:n_q], dtype=np.float64)
+    if len(p) < n_q:
+        p = np.concatenate((p, np.zeros(n_q - len(p))))
     x, y = xy[:, 0], xy[:, 1]
     near = None if y_limit_mm == math.inf else y <= y_limit_mm
     # a residual under the Tukey scale is inside its row's band already when the scale is below the band
     band_implied = near is None and c < cfg.band_fraction * s * (1 - 1e-9) and cfg.max_rows >= 0
-    cov = np.full((degree + 1, degree + 1), np.nan)
-    tw = np.zeros(len(xy))
-    a = np.empty((len(xy), degree + 1))
-    a[:, 0] = 1.0
-    yy = 0.5 * y * y if degree > 1 else None
+    cov = np.full((n_q, n_q), np.nan)
+    if len(xy) == 0:
+        return None
+    y0 = float(y.mean())
+    powers = np.empty((len(xy), 2 * degree + 1))  # 1, t, t², (t³, t⁴)
+    powers[:, 0] = 1.0
+    np.multiply(y - y0, 1e-3, out=powers[:, 1])
+    for m in range(2, 2 * degree + 1):
+        np.multiply(powers[:, m - 1], powers[:, 1], out=powers[:, m])
+    basis = powers[:, :n_q]
+    x_s = x / s
+    tukey_k = s / c
+    # the start, in q
+    q = [float(p[0] + p[1] * y0 + (0.5 * p[2] * y0 * y0 if degree > 1 else 0.0)),
+         float(p[1] + (p[2] * y0 if degree > 1 else 0.0)) * 1000.0] + ([float(p[2]) * 1e6] if degree > 1 else [])
     last = None  # what the covariance of the last iteration's solution needs (computed once, after the loop)
+    tw = np.zeros(len(xy))
     for _ in range(iterations):
-        # the assignment of _assign_poly, without its copies: row k, residual to it, inside the band
-        line = p[0] + p[1] * y
-        rel = (x - (line + p[2] * yy if degree > 1 else line)) / s
+        # row k, residual r to it (in spacings), inside the band, Tukey weight (1 − (r·s/c)²)² under the scale
+        coef = np.array(q[:2] + ([0.5 * q[2]] if degree > 1 else [])) / s
+        rel = x_s - basis @ coef
         k = np.rint(rel)
-        res = (rel - k) * s
-        if band_implied:
-            use = (np.abs(res) < c) & (np.abs(k) <= cfg.max_rows)
-        else:
-            use = (np.abs(rel - k) <= cfg.band_fraction) & (np.abs(k) <= cfg.max_rows) & (np.abs(res) < c)
-            if near is not None:
-                use &= near
-        u = res / c
+        r = rel - k
+        u = r * tukey_k
         u *= u
         np.subtract(1.0, u, out=u)
+        np.maximum(u, 0.0, out=u)
         u *= u
-        tw = np.where(use, u, 0.0)
-        tw *= w
-        sw = float(tw.sum())
+        bound = np.abs(k) <= cfg.max_rows
+        if not band_implied:
+            bound &= np.abs(r) <= cfg.band_fraction
+            if near is not None:
+                bound &= near
+        u *= bound
+        np.multiply(u, w, out=u)
+        tw = u
         nnz = int(np.count_nonzero(tw))
+        sums = (tw @ powers).tolist()  # Σw·tᵐ
+        sw = sums[0]
         if sw <= 0 or nnz < degree + 2:
             return None
-        yc = float(tw @ y) / sw
-        t = y - yc
-        if float(tw @ (t * t)) / sw < 50.0**2:  # rows need at least ~decimetres of extent
+        mean_t = sums[1] / sw
+        if sums[2] / sw - mean_t * mean_t < 0.05**2:  # rows need at least ~decimetres of extent
             return None
-        t /= 1000.0  # metres about the weighted centre: a well-conditioned design
-        a[:, 1] = t
-        if degree > 1:
-            np.multiply(t, 0.5 * t, out=a[:, 2])
         target = x - k * s
-        atw = a.T * tw
-        ata = atw @ a
-        q = _solve_small(ata.tolist(), (atw @ target).tolist())
-        if q is None:
+        rhs = ((tw * target) @ basis).tolist()
+        if degree > 1:
+            m0, m1, m2, m3, m4 = sums
+            ata = [[m0, m1, 0.5 * m2], [m1, m2, 0.5 * m3], [0.5 * m2, 0.5 * m3, 0.25 * m4]]
+            rhs[2] *= 0.5
+        else:
+            m0, m1, m2 = sums
+            ata = [[m0, m1], [m1, m2]]
+        sol = _solve_small(ata, rhs)
+        if sol is None:
             return None
+        q = sol
         # back to X = x0 + slope·Y + ½κY² (Y in mm)
         b_m = q[1] / 1000.0
         kap = q[2] / 1e6 if degree > 1 else 0.0
-        new = np.array([q[0] - b_m * yc + 0.5 * kap * yc * yc, b_m - kap * yc] + ([kap] if degree > 1 else []))
-        last = (ata, target - a @ np.array(q), tw, sw, nnz, yc, len(q))
+        new = np.array([q[0] - b_m * y0 + 0.5 * kap * y0 * y0, b_m - kap * y0] + ([kap] if degree > 1 else []))
+        last = (ata, target, tw, sw, nnz)
         # converged when a step moves the offset at the implement by well under 0.1 mm: 0.01 mm at the points,
         # a slope of 1e-6 (0.007 mm at a 7 m lever), a curvature of 1e-9 /mm (0.025 mm there); tighter bounds
         # cost ~2 more iterations per call (the re-assigned IRLS converges linearly) for a thousandth of that
@@ -440,37 +461,60 @@ def _joint_irls(xy: np.ndarray, w: np.ndarray, p0: np.ndarray, cfg: RowFitConfig
         if converged:
             break
     if last is not None:
-        ata, resid, tw_last, sw, nnz, yc, n_q = last
-        r = resid * np.sqrt(tw_last)
+        ata, target, tw_last, sw, nnz = last
+        fitted = basis @ np.array(q[:2] + ([0.5 * q[2]] if degree > 1 else []))
+        resid = target - fitted
         dof = max(nnz - n_q, 1)
-        sigma2 = float((r * r).sum() / max(sw, 1e-12) * nnz / dof)
-        cov_q = inverse_normal_matrix(ata) * sigma2 * sw / max(nnz, 1)
+        sigma2 = float((tw_last @ (resid * resid)) / max(sw, 1e-12) * nnz / dof)
+        cov_q = inverse_normal_matrix(np.array(ata)) * sigma2 * sw / max(nnz, 1)
         # Jacobian of p w.r.t. q
-        jac = np.zeros((len(p), n_q))
+        jac = np.zeros((n_q, n_q))
         jac[0, 0] = 1.0
-        jac[0, 1], jac[1, 1] = -yc / 1000.0, 1 / 1000.0
+        jac[0, 1], jac[1, 1] = -y0 / 1000.0, 1 / 1000.0
         if degree > 1:
-            jac[0, 2], jac[1, 2], jac[2, 2] = 0.5 * yc * yc / 1e6, -yc / 1e6, 1 / 1e6
+            jac[0, 2], jac[1, 2], jac[2, 2] = 0.5 * y0 * y0 / 1e6, -y0 / 1e6, 1 / 1e6
         cov = jac @ cov_q @ jac.T
     k, inside, _ = _assign_poly(xy, p, cfg)
     return _JointSolution(p, cov, k, inside, tw)
 
 
 def inverse_normal_matrix(m: np.ndarray) -> np.ndarray:
-    """The inverse of a small normal matrix ``AᵀWA`` (for a covariance): ``np.linalg.inv`` when it is well
+    """The inverse of a small normal matrix ``AᵀWA`` (for a covariance): the plain inverse when it is well
     conditioned, else the pseudo-inverse. (``pinv`` is an SVD: 4–5× the time of ``inv`` for these 2×2–4×4
-    matrices, a few are made per frame.) Well conditioned means every ``m_ii·(m⁻¹)_ii`` (≥ 1 for a positive
+    matrices, a few are made per frame; 2×2 and 3×3 are inverted by their adjugate in Python floats, a third of
+    ``np.linalg.inv``'s per-call time.) Well conditioned means every ``m_ii·(m⁻¹)_ii`` (≥ 1 for a positive
     definite matrix, and at most its condition number) is below 1e8; there the two agree within 1e-9
     (relative, measured on 6,000 random matrices)."""
+    m = np.asarray(m, dtype=np.float64)
     d = np.diag(m)
     if np.all(d > 0):
-        try:
-            inv = np.linalg.inv(m)
-        except np.linalg.LinAlgError:
-            inv = None
+        inv = _adjugate_inverse(m.tolist()) if len(m) in (2, 3) else None
+        if inv is None:
+            try:
+                inv = np.linalg.inv(m)
+            except np.linalg.LinAlgError:
+                inv = None
         if inv is not None and np.all(np.isfinite(inv)) and float(np.max(d * np.diag(inv))) < 1e8:
             return inv
     return np.linalg.pinv(m)
+
+
+def _adjugate_inverse(m: list[list[float]]) -> np.ndarray | None:
+    """``m⁻¹`` of a 2×2 or 3×3 matrix by its adjugate; ``None`` when the determinant is 0 or not finite."""
+    if len(m) == 2:
+        (a, b), (c, d) = m
+        det = a * d - b * c
+        if det == 0.0 or not math.isfinite(det):
+            return None
+        return np.array([[d, -b], [-c, a]]) / det
+    (a, b, c), (d, e, f), (g, h, i) = m
+    adj = [[e * i - f * h, c * h - b * i, b * f - c * e],
+           [f * g - d * i, a * i - c * g, c * d - a * f],
+           [d * h - e * g, b * g - a * h, a * e - b * d]]
+    det = a * adj[0][0] + b * adj[1][0] + c * adj[2][0]
+    if det == 0.0 or not math.isfinite(det):
+        return None
+    return np.array(adj) / det
 
 
 def _solve_small(m: list[list[float]], rhs: list[float]) -> list[float] | None:
@@ -530,7 +574,7 @@ def _curve_start(xy: np.ndarray, w: np.ndarray, line: _JointSolution, cfg: RowFi
     wn = w / max(float(w.sum()), 1e-12)
     y_mean = float((wn * y).sum())
     kmax = cfg.max_curvature_1pm / 1000.0
-    span = float(np.quantile(y, 0.95)) if len(y) else 1.0
+    span = _quantile(y, 0.95) if len(y) else 1.0
     # a step that moves the far points by a tenth of the spacing
     k_step = max(0.2 * s / max(span, 1000.0) ** 2, kmax / 60.0)
     n_k = int(np.floor(2 * kmax / k_step + 1e-9)) + 1
@@ -556,6 +600,19 @@ def _curve_start(xy: np.ndarray, w: np.ndarray, line: _JointSolution, cfg: RowFi
     x_line = line.p[0] + line.p[1] * y_mean
     x_curve = phase + slope * y_mean + 0.5 * kap * y_mean**2
     return np.array([phase + round((x_line - x_curve) / s) * s, slope, kap])
+
+
+def _quantile(values: np.ndarray, q: float) -> float:
+    """``np.quantile(values, q)`` (its default "linear" method, the same value) from one partition: a third of its
+    per-call time on the few hundred values here."""
+    n = len(values)
+    virtual = (n - 1) * q
+    lo = int(math.floor(virtual))
+    hi = min(lo + 1, n - 1)
+    part = np.partition(values, [lo, hi] if hi != lo else [lo])
+    a, b = float(part[lo]), float(part[hi])
+    t = virtual - lo
+    return b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t
 
 
 def _phasor_powers(first: np.ndarray, step: np.ndarray, count: int) -> np.ndarray:

@@ -119,3 +119,17 @@ def test_the_normal_matrix_inverse_is_the_pseudo_inverse_where_it_matters():
     assert np.array_equal(inverse_normal_matrix(np.zeros((3, 3))), np.zeros((3, 3)))
     nearly = np.diag([1.0, 1e-12])
     np.testing.assert_allclose(inverse_normal_matrix(nearly), np.linalg.pinv(nearly))
+
+
+def test_quantile_is_numpys_linear_quantile():
+    """The curve search's ``_quantile`` (one partition) gives ``np.quantile``'s value exactly, ends and ties too."""
+    from cropline.rows.fit import _quantile
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 7, 260):
+        for _ in range(50):
+            y = rng.normal(size=n) * 1000.0
+            if n > 3:
+                y[: n // 3] = y[0]  # ties
+            for q in (0.0, 0.123, 0.5, 0.95, 1.0):
+                assert _quantile(y, q) == float(np.quantile(y, q))
