@@ -160,17 +160,30 @@ def offset_covariance(fit: RowFit, xy_mm: np.ndarray, weight: np.ndarray | None,
     use = fit.inlier & (fit.row_index != UNASSIGNED) & np.isfinite(xy).all(axis=1) & (w > 0)
     if fit.method != "joint":
         use &= fit.row_index == 0
-    rows = {r.index: r.line for r in fit.rows}
-    use &= np.isin(fit.row_index, list(rows))
+    # each point's row, as a position in fit.rows (-1: not a fitted row), through a table over the row indices
+    ids = np.array([r.index for r in fit.rows], dtype=np.int64)
+    if len(ids) == 0:
+        return None
+    lo = int(ids.min())
+    table = np.full(int(ids.max()) - lo + 1, -1, dtype=np.int64)
+    table[ids - lo] = np.arange(len(ids))
+    rel = fit.row_index - lo
+    pos = np.where((rel >= 0) & (rel < len(table)), table[np.clip(rel, 0, len(table) - 1)], -1)
+    use &= pos >= 0
     n = int(np.count_nonzero(use))
     if n < 4:
         return None
-    x, y, w, k = xy[use, 0], xy[use, 1], w[use], fit.row_index[use]
-    res = np.empty(n)
-    for idx, line in rows.items():
-        on = k == idx
-        if np.any(on):
-            res[on] = x[on] - np.asarray(line.x_at(y[on]), dtype=np.float64)
+    x, y, w, pos = xy[use, 0], xy[use, 1], w[use], pos[use]
+    # the residual to each point's own row, as its x_at computes it (the same operations, all rows at once)
+    lines = [r.line for r in fit.rows]
+    x0 = np.array([ln.x0_mm for ln in lines], dtype=np.float64)[pos]
+    slope = np.array([ln.slope for ln in lines], dtype=np.float64)[pos]
+    row_x = x0 + slope * y
+    curved = np.array([isinstance(ln, RowCurveTractor) for ln in lines])[pos]
+    if curved.any():
+        half_k = 0.5 * np.array([getattr(ln, "curvature_per_mm", 0.0) for ln in lines], dtype=np.float64)[pos]
+        row_x = np.where(curved, row_x + half_k * y * y, row_x)
+    res = x - row_x
     sw = float(w.sum())
     yc = float((w * y).sum() / sw)
     syy = float((w * (y - yc) ** 2).sum())

@@ -680,12 +680,41 @@ def _fit_joint(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowF
             sol = curved
     p = sol.p
     k, inside, res = _assign_poly(xy, p, cfg)
-    ok = inside & (np.abs(res) < cfg.inlier_mm)
-    lines, members = {}, {}
-    for row in np.unique(k[ok]):
-        lines[int(row)] = (float(p[0] + int(row) * s), *(float(v) for v in p[1:]))
-        members[int(row)] = np.flatnonzero(ok & (k == row))
-    return _row_result("joint", xy, lines, members, len(xy), cfg, **curve)
+    return _joint_rows(xy, p, k, inside & (np.abs(res) < cfg.inlier_mm), s, cfg, **curve)
+
+
+def _joint_rows(xy: np.ndarray, p: np.ndarray, k: np.ndarray, ok: np.ndarray, s: float, cfg: RowFitConfig,
+                **curve) -> RowFit:
+    """:func:`_row_result` for a joint fit (row ``k`` is ``p`` shifted by ``k·s``; members: ``ok`` points of
+    row ``k``), every row at once: the same rows, residuals (the row's own ``x_at``, in its operation order) and
+    extents, without a Python pass over each row's points."""
+    n = len(xy)
+    row_index = np.full(n, UNASSIGNED, dtype=np.int64)
+    inlier = np.zeros(n, dtype=bool)
+    idx = np.flatnonzero(ok)
+    if len(idx) == 0:
+        return RowFit("joint", (), row_index, inlier, **curve)
+    kk = k[idx]
+    order = np.argsort(kk, kind="stable")
+    idx, kk = idx[order], kk[order]
+    ids, first, counts = np.unique(kk, return_index=True, return_counts=True)
+    x, y = xy[idx, 0], xy[idx, 1]
+    x0 = p[0] + kk * s  # = float(p[0] + row·s), each row's x0_mm
+    res = x - (x0 + p[1] * y + 0.5 * p[2] * y * y if len(p) > 2 else x0 + p[1] * y)
+    mean_sq = np.add.reduceat(res * res, first) / counts
+    y_lo, y_hi = np.minimum.reduceat(y, first), np.maximum.reduceat(y, first)
+    rows = []
+    good = counts >= cfg.min_points_per_row
+    for j in np.flatnonzero(good):
+        row = int(ids[j])
+        params = (float(p[0] + row * s), *(float(v) for v in p[1:]))
+        line = RowLineTractor(*params) if len(params) == 2 else RowCurveTractor(*params)
+        rows.append(FittedRow(row, line, int(counts[j]), float(np.sqrt(mean_sq[j])), float(y_lo[j]),
+                              float(y_hi[j])))
+    member = np.repeat(good, counts)
+    row_index[idx[member]] = kk[member]
+    inlier[idx[member]] = True
+    return RowFit("joint", tuple(rows), row_index, inlier, **curve)
 
 
 def _fit_hough(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowFitConfig) -> RowFit:
