@@ -216,31 +216,33 @@ def estimate_row_pattern(xy_mm: np.ndarray, weight: np.ndarray, cfg: RowFitConfi
     x, y = xy_mm[:, 0], xy_mm[:, 1]
     w = weight / max(weight.sum(), 1e-12)
     lim = math.tan(math.radians(cfg.max_heading_deg))
+    # candidate slopes in equal steps (tan of the heading step), so that their phasors are powers of one step's
+    step = math.tan(math.radians(cfg.heading_step_deg))
     if slope_prior is None:
-        angles = np.arange(-cfg.max_heading_deg, cfg.max_heading_deg + 1e-9, cfg.heading_step_deg)
+        centre, lo, hi = 0.0, -lim, lim
     else:
         # while tracking, the heading moves little between frames: search a window around the prediction
-        centre = math.degrees(math.atan(np.clip(slope_prior, -lim, lim)))
-        angles = centre + np.arange(-cfg.tracking_window_deg, cfg.tracking_window_deg + 1e-9, cfg.heading_step_deg)
-        angles = np.clip(angles, -cfg.max_heading_deg, cfg.max_heading_deg)
-    slopes = np.tan(np.radians(angles))
+        centre = float(np.clip(slope_prior, -lim, lim))
+        c_deg = math.degrees(math.atan(centre))
+        lo = math.tan(math.radians(max(c_deg - cfg.tracking_window_deg, -cfg.max_heading_deg)))
+        hi = math.tan(math.radians(min(c_deg + cfg.tracking_window_deg, cfg.max_heading_deg)))
+    below, above = math.floor((centre - lo) / step + 1e-9), math.floor((hi - centre) / step + 1e-9)
+    first = centre - below * step
     # the phasor of X − b·Y is that of X times that of −b·Y: the X part (with the weights) once for every slope
     wx = w * np.exp((2j * np.pi / s) * x)
     ky = (-2j * np.pi / s) * y
-    resultant = np.exp(np.multiply.outer(slopes, ky)) @ wx
+    resultant = _phasor_powers(first * ky, step * ky, below + above + 1) @ wx
     conc = np.abs(resultant)
     best = int(np.argmax(conc))
-    # the peak between grid angles: the vertex of the parabola through the best and its neighbours (the
+    # the peak between grid slopes: the vertex of the parabola through the best and its neighbours (the
     # concentration is smooth over a grid step; the joint fit refines the slope from here on). A golden-section
     # search to 1e-7 of a step cost 32 more resultants, 0.16 ms a frame, for the same fit to its stop tolerance.
-    angle = math.radians(float(angles[best]))
-    if 0 < best < len(angles) - 1:
+    slope = first + best * step
+    if 0 < best < len(conc) - 1:
         y0, y1, y2 = conc[best - 1], conc[best], conc[best + 1]
         curv = y0 - 2 * y1 + y2
         if curv < 0:
-            angle += math.radians(float(angles[best + 1] - angles[best])) * float(
-                np.clip(0.5 * (y0 - y2) / curv, -1.0, 1.0))
-    slope = math.tan(angle)
+            slope += step * float(np.clip(0.5 * (y0 - y2) / curv, -1.0, 1.0))
     r = np.exp(slope * ky) @ wx
     phase_x0 = float(np.angle(r) / (2 * np.pi) * s)
     return phase_x0, float(slope), float(abs(r))
