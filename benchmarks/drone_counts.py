@@ -12,6 +12,7 @@ plot, seed 0) is not theirs, so the comparison is of the same kind of number, no
 
     python benchmarks/drone_counts.py --weights weights/yolov5n-maize.pt --data runs/datasets/maize_uav/dataset.yaml
     python benchmarks/drone_counts.py --weights ... --data ... --ious 0.45 0.3 0.35 0.4 0.5 0.55 0.6
+    python benchmarks/drone_counts.py --weights ... --data ... --augment     # test-time flips
 """
 
 from __future__ import annotations
@@ -53,9 +54,12 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="Write the results as JSON here.")
     ap.add_argument("--ious", type=float, nargs="+", default=[0.45],
                     help="NMS IoU values to choose among on val (default: predict's 0.45 only)")
+    ap.add_argument("--augment", action="store_true",
+                    help="test-time flips (predict/val --augment: left-right and up-down, one NMS over all)")
     args = ap.parse_args()
+    augment = ("lr", "ud") if args.augment else ()
     cached = {iou: Cached(YoloDetector.from_checkpoint(args.weights, threads=1, conf_threshold=min(THRESHOLDS),
-                                                       iou_threshold=iou)) for iou in args.ious}
+                                                       iou_threshold=iou, augment=augment)) for iou in args.ious}
     val = {}
     for iou in args.ious:
         for t in THRESHOLDS:
@@ -63,7 +67,8 @@ def main() -> None:
             val[(float(t), iou)] = count_plots(cached[iou], args.data, "val", progress=False)
     best_t, best_iou = min(val, key=lambda k: val[k].mae)  # first minimum: lower threshold, then listed IoU
     default = (0.25, args.ious[0])
-    result = {"weights": args.weights, "data": str(args.data), "threshold_chosen_on_val": best_t,
+    result = {"weights": args.weights, "data": str(args.data), "augment": list(augment),
+              "threshold_chosen_on_val": best_t,
               "iou_chosen_on_val": best_iou, "ious": args.ious, "val_mae_at_chosen": val[(best_t, best_iou)].mae,
               "val_mae_at_0.25": val[default].mae,
               "val_mae_grid": {f"{t:g}@{iou:g}": c.mae for (t, iou), c in val.items()}}

@@ -91,6 +91,10 @@ def apply_thread_policy(threads: int | Literal["auto"] | None) -> None:
         torch.set_num_threads(n)
 
 
+#: Test-time flips :class:`YoloDetector` knows (its ``augment``).
+AUGMENT_FLIPS = ("lr", "ud")
+
+
 class YoloDetector:
     """Run a YOLOv5/TIA-YOLOv5 model on BGR ``uint8 (H, W, 3)`` images.
 
@@ -105,12 +109,20 @@ class YoloDetector:
         channels_last: ``None``: on CPU only.
         jit: frozen TorchScript graphs per input shape (module docstring); ``None``: on CPU only.
         threads: ``"auto"`` (see the module docstring), an integer, or ``None`` (leave torch's setting).
+        augment: test-time flips, any of ``"lr"`` (left–right) and ``"ud"`` (up–down): the network also runs on
+            the flipped input, its boxes are flipped back, and all candidates go through one NMS (YOLOv5's
+            ``--augment``, flips only). One more forward pass per flip. On maize_uav it lowered the val per-plot
+            count error from 2.70 to 2.40 plants (``benchmarks/drone_counts.py --augment``).
     """
 
     def __init__(self, model: YoloV5, names: tuple[str, ...], img_size: int = 640, nms: NmsConfig | None = None,
                  device: str | torch.device = "cpu", *, rect: bool = True, fuse: bool = True,
                  channels_last: bool | None = None, threads: int | Literal["auto"] | None = "auto",
-                 jit: bool | None = None) -> None:
+                 jit: bool | None = None, augment: tuple[str, ...] = ()) -> None:
+        bad = [f for f in augment if f not in AUGMENT_FLIPS]
+        if bad:
+            raise ValueError(f"YoloDetector: unknown augment flip(s) {bad}; expected any of {AUGMENT_FLIPS}")
+        self.augment = tuple(dict.fromkeys(augment))
         self.device = torch.device(device)
         self.jit = self.device.type == "cpu" if jit is None else bool(jit)
         self._graphs: OrderedDict[tuple[int, ...], torch.jit.ScriptModule | int] = OrderedDict()
@@ -134,14 +146,14 @@ class YoloDetector:
     def from_checkpoint(cls, path: str | Path, img_size: int | None = None, nms: NmsConfig | None = None,
                         device: str | torch.device = "cpu", *, rect: bool = True, fuse: bool = True,
                         channels_last: bool | None = None, threads: int | Literal["auto"] | None = "auto",
-                        jit: bool | None = None, **nms_overrides) -> YoloDetector:
+                        jit: bool | None = None, augment: tuple[str, ...] = (), **nms_overrides) -> YoloDetector:
         """Load ``path`` (a ``.pt`` from ``cropline train``); ``img_size`` defaults to the training size."""
         model, spec = load_model(path, img_size)
         if fuse:
             model = fuse_model(model)  # our own copy: fold in place
         nms = replace(nms or NmsConfig(), **nms_overrides)
         return cls(model, spec.names, img_size or spec.img_size, nms, device, rect=rect, fuse=fuse,
-                   channels_last=channels_last, threads=threads, jit=jit)
+                   channels_last=channels_last, threads=threads, jit=jit, augment=augment)
 
     def forward_input(self, input_nchw: np.ndarray) -> np.ndarray:
         """The raw decoded head output ``(B, N, 5 + nc)`` float32 for a ``(B, 3, H, W)`` float input in [0, 1]."""
@@ -225,11 +237,23 @@ class YoloDetector:
     def __call__(self, image_bgr: np.ndarray) -> Detections:
         if self.memory_format == torch.channels_last:
             lb = self._letterbox(image_bgr)
-            prediction = self._forward(self._channels_last_input(lb.image))
+            x = self._channels_last_input(lb.image)
         else:
-            lb, x = self.preprocess(image_bgr)
-            prediction = self.forward_input(x)
-        return postprocess(prediction[0], lb, self.nms, self.names)
+            lb, x_np = self.preprocess(image_bgr)
+            x = torch.from_numpy(x_np)
+        prediction = self._forward(x)[0]
+        if self.augment:
+            prediction = np.concatenate([prediction, *(self._flipped(x, f) for f in self.augment)])
+        return postprocess(prediction, lb, self.nms, self.names)
+
+    def _flipped(self, x: torch.Tensor, flip: str) -> np.ndarray:
+        """The head output for ``x`` flipped (``"lr"``: along its width, ``"ud"``: its height), its box centres
+        flipped back into ``x``'s pixels (widths and heights are unchanged by a flip)."""
+        axis = 3 if flip == "lr" else 2
+        out = self._forward(torch.flip(x, [axis]))[0]
+        col = 0 if flip == "lr" else 1
+        out[:, col] = x.shape[axis] - out[:, col]
+        return out
 
 
 @contextlib.contextmanager

@@ -55,7 +55,7 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
             per_source: bool = False, figures: bool = False, mosaic_images: int = 16,
             device: str = "cpu", out_dir: str | Path | None = None, force: bool = False,
             progress: bool = True, slice_mode: str = "auto",
-            slice_px: tuple[int, int] | None = None) -> ValReport:
+            slice_px: tuple[int, int] | None = None, augment: tuple[str, ...] = ()) -> ValReport:
     """Evaluate ``weights`` on ``split`` of the dataset YAML ``data``; write a report to ``out_dir`` if given.
 
     mAP uses ``nms`` (default conf 0.001, IoU 0.6); counts use ``count_nms`` (default conf 0.25, IoU 0.45:
@@ -68,6 +68,9 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
     tiles, detected per tile and stitched back (:class:`~cropline.detect.sliced.SlicedDetector`), so the
     metrics and counts are those of the whole image. ``auto`` does this only when some image of the split is
     more than 1.5x a tile along an axis; the batched letterbox path is used otherwise.
+
+    ``augment``: test-time flips (:class:`~cropline.detect.yolo.YoloDetector`'s ``augment``) for the mAP, the
+    counts and the per-plot counts; the images then go one by one through the deployed detector.
     """
     nms = nms or NmsConfig(conf_threshold=0.001, iou_threshold=0.6, max_det=300)
     count_nms = count_nms or NmsConfig()
@@ -79,16 +82,22 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
                           path=data, field="nc")
     images = dataset_spec.require_images(split)
     model = model.to(torch.device(device))
-    sliced = _sliced_detectors(model, spec, size, nms, count_nms, device, images, weights, slice_mode, slice_px)
+    augment = tuple(augment)
+    sliced = _sliced_detectors(model, spec, size, nms, count_nms, device, images, weights, slice_mode, slice_px,
+                               augment)
     if sliced is not None:
         result = validate_detector(*sliced, images, spec.names, progress=progress)
+    elif augment:
+        result = validate_detector(YoloDetector(model, spec.names, size, nms, device, augment=augment),
+                                   YoloDetector(model, spec.names, size, count_nms, device, augment=augment),
+                                   images, spec.names, progress=progress)
     else:
         dataset = DetectionDataset(images, size, num_classes=spec.num_classes, cache=False)
         loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate, num_workers=0)
         result = validate(model, loader, spec.names, nms, device=device, count_nms=count_nms, progress=progress)
     plot_counts = None
     if per_source:
-        detector = YoloDetector(model, spec.names, size, count_nms, device)
+        detector = YoloDetector(model, spec.names, size, count_nms, device, augment=augment)
         plot_counts = count_plots(detector, data, split, progress=progress)
     tile = tuple(sliced[0].tile_wh_px) if sliced is not None else None
     report = ValReport(result, plot_counts, None, tile)
@@ -100,13 +109,14 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
                    "slice_px": list(sliced[0].tile_wh_px) if sliced is not None else None,
                    "conf_threshold": nms.conf_threshold, "iou_threshold": nms.iou_threshold,
                    "count_conf_threshold": count_nms.conf_threshold, "count_iou_threshold": count_nms.iou_threshold,
+                   "augment": list(augment),
                    **report.summary_dict()}
         with atomic_open(tmp / "metrics.json", "w", encoding="utf-8") as fh:
             json.dump(summary, fh, indent=2)
         plot_pr_curve(result.detection, tmp / "pr_curve.png")
         if figures:
             plot_f1_curve(result.detection, tmp / "f1_curve.png")
-            detector = YoloDetector(model, spec.names, size, count_nms, device)
+            detector = YoloDetector(model, spec.names, size, count_nms, device, augment=augment)
             write_mosaic(detector, dataset_spec.require_images(split)[:mosaic_images], tmp / "predictions.jpg")
         if result.counting is not None:
             _write_counts(tmp / "counts.csv", result.counting.keys, result.counting.true_counts,
@@ -117,7 +127,7 @@ def run_val(weights: str | Path, data: str | Path, *, split: str = "val", img_si
     return ValReport(result, plot_counts, Path(out_dir), tile)
 
 
-def _sliced_detectors(model, spec, size, nms, count_nms, device, images, weights, slice_mode, slice_px):
+def _sliced_detectors(model, spec, size, nms, count_nms, device, images, weights, slice_mode, slice_px, augment=()):
     """The (mAP, counting) sliced detectors when this split is to be sliced, else ``None``."""
     from cropline.datasets.images import image_size_wh
     from cropline.detect.sliced import SlicedDetector, slicing_tile_px
@@ -125,7 +135,8 @@ def _sliced_detectors(model, spec, size, nms, count_nms, device, images, weights
     tile = slicing_tile_px(weights, slice_mode, tuple(slice_px) if slice_px else None)
     if tile is None:
         return None
-    detectors = tuple(SlicedDetector(YoloDetector(model, spec.names, size, n, device), tile, mode=slice_mode)
+    detectors = tuple(SlicedDetector(YoloDetector(model, spec.names, size, n, device, augment=augment), tile,
+                                     mode=slice_mode)
                       for n in (nms, count_nms))
     if slice_mode == "auto" and all(detectors[0].grid(image_size_wh(p)) is None for p in images):
         return None
