@@ -97,6 +97,11 @@ def estimate_point_height(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: Ro
     return est
 
 
+#: Upper-triangle index pairs of the 3- and 4-column designs of :func:`_height_step` (NumPy's triu_indices
+#: costs more than the rest of a normal matrix).
+_TRIU = {n: tuple(np.triu_indices(n)) for n in (3, 4)}
+
+
 def _height_step(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: RowFit, row_spacing_mm: float,
                  assumed_height_mm: float, camera_xyz_tractor_mm: np.ndarray, inlier_mm: float,
                  min_rows: int) -> HeightEstimate | None:
@@ -114,7 +119,10 @@ def _height_step(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: RowFit, row
     rel = (xy[:, 0] - np.asarray(centre.x_at(xy[:, 1]))) / row_spacing_mm
     k = np.rint(rel).astype(np.int64)
     use = (np.abs(rel - k) <= 0.35) & (np.abs(k) <= max(abs(i) for i in rows) + 1)
-    if np.count_nonzero(use) < 8 or len(np.unique(k[use])) < min_rows:
+    if np.count_nonzero(use) < 8:
+        return None
+    k_use = k[use]
+    if np.count_nonzero(np.bincount(k_use - k_use.min())) < min_rows:  # rows with points (k is a few rows wide)
         return None
     xy, w, k = xy[use], w[use], k[use]
     x, y = xy[:, 0], xy[:, 1]
@@ -127,25 +135,41 @@ def _height_step(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: RowFit, row
     cols = [np.ones_like(t), t] + ([0.5 * t * t] if kappa != 0.0 else []) + [q]
     a = np.column_stack(cols)
     target = x - k * row_spacing_mm
+    n_c = len(cols)
+    # the weighted normal equations of every re-weighting from one product over a table made once: the columns'
+    # pairwise products (upper triangle) and each column times the target
+    iu, ju = _TRIU[n_c]
+    table = np.concatenate((a[:, iu] * a[:, ju], a * target[:, None]), axis=1)
+
+    def normal(tw: np.ndarray) -> tuple[list[list[float]], list[float]]:
+        sums = (tw @ table).tolist()
+        m = [[0.0] * n_c for _ in range(n_c)]
+        for p, (i, j) in enumerate(zip(iu, ju, strict=True)):
+            m[i][j] = m[j][i] = sums[p]
+        return m, sums[len(iu):]
+
     sol = None
     tw = w.copy()
     # Tukey re-weighting on the height-corrected residuals, from a wide scale (rows moved by the wrong height)
     for cst in (0.35 * row_spacing_mm, 0.2 * row_spacing_mm, 1.5 * inlier_mm, 1.5 * inlier_mm):
-        atw = a.T * tw
-        sol = _solve_small((atw @ a).tolist(), (atw @ target).tolist())
+        sol = _solve_small(*normal(tw))
         if sol is None:  # singular, or not finite (then no residual would be under the scale either)
             return None
         sol = np.array(sol)
         res = target - a @ sol
-        tw = np.where(np.abs(res) < cst, (1 - (res / cst) ** 2) ** 2, 0.0) * w
-        if np.count_nonzero(tw) < len(cols) + 4:
+        u = res / cst
+        u *= u
+        np.subtract(1.0, u, out=u)
+        np.maximum(u, 0.0, out=u)  # (1 − (res/cst)²)² under the scale, 0 beyond it
+        u *= u
+        tw = u * w
+        if np.count_nonzero(tw) < n_c + 4:
             return None
     res = target - a @ sol
-    good = tw > 0
-    n = int(np.count_nonzero(good))
-    sigma2 = float((tw * res**2).sum() / tw.sum()) * n / max(n - len(cols), 1)
-    ata = (a * tw[:, None]).T @ a
-    cov = inverse_normal_matrix(ata) * sigma2 * tw.sum() / n
+    n = int(np.count_nonzero(tw))
+    sw = float(tw.sum())
+    sigma2 = float(tw @ (res * res)) / sw * n / max(n - n_c, 1)
+    cov = inverse_normal_matrix(np.array(normal(tw)[0])) * sigma2 * sw / n
     dh = float(sol[-1])
     std = float(math.sqrt(max(cov[-1, -1], 0.0)))
     h = assumed_height_mm + dh
