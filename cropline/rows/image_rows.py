@@ -716,16 +716,23 @@ class ImageRowDetector:
         log_p0 = float(np.log(periods[0]))
         step = float(np.log(periods[1] / periods[0])) if len(periods) > 1 else 1.0
 
-        def total(d_b: np.ndarray, q: np.ndarray) -> np.ndarray:
-            """Summed band scores of the lines ``(d_b[i], q[i])``, interpolated between grid periods."""
-            d = d_b[:, None] * (1.0 - q[:, None] * dv[None, :])
-            pos = (np.log(np.maximum(d, 1e-9)) - log_p0) / step
-            i0 = np.floor(pos).astype(np.int64)
-            inside = (d > 0) & (i0 >= 0) & (i0 < len(periods) - 1)
-            i0 = np.clip(i0, 0, len(periods) - 2)
-            f = pos - i0
-            value = (1 - f) * s_act[rows, i0] + f * s_act[rows, i0 + 1]
-            return np.where(inside, value, 0.0).sum(axis=1)
+        n_p = len(periods)
+
+        def total(j: np.ndarray, q: np.ndarray) -> np.ndarray:
+            """Summed band scores ``(len(j), len(q))`` of the lines ``d_b = periods[j]``, horizon ``q``,
+            interpolated between grid periods. ``d_b`` is a grid period, so a line's position on the log-period
+            grid is ``j + log(1 − q·dv) / step``: the logarithm and the interpolation weights depend on ``q`` and
+            the band only, and are computed once for every ``j`` (the coarse search has ~50 of them)."""
+            shrink = 1.0 - q[:, None] * dv[None, :]  # (Q, B)
+            ok = shrink > 0
+            lag = np.log(np.where(ok, shrink, 1.0)) / step
+            whole = np.floor(lag)
+            f = lag - whole
+            i0 = j[:, None, None] + whole.astype(np.int64)[None]  # (J, Q, B)
+            inside = ok[None] & (i0 >= 0) & (i0 < n_p - 1)
+            i0 = np.clip(i0, 0, n_p - 2)
+            value = (1 - f)[None] * s_act[rows, i0] + f[None] * s_act[rows, i0 + 1]
+            return np.where(inside, value, 0.0).sum(axis=2)
 
         q_min = -(self.max_spacing_growth - 1.0) / max(v_lo, 1.0)
         q_max = 1.0 / (self.min_horizon_gap_frac * height)
@@ -746,29 +753,23 @@ class ImageRowDetector:
             top_factor = max(1.0 - q0 * float(dv.max()), 0.05)
             dq = half * top_factor / max(float(dv.max()), 1.0)
             n_db = max(1, int(np.ceil(np.log1p(half) / step)))
-            i_b = int(np.clip(round((np.log(d_b0) - log_p0) / step), 0, len(periods) - 1))
-            db, qq = np.meshgrid(periods[max(0, i_b - n_db):i_b + n_db + 1],
-                                 np.clip(np.linspace(q0 - dq, q0 + dq, 17), q_min, q_max), indexing="ij")
-            scores = total(db.ravel(), qq.ravel())
-            best = int(np.argmax(scores))
-            if scores[best] <= 0:
-                return None
-            d_b, q_best = float(db.ravel()[best]), float(qq.ravel()[best])
-            return np.array([d_b * q_best, d_b * (1.0 - q_best * v_lo)])
-        # coarse grid (every other period, half the q steps), then the fine grid around its best
-        q_coarse = np.linspace(q_min, q_max, max(2, self.horizon_steps // 2))
-        db, qq = np.meshgrid(periods[::2], q_coarse, indexing="ij")
-        best = int(np.argmax(total(db.ravel(), qq.ravel())))
-        ip, iq = np.unravel_index(best, db.shape)
-        ip *= 2
-        dq = q_coarse[1] - q_coarse[0]
-        db, qq = np.meshgrid(periods[max(0, ip - 2):ip + 3],
-                             np.linspace(q_coarse[iq] - dq, q_coarse[iq] + dq, 9), indexing="ij")
-        scores = total(db.ravel(), qq.ravel())
-        best = int(np.argmax(scores))
-        if scores[best] <= 0:
+            i_b = int(np.clip(round((np.log(d_b0) - log_p0) / step), 0, n_p - 1))
+            j = np.arange(max(0, i_b - n_db), min(n_p, i_b + n_db + 1))
+            qs = np.clip(np.linspace(q0 - dq, q0 + dq, 17), q_min, q_max)
+        else:
+            # coarse grid (every other period, half the q steps), then the fine grid around its best
+            q_coarse = np.linspace(q_min, q_max, max(2, self.horizon_steps // 2))
+            j = np.arange(0, n_p, 2)
+            ip, iq = np.unravel_index(int(np.argmax(total(j, q_coarse))), (len(j), len(q_coarse)))
+            ip = int(j[ip])
+            dq = q_coarse[1] - q_coarse[0]
+            j = np.arange(max(0, ip - 2), min(n_p, ip + 3))
+            qs = np.linspace(q_coarse[iq] - dq, q_coarse[iq] + dq, 9)
+        scores = total(j, qs)
+        jb, qb = np.unravel_index(int(np.argmax(scores)), scores.shape)
+        if scores[jb, qb] <= 0:
             return None
-        d_b, q_best = float(db.ravel()[best]), float(qq.ravel()[best])
+        d_b, q_best = float(periods[j[jb]]), float(qs[qb])
         return np.array([d_b * q_best, d_b * (1.0 - q_best * v_lo)])
 
     def _fit_straight(self, coeff: np.ndarray, d_band: np.ndarray, v_band: np.ndarray, weight: np.ndarray,
