@@ -671,7 +671,6 @@ def _fit_joint(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowF
                curvature_prior: tuple[float, float] | None = None) -> RowFit:
     """Parallel rows, one slope, known spacing; Tukey-biweight IRLS with re-assignment each iteration; then the
     curved model, kept only when the data support it (see the module docstring)."""
-    s = cfg.row_spacing_mm
     line = _joint_irls(xy, w, np.array([x0, slope]), cfg, 1)
     if line is None:
         return _empty("joint", len(xy))
@@ -682,15 +681,14 @@ def _fit_joint(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowF
             sol = curved
     p = sol.p
     k, inside, res = _assign_poly(xy, p, cfg)
-    return _joint_rows(xy, p, k, inside & (np.abs(res) < cfg.inlier_mm), s, cfg, **curve)
+    return _joint_rows(xy, p, k, inside & (np.abs(res) < cfg.inlier_mm), cfg, **curve)
 
 
-def _joint_rows(xy: np.ndarray, p: np.ndarray, k: np.ndarray, ok: np.ndarray, s: float, cfg: RowFitConfig,
-                **curve) -> RowFit:
+def _joint_rows(xy: np.ndarray, p: np.ndarray, k: np.ndarray, ok: np.ndarray, cfg: RowFitConfig, **curve) -> RowFit:
     """:func:`_row_result` for a joint fit (row ``k`` is ``p`` shifted by ``k·s``; members: ``ok`` points of
     row ``k``), every row at once: the same rows, residuals (the row's own ``x_at``, in its operation order) and
     extents, without a Python pass over each row's points."""
-    n = len(xy)
+    n, s = len(xy), cfg.row_spacing_mm
     row_index = np.full(n, UNASSIGNED, dtype=np.int64)
     inlier = np.zeros(n, dtype=bool)
     idx = np.flatnonzero(ok)
