@@ -133,3 +133,35 @@ def test_quantile_is_numpys_linear_quantile():
                 y[: n // 3] = y[0]  # ties
             for q in (0.0, 0.123, 0.5, 0.95, 1.0):
                 assert _quantile(y, q) == float(np.quantile(y, q))
+
+
+@pytest.mark.parametrize("curved", [False, True])
+def test_joint_rows_are_the_per_row_result(curved):
+    """``_joint_rows`` (every row of a joint fit at once) against ``_row_result`` fed row by row, on point sets
+    with empty, sparse and outlying rows: the same rows, lines, supports, extents and assignment, the rms to
+    rounding."""
+    from cropline.rows.fit import RowFitConfig, _assign_poly, _joint_rows, _row_result
+
+    cfg = RowFitConfig(row_spacing_mm=750.0)
+    rng = np.random.default_rng(7 + curved)
+    for _ in range(40):
+        n = int(rng.integers(0, 300))
+        y = rng.uniform(1000, 6000, n)
+        k = rng.integers(-4, 5, n)
+        p = np.array([rng.normal(0, 100), rng.normal(0, 0.02)] + ([rng.normal(0, 1e-5)] if curved else []))
+        x = p[0] + k * 750.0 + p[1] * y + (0.5 * p[2] * y * y if curved else 0.0) + rng.normal(0, 30, n)
+        outlier = rng.random(n) < 0.1
+        x[outlier] += rng.uniform(-400, 400, int(outlier.sum()))  # off their rows, some into the next
+        xy = np.column_stack((x, y))
+        kk, inside, res = _assign_poly(xy, p, cfg)
+        ok = inside & (np.abs(res) < cfg.inlier_mm)
+        lines, members = {}, {}
+        for row in np.unique(kk[ok]):
+            lines[int(row)] = (float(p[0] + int(row) * 750.0), *(float(v) for v in p[1:]))
+            members[int(row)] = np.flatnonzero(ok & (kk == row))
+        ref = _row_result("joint", xy, lines, members, n, cfg)
+        got = _joint_rows(xy, p, kk, ok, cfg)
+        assert np.array_equal(got.row_index, ref.row_index) and np.array_equal(got.inlier, ref.inlier)
+        assert [(r.index, r.line, r.n_points, r.y_min_mm, r.y_max_mm) for r in got.rows] == [
+            (r.index, r.line, r.n_points, r.y_min_mm, r.y_max_mm) for r in ref.rows]
+        np.testing.assert_allclose([r.rms_mm for r in got.rows], [r.rms_mm for r in ref.rows], rtol=1e-12)
