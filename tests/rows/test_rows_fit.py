@@ -177,7 +177,7 @@ def test_row_pattern_finds_the_heading_and_phase(heading_deg, tracking):
     from cropline.rows.fit import estimate_row_pattern
 
     cfg = RowFitConfig(row_spacing_mm=750.0)
-    rng = np.random.default_rng(int(heading_deg * 10) + tracking)
+    rng = np.random.default_rng(int(abs(heading_deg) * 10) + tracking)
     slope = math.tan(math.radians(heading_deg))
     y = rng.uniform(1500, 6000, 240)
     x = 120.0 + rng.integers(-3, 4, 240) * 750.0 + slope * y + rng.normal(0, 25, 240)
