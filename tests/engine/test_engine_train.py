@@ -103,12 +103,21 @@ def test_train_val_predict_cli(toy_yaml, tmp_path):
     assert r.exit_code == 0, r.output
     metrics = json.loads((tmp_path / "val" / "metrics.json").read_text())
     assert metrics["images"] == 2 and 0 <= metrics["mAP50"] <= 1
+    r = runner.invoke(cli, ["val", "--weights", str(out / "best.pt"), "--data", str(toy_yaml), "--quiet",
+                            "--augment", "--out", str(tmp_path / "val_aug")])
+    assert r.exit_code == 0, r.output
+    metrics = json.loads((tmp_path / "val_aug" / "metrics.json").read_text())
+    assert metrics["augment"] == ["lr", "ud"] and metrics["images"] == 2 and 0 <= metrics["mAP50"] <= 1
     images = toy_yaml.parent / "images" / "val"
     r = runner.invoke(cli, ["predict", str(images), "--weights", str(out / "best.pt"), "--conf", "0.0",
                             "--max-det", "3", "--out", str(tmp_path / "pred"), "--quiet"])
     assert r.exit_code == 0, r.output
     records = json.loads((tmp_path / "pred" / "predictions.json").read_text())["results"]
     assert len(records) == 2 and all(len(rec["boxes"]) <= 3 for rec in records)
+    r = runner.invoke(cli, ["predict", str(images), "--weights", str(out / "best.pt"), "--conf", "0.0",
+                            "--max-det", "3", "--augment", "--out", str(tmp_path / "pred_aug"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert len(json.loads((tmp_path / "pred_aug" / "predictions.json").read_text())["results"]) == 2
     coco = json.loads((tmp_path / "pred" / "detections.json").read_text())  # COCO results format
     assert len(coco) == sum(len(rec["boxes"]) for rec in records)
     assert all(set(d) == {"image_id", "category_id", "bbox", "score"} and len(d["bbox"]) == 4 for d in coco)
