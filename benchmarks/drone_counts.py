@@ -45,7 +45,7 @@ class Cached:
 
 
 def main() -> None:
-    from cropline.detect.yolo import YoloDetector
+    from cropline.detect.yolo import AUGMENT_FLIPS, YoloDetector
     from cropline.engine.plots import count_plots
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -57,7 +57,7 @@ def main() -> None:
     ap.add_argument("--augment", action="store_true",
                     help="test-time flips (predict/val --augment: left-right and up-down, one NMS over all)")
     args = ap.parse_args()
-    augment = ("lr", "ud") if args.augment else ()
+    augment = AUGMENT_FLIPS if args.augment else ()
     cached = {iou: Cached(YoloDetector.from_checkpoint(args.weights, threads=1, conf_threshold=min(THRESHOLDS),
                                                        iou_threshold=iou, augment=augment)) for iou in args.ious}
     val = {}

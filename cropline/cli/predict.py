@@ -44,7 +44,7 @@ def predict(sources, weights, img_size, conf_threshold, iou_threshold, max_det, 
       cropline predict field.jpg plots/ drive.mp4 --weights weights/tia-yolov5n-maize.pt --conf 0.3 --out runs/p
     """
     from cropline.detect.nms import NmsConfig
-    from cropline.detect.yolo import YoloDetector
+    from cropline.detect.yolo import AUGMENT_FLIPS, YoloDetector
     from cropline.engine.predict import predict_sources
 
     nms = NmsConfig(conf_threshold=conf_threshold, iou_threshold=iou_threshold, max_det=max_det,
@@ -53,7 +53,7 @@ def predict(sources, weights, img_size, conf_threshold, iou_threshold, max_det, 
 
     weights = resolve_shipped("weights", weights, field="--weights")
     detector = YoloDetector.from_checkpoint(weights, img_size=img_size, nms=nms, device=device,
-                                            augment=("lr", "ud") if augment else ())
+                                            augment=AUGMENT_FLIPS if augment else ())
     from cropline.detect.sliced import SlicedDetector, slicing_tile_px
 
     tile = slicing_tile_px(weights, slice_mode, tuple(slice_px) if slice_px else None)

@@ -45,6 +45,7 @@ def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshol
         --split test --per-source --plots --out runs/val
     """
     from cropline.detect.nms import NmsConfig
+    from cropline.detect.yolo import AUGMENT_FLIPS
     from cropline.engine.val import run_val
     from cropline.resources import resolve_shipped
 
@@ -54,7 +55,7 @@ def val(weights, data, split, img_size, batch_size, conf_threshold, iou_threshol
     report = run_val(weights, data, split=split, img_size=img_size, batch_size=batch_size, nms=nms,
                      count_nms=count_nms, per_source=per_source, figures=plots, device=device, out_dir=out_dir, force=force,
                      progress=not quiet, slice_mode=slice_mode, slice_px=slice_px,
-                     augment=("lr", "ud") if augment else ())
+                     augment=AUGMENT_FLIPS if augment else ())
     d = report.result.detection
     if report.sliced_tile_px is not None:
         tw, th = report.sliced_tile_px

@@ -179,10 +179,9 @@ def offset_covariance(fit: RowFit, xy_mm: np.ndarray, weight: np.ndarray | None,
     x0 = np.array([ln.x0_mm for ln in lines], dtype=np.float64)[pos]
     slope = np.array([ln.slope for ln in lines], dtype=np.float64)[pos]
     row_x = x0 + slope * y
-    curved = np.array([isinstance(ln, RowCurveTractor) for ln in lines])[pos]
-    if curved.any():
-        half_k = 0.5 * np.array([getattr(ln, "curvature_per_mm", 0.0) for ln in lines], dtype=np.float64)[pos]
-        row_x = np.where(curved, row_x + half_k * y * y, row_x)
+    half_k = 0.5 * np.array([getattr(ln, "curvature_per_mm", 0.0) for ln in lines], dtype=np.float64)
+    if half_k.any():  # a line's term is an exact 0: the same values as its own x_at
+        row_x += half_k[pos] * y * y
     res = x - row_x
     sw = float(w.sum())
     yc = float((w * y).sum() / sw)

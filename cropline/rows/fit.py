@@ -407,12 +407,14 @@ def _joint_irls(xy: np.ndarray, w: np.ndarray, p0: np.ndarray, cfg: RowFitConfig
     # the start, in q
     q = [float(p[0] + p[1] * y0 + (0.5 * p[2] * y0 * y0 if degree > 1 else 0.0)),
          float(p[1] + (p[2] * y0 if degree > 1 else 0.0)) * 1000.0] + ([float(p[2]) * 1e6] if degree > 1 else [])
+    def coef(q: list[float]) -> np.ndarray:  # the row through q as coefficients of the basis (1, t, t²)
+        return np.array(q[:2] + ([0.5 * q[2]] if degree > 1 else []))
+
     last = None  # what the covariance of the last iteration's solution needs (computed once, after the loop)
     tw = np.zeros(len(xy))
     for _ in range(iterations):
         # row k, residual r to it (in spacings), inside the band, Tukey weight (1 − (r·s/c)²)² under the scale
-        coef = np.array(q[:2] + ([0.5 * q[2]] if degree > 1 else [])) / s
-        rel = x_s - basis @ coef
+        rel = x_s - basis @ (coef(q) / s)
         k = np.rint(rel)
         r = rel - k
         u = r * tukey_k
@@ -464,8 +466,7 @@ def _joint_irls(xy: np.ndarray, w: np.ndarray, p0: np.ndarray, cfg: RowFitConfig
             break
     if last is not None:
         ata, target, tw_last, sw, nnz = last
-        fitted = basis @ np.array(q[:2] + ([0.5 * q[2]] if degree > 1 else []))
-        resid = target - fitted
+        resid = target - basis @ coef(q)
         dof = max(nnz - n_q, 1)
         sigma2 = float((tw_last @ (resid * resid)) / max(sw, 1e-12) * nnz / dof)
         cov_q = inverse_normal_matrix(np.array(ata)) * sigma2 * sw / max(nnz, 1)

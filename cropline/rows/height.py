@@ -124,7 +124,7 @@ def _height_step(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: RowFit, row
     k_use = k[use]
     if np.count_nonzero(np.bincount(k_use - k_use.min())) < min_rows:  # rows with points (k is a few rows wide)
         return None
-    xy, w, k = xy[use], w[use], k[use]
+    xy, w, k = xy[use], w[use], k_use
     x, y = xy[:, 0], xy[:, 1]
     slope_i = centre.slope + kappa * y
     q = (slope_i * (c[1] - y) - (c[0] - x)) / (c[2] - assumed_height_mm)
