@@ -717,22 +717,33 @@ class ImageRowDetector:
         step = float(np.log(periods[1] / periods[0])) if len(periods) > 1 else 1.0
 
         n_p = len(periods)
+        # each band's interpolation pairs (s[i], s[i + 1]), i = 0 … n_p − 2, between zeros: a line position
+        # outside the grid then reads 0 without a mask; ``pad`` is wider than any index that can land outside
+        pad = n_p + 1
+        width = 2 * pad + n_p
+        pair_lo, pair_hi = np.zeros((len(dv), width)), np.zeros((len(dv), width))
+        pair_lo[:, pad:pad + n_p - 1], pair_hi[:, pad:pad + n_p - 1] = s_act[:, :-1], s_act[:, 1:]
+        flat_lo, flat_hi = pair_lo.reshape(-1), pair_hi.reshape(-1)
 
         def total(j: np.ndarray, q: np.ndarray) -> np.ndarray:
             """Summed band scores ``(len(j), len(q))`` of the lines ``d_b = periods[j]``, horizon ``q``,
             interpolated between grid periods. ``d_b`` is a grid period, so a line's position on the log-period
             grid is ``j + log(1 − q·dv) / step``: the logarithm and the interpolation weights depend on ``q`` and
-            the band only, and are computed once for every ``j`` (the coarse search has ~50 of them)."""
+            the band only, and are computed once for every ``j`` (the coarse search has ~50 of them); so is each
+            band's offset into the padded pairs (an above-horizon band's points at the left padding)."""
             shrink = 1.0 - q[:, None] * dv[None, :]  # (Q, B)
             ok = shrink > 0
             lag = np.log(np.where(ok, shrink, 1.0)) / step
             whole = np.floor(lag)
             f = lag - whole
-            i0 = j[:, None, None] + whole.astype(np.int64)[None]  # (J, Q, B)
-            inside = ok[None] & (i0 >= 0) & (i0 < n_p - 1)
-            i0 = np.clip(i0, 0, n_p - 2)
-            value = (1 - f)[None] * s_act[rows, i0] + f[None] * s_act[rows, i0 + 1]
-            return np.where(inside, value, 0.0).sum(axis=2)
+            shift = np.where(ok, np.clip(whole, -pad, pad), -pad).astype(np.int64) + (pad + rows * width)
+            at = j[:, None, None] + shift[None]  # (J, Q, B)
+            value = flat_lo.take(at)
+            value *= (1 - f)[None]
+            high = flat_hi.take(at)
+            high *= f[None]
+            value += high
+            return value.sum(axis=2)
 
         q_min = -(self.max_spacing_growth - 1.0) / max(v_lo, 1.0)
         q_max = 1.0 / (self.min_horizon_gap_frac * height)
@@ -1093,10 +1104,20 @@ def _comb_contrast(profiles: np.ndarray, phase: np.ndarray, periods: np.ndarray
     ``profiles`` ``(B, w)``; ``phase`` and ``periods`` ``(B, P)`` (P combs per band). Returns
     ``(difference, michelson, teeth)``, each ``(B, P)``: ``michelson = difference / (rows + gaps)``, ``teeth`` the
     number of comb teeth inside the image.
+
+    Each band's profile is interpolated linearly at the teeth and halfway points (continuous px, pixel ``i``
+    centred at ``i + 0.5``); points outside the image count for nothing (a mask instead of NaN: ``nansum`` cost
+    more than the sampling itself). The cold search samples ~3·10⁵ points: in place, in preallocated arrays, with
+    ``take`` of each point's left value and of the step to the next pixel (precomputed, the same difference).
+    That is half the time of the plain expression with its temporaries, and the same values bit for bit.
     """
     n_bands, w = profiles.shape
     d = np.broadcast_to(np.asarray(periods, dtype=np.float64), phase.shape)
     out = [np.empty(phase.shape), np.empty(phase.shape), np.empty(phase.shape, dtype=np.int64)]
+    step = np.zeros_like(profiles, dtype=np.float64)
+    np.subtract(profiles[:, 1:], profiles[:, :-1], out=step[:, :-1])
+    flat_value, flat_step = np.ascontiguousarray(profiles, dtype=np.float64).reshape(-1), step.reshape(-1)
+    row_start = (np.arange(n_bands) * w)[:, None, None]
     # combs of similar period together, each group with just enough teeth to cross the image (a few combs, as
     # when tracking, are one group: no sorting)
     n_groups = max(1, phase.shape[1] // 24)
@@ -1105,9 +1126,26 @@ def _comb_contrast(profiles: np.ndarray, phase: np.ndarray, periods: np.ndarray
         dg, pg = d[:, group], phase[:, group]
         n_teeth = int(np.ceil(w / dg.min())) + 2
         k = np.arange(-1, n_teeth - 1, dtype=np.float64)
-        rows = pg[..., None] + k * dg[..., None]  # (B, G, K)
-        # the teeth and the points halfway between them, sampled in one go
-        value, inside = _sample(profiles, np.concatenate([rows, rows + dg[..., None] / 2], axis=-1))
+        # the teeth, then the points halfway between them, in one array (B, G, 2K); x = u − 0.5
+        x = np.empty(pg.shape + (2 * n_teeth,))
+        teeth_u = x[..., :n_teeth]
+        np.multiply(k, dg[..., None], out=teeth_u)
+        teeth_u += pg[..., None]
+        np.add(teeth_u, (dg / 2)[..., None], out=x[..., n_teeth:])
+        x -= 0.5
+        # clamped into [0, w − 1] the left neighbour is the integer part, at most w − 2 (at x = w − 1: f = 1);
+        # a point is inside where the clamp left it alone (NaN: neither)
+        frac = np.maximum(x, 0.0)
+        np.minimum(frac, w - 1, out=frac)
+        inside = x == frac
+        left = frac.astype(np.int64)
+        np.minimum(left, w - 2, out=left)
+        frac -= left
+        left += row_start
+        value = flat_step.take(left)
+        value *= frac
+        value += flat_value.take(left)
+        value *= inside
         on_sum, off_sum = value[..., :n_teeth].sum(axis=-1), value[..., n_teeth:].sum(axis=-1)
         n_on, n_off = inside[..., :n_teeth].sum(axis=-1), inside[..., n_teeth:].sum(axis=-1)
         on_mean = on_sum / np.maximum(n_on, 1)
@@ -1118,24 +1156,6 @@ def _comb_contrast(profiles: np.ndarray, phase: np.ndarray, periods: np.ndarray
         out[1][:, group] = np.where(total > 0, diff / np.where(total > 0, total, 1.0), 0.0)
         out[2][:, group] = n_on
     return out[0], out[1], out[2]
-
-
-def _sample(profiles: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Linear interpolation of each band's profile at ``u`` (continuous px, pixel ``i`` centred at ``i + 0.5``):
-    ``(values, inside)``, the values 0 where ``inside`` is false (outside the image). ``profiles`` ``(B, w)``,
-    ``u`` ``(B, ...)``. (A mask instead of NaN: ``nansum`` cost more than the sampling itself.)"""
-    n_bands, w = profiles.shape
-    x = u - 0.5
-    inside = (x >= 0) & (x <= w - 1)
-    # clamped into [0, w − 1] the left neighbour is the integer part, at most w − 2 (at x = w − 1: f = 1); the
-    # values of the clamped points outside are masked away
-    xc = np.minimum(np.maximum(x, 0.0), w - 1)
-    i0 = np.minimum(xc.astype(np.int64), w - 2)
-    f = xc - i0
-    flat = profiles.reshape(-1)
-    base = (np.arange(n_bands) * w).reshape((n_bands,) + (1,) * (u.ndim - 1)) + i0
-    left = flat[base]
-    return (left + f * (flat[base + 1] - left)) * inside, inside
 
 
 def _refine_joint(centred: np.ndarray, u: np.ndarray, v_band: np.ndarray, active: np.ndarray,
