@@ -474,7 +474,7 @@ class ImageRowDetector:
         active, d_band, coeff, phase, weight = prior
         slope, intercept = self._fit_straight(coeff, d_band, v_band, weight, w)
         straight = _Center.line(slope, intercept, q, float(h), float(h))
-        center, inliers = self._refine_center(straight, phase, d_band, v_band, weight)
+        center, inliers = self._refine_center(straight, phase, d_band, v_band, weight, w)
         return self._finish(b, center, spacing, inliers & (weight > 0), active, polish=polish)
 
     def _measure_spacing(self, b: _Bands, line: np.ndarray, active: np.ndarray) -> np.ndarray:
@@ -570,9 +570,10 @@ class ImageRowDetector:
         # spacing (one on each half of its rows) for the harmonic check of a tracked fit
         v_used = v_band[used]
         phases, periods, valid = [], [], []
+        v_span = np.linspace(top, bottom, 17)
         for c_m, d_m in models:
             c_b, d_b = c_m(v_used), np.polyval(d_m, v_used)
-            valid.append(bool(np.all(d_b > 1.0)))
+            valid.append(bool(np.all(d_b > 1.0)) and not _runs_away(c_m, v_span, w))
             d_b = np.maximum(d_b, 1.0)
             phases += [np.mod(c_b, d_b), np.mod(c_b, 2 * d_b), np.mod(c_b + d_b, 2 * d_b)]
             periods += [d_b, 2 * d_b, 2 * d_b]
@@ -586,6 +587,8 @@ class ImageRowDetector:
             if not self.polish_check or score[1] >= score[0]:
                 pick = 1
         center, spacing_poly = models[pick]
+        if _runs_away(center, v_span, w):
+            return None
         # row 0 is the one nearest the image centre at the bottom
         shift = int(np.round((w / 2 - float(center(float(h)))) / np.polyval(spacing_poly, h)))
         d_used = np.polyval(spacing_poly, v_used)
@@ -646,7 +649,8 @@ class ImageRowDetector:
         # the model may gain or lose a term from one frame to the next, as the criterion says (a curve coming up)
         n_prev = prev.center.terms
         candidates = tuple(n for n in (n_prev - 1, n_prev, n_prev + 1) if 2 <= n <= self.center_degree + 1)
-        center, inliers = self._refine_center(prev.center, phase, d_band, b.v_band, weight, terms=candidates)
+        center, inliers = self._refine_center(prev.center, phase, d_band, b.v_band, weight, b.width,
+                                              terms=candidates)
         # the polish starts from the previous frame's rows: with a new term at 0 when the model grew (the same rows);
         # from this frame's refit when it lost one
         if center.terms >= n_prev:
@@ -809,7 +813,8 @@ class ImageRowDetector:
         return a, c_b - a * v_ref
 
     def _refine_center(self, start: _Center, phase: np.ndarray, d_band: np.ndarray, v_band: np.ndarray,
-                       weight: np.ndarray, terms: tuple[int, ...] | None = None) -> tuple[_Center, np.ndarray]:
+                       weight: np.ndarray, width: int, terms: tuple[int, ...] | None = None
+                       ) -> tuple[_Center, np.ndarray]:
         """Fit ``c(v)`` to the bands' phases for each model and keep the one the information criterion prefers
         (:meth:`_criterion`); returns ``(center, inliers)``.
 
@@ -817,7 +822,8 @@ class ImageRowDetector:
         in turn, each started from the one before, a curved one grown upwards first (:meth:`_grow`). Given
         (tracking), those numbers of terms, each started from ``start``. Then, for each: re-wrap every band's phase
         to the comb tooth nearest the current fit and refit on the bands within ``inlier_frac·d`` (weighted least
-        squares of the residuals in spacings), a few rounds."""
+        squares of the residuals in spacings), a few rounds. A model whose row runs away from the image over the
+        bands that show rows (``width``: the work image's; :data:`_MAX_CENTRE_EXCURSION`) is no candidate."""
         good = weight > 0
         sequence = tuple(range(2, self.center_degree + 2)) if terms is None else terms
         full = start.basis(v_band, max(max(sequence), start.terms))
@@ -843,6 +849,8 @@ class ImageRowDetector:
             if c is None:
                 continue
             last_inliers = inliers
+            if _runs_away(start.with_coef(c), v_band[good], width):
+                continue  # slid across rows in the upper bands: not a candidate (see _MAX_CENTRE_EXCURSION)
             score = self._criterion(basis @ c, phase, d_band, weight, n)
             if best is None or score < best[0]:
                 best = (score, c, inliers)
@@ -928,6 +936,21 @@ def _work_disc_radius(radius_px: int, scale: float) -> int:
 
 #: A tracked fit is taken for the harmonic ``d/2`` when a comb of twice its spacing has this much more contrast.
 _HARMONIC_MARGIN = 1.3
+
+#: A centre row that leaves the image by more than this many image widths (either side) within the bands that
+#: support it is not a row: the comb objective is periodic in ``c`` with period ``d``, so a curvature term can slide
+#: the upper, weakly constrained bands across hundreds of rows at no cost (seen on the real maize video with the
+#: sparse box centres of a YOLO model: 18–100 widths away at the top of the observed range).
+_MAX_CENTRE_EXCURSION = 2.0
+#: At most this many rows either side of row 0 are listed in :attr:`ImageRows.u_px` (bounds its memory).
+_MAX_LISTED_ROWS = 1024
+
+
+def _runs_away(center: _Center, v: np.ndarray, width: float) -> bool:
+    """Whether ``c(v)`` (work px) leaves the image by more than :data:`_MAX_CENTRE_EXCURSION` widths at any ``v``
+    (or is not finite there)."""
+    c = np.asarray(center(v), dtype=np.float64)
+    return not bool(np.all(np.abs(c - width / 2) <= (0.5 + _MAX_CENTRE_EXCURSION) * width))
 
 
 @dataclass(frozen=True)
@@ -1348,8 +1371,8 @@ def _to_image_rows(fit: _Fit, width: int, height: int, sx: float, sy: float, min
     k_lo, k_hi = -1, 1
     if finite.any():
         c_f, d_f = center[finite], spacing[finite]
-        k_lo = min(k_lo, int(np.floor(np.min((0 - c_f) / d_f))))
-        k_hi = max(k_hi, int(np.ceil(np.max((width - c_f) / d_f))))
+        k_lo = max(min(k_lo, int(np.floor(np.min((0 - c_f) / d_f)))), -_MAX_LISTED_ROWS)
+        k_hi = min(max(k_hi, int(np.ceil(np.max((width - c_f) / d_f)))), _MAX_LISTED_ROWS)
     k = np.arange(k_lo, k_hi + 1, dtype=np.int64)
     u = center[:, None] + k[None, :] * spacing[:, None]
     observed = np.array([fit.observed_v[0] / sy, fit.observed_v[1] / sy])

@@ -454,3 +454,39 @@ def test_real_video_rows_are_found_and_steady_over_consecutive_frames():
     step = np.diff(c)
     step = step - np.round(step / d[1:]) * d[1:]  # a relabelled row 0 is not jitter
     assert np.median(np.abs(step) / d[1:]) < 0.05  # measured 0.031 (≈ 9 px at 856×480, 60 fps)
+
+
+def test_listed_rows_are_bounded_for_any_fit():
+    # a centre row that sweeps across 10⁵ px of the (work) image: every row it crosses used to be listed in u_px
+    # (hundreds of thousands of columns, gigabytes for a 480-row image); now at most 2·1024 + 1 are
+    from cropline.rows.image_rows import _MAX_LISTED_ROWS, _Center, _Fit, _to_image_rows
+
+    fit = _Fit(_Center.line(500.0, -30_000.0, 0.002, 240.0, 240.0), np.array([0.1, 2.0]), (10.0, 230.0), 0.5)
+    rows = _to_image_rows(fit, 320, 240, 1.0, 1.0, 1.0)
+    assert rows.u_px.shape[1] <= 2 * _MAX_LISTED_ROWS + 1
+    assert {-1, 0, 1} <= set(rows.k.tolist())
+
+
+@pytest.mark.skipif(not VIDEO.is_file(), reason=f"real maize video not found at {VIDEO}")
+def test_real_video_box_centre_rows_stay_near_the_image():
+    # the forward model's sparse box centres: a curvature term used to slide the upper bands across hundreds of
+    # rows (the centre row 18 image widths off the image at the top of the observed range by frame 4)
+    from cropline.detect.factory import build_detector
+
+    det = build_detector("forward", conf=0.25)
+    finder = ImageRowDetector()
+    cap = cv2.VideoCapture(str(VIDEO))
+    worst = 0.0
+    for _ in range(8):
+        ok, frame = cap.read()
+        assert ok
+        h, w = frame.shape[:2]
+        d = det(frame)
+        rows = finder.from_points(d.centers_uv_px, (w, h), weights=d.confidence)
+        if rows is None:
+            continue
+        top, bottom = (int(np.clip(x, 0, h - 1)) for x in rows.observed_v_px)
+        c = rows.center_u_px[top:bottom + 1]
+        worst = max(worst, float(np.nanmax(np.abs(c - w / 2))) / w)
+    cap.release()
+    assert worst < 3.0, worst  # the bound is 2.5 widths for the model's row (row 0 may be one spacing beside it)
