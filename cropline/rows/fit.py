@@ -755,6 +755,11 @@ def _fit_hough(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowF
     return _row_result("hough", xy, lines_out, members, len(xy), cfg)
 
 
+#: Points farther than this from the tractor (mm, either coordinate) are not plants but overflow (the Hough fit
+#: works in float32): ``fit_rows`` leaves them out, as it does points that are not finite.
+_MAX_ABS_MM = 1e9
+
+
 def fit_rows(xy_tractor_mm: np.ndarray, weight: np.ndarray | None = None, *, method: FitMethod = "joint",
              config: RowFitConfig | None = None, reference_xy_mm: tuple[float, float] = (0.0, 0.0),
              slope_prior: float | None = None, seed: int = 0,
@@ -774,9 +779,23 @@ def fit_rows(xy_tractor_mm: np.ndarray, weight: np.ndarray | None = None, *, met
     cfg = config or RowFitConfig()
     xy = np.asarray(xy_tractor_mm, dtype=np.float64).reshape(-1, 2)
     n = len(xy)
-    w = np.ones(n) if weight is None else np.clip(np.asarray(weight, dtype=np.float64), 1e-3, None)
+    w = np.ones(n) if weight is None else np.clip(np.asarray(weight, dtype=np.float64).reshape(-1), 1e-3, None)
     if method not in FIT_METHODS:
         raise ValueError(f"unknown fit method {method!r}; expected one of {', '.join(FIT_METHODS)}")
+    if len(w) != n:
+        raise ValueError(f"fit_rows: {n} points but {len(w)} weights")
+    if slope_prior is not None and not math.isfinite(slope_prior):
+        slope_prior = None  # no prediction rather than a NaN in the heading search
+    if curvature_prior is not None and not all(math.isfinite(x) for x in curvature_prior):
+        curvature_prior = None
+    finite = (np.abs(xy) <= _MAX_ABS_MM).all(axis=1) & np.isfinite(w)  # NaN compares False
+    if not finite.all():  # a point that is not finite (or 1000 km off) is nobody's row: fit the others without it
+        fit = fit_rows(xy[finite], w[finite], method=method, config=cfg, reference_xy_mm=reference_xy_mm,
+                       slope_prior=slope_prior, seed=seed, curvature_prior=curvature_prior)
+        row_index = np.full(n, UNASSIGNED, dtype=np.int64)
+        inlier = np.zeros(n, dtype=bool)
+        row_index[finite], inlier[finite] = fit.row_index, fit.inlier
+        return dataclasses.replace(fit, row_index=row_index, inlier=inlier)
     if n < cfg.min_points_per_row:
         return _empty(method, n)
     phase_x0, slope, _conc = estimate_row_pattern(xy, w, cfg, slope_prior)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cropline.rows.fit import FIT_METHODS, RowFitConfig, fit_rows
+from cropline.rows.fit import FIT_METHODS, UNASSIGNED, RowFitConfig, fit_rows
 from cropline.rows.paper import paper_offset
 
 
@@ -38,6 +38,29 @@ def test_fit_recovers_centre_row(method: str, x0: float, heading: float) -> None
     assert fit.centre.line.x0_mm == pytest.approx(x0, abs=15.0)
     assert fit.centre.line.heading_deg == pytest.approx(heading, abs=0.5)
     assert fit.n_rows >= 3
+
+
+@pytest.mark.parametrize("method", FIT_METHODS)
+def test_points_that_are_not_finite_are_left_out(method: str) -> None:
+    # NaN, inf and overflow-sized points (and a NaN prediction) used to raise from the heading search or from
+    # OpenCV's float32 Hough; they are nobody's row: the fit of the other points, each bad point an outlier
+    xy = _field(-120.0, 3.0, seed=5, weeds=0 if method == "lstsq" else 20)
+    bad = np.array([[np.nan, 4000.0], [np.inf, 3000.0], [200.0, -np.inf], [1e300, 5000.0], [-1e12, 2000.0]])
+    at = np.array([3, 17, 40, 41, 77])
+    mixed = np.insert(xy, at - np.arange(len(at)), bad, axis=0)
+    keep = np.ones(len(mixed), bool)
+    keep[at] = False
+    assert np.array_equal(mixed[keep], xy)
+    clean = fit_rows(xy, method=method, slope_prior=0.05)
+    fit = fit_rows(mixed, method=method, slope_prior=0.05)
+    assert fit.centre is not None and clean.centre is not None
+    assert fit.centre.line.x0_mm == clean.centre.line.x0_mm
+    assert fit.centre.line.heading_deg == clean.centre.line.heading_deg
+    assert len(fit.row_index) == len(mixed)
+    assert (fit.row_index[at] == UNASSIGNED).all() and not fit.inlier[at].any()
+    assert np.array_equal(fit.row_index[keep], clean.row_index)
+    nan_prior = fit_rows(xy, method=method, slope_prior=float("nan"))
+    assert nan_prior.centre.line.x0_mm == fit_rows(xy, method=method).centre.line.x0_mm
 
 
 def test_weeds_rejected_by_joint_and_ransac() -> None:
