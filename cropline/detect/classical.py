@@ -762,7 +762,7 @@ def _segment(image_bgr: np.ndarray, index: VegetationIndex, threshold: Threshold
     if threshold == "otsu":
         fast = _otsu_float32(values)  # the index is finite: no range check
         thr = max(_otsu_reference(values, OTSU_BINS) if fast is None else fast, floor)
-        mask_u8 = cv2.compare(values, thr, cv2.CMP_GT)  # = values > thr, compared in float32 like NumPy
+        mask_u8 = _above(values, thr)
     elif threshold == "adaptive":
         window = _odd(adaptive_window_frac * min(values.shape), minimum=3)
         local = cv2.blur(values, (window, window), borderType=cv2.BORDER_REFLECT)
@@ -771,7 +771,7 @@ def _segment(image_bgr: np.ndarray, index: VegetationIndex, threshold: Threshold
     elif isinstance(threshold, (int, float)) and not isinstance(threshold, bool):
         # A fixed threshold is the user's number; the floor applies only if they also set one.
         thr = float(threshold) if min_index is None else max(float(threshold), floor)
-        mask_u8 = cv2.compare(values, thr, cv2.CMP_GT)
+        mask_u8 = _above(values, thr)
     else:
         raise InputError(f"unknown threshold {threshold!r}; expected one of {', '.join(THRESHOLDS)} or a number",
                          field="threshold")
@@ -781,7 +781,17 @@ def _segment(image_bgr: np.ndarray, index: VegetationIndex, threshold: Threshold
         if size and size > 1:
             kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(size), int(size)))
             mask_u8 = cv2.morphologyEx(mask_u8, op, kernel)
+    if mask_u8.size == 1:  # OpenCV takes a 1 × 1 array for a scalar (see _above)
+        return (mask_u8 & 1).astype(np.uint8), thr, values
     return cv2.bitwise_and(mask_u8, 1), thr, values
+
+
+def _above(values: np.ndarray, threshold: float) -> np.ndarray:
+    """``values > threshold`` as a 0/255 uint8 mask, compared in float32 like NumPy. OpenCV's compare refuses a
+    1 × 1 array against a number (it takes the array for a scalar), so that one goes through NumPy."""
+    if values.size == 1:
+        return np.where(values > np.float32(threshold), np.uint8(255), np.uint8(0))
+    return cv2.compare(values, threshold, cv2.CMP_GT)
 
 
 def _check_image(image_bgr: np.ndarray) -> np.ndarray:

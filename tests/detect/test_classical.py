@@ -297,3 +297,15 @@ def test_reduced_working_resolution_maps_results_back_to_the_input():
     for u, v in CENTRES:
         assert np.min(np.hypot(uv[:, 0] - u - 0.5, uv[:, 1] - v - 0.5)) < 1.5, (u, v)
     assert ClassicalDetector().analyse(img).point_mask()[1] == (1.0, 1.0)
+
+
+@pytest.mark.parametrize("work_scale", [1.0, 0.01])
+def test_a_one_pixel_image_gives_no_detections_not_an_opencv_error(work_scale):
+    # OpenCV takes a 1 × 1 array for a scalar: its compare and bitwise_and raised on a 1 × 1 index (a 1-pixel
+    # image, or a 99 × 99 one at work_scale 0.01)
+    green = np.zeros((1, 1, 3), np.uint8)
+    green[..., 1] = 255
+    for image in (green, np.zeros((1, 1, 3), np.uint8), np.full((99, 99, 3), (30, 160, 40), np.uint8)):
+        comp = ClassicalDetector(work_scale=work_scale).analyse(image)
+        assert len(comp.detections) == 0
+    assert vegetation_mask(green).shape == (1, 1)  # (Otsu on one value: its threshold is that value)
