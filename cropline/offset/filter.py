@@ -64,14 +64,15 @@ prediction for at most ``max_coast_s``, then declares the row **lost** and repor
 silently.
 
 Garbage in does not poison the state: a measurement whose offset or confidence is not finite is ignored (reason
-``"measurement not finite"``), and a frame time that is not finite or runs backwards does not move the filter's
+``"measurement not finite"``), as is an offset beyond 1 km (``"measurement out of range"``); its other numbers
+outside physical ranges count as not given (:func:`_sane`); and a frame time that is not finite or runs backwards does not move the filter's
 clock (the frame is folded in at the last time; counted in :attr:`OffsetFilter.time_errors`).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -228,6 +229,30 @@ class _Noise:
 
     def z_of_model(self, z: np.ndarray, j: int) -> np.ndarray:
         return z - self.shift if (j == 1 and self.shift is not None) else z
+
+
+#: A measured offset farther than this (mm) from the row is no measurement (kilometres: overflow, not a field).
+_MAX_OFFSET_MM = 1e6
+#: A speed above this (m/s) is taken as unknown: the motion model would travel kilometres in a frame.
+_MAX_SPEED_MPS = 100.0
+#: Ranges outside which a measurement's other numbers are taken as not given (NaN: the filter then uses its
+#: nominal noise, no heading, no curvature estimate) rather than let an extreme value overflow the filter.
+_SANE = {"heading_deg": (-90.0, 90.0), "offset_std_mm": (1e-3, 1e6), "heading_std_deg": (1e-6, 90.0),
+         "offset_heading_corr": (-1.0, 1.0), "curvature_data_1pm": (-1.0, 1.0),
+         "curvature_data_std_1pm": (1e-9, 1e3)}
+
+
+def _sane(m: OffsetMeasurement) -> OffsetMeasurement:
+    """``m`` with every number outside its :data:`_SANE` range replaced by NaN, the confidence clipped to
+    ``[0, 1]`` and a curvature beyond 1/m (a 1 m radius) by 0 (found by fuzzing: values like 1e300 or 1e-300 in
+    these fields overflowed the filter or made its output non-finite). The same object when nothing is off."""
+    changes = {name: math.nan for name, (lo, hi) in _SANE.items()
+               if math.isfinite(v := getattr(m, name)) and not lo <= v <= hi}
+    if not 0.0 <= m.confidence <= 1.0:
+        changes["confidence"] = min(max(m.confidence, 0.0), 1.0)
+    if not (math.isfinite(m.curvature_1pm) and abs(m.curvature_1pm) <= 1.0):
+        changes["curvature_1pm"] = 0.0
+    return replace(m, **changes) if changes else m
 
 
 class OffsetFilter:
@@ -441,14 +466,23 @@ class OffsetFilter:
         if not math.isfinite(t_s) or (self.t_last is not None and t_s < self.t_last):
             self.time_errors += 1
             t_s = self.t_last if self.t_last is not None else 0.0
-        if speed_mps is not None and not math.isfinite(speed_mps):
+        if speed_mps is not None and not (math.isfinite(speed_mps) and abs(speed_mps) <= _MAX_SPEED_MPS):
             speed_mps = None
+        lost_in_gap = (self.x is not None and self.t_last_update is not None
+                       and t_s - self.t_last_update > cfg.max_coast_s)
+        if lost_in_gap:  # a gap longer than the coast: the old state is stale; a measurement now starts afresh
+            self.reset()
+            self.t_last = t_s
         self.predict(t_s, speed_mps)
         reason = reason_if_none if measurement is None else "ok"
         accepted = False
         if measurement is not None and not (math.isfinite(measurement.offset_mm)
                                             and math.isfinite(measurement.confidence)):
             measurement, reason = None, "measurement not finite"
+        if measurement is not None and abs(measurement.offset_mm) > _MAX_OFFSET_MM:
+            measurement, reason = None, "measurement out of range"
+        if measurement is not None:
+            measurement = _sane(measurement)
         if measurement is not None and measurement.confidence < cfg.min_confidence:
             measurement, reason = None, "low confidence"
         if measurement is not None:
@@ -502,6 +536,8 @@ class OffsetFilter:
         if self.x is not None and self.t_last_update is not None and t_s - self.t_last_update > cfg.max_coast_s:
             self.reset()
             self.t_last = t_s
+            reason = f"row lost: no accepted measurement for more than {cfg.max_coast_s:g} s ({reason})"
+        elif lost_in_gap and self.x is None:
             reason = f"row lost: no accepted measurement for more than {cfg.max_coast_s:g} s ({reason})"
         if self.x is None:
             return FilterOutput(LOST, math.nan, math.nan, math.nan, 0.0, False, reason)

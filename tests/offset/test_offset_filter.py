@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from cropline.offset.filter import COASTING, LOST, TRACKING, FilterConfig, OffsetFilter
 from cropline.offset.measure import OffsetMeasurement
@@ -61,3 +63,31 @@ def test_weak_measurement_does_not_acquire() -> None:
     f = OffsetFilter()
     out = f.step(0.0, _m(10.0, conf=0.1))
     assert out.state == LOST and "weak" in out.reason
+
+
+_EXTREME = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([1e300, -1e300, 1e-300, 0.0]))
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(field=st.sampled_from(["offset_mm", "heading_deg", "confidence", "rms_mm", "curvature_1pm", "extrapolation_mm",
+                              "curvature_data_1pm", "curvature_data_std_1pm", "offset_std_mm", "heading_std_deg",
+                              "offset_heading_corr"]),
+       value=_EXTREME, adaptive=st.booleans(), every=st.integers(1, 4),
+       speed=st.sampled_from([None, 0.0, 1.5, 1e6, float("nan")]), gap_s=st.sampled_from([1 / 30, 2.0, 1e6]))
+def test_the_filter_survives_any_number_in_a_measurement(field, value, adaptive, every, speed, gap_s):
+    # found by fuzzing: 1e300 / 1e-300 in the noise fields, 1e300 offsets, kilometre-per-frame speeds and day-long
+    # gaps overflowed the filter (OverflowError, ZeroDivisionError, LinAlgError) or made it track a non-finite offset
+    import dataclasses
+
+    good = OffsetMeasurement(20.0, 0.5, 0.8, 12, 3, 15.0, curvature_data_1pm=0.0005, curvature_data_std_1pm=0.001,
+                             offset_std_mm=8.0, heading_std_deg=0.2, offset_heading_corr=-0.9)
+    bad = dataclasses.replace(good, **{field: value})
+    f = OffsetFilter(FilterConfig(adaptive=adaptive), row_spacing_mm=750.0, lever_arm_mm=-2000.0)
+    t = 0.0
+    for k in range(24):
+        t += gap_s if k == 12 else 1 / 30
+        out = f.step(t, bad if k % every == 0 else good, speed_mps=speed)
+        if out.state != "lost":
+            assert math.isfinite(out.offset_mm) and abs(out.offset_mm) <= 1e6
+            assert math.isfinite(out.offset_std_mm)
+    assert f.step(t + 1 / 30, good, speed_mps=speed).state != "lost"  # good measurements still get through
