@@ -78,7 +78,7 @@ def test_outputs_and_detector_from_best(toy_yaml, tmp_path):
                            optimizer="AdamW"), tmp_path / "run", progress=False)
     for name in ("last.pt", "best.pt", "metrics.csv", "curves.png", "pr_curve.png", "train_config.yaml"):
         assert (tmp_path / "run" / name).is_file(), name
-    rows = list(csv.DictReader(open(tmp_path / "run" / "metrics.csv")))
+    rows = list(csv.DictReader((tmp_path / "run" / "metrics.csv").read_text().splitlines()))
     assert [r["epoch"] for r in rows] == ["1", "2"] and rows[-1]["val_mAP50"] != ""
     assert set(result.final_metrics) == {"precision", "recall", "mAP50", "mAP50-95"}
     _, best = read_checkpoint(result.best)
