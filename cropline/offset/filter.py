@@ -65,8 +65,10 @@ silently.
 
 Garbage in does not poison the state: a measurement whose offset or confidence is not finite is ignored (reason
 ``"measurement not finite"``), as is an offset beyond 1 km (``"measurement out of range"``); its other numbers
-outside physical ranges count as not given (:func:`_sane`); and a frame time that is not finite or runs backwards does not move the filter's
-clock (the frame is folded in at the last time; counted in :attr:`OffsetFilter.time_errors`).
+outside physical ranges count as not given (:func:`_sane`); a speed over 100 m/s counts as unknown; and a frame
+time that is not finite or runs backwards does not move the filter's clock (the frame is folded in at the last
+time; counted in :attr:`OffsetFilter.time_errors`). The coast limit is checked before each prediction, so one
+step over a longer gap starts afresh instead of predicting across it.
 """
 
 from __future__ import annotations
@@ -533,11 +535,7 @@ class OffsetFilter:
                 self.curvature.update(measurement.curvature_data_1pm, measurement.curvature_data_std_1pm)
         if accepted and math.isfinite(measurement.heading_deg):
             self.heading_known = True
-        if self.x is not None and self.t_last_update is not None and t_s - self.t_last_update > cfg.max_coast_s:
-            self.reset()
-            self.t_last = t_s
-            reason = f"row lost: no accepted measurement for more than {cfg.max_coast_s:g} s ({reason})"
-        elif lost_in_gap and self.x is None:
+        if lost_in_gap and self.x is None:  # (a measurement that re-acquired the row is the frame's news instead)
             reason = f"row lost: no accepted measurement for more than {cfg.max_coast_s:g} s ({reason})"
         if self.x is None:
             return FilterOutput(LOST, math.nan, math.nan, math.nan, 0.0, False, reason)
