@@ -237,6 +237,9 @@ class _Noise:
 _MAX_OFFSET_MM = 1e6
 #: A speed above this (m/s) is taken as unknown: the motion model would travel kilometres in a frame.
 _MAX_SPEED_MPS = 100.0
+#: The lever a fit's covariance implies (mm of offset per degree of slope error, ``ρ·σ_d/σ_ψ``: the distance from the
+#: points' centre to the implement) is at most this: 50 m, beyond any camera's view plus any implement's distance.
+_MAX_LEVER_MM_PER_DEG = 50_000.0 * math.pi / 180.0
 #: Ranges outside which a measurement's other numbers are taken as not given (NaN: the filter then uses its
 #: nominal noise, no heading, no curvature estimate) rather than let an extreme value overflow the filter.
 _SANE = {"heading_deg": (-90.0, 90.0), "offset_std_mm": (1e-3, 1e6), "heading_std_deg": (1e-6, 90.0),
@@ -379,6 +382,11 @@ class OffsetFilter:
             return _Noise(np.diag(self._nominal_r(m.confidence)), 0.0, np.ones(2), False)
         o_std, h_std, rho = m.offset_std_mm, m.heading_std_deg, m.offset_heading_corr
         fitted = all(math.isfinite(v) for v in (o_std, h_std, rho)) and o_std > 0 and h_std > 0
+        if fitted and abs(rho * o_std / h_std) > _MAX_LEVER_MM_PER_DEG:
+            # a covariance that implies a lever of hundreds of metres is not a row fit's (found by Hypothesis: a
+            # heading std of 1e-3° with an 8 mm offset std put line_doubt's curvature correction tens of metres off
+            # and the filter there): the nominal noise instead
+            fitted = False
         if fitted:
             var_s = h_std * h_std
             lh = rho * o_std / h_std  # mm of offset per degree of slope error

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from cropline.offset.filter import COASTING, LOST, TRACKING, FilterConfig, OffsetFilter
@@ -69,6 +69,10 @@ _EXTREME = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# found by Hypothesis in CI: a heading std this small implies a lever of kilometres (line_doubt's correction
+# put the filter 3 km off while every measurement said 20 mm)
+@example(field="heading_std_deg", value=6.103515625e-05, adaptive=True, every=1, speed=None, gap_s=1 / 30)
+@example(field="heading_std_deg", value=1e-3, adaptive=True, every=1, speed=1.5, gap_s=1 / 30)
 @given(field=st.sampled_from(["offset_mm", "heading_deg", "confidence", "rms_mm", "curvature_1pm", "extrapolation_mm",
                               "curvature_data_1pm", "curvature_data_std_1pm", "offset_std_mm", "heading_std_deg",
                               "offset_heading_corr"]),
