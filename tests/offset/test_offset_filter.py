@@ -68,7 +68,9 @@ def test_weak_measurement_does_not_acquire() -> None:
 _EXTREME = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([1e300, -1e300, 1e-300, 0.0]))
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomized: the same 150 cases every run, so that CI cannot fail on a case drawn for the first time
+# (benchmarks/fuzz_stages.py explores at random)
+@settings(max_examples=150, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 # found by Hypothesis in CI: a heading std this small implies a lever of kilometres (line_doubt's correction
 # put the filter 3 km off while every measurement said 20 mm)
 @example(field="heading_std_deg", value=6.103515625e-05, adaptive=True, every=1, speed=None, gap_s=1 / 30)
