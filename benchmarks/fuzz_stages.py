@@ -20,7 +20,7 @@ Stages and what each run checks:
 * ``classical``: :class:`~cropline.detect.classical.ClassicalDetector` on noise, black, white and pure-green
   images of 1 … 900 px at work scales 1, 0.5 and 0.01.
 * ``filter``: :class:`~cropline.offset.filter.OffsetFilter` fed measurements whose fields are random,
-  NaN/inf or 1e±300, at odd frame times. It must raise nothing, and it must never track a non-finite offset.
+  NaN/inf, 1e±300 or of any magnitude from 1e-12 to 1e12, at odd frame times. It must raise nothing, and it must never track a non-finite offset or one beyond 1 km.
 
     python benchmarks/fuzz_stages.py                 # all stages, ~1 min
     python benchmarks/fuzz_stages.py --stages fit filter --cases 2000
@@ -148,12 +148,16 @@ def fuzz_filter(rng: np.random.Generator, cases: int, fails: Counter) -> None:
                 for name in rng.choice(fields, int(rng.integers(0, 4)), replace=False):
                     if isinstance(getattr(good, name), int):
                         continue
-                    changes[str(name)] = float(rng.choice(EXTREME)) if rng.random() < 0.6 else float(rng.normal(0, 100))
+                    roll = rng.random()
+                    changes[str(name)] = (float(rng.choice(EXTREME)) if roll < 0.4 else float(rng.normal(0, 100))
+                                          if roll < 0.7 else float(rng.choice([-1, 1]) * 10 ** rng.uniform(-12, 12)))
                 m = dataclasses.replace(good, **changes)
             try:
                 out = f.step(t, m, speed_mps=[None, 0.0, 1.5, 1e6, math.nan][case % 5])
                 if out.state != "lost" and not (math.isfinite(out.offset_mm) and math.isfinite(out.offset_std_mm)):
                     fails[("filter", "non-finite output", out.state)] += 1
+                elif out.state != "lost" and abs(out.offset_mm) > 1e6:  # every measurement said ≤ 1 km
+                    fails[("filter", "offset beyond 1 km", out.state)] += 1
                 f.predicted()
                 f.curvature_prior()
             except Exception as exc:  # noqa: BLE001
