@@ -228,6 +228,33 @@ class _Signals:
         return "" if self.signum is None else signal.Signals(self.signum).name
 
 
+@contextlib.contextmanager
+def _signals_deferred():
+    """SIGINT/SIGTERM inside this block abort when it ends, not inside it (main thread only).
+
+    For the plot, drawn after the frame loop (and its :class:`_Signals`) has ended. Its first matplotlib import
+    loads C extensions, and a KeyboardInterrupt raised in the middle of that leaves one half initialised
+    ("ImportError: initialization failed"). The interpreter then aborted at exit (SIGABRT, "Fatal Python error:
+    PyThreadState_Get", seen once in CI after a double Ctrl-C). Deferred, the abort comes a few hundred
+    milliseconds later, from a point where it is clean. A signal mask would not do: the signal is delivered to
+    another thread, and Python runs the handler in the main thread all the same."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    old = {sig: signal.signal(sig, lambda signum, _frame: got.append(signum)) for sig in (signal.SIGINT,
+                                                                                        signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if got:
+            exc = KeyboardInterrupt(f"{signal.Signals(got[0]).name} while the plot was drawn")
+            exc.exit_code = 128 + got[0]  # type: ignore[attr-defined]
+            raise exc
+
+
 def _error_result(pipeline, frame, exc: BaseException) -> FrameResult:
     """A frame on which the pipeline raised: no measurement, the filter coasts (or is left alone if it raised)."""
     lat = dict.fromkeys(STAGES, 0.0)
@@ -483,8 +510,9 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                 summary.warnings.append(f"yaw stream: {yaw_stats.frames_without_rate} frames without a rate (the "
                                         f"stream was silent; the ground map was cleared)")
         try:
-            plot_run(folder / "offsets.csv", folder / "offset_plot.png", f"cropline offset: {source.description}",
-                     ground_truth_csv)
+            with _signals_deferred():
+                plot_run(folder / "offsets.csv", folder / "offset_plot.png", f"cropline offset: {source.description}",
+                         ground_truth_csv)
             summary.outputs["plot"] = str(out_dir / "offset_plot.png")
         except Exception as exc:  # noqa: BLE001 - the frames are kept; the plot is a convenience
             summary.warnings.append(f"no offset plot: {type(exc).__name__}: {exc}")

@@ -120,3 +120,18 @@ def test_sigkill_keeps_every_flushed_frame_and_a_rerun_replaces_it(long_video: P
                             "--no-video", "--max-frames", "5", "--force"], capture_output=True, text=True, timeout=120)
     assert again.returncode == 0, again.stderr
     assert len(_rows(out / "offsets.csv")) == 5 and output_complete(out) is True
+
+
+def test_a_signal_while_the_plot_is_drawn_aborts_after_it() -> None:
+    # a Ctrl-C inside the plot's first matplotlib import left a half-initialised extension and the interpreter
+    # aborted at exit (SIGABRT, seen once in CI): inside the block the signal only waits
+    from cropline.offset.run import _signals_deferred
+
+    reached_end = False
+    with pytest.raises(KeyboardInterrupt) as info:
+        with _signals_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler runs here: it must not raise
+            reached_end = True
+    assert reached_end and info.value.exit_code == 130
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is given back
