@@ -382,14 +382,14 @@ class OffsetFilter:
             return _Noise(np.diag(self._nominal_r(m.confidence)), 0.0, np.ones(2), False)
         o_std, h_std, rho = m.offset_std_mm, m.heading_std_deg, m.offset_heading_corr
         fitted = all(math.isfinite(v) for v in (o_std, h_std, rho)) and o_std > 0 and h_std > 0
-        if fitted and abs(rho * o_std / h_std) > _MAX_LEVER_MM_PER_DEG:
+        lh = rho * o_std / h_std if fitted else 0.0  # mm of offset per degree of slope error
+        if abs(lh) > _MAX_LEVER_MM_PER_DEG:
             # a covariance that implies a lever of hundreds of metres is not a row fit's (found by Hypothesis: a
             # heading std of 1e-3° with an 8 mm offset std put line_doubt's curvature correction tens of metres off
             # and the filter there): the nominal noise instead
             fitted = False
         if fitted:
             var_s = h_std * h_std
-            lh = rho * o_std / h_std  # mm of offset per degree of slope error
             base = np.array([o_std * o_std * max(1.0 - rho * rho, 1e-6), var_s])
             scale = cfg.fit_noise_scale * self.noise_scale
         else:

@@ -571,9 +571,10 @@ class ImageRowDetector:
         v_used = v_band[used]
         phases, periods, valid = [], [], []
         v_span = np.linspace(top, bottom, 17)
-        for c_m, d_m in models:
+        away = [_runs_away(c_m(v_span), w) for c_m, _ in models]
+        for (c_m, d_m), off in zip(models, away, strict=True):
             c_b, d_b = c_m(v_used), np.polyval(d_m, v_used)
-            valid.append(bool(np.all(d_b > 1.0)) and not _runs_away(c_m, v_span, w))
+            valid.append(bool(np.all(d_b > 1.0)) and not off)
             d_b = np.maximum(d_b, 1.0)
             phases += [np.mod(c_b, d_b), np.mod(c_b, 2 * d_b), np.mod(c_b + d_b, 2 * d_b)]
             periods += [d_b, 2 * d_b, 2 * d_b]
@@ -587,7 +588,7 @@ class ImageRowDetector:
             if not self.polish_check or score[1] >= score[0]:
                 pick = 1
         center, spacing_poly = models[pick]
-        if _runs_away(center, v_span, w):
+        if away[pick]:
             return None
         # row 0 is the one nearest the image centre at the bottom
         shift = int(np.round((w / 2 - float(center(float(h)))) / np.polyval(spacing_poly, h)))
@@ -849,7 +850,7 @@ class ImageRowDetector:
             if c is None:
                 continue
             last_inliers = inliers
-            if _runs_away(start.with_coef(c), v_band[good], width):
+            if _runs_away(predicted[good], width):  # predicted = basis @ c: this model's c at every band
                 continue  # slid across rows in the upper bands: not a candidate (see _MAX_CENTRE_EXCURSION)
             score = self._criterion(basis @ c, phase, d_band, weight, n)
             if best is None or score < best[0]:
@@ -946,11 +947,10 @@ _MAX_CENTRE_EXCURSION = 2.0
 _MAX_LISTED_ROWS = 1024
 
 
-def _runs_away(center: _Center, v: np.ndarray, width: float) -> bool:
-    """Whether ``c(v)`` (work px) leaves the image by more than :data:`_MAX_CENTRE_EXCURSION` widths at any ``v``
-    (or is not finite there)."""
-    c = np.asarray(center(v), dtype=np.float64)
-    return not bool(np.all(np.abs(c - width / 2) <= (0.5 + _MAX_CENTRE_EXCURSION) * width))
+def _runs_away(c_px: np.ndarray, width: float) -> bool:
+    """Whether a centre row's ``u`` values ``c_px`` (work px) leave the image by more than
+    :data:`_MAX_CENTRE_EXCURSION` widths anywhere (or are not finite)."""
+    return not bool(np.all(np.abs(np.asarray(c_px) - width / 2) <= (0.5 + _MAX_CENTRE_EXCURSION) * width))
 
 
 @dataclass(frozen=True)
