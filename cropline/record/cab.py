@@ -37,6 +37,7 @@ from cropline.offset.run import RunObserver, RunSummary
 from cropline.record.endpoint import LOOPBACK, is_loopback
 
 WAIT_S = 2.0  # longest a long poll waits before answering "nothing new"
+STOP_WAIT_S = 2.0  # longest the end of a run waits for the requests being answered
 
 
 def _num(text) -> float | None:
@@ -44,6 +45,38 @@ def _num(text) -> float | None:
         return None
     v = float(text)
     return v if math.isfinite(v) else None
+
+
+class _CountingServer(ThreadingHTTPServer):
+    """The threading HTTP server, counting the requests it has accepted and not yet answered (``count(+1)`` in the
+    accepting thread, before the handler thread starts, so that a request accepted before ``shutdown()`` is
+    always counted; ``count(−1)`` when its thread ends), so that :meth:`CabDisplay.stop` can let them finish."""
+
+    daemon_threads = True
+
+    def __init__(self, address, handler, cond: threading.Condition, count) -> None:
+        self._cond, self._count_step = cond, count
+        super().__init__(address, handler)
+
+    def process_request(self, request, client_address) -> None:
+        with self._cond:
+            self._count_step(+1)
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._done()
+            raise
+
+    def process_request_thread(self, request, client_address) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._done()
+
+    def _done(self) -> None:
+        with self._cond:
+            self._count_step(-1)
+            self._cond.notify_all()
 
 
 class CabDisplay(RunObserver):
@@ -77,8 +110,8 @@ class CabDisplay(RunObserver):
         self.frames_served = 0
         self.encode_ms: list[float] = []
         self._page = resources.files("cropline.record").joinpath("cab.html").read_bytes()
-        self.httpd = ThreadingHTTPServer((host, port), self._handler())
-        self.httpd.daemon_threads = True
+        self._in_flight = 0  # requests being answered (under self._cond)
+        self.httpd = _CountingServer((host, port), self._handler(), self._cond, self._count)
         self.host, self.port = host, int(self.httpd.server_address[1])
         self._thread = threading.Thread(target=self.httpd.serve_forever, name="cab-display", daemon=True)
         self._thread.start()
@@ -125,9 +158,20 @@ class CabDisplay(RunObserver):
                                         "encode_ms_p50": med}
         self.stop()
 
+    def _count(self, step: int) -> None:
+        """Called by the server under ``self._cond``: a request accepted (+1) or answered (−1)."""
+        self._in_flight += step
+
     def stop(self) -> None:
         if self.httpd is not None:
-            self.httpd.shutdown()
+            self.httpd.shutdown()  # no new requests
+            # the ones being answered finish first (their long polls were woken by "finished"): the handler threads
+            # are daemons, and a viewer's last poll was otherwise cut by the exit (connection reset) instead of
+            # reading that the run had finished. Bounded: a stuck client cannot hold the run's end.
+            deadline = time.monotonic() + STOP_WAIT_S
+            with self._cond:
+                while self._in_flight and (left := deadline - time.monotonic()) > 0:
+                    self._cond.wait(left)
             self.httpd.server_close()
             self.httpd = None
 

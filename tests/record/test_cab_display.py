@@ -144,3 +144,36 @@ def test_records_carry_the_hand_off_status() -> None:
         cab.stop()
     assert body["run"]["handoff"]["sent"] == 3 and body["run"]["handoff"]["link"] == "udp:10.0.0.5:5005"
     assert body["records"][0]["frame"] == 0 and body["run"]["speed_kmh"] is None
+
+
+def test_the_end_of_a_run_lets_a_viewers_last_poll_finish(monkeypatch) -> None:
+    # the handler threads are daemons: a poll still being answered when the run ended was cut by the exit
+    # (ConnectionResetError in the browser test) instead of reading that the run had finished
+    cab = CabDisplay("127.0.0.1", 0)
+    answer = cab.records_since
+
+    def slow_answer(after: int) -> dict:
+        body = answer(after)
+        time.sleep(1.0)  # a slow answer: longer than the server's shutdown takes
+        answered.append(time.monotonic())
+        return body
+
+    monkeypatch.setattr(cab, "records_since", slow_answer)
+    got: dict = {}
+    answered: list[float] = []
+
+    def viewer() -> None:
+        got["body"] = json.loads(_get(cab.url + "records?after=1")[2])
+
+    cab.start({"config": {}, "camera": None})
+    cab.frame(None, SimpleNamespace(index=0), _row(0))
+    t = threading.Thread(target=viewer, daemon=True)
+    t.start()
+    deadline = time.monotonic() + 5
+    while cab._in_flight == 0 and time.monotonic() < deadline:  # the poll is being answered (waiting for news)
+        time.sleep(0.01)
+    cab.close(SimpleNamespace(extra={}))
+    closed = time.monotonic()
+    t.join(5)
+    assert got["body"]["run"]["status"] == "finished"
+    assert answered and answered[0] <= closed  # answered before close() returned
