@@ -90,6 +90,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 from scipy.ndimage import gaussian_filter1d
 from scipy.optimize import minimize
 
@@ -717,38 +718,42 @@ class ImageRowDetector:
         v_lo = float(v_band[active].max())
         dv = v_lo - v_band[active]  # (B,) ≥ 0
         s_act = score[active]  # (B, P)
-        rows = np.arange(len(dv))[None, :]
         log_p0 = float(np.log(periods[0]))
         step = float(np.log(periods[1] / periods[0])) if len(periods) > 1 else 1.0
 
-        n_p = len(periods)
+        n_p, n_b = len(periods), len(dv)
         # each band's interpolation pairs (s[i], s[i + 1]), i = 0 … n_p − 2, between zeros: a line position
         # outside the grid then reads 0 without a mask; ``pad`` is wider than any index that can land outside
         pad = n_p + 1
         width = 2 * pad + n_p
-        pair_lo, pair_hi = np.zeros((len(dv), width)), np.zeros((len(dv), width))
-        pair_lo[:, pad:pad + n_p - 1], pair_hi[:, pad:pad + n_p - 1] = s_act[:, :-1], s_act[:, 1:]
-        flat_lo, flat_hi = pair_lo.reshape(-1), pair_hi.reshape(-1)
+        pairs = np.zeros((n_b, 2, width))
+        pairs[:, 0, pad:pad + n_p - 1], pairs[:, 1, pad:pad + n_p - 1] = s_act[:, :-1], s_act[:, 1:]
 
         def total(j: np.ndarray, q: np.ndarray) -> np.ndarray:
             """Summed band scores ``(len(j), len(q))`` of the lines ``d_b = periods[j]``, horizon ``q``,
             interpolated between grid periods. ``d_b`` is a grid period, so a line's position on the log-period
             grid is ``j + log(1 − q·dv) / step``: the logarithm and the interpolation weights depend on ``q`` and
-            the band only, and are computed once for every ``j`` (the coarse search has ~50 of them); so is each
-            band's offset into the padded pairs (an above-horizon band's points at the left padding)."""
+            the band only, and so does each band's offset into the padded pairs (an above-horizon band's points
+            at the left padding). ``j`` is an arithmetic progression, so for one ``(q, band)`` the values at every
+            ``j`` are one strided window of that band's pairs: a gather of whole windows and one batched product
+            with the weights, instead of a gather per point (2.3× faster, the same sums to rounding)."""
             shrink = 1.0 - q[:, None] * dv[None, :]  # (Q, B)
             ok = shrink > 0
             lag = np.log(np.where(ok, shrink, 1.0)) / step
             whole = np.floor(lag)
             f = lag - whole
-            shift = np.where(ok, np.clip(whole, -pad, pad), -pad).astype(np.int64) + (pad + rows * width)
-            at = j[:, None, None] + shift[None]  # (J, Q, B)
-            value = flat_lo.take(at)
-            value *= (1 - f)[None]
-            high = flat_hi.take(at)
-            high *= f[None]
-            value += high
-            return value.sum(axis=2)
+            shift = np.where(ok, np.clip(whole, -pad, pad), -pad).astype(np.int64) + pad  # in [0, 2·pad]
+            j0, n_j = int(j[0]), len(j)
+            stride = int(j[1] - j[0]) if n_j > 1 else 1
+            # windows[b, s, k, i] = pairs[b, k, j0 + s + i·stride]; the last index read, j0 + 2·pad +
+            # (n_j − 1)·stride ≤ 2·pad + n_p − 1, stays inside the padded row
+            sb, sk, su = pairs.strides
+            n_start = width - j0 - (n_j - 1) * stride
+            windows = as_strided(pairs[:, :, j0:], shape=(n_b, n_start, 2, n_j), strides=(sb, su, sk, su * stride),
+                                 writeable=False)
+            gathered = windows[np.arange(n_b)[None, :], shift]  # (Q, B, 2, J)
+            weights = np.stack([1.0 - f, f], axis=2).reshape(len(q), 1, 2 * n_b)
+            return np.matmul(weights, gathered.reshape(len(q), 2 * n_b, n_j))[:, 0, :].T
 
         q_min = -(self.max_spacing_growth - 1.0) / max(v_lo, 1.0)
         q_max = 1.0 / (self.min_horizon_gap_frac * height)
@@ -804,8 +809,11 @@ class ImageRowDetector:
         d_ref = float(np.interp(v_ref, v_band[::-1], d_band[::-1]))
         slopes = np.arange(-self.max_center_slope, self.max_center_slope + 1e-9, self.slope_step)
         offsets = w / 2 + np.arange(-0.5, 0.5, 1.0 / max(8, int(np.ceil(d_ref / self.offset_step_px)))) * d_ref
-        tilt = np.exp(2j * np.pi * slopes[:, None] * dv[None, :] / d_band[None, :])  # (A, B)
-        shift = np.exp(2j * np.pi * offsets[None, :] / d_band[:, None])  # (B, C)
+        # both grids are equal steps, so their phasors are powers of one step's: running products instead of
+        # ~2·10⁴ complex exponentials (0.9 ms of a re-search; the same values to ~1e-13)
+        tilt = _geometric_phasors(2 * np.pi * dv / d_band, float(slopes[0]), self.slope_step, len(slopes))  # (A, B)
+        shift = _geometric_phasors(2 * np.pi / d_band, float(offsets[0]), float(offsets[1] - offsets[0]),
+                                   len(offsets)).T  # (B, C)
         lhs = tilt * phasor[None, :]
         # Re(lhs·shift) as one real product
         agreement = _matmul(np.hstack((lhs.real, -lhs.imag)), np.vstack((shift.real, shift.imag)))  # (A, C)
@@ -879,15 +887,30 @@ class ImageRowDetector:
         accepted = np.zeros(len(phase), bool)
         seed = int(len(idx) * self.grow_seed)
         accepted[idx[:seed]] = agree[idx[:seed]]
+        # the normal equations of the accepted bands, each accepted band one rank-1 term more (the fit below the
+        # next band without rebuilding them from every accepted band: a third of the time, equal to rounding)
+        weighted = basis * fit_w[:, None]
+        normal = weighted[accepted].T @ basis[accepted]
+        rhs = weighted[accepted].T @ c_band[accepted]
+        n_accepted = int(accepted.sum())
         for k in idx[seed:]:
-            if accepted.sum() <= n:
-                accepted[k] = agree[k]
-                continue
-            c = _weighted_fit(basis[accepted], c_band[accepted], fit_w[accepted])
-            guess = float(basis[k] @ c)
-            tooth = phase[k] + np.round((guess - phase[k]) / d_band[k]) * d_band[k]
-            if abs(tooth - guess) <= self.inlier_frac * d_band[k]:
-                accepted[k], c_band[k] = True, tooth
+            if n_accepted <= n:
+                take = bool(agree[k])
+            else:
+                try:
+                    c = np.linalg.solve(normal, rhs)
+                except np.linalg.LinAlgError:
+                    c = _weighted_fit(basis[accepted], c_band[accepted], fit_w[accepted])
+                guess = float(basis[k] @ c)
+                tooth = phase[k] + np.round((guess - phase[k]) / d_band[k]) * d_band[k]
+                take = abs(tooth - guess) <= self.inlier_frac * d_band[k]
+                if take:
+                    c_band[k] = tooth
+            if take:
+                accepted[k] = True
+                n_accepted += 1
+                normal += np.outer(weighted[k], basis[k])
+                rhs += weighted[k] * c_band[k]
         if accepted.sum() <= n:
             return predicted
         return basis @ _weighted_fit(basis[accepted], c_band[accepted], fit_w[accepted])
@@ -1064,6 +1087,18 @@ def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                     None, 0.0)
 
 
+def _geometric_phasors(rate: np.ndarray, start: float, step: float, n: int) -> np.ndarray:
+    """``exp(1j · (start + m·step) · rate)`` for ``m = 0 … n − 1``, shape ``(n, len(rate))``, as a running product
+    of one step's phasor (an equally spaced grid: one exponential per column and step instead of one per entry).
+    Over a few hundred steps the rounding grows to ~1e-13, far below any difference the searches act on."""
+    out = np.empty((n, len(rate)), dtype=np.complex128)
+    out[0] = np.exp(1j * start * rate)
+    if n > 1:
+        out[1:] = np.exp(1j * step * rate)[None, :]
+        np.cumprod(out, axis=0, out=out)
+    return out
+
+
 def _weighted_fit(basis: np.ndarray, target: np.ndarray, weight: np.ndarray) -> np.ndarray:
     """Weighted least squares: the coefficients minimising ``Σ weight·(basis @ c − target)²``.
 
@@ -1132,7 +1167,8 @@ def _comb_contrast(profiles: np.ndarray, phase: np.ndarray, periods: np.ndarray
     centred at ``i + 0.5``); points outside the image count for nothing (a mask instead of NaN: ``nansum`` cost
     more than the sampling itself). The cold search samples ~3·10⁵ points: in place, in preallocated arrays, with
     ``take`` of each point's left value and of the step to the next pixel (precomputed, the same difference).
-    That is half the time of the plain expression with its temporaries, and the same values bit for bit.
+    That is half the time of the plain expression with its temporaries. The samples are laid out tooth-major, so
+    each comb's sum adds whole planes (0.8× the time of a sum along each comb's row; equal to rounding).
     """
     n_bands, w = profiles.shape
     d = np.broadcast_to(np.asarray(periods, dtype=np.float64), phase.shape)
@@ -1140,7 +1176,7 @@ def _comb_contrast(profiles: np.ndarray, phase: np.ndarray, periods: np.ndarray
     step = np.zeros_like(profiles, dtype=np.float64)
     np.subtract(profiles[:, 1:], profiles[:, :-1], out=step[:, :-1])
     flat_value, flat_step = np.ascontiguousarray(profiles, dtype=np.float64).reshape(-1), step.reshape(-1)
-    row_start = (np.arange(n_bands) * w)[:, None, None]
+    row_start = (np.arange(n_bands) * w)[:, None]
     # combs of similar period together, each group with just enough teeth to cross the image (a few combs, as
     # when tracking, are one group: no sorting)
     n_groups = max(1, phase.shape[1] // 24)
@@ -1148,13 +1184,14 @@ def _comb_contrast(profiles: np.ndarray, phase: np.ndarray, periods: np.ndarray
     for group in groups:
         dg, pg = d[:, group], phase[:, group]
         n_teeth = int(np.ceil(w / dg.min())) + 2
-        k = np.arange(-1, n_teeth - 1, dtype=np.float64)
-        # the teeth, then the points halfway between them, in one array (B, G, 2K); x = u − 0.5
-        x = np.empty(pg.shape + (2 * n_teeth,))
-        teeth_u = x[..., :n_teeth]
-        np.multiply(k, dg[..., None], out=teeth_u)
-        teeth_u += pg[..., None]
-        np.add(teeth_u, (dg / 2)[..., None], out=x[..., n_teeth:])
+        k = np.arange(-1, n_teeth - 1, dtype=np.float64)[:, None, None]
+        # the teeth, then the points halfway between them, in one array (2K, B, G), the teeth first: the sums over
+        # a comb then add whole (B, G) planes instead of reducing each comb's few teeth on its own; x = u − 0.5
+        x = np.empty((2 * n_teeth,) + pg.shape)
+        teeth_u = x[:n_teeth]
+        np.multiply(k, dg, out=teeth_u)
+        teeth_u += pg
+        np.add(teeth_u, dg / 2, out=x[n_teeth:])
         x -= 0.5
         # clamped into [0, w − 1] the left neighbour is the integer part, at most w − 2 (at x = w − 1: f = 1);
         # a point is inside where the clamp left it alone (NaN: neither)
@@ -1169,8 +1206,8 @@ def _comb_contrast(profiles: np.ndarray, phase: np.ndarray, periods: np.ndarray
         value *= frac
         value += flat_value.take(left)
         value *= inside
-        on_sum, off_sum = value[..., :n_teeth].sum(axis=-1), value[..., n_teeth:].sum(axis=-1)
-        n_on, n_off = inside[..., :n_teeth].sum(axis=-1), inside[..., n_teeth:].sum(axis=-1)
+        on_sum, off_sum = value[:n_teeth].sum(axis=0), value[n_teeth:].sum(axis=0)
+        n_on, n_off = inside[:n_teeth].sum(axis=0), inside[n_teeth:].sum(axis=0)
         on_mean = on_sum / np.maximum(n_on, 1)
         off_mean = off_sum / np.maximum(n_off, 1)
         diff = np.where((n_on > 0) & (n_off > 0), on_mean - off_mean, 0.0)
