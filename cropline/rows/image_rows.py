@@ -198,9 +198,8 @@ class _Grid:
     window: np.ndarray
     u: np.ndarray
     periods: np.ndarray
-    basis_cos: np.ndarray  # (w, P) cos(2π u / period)
-    basis_sin: np.ndarray  # (w, P) sin(2π u / period)
-    rows32: np.ndarray  # (P, 2, w) float32 [cos, sin] per period, for gathering a few periods per band (tracking)
+    rows32: np.ndarray  # (P, 2, w) float32 [cos, sin](2π u / period): the full search's products, and a few
+    # periods per band gathered when tracking
 
 
 class _TrackState:
@@ -422,7 +421,7 @@ class ImageRowDetector:
             u = np.arange(w) + 0.5
             arg = 2 * np.pi * u[:, None] / periods[None, :]
             cos, sin = np.cos(arg), np.sin(arg)
-            grid = _Grid(band, bottoms, bottoms - band / 2.0, np.hanning(w), u, periods, cos, sin,
+            grid = _Grid(band, bottoms, bottoms - band / 2.0, np.hanning(w), u, periods,
                          np.ascontiguousarray(np.stack([cos.T, sin.T], axis=1), dtype=np.float32))
             if len(self._state.grids) >= 4:  # a folder of odd-sized images must not grow it without bound
                 self._state.grids.pop(next(iter(self._state.grids)))
@@ -455,12 +454,15 @@ class ImageRowDetector:
         if not active.any():
             return None
         g = self._grid(h, w)
-        grid_re = _matmul(centred, g.basis_cos)  # (B, P) through the cached real bases
-        grid_im = -_matmul(centred, g.basis_sin)
+        # (B, P) through the cached float32 [cos, sin] rows: einsum's own loop, no BLAS (see _matmul), 0.4× the
+        # time of two float64 products; the phases carry ~3e-7 relative rounding, far below what the fit resolves
+        # Only the bands with vegetation are scored (the others score 0): a quarter fewer on the real video.
+        grid = np.einsum("bw,pkw->bpk", centred[active].astype(np.float32), g.rows32).astype(np.float64)
+        grid_re, grid_im = grid[..., 0], -grid[..., 1]
         phase_grid = np.mod(-np.arctan2(grid_im, grid_re) / (2 * np.pi) * periods[None, :], periods[None, :])
-        diff, _, teeth = _comb_contrast(smooth, phase_grid, np.broadcast_to(periods, phase_grid.shape))
-        score = diff * np.sqrt(teeth)  # a contrast over n teeth is √n-fold better evidence, as a t-score
-        score[~active] = 0.0
+        diff, _, teeth = _comb_contrast(smooth[active], phase_grid, np.broadcast_to(periods, phase_grid.shape))
+        score = np.zeros((len(active), len(periods)))
+        score[active] = diff * np.sqrt(teeth)  # a contrast over n teeth is √n-fold better evidence, as a t-score
         spacing = self._fit_spacing(score, periods, v_band, active, h)
         if spacing is None:
             return None
