@@ -48,6 +48,12 @@ class ConfigError(InputError):
     """A configuration or calibration file is malformed, has an unknown key or a bad value."""
 
 
+class StorageError(CroplineError):
+    """An output could not be written: the disk is full, read-only or failing (the message says what was kept)."""
+
+    exit_code = 1
+
+
 class DependencyError(CroplineError):
     """An optional dependency (pyrealsense2, tensorrt, pycolmap) is missing; the message says how to get it."""
 

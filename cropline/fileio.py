@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import re
 import shutil
@@ -321,3 +322,53 @@ def read_text(path: str | Path, kind: str, *, name: str = "it", error: type[Inpu
         raise error(f"not a text {kind} file (binary content: NUL bytes)", path=path,
                     line=text[:text.index("\0")].count("\n") + 1)
     return text
+
+
+#: A video writer is not opened (and a long one is stopped, see :mod:`cropline.offset.run`) with less than this
+#: free on its disk: OpenCV's writer fails silently when the disk fills, leaving a cut video behind.
+VIDEO_MIN_FREE_BYTES = 8 << 20
+
+
+def free_bytes(folder: str | Path) -> float:
+    """Free space on ``folder``'s disk for an unprivileged writer; infinite when it cannot be told."""
+    try:
+        return float(shutil.disk_usage(folder).free)
+    except OSError:
+        return math.inf
+
+
+def open_video_writer(path: str | Path, fourcc: str, fps: float, size_wh: tuple[int, int]):
+    """``cv2.VideoWriter`` for ``path``, or an error that says why not: the disk is (nearly) full or the folder
+    is not writable (:class:`~cropline.errors.StorageError`), else this OpenCV build cannot encode ``fourcc``.
+    OpenCV only says "not opened", and would say nothing at all when a full disk cuts the video later."""
+    import cv2
+
+    from cropline.errors import CroplineError, StorageError
+
+    path = Path(path)
+    free = free_bytes(path.parent)
+    if free < VIDEO_MIN_FREE_BYTES:
+        raise StorageError(f"only {free / 2**20:.1f} MB free on the disk: no room for a video "
+                           f"(at least {VIDEO_MIN_FREE_BYTES >> 20} MB)", path=path)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), float(fps), tuple(size_wh))
+    if writer.isOpened():
+        return writer
+    if not os.access(path.parent, os.W_OK):
+        raise StorageError("the folder is not writable", path=path.parent)
+    raise CroplineError(f"OpenCV could not open a {fourcc} video writer", path=path,
+                        hint="this OpenCV build lacks the FFMPEG backend")
+
+
+def video_frame_count(path: str | Path) -> int:
+    """How many frames a written video holds, by decoding it (a container's own count can be wrong for a video
+    cut short); 0 when it cannot be opened."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    try:
+        n = 0
+        while cap.isOpened() and cap.grab():
+            n += 1
+        return n
+    finally:
+        cap.release()

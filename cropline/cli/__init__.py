@@ -12,6 +12,7 @@ holding the traceback, and exits with 70 (EX_SOFTWARE). An interrupt exits with 
 from __future__ import annotations
 
 import datetime
+import errno
 import importlib
 import os
 import sys
@@ -101,14 +102,34 @@ class LazyGroup(click.Group):
             sys.exit(130)
         except BrokenPipeError:  # `cropline ... | head`: the reader left; nothing to report
             sys.exit(141)
+        except OSError as exc:
+            if exc.errno not in _STORAGE_ERRNOS:
+                _internal_error(ctx, exc)
+            where = f": {exc.filename}" if exc.filename else ""
+            click.echo(f"Error: {exc.strerror or exc}{where}", err=True)
+            sys.exit(1)
         except Exception as exc:  # the safety net; each known case is fixed at its cause
-            report = _write_crash_report(ctx, exc)
-            from cropline.cli.boundary import CURRENT
+            _internal_error(ctx, exc)
 
-            command = "cropline" + (CURRENT[0][len(CURRENT[0].split()[0]):] if CURRENT else "")
-            click.echo(f"Error: internal error in `{command}`: {type(exc).__name__}: {str(exc)[:200]}; "
-                       f"details in {report}, please report it", err=True)
-            sys.exit(EXIT_INTERNAL)
+
+#: ``errno`` values that say the machine refused (a full, read-only, failing or forbidden disk), not that
+#: cropline failed: one line, exit 1, no crash report.
+_STORAGE_ERRNOS = frozenset(getattr(errno, name) for name in ("ENOSPC", "EDQUOT", "EROFS", "EFBIG", "EIO",
+                                                               "EACCES", "EPERM") if hasattr(errno, name))
+
+
+def _internal_error(ctx: click.Context, exc: BaseException) -> None:
+    """One line naming the crash report (if one can be written: the disk may be what failed), exit 70."""
+    try:
+        report = f"details in {_write_crash_report(ctx, exc)}"
+    except Exception as report_exc:  # noqa: BLE001 - the message must still reach the user
+        report = f"no crash report ({type(report_exc).__name__}: {report_exc})"
+    from cropline.cli.boundary import CURRENT
+
+    command = "cropline" + (CURRENT[0][len(CURRENT[0].split()[0]):] if CURRENT else "")
+    click.echo(f"Error: internal error in `{command}`: {type(exc).__name__}: {str(exc)[:200]}; "
+               f"{report}, please report it", err=True)
+    sys.exit(EXIT_INTERNAL)
 
 
 def _write_crash_report(ctx: click.Context, exc: BaseException) -> str:

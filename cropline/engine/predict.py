@@ -22,7 +22,7 @@ from cropline.datasets.images import is_image, read_image_bgr
 from cropline.detect.base import Detections, Detector
 from cropline.detect.nms import xyxy_to_cxcywh
 from cropline.errors import InputError
-from cropline.fileio import atomic_open, stream_dir
+from cropline.fileio import atomic_open, open_video_writer, stream_dir
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".m4v")
 #: Box colour (BGR) and line width of annotated outputs.
@@ -204,11 +204,7 @@ def predict_sources(detector: Detector, sources: Sequence[str | Path], out_dir: 
                         if save_images:
                             if writer is None:
                                 h, w = frame.shape[:2]
-                                writer = cv2.VideoWriter(str(folder / f"{name}.partial.mp4"),
-                                                         cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-                                if not writer.isOpened():
-                                    raise InputError("could not open an mp4v video writer for the annotated copy",
-                                                     path=folder / f"{name}.mp4", hint="use --no-save-images")
+                                writer = open_video_writer(folder / f"{name}.partial.mp4", "mp4v", fps, (w, h))
                             writer.write(draw_detections(frame, det))
                         frames.update(1)
                     frames.close()

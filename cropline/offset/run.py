@@ -8,12 +8,18 @@ renamed ``annotated.mp4``. Ctrl-C and SIGTERM stop the run after the current fra
 signal so the CLI exits with 130 / 143. An unexpected error in one frame is recorded for that frame (status
 ``internal_error``, traceback in ``errors.log``) and the run goes on; a failure after the last frame (the plot)
 is a warning, never a lost run.
+
+A full (or failing) disk loses nothing already written either. The annotated video stops, with a warning, while
+:data:`VIDEO_RESERVE_BYTES` are still free, so the space left goes to the offsets; a row of ``offsets.csv`` that
+cannot be written stops the run with the file cut back to its last complete row, and the run ends with one line
+that says how many frames the CSV holds (:class:`~cropline.errors.StorageError`, exit 1).
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import json
 import math
 import os
@@ -27,12 +33,11 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from cropline.detect.base import Detector
-from cropline.errors import InputError
-from cropline.fileio import atomic_open, stream_dir
+from cropline.errors import InputError, StorageError
+from cropline.fileio import atomic_open, free_bytes, open_video_writer, stream_dir
 from cropline.geometry.camera import CameraModel
 from cropline.geometry.camfile import CameraFile
 from cropline.offset.draw import annotate
@@ -44,6 +49,9 @@ from cropline.sources import FrameSource
 
 INTERNAL_ERROR = "internal_error"  # frame status: the pipeline raised on this frame (see errors.log)
 MAX_CONSECUTIVE_ERRORS = 50  # then the run stops: something is broken for good
+#: The annotated video stops while this much is still free on the output's disk: at 60 fps a row of offsets.csv
+#: is ~15 kB a second, so the space kept holds the offsets of about half an hour more.
+VIDEO_RESERVE_BYTES = 32 << 20
 
 # (width, height) of the first frame → (pipeline, camera model or None, warning or None)
 PipelineFactory = Callable[[int, int], tuple[object, CameraModel | None, str | None]]
@@ -176,8 +184,11 @@ def plot_run(csv_path: Path, png_path: Path, title: str, ground_truth_csv: Path 
     ax1.legend(loc="upper right", fontsize=8)
     ax1.set_title(title)
     fig.tight_layout()
-    fig.savefig(png_path, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_open(png_path, "wb") as fh:  # a full disk leaves no half-written picture
+            fig.savefig(fh, dpi=110, format="png")
+    finally:
+        plt.close(fig)
 
 
 def calibrated_pipeline(camera: CameraFile, detector: Detector, config: PipelineConfig) -> PipelineFactory:
@@ -296,6 +307,41 @@ class RunObserver:
         """Instead of :meth:`close` when the run ends by an error or a second Ctrl-C: release what you hold."""
 
 
+class _CsvRows:
+    """``offsets.csv`` written one whole row at a time, unbuffered: a killed run's file ends with a complete row,
+    and a row that cannot be written (disk full, file too large, I/O error) is cut off again, so the file still
+    ends with the last complete row when the error is raised. ``rows`` counts the rows after the header."""
+
+    def __init__(self, path: Path) -> None:
+        self._fh = open(path, "wb", buffering=0)  # noqa: SIM115 - closed by the run's exit stack
+        self._line = io.StringIO()
+        self._csv = csv.writer(self._line)
+        self.size = 0
+        self.rows = -1
+
+    def write(self, row: list | tuple) -> None:
+        self._line.seek(0)
+        self._line.truncate()
+        self._csv.writerow(row)
+        data = memoryview(self._line.getvalue().encode())
+        written = 0
+        try:
+            while written < len(data):
+                written += self._fh.write(data[written:])
+        except OSError:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fh.fileno(), self.size)
+            raise
+        self.size += len(data)
+        self.rows += 1
+
+    def sync(self) -> None:
+        os.fsync(self._fh.fileno())
+
+    def close(self) -> None:
+        self._fh.close()
+
+
 def _write_summary(folder: Path, summary: RunSummary) -> None:
     with atomic_open(folder / "summary.json") as fh:
         json.dump(asdict(summary), fh, indent=2, default=float)
@@ -333,7 +379,10 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
     frame_size = (0, 0)
     folder: Path | None = None
     stack = contextlib.ExitStack()
-    fh = out = writer = video = None
+    rows_file: _CsvRows | None = None
+    writer = video = None
+    storage_error: OSError | None = None  # offsets.csv could not be written: the run stops there
+    video_stopped = False  # the output's disk is nearly full: no more annotated frames
     consecutive_errors = 0
     bar = tqdm(total=total_frames or None, unit="frame", desc="offset", disable=not progress, leave=False)
     last_sync = time.monotonic()
@@ -352,15 +401,23 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                                         f"{type(exc).__name__}: {exc}")
 
     def open_outputs() -> None:
-        nonlocal folder, fh, out, writer
-        folder = stack.enter_context(stream_dir(out_dir, force=force, command="cropline offset"))
-        summary.outputs = {"csv": str(out_dir / "offsets.csv"), "summary": str(out_dir / "summary.json")}
-        _write_summary(folder, summary)
-        fh = stack.enter_context(open(folder / "offsets.csv", "w", newline=""))
-        out = csv.writer(fh)
-        out.writerow(CSV_COLUMNS)
+        nonlocal folder, rows_file, writer
+        try:
+            folder = stack.enter_context(stream_dir(out_dir, force=force, command="cropline offset"))
+            summary.outputs = {"csv": str(out_dir / "offsets.csv"), "summary": str(out_dir / "summary.json")}
+            _write_summary(folder, summary)
+            rows_file = _CsvRows(folder / "offsets.csv")
+            stack.callback(rows_file.close)
+            rows_file.write(CSV_COLUMNS)
+        except OSError as exc:
+            raise StorageError(f"cannot write the run folder: {exc.strerror or exc}", path=out_dir) from None
         if write_video:
-            writer = BackgroundWriter(draw_frame, max_pending=16, drop=reader.live)
+            free = free_bytes(folder)
+            if free >= VIDEO_RESERVE_BYTES:
+                writer = BackgroundWriter(draw_frame, max_pending=16, drop=reader.live)
+            else:
+                summary.warnings.append(f"no annotated video: {free / 2**20:.1f} MB free on the output's disk, "
+                                        f"kept for offsets.csv (the video needs {VIDEO_RESERVE_BYTES >> 20} MB free)")
 
     def draw_frame(item) -> None:
         nonlocal video
@@ -369,10 +426,8 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
         canvas = annotate(image if image is not None else blank, result, model,
                           implement_xy_tractor_mm=implement_xy_tractor_mm)
         if video is None:
-            video = cv2.VideoWriter(str(folder / "annotated.partial.mp4"), cv2.VideoWriter_fourcc(*"mp4v"),
-                                    max(min(source.fps, 240.0), 1.0), (canvas.shape[1], canvas.shape[0]))
-            if not video.isOpened():
-                raise OSError("could not open an mp4v video writer")
+            video = open_video_writer(folder / "annotated.partial.mp4", "mp4v", max(min(source.fps, 240.0), 1.0),
+                                      (canvas.shape[1], canvas.shape[0]))
         video.write(canvas)
 
     try:
@@ -409,7 +464,7 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                     summary.internal_errors += 1
                     consecutive_errors += 1
                     if summary.internal_errors <= 20:
-                        with open(folder / "errors.log", "a") as log:
+                        with contextlib.suppress(OSError), open(folder / "errors.log", "a") as log:
                             log.write(f"frame {frame.index}:\n{traceback.format_exc()}\n")
                     result = _error_result(pipeline, frame, exc)
                 t0 = time.perf_counter()
@@ -420,11 +475,20 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                 handoff_ms = (t1 - t0) * 1000
                 capture_ms = (t1 - item.capture_s) * 1000
                 row = _csv_row(result, handoff_ms, capture_ms)
-                out.writerow(row)
-                fh.flush()
-                if time.monotonic() - last_sync > 1.0:
-                    os.fsync(fh.fileno())
-                    last_sync = time.monotonic()
+                try:
+                    rows_file.write(row)
+                    if time.monotonic() - last_sync > 1.0:
+                        rows_file.sync()
+                        last_sync = time.monotonic()
+                        free = free_bytes(folder) if writer is not None and not video_stopped else math.inf
+                        if free < VIDEO_RESERVE_BYTES:
+                            video_stopped = True
+                            summary.warnings.append(
+                                f"annotated video stopped after frame {frame.index}: {free / 2**20:.1f} MB free on "
+                                f"the output's disk, kept for offsets.csv")
+                except OSError as exc:  # the frame is not counted: its row is not in the file
+                    storage_error = exc
+                    break
                 states[result.output.state] += 1
                 statuses[result.status] += 1
                 for s in STAGES:
@@ -435,7 +499,7 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                 if result.output.state == "tracking":
                     offsets.append(result.output.offset_mm)
                     headings.append(result.output.heading_deg)
-                if writer is not None:
+                if writer is not None and not video_stopped:
                     writer.submit((image, result))
                 if watchers:
                     t_obs = time.perf_counter()
@@ -449,6 +513,11 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                     summary.warnings.append(f"stopped after {consecutive_errors} frames in a row raised an internal "
                                             f"error (see errors.log)")
                     break
+        if storage_error is not None:
+            summary.warnings.append(f"stopped after {summary.frames} frames: cannot write offsets.csv: "
+                                    f"{storage_error.strerror or storage_error}; it holds those {summary.frames} "
+                                    f"frames, every row complete")
+            summary.exit_code = 1
         summary.interrupted_by = signals.name
         if signals.signum is not None:
             summary.warnings.append(f"interrupted by {signals.name} after {summary.frames} frames")
@@ -469,56 +538,63 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
             video.release()
         if folder is not None and video is not None:
             os.replace(folder / "annotated.partial.mp4", folder / "annotated.mp4")
-        if fh is not None:
-            fh.flush()
-            os.fsync(fh.fileno())
+        if rows_file is not None:
+            with contextlib.suppress(OSError):  # a failing disk: the rows written are what there is
+                rows_file.sync()
         if folder is None:
             stack.close()
     if folder is None:
         raise InputError("no frame could be decoded from the source", path=source.description)
-    with stack:
-        summary.warnings.extend((source_warnings or [])[seen_warnings:])  # those raised while reading
-        summary.frames_dropped = reader.dropped
-        if writer is not None and writer.error is not None:
-            summary.warnings.append(f"annotated video: {writer.error}; no annotated video")
-        if writer is not None and writer.dropped:
-            summary.warnings.append(f"annotated video skips {writer.dropped} frames (the writer fell behind)")
-        if summary.frames_dropped:
-            summary.warnings.append(f"live source: {summary.frames_dropped} frames dropped (the pipeline took "
-                                    f"the newest frame)")
-        if summary.internal_errors:
-            summary.warnings.append(f"{summary.internal_errors} frames raised an internal error (status "
-                                    f"{INTERNAL_ERROR}; tracebacks in errors.log) — please report it")
-            summary.exit_code = summary.exit_code or 70
-        summary.states, summary.statuses = dict(states), dict(statuses)
-        if offsets:
-            a = np.asarray(offsets)
-            summary.offset_mean_mm, summary.offset_std_mm = float(a.mean()), float(a.std())
-            summary.offset_jitter_mm = float(np.std(np.diff(a))) if len(a) > 2 else math.nan
-            summary.heading_mean_deg = float(np.mean(headings))
-        if observer_ms:
-            lat["observers"] = observer_ms  # watching costs pipeline time in live mode: shown, not hidden
-        summary.latency_ms = _latency_stats(lat)
-        stats = getattr(send, "stats", None)
-        if callable(stats):
-            with contextlib.suppress(Exception):
-                summary.handoff = dict(stats())
-        yaw_stats = getattr(yaw_rates, "stats", None)  # a live gyro stream: what it sent, what it missed
-        if yaw_stats is not None:
-            summary.extra["yaw_stream"] = asdict(yaw_stats)
-            if yaw_stats.frames_without_rate:
-                summary.warnings.append(f"yaw stream: {yaw_stats.frames_without_rate} frames without a rate (the "
-                                        f"stream was silent; the ground map was cleared)")
-        try:
-            with _signals_deferred():
-                plot_run(folder / "offsets.csv", folder / "offset_plot.png", f"cropline offset: {source.description}",
-                         ground_truth_csv)
-            summary.outputs["plot"] = str(out_dir / "offset_plot.png")
-        except Exception as exc:  # noqa: BLE001 - the frames are kept; the plot is a convenience
-            summary.warnings.append(f"no offset plot: {type(exc).__name__}: {exc}")
-        if (folder / "annotated.mp4").exists():
-            summary.outputs["video"] = str(out_dir / "annotated.mp4")
-        summary.complete = True
-        notify("close", summary)
-        _write_summary(folder, summary)
+    try:
+        with stack:
+            summary.warnings.extend((source_warnings or [])[seen_warnings:])  # those raised while reading
+            summary.frames_dropped = reader.dropped
+            if writer is not None and writer.error is not None:
+                summary.warnings.append(f"annotated video: {writer.error}; no annotated video")
+            if writer is not None and writer.dropped:
+                summary.warnings.append(f"annotated video skips {writer.dropped} frames (the writer fell behind)")
+            if summary.frames_dropped:
+                summary.warnings.append(f"live source: {summary.frames_dropped} frames dropped (the pipeline took "
+                                        f"the newest frame)")
+            if summary.internal_errors:
+                summary.warnings.append(f"{summary.internal_errors} frames raised an internal error (status "
+                                        f"{INTERNAL_ERROR}; tracebacks in errors.log) — please report it")
+                summary.exit_code = summary.exit_code or 70
+            summary.states, summary.statuses = dict(states), dict(statuses)
+            if offsets:
+                a = np.asarray(offsets)
+                summary.offset_mean_mm, summary.offset_std_mm = float(a.mean()), float(a.std())
+                summary.offset_jitter_mm = float(np.std(np.diff(a))) if len(a) > 2 else math.nan
+                summary.heading_mean_deg = float(np.mean(headings))
+            if observer_ms:
+                lat["observers"] = observer_ms  # watching costs pipeline time in live mode: shown, not hidden
+            summary.latency_ms = _latency_stats(lat)
+            stats = getattr(send, "stats", None)
+            if callable(stats):
+                with contextlib.suppress(Exception):
+                    summary.handoff = dict(stats())
+            yaw_stats = getattr(yaw_rates, "stats", None)  # a live gyro stream: what it sent, what it missed
+            if yaw_stats is not None:
+                summary.extra["yaw_stream"] = asdict(yaw_stats)
+                if yaw_stats.frames_without_rate:
+                    summary.warnings.append(f"yaw stream: {yaw_stats.frames_without_rate} frames without a rate (the "
+                                            f"stream was silent; the ground map was cleared)")
+            try:
+                with _signals_deferred():
+                    plot_run(folder / "offsets.csv", folder / "offset_plot.png", f"cropline offset: {source.description}",
+                             ground_truth_csv)
+                summary.outputs["plot"] = str(out_dir / "offset_plot.png")
+            except Exception as exc:  # noqa: BLE001 - the frames are kept; the plot is a convenience
+                summary.warnings.append(f"no offset plot: {type(exc).__name__}: {exc}")
+            if (folder / "annotated.mp4").exists():
+                summary.outputs["video"] = str(out_dir / "annotated.mp4")
+            summary.complete = True
+            notify("close", summary)
+            _write_summary(folder, summary)
+    except OSError as exc:  # summary.json or the folder's marker: the disk filled up at the end
+        stopped = ("" if storage_error is None else
+                   f"stopped after {summary.frames} frames: cannot write offsets.csv "
+                   f"({storage_error.strerror or storage_error}); ")
+        raise StorageError(f"{stopped}offsets.csv holds {summary.frames} frames, every row complete; summary.json "
+                           f"not updated ({exc.strerror or exc})", path=out_dir) from None
     return summary

@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from cropline.fileio import open_video_writer
 from cropline.offset.run import CSV_COLUMNS
 from cropline.record.mcap_log import McapContents, iter_messages, write_offsets_csv
 from cropline.record.messages import (
@@ -112,10 +113,8 @@ def replay_mcap(path: str | Path, out_dir: str | Path | None = None, *, force: b
             if video is None:
                 meta = contents.metadata.get("cropline.run", {})
                 rate = fps or (float(meta.get("fps") or 30.0) / max(int(meta.get("log_every") or 1), 1))
-                video = cv2.VideoWriter(str(Path(tmp) / "annotated.mp4"), cv2.VideoWriter_fourcc(*"mp4v"),
-                                        max(min(rate, 240.0), 1.0), (img.shape[1], img.shape[0]))
-                if not video.isOpened():
-                    raise OSError("could not open an mp4v video writer")
+                video = open_video_writer(Path(tmp) / "annotated.mp4", "mp4v", max(min(rate, 240.0), 1.0),
+                                          (img.shape[1], img.shape[0]))
             video.write(img)
             result.frames_drawn += 1
             pending = None

@@ -37,13 +37,12 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 from tqdm import tqdm
 
 from cropline import __version__
-from cropline.errors import CroplineError, InputError
-from cropline.fileio import atomic_dir
+from cropline.errors import InputError, StorageError
+from cropline.fileio import atomic_dir, free_bytes, open_video_writer, video_frame_count
 from cropline.geometry.camera import CameraModel
 from cropline.geometry.camfile import CameraFile, load_camera_file, save_camera_file
 from cropline.geometry.frames import offset_from_field_pose
@@ -260,10 +259,7 @@ def render_drive(spec: DriveSpec, camera: CameraFile | str | Path | None, out_di
         scene = scene_for_drive(spec.field, model, float(poses.track.distance_mm.max()))
         w, h = model.intrinsics.size
         video_tmp = tmp / "drive.mp4"
-        writer = cv2.VideoWriter(str(video_tmp), cv2.VideoWriter_fourcc(*VIDEO_FOURCC), float(spec.fps), (w, h))
-        if not writer.isOpened():
-            raise CroplineError(f"OpenCV could not open a {VIDEO_FOURCC} video writer", path=video_tmp,
-                                hint="this OpenCV build lacks the FFMPEG backend")
+        writer = open_video_writer(video_tmp, VIDEO_FOURCC, float(spec.fps), (w, h))
         blur_mm = spec.speed_mm_s * spec.exposure_ms / 1000.0
         visible = np.zeros(len(poses), dtype=np.int64)
         tr = poses.track
@@ -289,6 +285,11 @@ def render_drive(spec: DriveSpec, camera: CameraFile | str | Path | None, out_di
                                         f"{xy[1]:.2f}"))
         finally:
             writer.release()
+        # OpenCV's writer says nothing when the disk fills: a cut video must not pass for the whole drive
+        written = video_frame_count(video_tmp)
+        if written != len(poses):
+            raise StorageError(f"the video holds {written} of {len(poses)} frames (is the disk full? "
+                               f"{free_bytes(tmp) / 2**20:.1f} MB free); nothing was written", path=out_dir)
         with open(tmp / "ground_truth.csv", "w", newline="") as fh:
             gt = csv.writer(fh)
             gt.writerow(GROUND_TRUTH_COLUMNS)
