@@ -44,6 +44,7 @@ from cropline.offset.draw import annotate
 from cropline.offset.filter import FilterOutput
 from cropline.offset.image_space import ImageSpaceConfig, ImageSpacePipeline
 from cropline.offset.pipeline import STAGES, FrameResult, OffsetPipeline, PipelineConfig
+from cropline.offset.runstats import RunningMoments, StreamQuantiles
 from cropline.offset.stream import BackgroundWriter, FrameReader
 from cropline.sources import FrameSource
 
@@ -130,35 +131,61 @@ def _csv_row(r: FrameResult, handoff_ms: float, capture_to_handoff_ms: float = m
     ]
 
 
-def _latency_stats(values: dict[str, list[float]]) -> dict[str, dict[str, float]]:
+def _latency_stats(values: dict[str, StreamQuantiles]) -> dict[str, dict[str, float]]:
     out = {}
-    for stage, vals in values.items():
-        a = np.asarray(vals, dtype=np.float64)
-        if a.size:
-            out[stage] = {"p50": float(np.percentile(a, 50)), "p90": float(np.percentile(a, 90)),
-                          "p99": float(np.percentile(a, 99)), "max": float(a.max()), "mean": float(a.mean())}
+    for stage, q in values.items():
+        if len(q):
+            out[stage] = {"p50": q.quantile(0.5), "p90": q.quantile(0.9), "p99": q.quantile(0.99), "max": q.max,
+                          "mean": q.mean}
     return out
 
 
+#: :func:`plot_run` draws at most about this many frames (a 10 h run has millions; a picture shows a few thousand).
+PLOT_MAX_FRAMES = 40_000
+_PLOT_COLUMNS = ("time_s", "raw_offset_mm", "paper_offset_mm", "offset_mm", "raw_heading_deg", "heading_deg")
+
+
+def _read_plot_columns(csv_path: Path) -> tuple[dict[str, np.ndarray], int]:
+    """The plotted columns of ``offsets.csv`` (and ``lost``: 1 where not tracking), read row by row and thinned as
+    they come (every frame, then every 2nd, 4th … once :data:`PLOT_MAX_FRAMES` would be passed), so a run of any
+    length is plotted in bounded memory. Returns the columns and the stride."""
+    kept: dict[str, list[float]] = {name: [] for name in (*_PLOT_COLUMNS, "lost")}
+    stride = 1
+    with open(csv_path, newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader, [])
+        where = {name: header.index(name) for name in (*_PLOT_COLUMNS, "state") if name in header}
+        for i, row in enumerate(reader):
+            if i % stride:
+                continue
+            for name in _PLOT_COLUMNS:
+                j = where.get(name)
+                value = row[j] if j is not None and j < len(row) else ""
+                kept[name].append(float(value) if value not in ("", None) else math.nan)
+            j = where.get("state")
+            kept["lost"].append(float(j is None or j >= len(row) or row[j] != "tracking"))
+            if len(kept["lost"]) >= 2 * PLOT_MAX_FRAMES:
+                kept = {name: values[::2] for name, values in kept.items()}
+                stride *= 2
+    return {name: np.asarray(values, dtype=np.float64) for name, values in kept.items()}, stride
+
+
 def plot_run(csv_path: Path, png_path: Path, title: str, ground_truth_csv: Path | None = None) -> None:
-    """Offset and heading against time (filtered, raw, the paper's method; ground truth when given)."""
+    """Offset and heading against time (filtered, raw, the paper's method; ground truth when given). A run of more
+    than :data:`PLOT_MAX_FRAMES` frames is drawn from one frame in ``k`` (said in the title)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    def col(rows: list[dict], key: str) -> np.ndarray:
-        return np.array([float(r[key]) if r.get(key) not in (None, "") else np.nan for r in rows])
-
-    with open(csv_path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    t = col(rows, "time_s")
+    cols, stride = _read_plot_columns(csv_path)
+    t = cols["time_s"]
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    ax1.plot(t, col(rows, "raw_offset_mm"), ".", ms=2, color="0.6", label="per-frame measurement")
-    ax1.plot(t, col(rows, "paper_offset_mm"), "-", lw=0.8, color="tab:orange", alpha=0.7, label="paper's Eq. 7-10 (may leave the axis)")
-    ax1.plot(t, col(rows, "offset_mm"), "-", lw=1.5, color="tab:blue", label="filtered")
-    ax2.plot(t, col(rows, "raw_heading_deg"), ".", ms=2, color="0.6")
-    ax2.plot(t, col(rows, "heading_deg"), "-", lw=1.5, color="tab:blue")
+    ax1.plot(t, cols["raw_offset_mm"], ".", ms=2, color="0.6", label="per-frame measurement")
+    ax1.plot(t, cols["paper_offset_mm"], "-", lw=0.8, color="tab:orange", alpha=0.7, label="paper's Eq. 7-10 (may leave the axis)")
+    ax1.plot(t, cols["offset_mm"], "-", lw=1.5, color="tab:blue", label="filtered")
+    ax2.plot(t, cols["raw_heading_deg"], ".", ms=2, color="0.6")
+    ax2.plot(t, cols["heading_deg"], "-", lw=1.5, color="tab:blue")
     if ground_truth_csv is not None:
         from cropline.eval.offset_eval import read_ground_truth_csv
 
@@ -166,13 +193,13 @@ def plot_run(csv_path: Path, png_path: Path, title: str, ground_truth_csv: Path 
         ax1.plot(gt["time_s"], gt["offset_mm"], "--", lw=1.2, color="k", label="ground truth")
         ax2.plot(gt["time_s"], gt["heading_deg"], "--", lw=1.2, color="k")
     # the paper's Eq. 7 explodes for near-vertical rows; keep the axis on what the filter and truth span
-    span = np.concatenate([col(rows, "offset_mm"), col(rows, "raw_offset_mm")])
+    span = np.concatenate([cols["offset_mm"], cols["raw_offset_mm"]])
     span = span[np.isfinite(span)]
     if span.size:
         lo, hi = np.percentile(span, [1, 99])
         pad = max(0.3 * (hi - lo), 20.0)
         ax1.set_ylim(lo - pad, hi + pad)
-    lost = np.array([r["state"] != "tracking" for r in rows])
+    lost = cols["lost"] > 0
     for ax in (ax1, ax2):
         if lost.any():
             ax.fill_between(t, 0, 1, where=lost, transform=ax.get_xaxis_transform(), color="red", alpha=0.12,
@@ -182,7 +209,7 @@ def plot_run(csv_path: Path, png_path: Path, title: str, ground_truth_csv: Path 
     ax2.set_ylabel("heading (deg)")
     ax2.set_xlabel("time (s)")
     ax1.legend(loc="upper right", fontsize=8)
-    ax1.set_title(title)
+    ax1.set_title(title if stride == 1 else f"{title} (1 frame in {stride})")
     fig.tight_layout()
     try:
         with atomic_open(png_path, "wb") as fh:  # a full disk leaves no half-written picture
@@ -366,8 +393,9 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
 
     summary = RunSummary(source=source.description, fps=source.fps, config=dict(run_config or {}))
     states, statuses = Counter(), Counter()
-    lat: dict[str, list[float]] = {s: [] for s in (*STAGES, "handoff", "total", "capture_to_handoff")}
-    offsets, headings = [], []
+    # bounded memory for any length of run (runstats): exact for up to 1e5 frames, within 0.25 % beyond
+    lat = {s: StreamQuantiles() for s in (*STAGES, "handoff", "total", "capture_to_handoff")}
+    offsets, headings = RunningMoments(), RunningMoments()  # of the tracking frames
     total_frames = len(source) if max_frames is None else min(len(source) or max_frames, max_frames)
     reader = FrameReader(source, live=live, play_fps=play_fps, max_frames=max_frames)
     summary.mode = "live" if reader.live else "file"
@@ -389,7 +417,7 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
     signals = _Signals()
     watchers = list(observers or [])
     started = False
-    observer_ms: list[float] = []
+    observer_ms = StreamQuantiles()
 
     def notify(method: str, *args) -> None:
         for obs in list(watchers):
@@ -492,13 +520,13 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                 states[result.output.state] += 1
                 statuses[result.status] += 1
                 for s in STAGES:
-                    lat[s].append(result.latency_ms[s])
-                lat["handoff"].append(handoff_ms)
-                lat["total"].append(sum(result.latency_ms.values()) + handoff_ms)
-                lat["capture_to_handoff"].append(capture_ms)
+                    lat[s].add(result.latency_ms[s])
+                lat["handoff"].add(handoff_ms)
+                lat["total"].add(sum(result.latency_ms.values()) + handoff_ms)
+                lat["capture_to_handoff"].add(capture_ms)
                 if result.output.state == "tracking":
-                    offsets.append(result.output.offset_mm)
-                    headings.append(result.output.heading_deg)
+                    offsets.add(result.output.offset_mm)
+                    headings.add(result.output.heading_deg)
                 if writer is not None and not video_stopped:
                     writer.submit((image, result))
                 if watchers:
@@ -506,7 +534,7 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                     record = dict(zip(CSV_COLUMNS, row, strict=True))
                     record["handoff_sent"] = handoff_sent
                     notify("frame", image, result, record)
-                    observer_ms.append((time.perf_counter() - t_obs) * 1000)
+                    observer_ms.add((time.perf_counter() - t_obs) * 1000)
                 summary.frames += 1
                 bar.update(1)
                 if consecutive_errors >= MAX_CONSECUTIVE_ERRORS:
@@ -561,12 +589,11 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                                         f"{INTERNAL_ERROR}; tracebacks in errors.log) — please report it")
                 summary.exit_code = summary.exit_code or 70
             summary.states, summary.statuses = dict(states), dict(statuses)
-            if offsets:
-                a = np.asarray(offsets)
-                summary.offset_mean_mm, summary.offset_std_mm = float(a.mean()), float(a.std())
-                summary.offset_jitter_mm = float(np.std(np.diff(a))) if len(a) > 2 else math.nan
-                summary.heading_mean_deg = float(np.mean(headings))
-            if observer_ms:
+            if offsets.count:
+                summary.offset_mean_mm, summary.offset_std_mm = offsets.mean, offsets.std
+                summary.offset_jitter_mm = offsets.diff_std if offsets.count > 2 else math.nan
+                summary.heading_mean_deg = headings.mean
+            if len(observer_ms):
                 lat["observers"] = observer_ms  # watching costs pipeline time in live mode: shown, not hidden
             summary.latency_ms = _latency_stats(lat)
             stats = getattr(send, "stats", None)
