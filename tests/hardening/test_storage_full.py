@@ -135,23 +135,25 @@ def test_other_os_errors_stay_internal_errors(drive, tmp_path, monkeypatch):
     assert "internal error" in res.output and "please report it" in res.output
 
 
+def _short_synth(out: Path):
+    return CliRunner().invoke(cli, ["synth", "video", "--out", str(out), "--duration-s", "0.5", "--no-progress"])
+
+
 def test_a_drive_video_cut_short_is_not_passed_off_as_the_drive(tmp_path, monkeypatch):
     from cropline.synth import drive as drive_module
 
     monkeypatch.setattr(drive_module, "video_frame_count", lambda _path: 3)
-    res = CliRunner().invoke(cli, ["synth", "video", "--out", str(tmp_path / "d"), "--duration-s", "0.5",
-                                   "--no-progress"])
+    res = _short_synth(tmp_path / "d")
     assert res.exit_code == 1
     assert "the video holds 3 of 15 frames (is the disk full?" in res.output
-    assert not (tmp_path / "d").exists() and list(tmp_path.iterdir()) == []
+    assert list(tmp_path.iterdir()) == []  # neither the drive nor its temporary folder
 
 
 def test_no_video_writer_on_a_disk_without_room(tmp_path, monkeypatch):
     from cropline import fileio
 
     monkeypatch.setattr(fileio, "free_bytes", lambda _folder: 1e5)
-    res = CliRunner().invoke(cli, ["synth", "video", "--out", str(tmp_path / "d"), "--duration-s", "0.5",
-                                   "--no-progress"])
+    res = _short_synth(tmp_path / "d")
     assert res.exit_code == 1
     assert "only 0.1 MB free on the disk: no room for a video" in res.output
     assert "FFMPEG" not in res.output
