@@ -211,3 +211,18 @@ def test_row_pattern_finds_the_heading_and_phase(heading_deg, tracking):
     assert abs(math.degrees(math.atan(got)) - heading_deg) < 0.5, got
     assert abs((phase - 120.0 + 375.0) % 750.0 - 375.0) < 30.0, phase
     assert 0.5 < conc <= 1.0
+
+
+@pytest.mark.parametrize("method", FIT_METHODS)
+@pytest.mark.parametrize("x0", [0.0, 6.0, -80.0])
+def test_a_target_row_without_plants_is_no_row_not_its_neighbour(method: str, x0: float) -> None:
+    """A stretch of the target row without plants (an emergence gap) leaves the neighbours 600 mm either side. Row 0
+    must then be absent, and the neighbours keep their places (±1): before, the nearer neighbour (597 mm away with
+    the reference at +6 mm) became row 0, and the offset jumped by a row (found on JPEG-compressed rendered drives)."""
+    xy = _field(x0, 0.0, rows=(-2, -1, 1, 2), weeds=0, missing=0.0, noise=5.0, seed=3)
+    fit = fit_rows(xy, method=method, reference_xy_mm=(6.0, 0.0))
+    assert fit.centre is None
+    by_index = {r.index: r.line.x0_mm for r in fit.rows}
+    assert 0 not in by_index
+    for k, x in by_index.items():
+        assert x == pytest.approx(x0 + 600.0 * k, abs=20.0), (k, x)
