@@ -738,7 +738,8 @@ class ImageRowDetector:
             the band only, and so does each band's offset into the padded pairs (an above-horizon band's points
             at the left padding). ``j`` is an arithmetic progression, so for one ``(q, band)`` the values at every
             ``j`` are one strided window of that band's pairs: a gather of whole windows and one batched product
-            with the weights, instead of a gather per point (2.3× faster, the same sums to rounding)."""
+            with the weights, instead of a gather per point (2.3× faster for the full search's grid, the same sums
+            to rounding; a tracked frame's small grid keeps the gather per point, which is faster there)."""
             shrink = 1.0 - q[:, None] * dv[None, :]  # (Q, B)
             ok = shrink > 0
             lag = np.log(np.where(ok, shrink, 1.0)) / step
@@ -746,6 +747,16 @@ class ImageRowDetector:
             f = lag - whole
             shift = np.where(ok, np.clip(whole, -pad, pad), -pad).astype(np.int64) + pad  # in [0, 2·pad]
             j0, n_j = int(j[0]), len(j)
+            if n_j * len(q) <= _SMALL_SPACING_GRID:
+                # a tracked frame's few lines: one gather per point costs less than setting up the windows
+                at = j[:, None, None] + (shift + np.arange(n_b) * (2 * width))[None]  # (J, Q, B) into the flat pairs
+                flat = pairs.reshape(-1)
+                value = flat.take(at)
+                value *= (1.0 - f)[None]
+                high = flat.take(at + width)
+                high *= f[None]
+                value += high
+                return value.sum(axis=2)
             stride = int(j[1] - j[0]) if n_j > 1 else 1
             # windows[b, s, k, i] = pairs[b, k, j0 + s + i·stride]; the last index read, j0 + 2·pad +
             # (n_j − 1)·stride ≤ 2·pad + n_p − 1, stays inside the padded row
@@ -970,6 +981,9 @@ _HARMONIC_MARGIN = 1.3
 _MAX_CENTRE_EXCURSION = 2.0
 #: At most this many rows either side of row 0 are listed in :attr:`ImageRows.u_px` (bounds its memory).
 _MAX_LISTED_ROWS = 1024
+
+#: Up to this many (bottom spacing, horizon) lines the spacing search gathers point by point (see _fit_spacing).
+_SMALL_SPACING_GRID = 512
 
 
 def _runs_away(c_px: np.ndarray, width: float) -> bool:
