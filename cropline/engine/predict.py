@@ -21,7 +21,7 @@ from tqdm import tqdm
 from cropline.datasets.images import is_image, read_image_bgr
 from cropline.detect.base import Detections, Detector
 from cropline.detect.nms import xyxy_to_cxcywh
-from cropline.errors import InputError
+from cropline.errors import CroplineError, InputError
 from cropline.fileio import atomic_open, open_video_writer, stream_dir
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".m4v")
@@ -204,7 +204,11 @@ def predict_sources(detector: Detector, sources: Sequence[str | Path], out_dir: 
                         if save_images:
                             if writer is None:
                                 h, w = frame.shape[:2]
-                                writer = open_video_writer(folder / f"{name}.partial.mp4", "mp4v", fps, (w, h))
+                                try:
+                                    writer = open_video_writer(folder / f"{name}.partial.mp4", "mp4v", fps, (w, h))
+                                except CroplineError as exc:
+                                    raise type(exc)(exc.detail, path=exc.path,
+                                                    hint="--no-save-images writes the boxes without it") from None
                             writer.write(draw_detections(frame, det))
                         frames.update(1)
                     frames.close()
