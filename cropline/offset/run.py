@@ -151,7 +151,7 @@ def _read_plot_columns(csv_path: Path) -> tuple[dict[str, np.ndarray], int]:
     length is plotted in bounded memory. Returns the columns and the stride."""
     kept: dict[str, list[float]] = {name: [] for name in (*_PLOT_COLUMNS, "lost")}
     stride = 1
-    with open(csv_path, newline="") as fh:
+    with open(csv_path, newline="", encoding="utf-8") as fh:  # as _CsvRows writes it
         reader = csv.reader(fh)
         header = next(reader, [])
         where = {name: header.index(name) for name in (*_PLOT_COLUMNS, "state") if name in header}
