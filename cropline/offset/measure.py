@@ -11,6 +11,7 @@ hand-off's job (:mod:`cropline.control.delay`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -94,14 +95,16 @@ def evidence_confidence(quality: float, n_target: int, n_neighbours: int, agreem
     return float(quality * support * (0.5 + 0.5 * agreement * neighbours))
 
 
-def fit_confidence(fit: RowFit, cfg: RowFitConfig, eval_y_mm: float = 0.0) -> float:
+def fit_confidence(fit: RowFit, cfg: RowFitConfig, eval_y_mm: float = 0.0, centre: FittedRow | None = None) -> float:
     """:func:`evidence_confidence` of a ground-plane row fit (0 without a target row).
 
     ``quality`` is the target row's residual term ``exp(−(rms/(0.15·spacing))²)`` (0 for an unknown residual),
     neighbours are the rows ±1, and their spacing agreement is measured at ``eval_y_mm`` (the implement's forward
-    position, where the offset is taken).
+    position, where the offset is taken). ``centre``: the target row when it is not among the fit's rows (a gap
+    in it, :func:`gap_centre`): its neighbours then stand in for its plants at half weight, and without plants of
+    its own it keeps at most half the confidence, as a row without neighbours does.
     """
-    centre = fit.centre
+    centre = fit.centre if centre is None else centre
     if centre is None:
         return 0.0
     s = cfg.row_spacing_mm
@@ -109,6 +112,8 @@ def fit_confidence(fit: RowFit, cfg: RowFitConfig, eval_y_mm: float = 0.0) -> fl
     quality = math.exp(-((rms / (0.15 * s)) ** 2)) if math.isfinite(rms) else 0.0
     neighbours = [r for r in fit.rows if abs(r.index) == 1]
     n_nb = sum(int(r.n_points) for r in neighbours)
+    if centre.n_points == 0:
+        return evidence_confidence(quality, n_nb / 2, 0)
     agreement = 1.0
     if neighbours:
         x0 = float(centre.line.x_at(eval_y_mm))
@@ -116,6 +121,36 @@ def fit_confidence(fit: RowFit, cfg: RowFitConfig, eval_y_mm: float = 0.0) -> fl
                  for r in neighbours]
         agreement = sum(terms) / len(terms)
     return evidence_confidence(quality, int(centre.n_points), n_nb, agreement)
+
+
+def gap_centre(fit: RowFit) -> FittedRow | None:
+    """Row 0 of a joint fit whose target row shows no plants (an emergence gap, plants the detector missed), placed
+    by its neighbours; ``None`` unless fitted rows lie on both sides of it (never outwards, past a field's edge).
+
+    The joint fit's rows share one slope, curvature and spacing (``X_k = x0 + k·s + b·Y + ½κY²``), so the rows'
+    ``x0_k`` against ``k`` is a line whose value at ``k = 0`` is the target row's (a weighted least-squares line
+    over the rows, by their plants). It has no plants of its own (``n_points`` 0); its residual and extent are its
+    nearest neighbours'. Without it a gap stopped the offset ("no target row found") while two rows either side
+    were in view; before the fix of ``_reindex_to_reference`` it made the neighbour the target (a jump of a row).
+    """
+    if fit.method != "joint" or fit.centre is not None:
+        return None
+    left = [r for r in fit.rows if r.index < 0]
+    right = [r for r in fit.rows if r.index > 0]
+    if not left or not right:
+        return None
+    k = np.array([r.index for r in fit.rows], dtype=np.float64)
+    x0 = np.array([r.line.x0_mm for r in fit.rows], dtype=np.float64)
+    w = np.array([max(int(r.n_points), 1) for r in fit.rows], dtype=np.float64)
+    km, xm = float(np.average(k, weights=w)), float(np.average(x0, weights=w))
+    spacing = float(np.sum(w * (k - km) * (x0 - xm)) / np.sum(w * (k - km) ** 2))
+    near = (max(left, key=lambda r: r.index), min(right, key=lambda r: r.index))
+    rms = [float(r.rms_mm) for r in near if math.isfinite(float(r.rms_mm))]
+    y_min = [float(r.y_min_mm) for r in near if math.isfinite(float(r.y_min_mm))]
+    y_max = [float(r.y_max_mm) for r in near if math.isfinite(float(r.y_max_mm))]
+    return FittedRow(0, dataclasses.replace(near[1].line, x0_mm=xm - spacing * km), 0,
+                     float(np.mean(rms)) if rms else math.nan, min(y_min, default=math.nan),
+                     max(y_max, default=math.nan))
 
 
 def row_at(row: FittedRow, y_mm: float, max_extrapolation_mm: float) -> tuple[float, float, float]:
@@ -138,7 +173,7 @@ def row_at(row: FittedRow, y_mm: float, max_extrapolation_mm: float) -> tuple[fl
 
 
 def offset_covariance(fit: RowFit, xy_mm: np.ndarray, weight: np.ndarray | None, y_mm: float,
-                      cfg: RowFitConfig) -> tuple[float, float, float] | None:
+                      cfg: RowFitConfig, centre: FittedRow | None = None) -> tuple[float, float, float] | None:
     """``(offset_std_mm, heading_std_deg, correlation)`` of the target row's offset and heading at forward position
     ``y_mm``, from the weighted least-squares error of the fit over its inlier points (``xy_mm``, ``weight``: the
     points the fit was given); ``None`` when it cannot be computed.
@@ -150,9 +185,10 @@ def offset_covariance(fit: RowFit, xy_mm: np.ndarray, weight: np.ndarray | None,
     ``x_imp − X(y)``). A curve adds its curvature's error (``fit.curvature_std_1pm``, which already holds the
     tracker's prior) through ``½·L²`` and ``L``; beyond ``max_extrapolation_mm`` the tangent's derivatives are
     used, as in :func:`row_at`. Residuals along a row are correlated (the same plant's bias, a detector's bias at
-    a range), so these are lower bounds; the filter scales them online.
+    a range), so these are lower bounds; the filter scales them online. ``centre``: the target row when it is not
+    among the fit's rows (:func:`gap_centre`; the joint fit's points place it all the same).
     """
-    centre = fit.centre
+    centre = fit.centre if centre is None else centre
     if centre is None or xy_mm is None or len(xy_mm) != len(fit.row_index):
         return None
     xy = np.asarray(xy_mm, dtype=np.float64)
@@ -222,21 +258,23 @@ def offset_covariance(fit: RowFit, xy_mm: np.ndarray, weight: np.ndarray | None,
 
 def measure_offset(fit: RowFit, implement_xy_tractor_mm: tuple[float, float], cfg: RowFitConfig,
                    xy_mm: np.ndarray | None = None, weight: np.ndarray | None = None) -> OffsetMeasurement | None:
-    """The implement's offset from the target row (row 0), along the row's curve; ``None`` without a target row.
+    """The implement's offset from the target row (row 0), along the row's curve; ``None`` without a target row
+    (a joint fit's target row without plants is placed by the rows either side: :func:`gap_centre`, ``n_points``
+    0 and at most half the confidence).
 
     ``xy_mm``/``weight``: the points the fit was given; with them the measurement carries its own error
     (:func:`offset_covariance`)."""
-    centre = fit.centre
+    centre = fit.centre or gap_centre(fit)
     if centre is None:
         return None
     x_imp, y_imp = (float(v) for v in implement_xy_tractor_mm)
     x_row, slope, extra = row_at(centre, y_imp, cfg.max_extrapolation_mm)
-    cov = offset_covariance(fit, xy_mm, weight, y_imp, cfg) if xy_mm is not None else None
+    cov = offset_covariance(fit, xy_mm, weight, y_imp, cfg, centre) if xy_mm is not None else None
     off_std, head_std, corr = cov if cov is not None else (math.nan, math.nan, math.nan)
     return OffsetMeasurement(
         offset_mm=x_imp - x_row,
         heading_deg=-math.degrees(math.atan(slope)),
-        confidence=fit_confidence(fit, cfg, y_imp),
+        confidence=fit_confidence(fit, cfg, y_imp, centre),
         n_points=centre.n_points,
         n_rows=fit.n_rows,
         rms_mm=centre.rms_mm,
