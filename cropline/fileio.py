@@ -324,8 +324,9 @@ def read_text(path: str | Path, kind: str, *, name: str = "it", error: type[Inpu
     return text
 
 
-#: A video writer is not opened (and a long one is stopped, see :mod:`cropline.offset.run`) with less than this
-#: free on its disk: OpenCV's writer fails silently when the disk fills, leaving a cut video behind.
+#: A video writer is not opened with less than this free on its disk: OpenCV's writer fails silently when the
+#: disk fills, leaving a cut video behind (``cropline offset`` also stops its video with more to spare, see
+#: :data:`cropline.offset.run.VIDEO_RESERVE_BYTES`).
 VIDEO_MIN_FREE_BYTES = 8 << 20
 
 

@@ -207,8 +207,9 @@ def predict_sources(detector: Detector, sources: Sequence[str | Path], out_dir: 
                                 try:
                                     writer = open_video_writer(folder / f"{name}.partial.mp4", "mp4v", fps, (w, h))
                                 except CroplineError as exc:
-                                    raise type(exc)(exc.detail, path=exc.path,
-                                                    hint="--no-save-images writes the boxes without it") from None
+                                    hint = "; ".join(h for h in (exc.hint, "--no-save-images writes the boxes "
+                                                                 "without it") if h)
+                                    raise type(exc)(exc.detail, path=exc.path, hint=hint) from None
                             writer.write(draw_detections(frame, det))
                         frames.update(1)
                     frames.close()
