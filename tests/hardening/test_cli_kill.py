@@ -128,10 +128,11 @@ def test_a_signal_while_the_plot_is_drawn_aborts_after_it() -> None:
     from cropline.offset.run import _signals_deferred
 
     reached_end = False
+    before = signal.getsignal(signal.SIGINT)  # Python's default, or SIG_IGN in a job started in the background
     with pytest.raises(KeyboardInterrupt) as info:
         with _signals_deferred():
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(0.05)  # the handler runs here: it must not raise
             reached_end = True
     assert reached_end and info.value.exit_code == 130
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is given back
+    assert signal.getsignal(signal.SIGINT) is before  # the handler is given back
