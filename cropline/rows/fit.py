@@ -817,14 +817,11 @@ def _reindex_to_reference(fit: RowFit, cfg: RowFitConfig, reference_xy_mm: tuple
     ref_x, ref_y = reference_xy_mm
     nearest = min(fit.rows, key=lambda r: abs(float(r.line.x_at(ref_y)) - ref_x))
     dist = abs(float(nearest.line.x_at(ref_y)) - ref_x)
-    if fit.method == "joint":
-        # the joint fit's rows are one pattern (X_k = x0 + k·s, one slope and curvature): row 0 is the pattern's
-        # row nearest the reference, whether or not it has plants in this frame (a gap in the target row must not
-        # make a neighbour within 0.85 spacing of the reference the target)
-        shift = nearest.index - round((float(nearest.line.x_at(ref_y)) - ref_x) / cfg.row_spacing_mm)
-    elif dist > cfg.row_spacing_mm * (0.5 + cfg.band_fraction):
-        # the target row itself was not found: the nearest row keeps its place in the pattern, as many rows from
-        # the target as it lies spacings from the reference (row 0 then has no row: no offset this frame)
+    if fit.method == "joint" or dist > cfg.row_spacing_mm * (0.5 + cfg.band_fraction):
+        # the nearest row keeps its place in the pattern, as many rows from the target as it lies spacings from the
+        # reference, so row 0 may have no row this frame. Always for the joint fit, whose rows are one pattern
+        # (X_k = x0 + k·s, one slope and curvature): a gap in the target row must not make a neighbour within 0.85
+        # spacing of the reference the target. The per-row fits take the nearest row within 0.85 spacing.
         shift = nearest.index - round((float(nearest.line.x_at(ref_y)) - ref_x) / cfg.row_spacing_mm)
     else:
         shift = nearest.index
