@@ -10,9 +10,10 @@ signal so the CLI exits with 130 / 143. An unexpected error in one frame is reco
 is a warning, never a lost run.
 
 A full (or failing) disk loses nothing already written either. The annotated video stops, with a warning, while
-:data:`VIDEO_RESERVE_BYTES` are still free, so the space left goes to the offsets; a row of ``offsets.csv`` that
-cannot be written stops the run with the file cut back to its last complete row, and the run ends with one line
-that says how many frames the CSV holds (:class:`~cropline.errors.StorageError`, exit 1).
+:data:`VIDEO_RESERVE_BYTES` are still free (looked at every :data:`VIDEO_SPACE_CHECK_FRAMES` frames), so the
+space left goes to the offsets; a row of ``offsets.csv`` that cannot be written stops the run with the file cut back
+to its last complete row, and the run ends with one line that says how many frames the CSV holds
+(:class:`~cropline.errors.StorageError`, exit 1).
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ MAX_CONSECUTIVE_ERRORS = 50  # then the run stops: something is broken for good
 #: The annotated video stops while this much is still free on the output's disk: at 60 fps a row of offsets.csv
 #: is ~15 kB a second, so the space kept holds the offsets of about half an hour more.
 VIDEO_RESERVE_BYTES = 32 << 20
+VIDEO_SPACE_CHECK_FRAMES = 10  # the free space is looked at before the first frame, then every this many frames
 
 # (width, height) of the first frame → (pipeline, camera model or None, warning or None)
 PipelineFactory = Callable[[int, int], tuple[object, CameraModel | None, str | None]]
@@ -508,7 +510,9 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                     if time.monotonic() - last_sync > 1.0:
                         rows_file.sync()
                         last_sync = time.monotonic()
-                        free = free_bytes(folder) if writer is not None and not video_stopped else math.inf
+                    look = summary.frames % VIDEO_SPACE_CHECK_FRAMES == VIDEO_SPACE_CHECK_FRAMES - 1
+                    if writer is not None and not video_stopped and look:
+                        free = free_bytes(folder)  # one statvfs, a few µs
                         if free < VIDEO_RESERVE_BYTES:
                             video_stopped = True
                             summary.warnings.append(

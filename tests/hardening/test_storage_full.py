@@ -92,7 +92,7 @@ def test_offsets_csv_capped_mid_run_keeps_every_complete_row(drive, tmp_path):
 
 
 def test_annotated_video_gives_way_to_the_offsets_on_a_filling_disk(drive, tmp_path, monkeypatch):
-    free = iter([1e12])  # room at the start, then the disk is nearly full
+    free = iter([1e12])  # room at the start, then nearly full when it is looked at next (frame 9: see the module)
 
     monkeypatch.setattr(run_module, "free_bytes", lambda _folder: next(free, 1e6))
     res = CliRunner().invoke(cli, _offset_args(drive, tmp_path / "late"))
