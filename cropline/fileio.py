@@ -360,9 +360,10 @@ def open_video_writer(path: str | Path, fourcc: str, fps: float, size_wh: tuple[
                         hint="this OpenCV build lacks the FFMPEG backend")
 
 
-def video_frame_count(path: str | Path) -> int:
-    """How many frames a written video holds, by decoding it (a container's own count can be wrong for a video
-    cut short); 0 when it cannot be opened."""
+def decoded_frame_count(path: str | Path) -> int:
+    """How many frames a written video holds, by reading them all (a container's own count, which
+    :func:`cropline.calib.selfcal.video_frame_count` gives fast, can be wrong for a video cut short); 0 when it
+    cannot be opened."""
     import cv2
 
     cap = cv2.VideoCapture(str(path))

@@ -42,7 +42,7 @@ from tqdm import tqdm
 
 from cropline import __version__
 from cropline.errors import InputError, StorageError
-from cropline.fileio import atomic_dir, free_bytes, open_video_writer, video_frame_count
+from cropline.fileio import atomic_dir, decoded_frame_count, free_bytes, open_video_writer
 from cropline.geometry.camera import CameraModel
 from cropline.geometry.camfile import CameraFile, load_camera_file, save_camera_file
 from cropline.geometry.frames import offset_from_field_pose
@@ -286,7 +286,7 @@ def render_drive(spec: DriveSpec, camera: CameraFile | str | Path | None, out_di
         finally:
             writer.release()
         # OpenCV's writer says nothing when the disk fills: a cut video must not pass for the whole drive
-        written = video_frame_count(video_tmp)
+        written = decoded_frame_count(video_tmp)
         if written != len(poses):
             raise StorageError(f"the video holds {written} of {len(poses)} frames (is the disk full? "
                                f"{free_bytes(tmp) / 2**20:.1f} MB free); nothing was written", path=out_dir)

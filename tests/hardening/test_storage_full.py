@@ -99,9 +99,9 @@ def test_annotated_video_gives_way_to_the_offsets_on_a_filling_disk(drive, tmp_p
     assert res.exit_code == 0, res.output
     assert "annotated video stopped after frame" in res.output
     assert len(_rows(tmp_path / "late" / "offsets.csv")) - 1 == 30  # every frame's offset
-    from cropline.fileio import video_frame_count
+    from cropline.fileio import decoded_frame_count
 
-    assert 0 < video_frame_count(tmp_path / "late" / "annotated.mp4") < 30
+    assert 0 < decoded_frame_count(tmp_path / "late" / "annotated.mp4") < 30
 
     monkeypatch.setattr(run_module, "free_bytes", lambda _folder: 1e6)
     res = CliRunner().invoke(cli, _offset_args(drive, tmp_path / "early"))
@@ -142,7 +142,7 @@ def _short_synth(out: Path):
 def test_a_drive_video_cut_short_is_not_passed_off_as_the_drive(tmp_path, monkeypatch):
     from cropline.synth import drive as drive_module
 
-    monkeypatch.setattr(drive_module, "video_frame_count", lambda _path: 3)
+    monkeypatch.setattr(drive_module, "decoded_frame_count", lambda _path: 3)
     res = _short_synth(tmp_path / "d")
     assert res.exit_code == 1
     assert "the video holds 3 of 15 frames (is the disk full?" in res.output
