@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 import cv2
 
-from cropline.cli.types import Count, Number
+from cropline.cli.types import Count, Number, RowGap
 from cropline.errors import InputError
 from cropline.fileio import atomic_path, check_writable
 
@@ -54,6 +54,10 @@ def _field_options(f):
                      help="Curved rows: an S-curve x = A·sin(2πy/λ), e.g. 300,60."),
         click.option("--plant-height-mm", type=Number(0, 2000, unit="mm"),
                      help="Stretch the maize vertically to this median height (0: flat) [default: the stage's]."),
+        click.option("--gap", "gaps", type=RowGap(), multiple=True,
+                     help="A stretch of one row without plants, ROW:FROM_M:TO_M along the rows from the drive's "
+                          "start (row 0 is the centre row, 1 the next to the right); repeat for more, e.g. "
+                          "--gap 0:0:9 (an emergence gap in the target row)."),
     ]
     for option in reversed(options):
         f = option(f)
@@ -76,7 +80,8 @@ def _field_spec(o: dict):
                      n_rows=o["n_rows"], stage=o["stage"].upper(), missing_rate=o["missing"],
                      weeds_per_m2=o["weeds"], plant_range_mm=o["plant_range_m"] * 1000.0,
                      texture=TextureSpec(texel_mm=o["texel_mm"]), lighting=light, seed=o["seed"],
-                     row_shape=_row_shape(o), plant_height_mm=o["plant_height_mm"])
+                     row_shape=_row_shape(o), plant_height_mm=o["plant_height_mm"],
+                     gaps_mm=tuple((row, a * 1000.0, b * 1000.0) for row, a, b in o.get("gaps", ())))
 
 
 def _row_shape(o: dict):

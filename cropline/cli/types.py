@@ -148,6 +148,24 @@ class Grid(NumberList):
         return [p.strip() for p in str(value).strip().lower().split("x")]
 
 
+class RowGap(NumberList):
+    """``ROW:FROM_M:TO_M``: a stretch of one row without plants (row an integer in ``[-100, 100]``, 0 the centre
+    row; from < to, metres along the rows in ``[-10000, 10000]``)."""
+
+    def __init__(self) -> None:
+        super().__init__(Number(-10_000, 10_000, unit="m"), sep=":", length=3, metavar="ROW:FROM_M:TO_M")
+
+    def convert(self, value, param, ctx):
+        parts = self.parts(value, param, ctx)
+        if len(parts) != 3:
+            self.fail(f"{value!r}: expected ROW:FROM_M:TO_M (e.g. 0:2:9), got {len(parts)} values", param, ctx)
+        row = Number(-100, 100, integer=True).convert(parts[0], param, ctx)
+        start, end = (self.item.convert(p, param, ctx) for p in parts[1:])
+        if not start < end:
+            self.fail(f"{value!r}: FROM_M must be less than TO_M", param, ctx)
+        return int(row), start, end
+
+
 def Pair(min: float | None = None, max: float | None = None, unit: str = "", metavar: str = "X,Y") -> NumberList:  # noqa: N802
     """``x,y``: two finite numbers."""
     return NumberList(Number(min, max, unit=unit), length=2, metavar=metavar)

@@ -82,6 +82,9 @@ class FieldSpec:
         row_shape: the rows' curve (:class:`~cropline.synth.curves.RowShape`; default straight).
         plant_height_mm: stretch every maize plant vertically so that the median maize height is this (mm);
             0 lays them flat on the soil (leaves as drawn, seen from above); ``None`` keeps the stage's shape.
+        gaps_mm: stretches of a row without plants, each ``(row_index, y_from_mm, y_to_mm)`` in the field frame
+            (an emergence gap, a blocked seeder): the seed positions there are ``missing``. The tractor's origin
+            is at ``y = 0`` at the drive's start (``ground_truth.csv``'s ``distance_mm``).
         seed: everything random about the field (layout, shapes, textures, clouds) follows from it.
     """
 
@@ -103,6 +106,7 @@ class FieldSpec:
     seed: int = 0
     row_shape: RowShape = field(default_factory=RowShape)
     plant_height_mm: float | None = None
+    gaps_mm: tuple[tuple[int, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.row_spacing_mm <= 0 or self.plant_spacing_mm <= 0:
@@ -122,6 +126,11 @@ class FieldSpec:
             raise ValueError(f"plant_height_mm must be in [0, 2000], got {self.plant_height_mm}")
         if int(self.seed) < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
+        gaps = tuple((int(r), float(a), float(b)) for r, a, b in self.gaps_mm)
+        for gap in gaps:
+            if not (math.isfinite(gap[1]) and math.isfinite(gap[2]) and gap[1] < gap[2]):
+                raise ValueError(f"a gap needs finite y_from_mm < y_to_mm, got {gap}")
+        object.__setattr__(self, "gaps_mm", gaps)
 
     def rng(self, stream: int) -> np.random.Generator:
         """An independent random generator for one part of the scene (texture, layout, …)."""
@@ -222,6 +231,8 @@ class FieldScene:
                 jitter_across_mm=spec.jitter_across_mm, size_jitter=spec.size_jitter,
                 weeds_per_m2=spec.weeds_per_m2, weed_row_clearance_mm=spec.weed_row_clearance_mm,
                 rng=spec.rng(_STREAM_LAYOUT))
+        if spec.gaps_mm:
+            layout = _with_gaps(layout, spec.gaps_mm)
         meshes = meshes if meshes is not None else build_meshes(layout, spec.rng(_STREAM_MESHES))
         if spec.plant_height_mm is not None:
             meshes = _stretch_maize(layout, meshes, spec.plant_height_mm)
@@ -296,6 +307,15 @@ class FieldScene:
         if key not in self._blur_cache:
             self._blur_cache[key] = MotionBlur.for_travel(self.camera, self.ground.ground_xy_tractor_mm, key)
         return self._blur_cache[key]
+
+
+def _with_gaps(layout: PlantLayout, gaps_mm: tuple[tuple[int, float, float], ...]) -> PlantLayout:
+    """The layout with the maize of each gap's row and stretch marked ``missing`` (:attr:`FieldSpec.gaps_mm`)."""
+    y = layout.xy_field_mm[:, 1]
+    gone = np.zeros(len(y), bool)
+    for row, y_from, y_to in gaps_mm:
+        gone |= (layout.row_index == row) & (y >= y_from) & (y <= y_to)
+    return replace(layout, missing=layout.missing | (gone & (layout.kind == KIND_MAIZE)))
 
 
 def _stretch_maize(layout: PlantLayout, meshes: PlantMeshes, height_mm: float) -> PlantMeshes:

@@ -63,36 +63,27 @@ def test_only_the_joint_fit_places_it(method: str) -> None:
     assert measure_offset(fit, IMPLEMENT, cfg, xy, None) is None
 
 
-def test_a_rendered_drive_over_a_gap_follows_the_target_row_not_its_neighbour(tmp_path, monkeypatch) -> None:
+def test_a_rendered_drive_over_a_gap_follows_the_target_row_not_its_neighbour(tmp_path) -> None:
     """The centre row has no plants from 0 to 9 m ahead (the far plants beyond are few and small). Before, the
     neighbour became the target and the drive was tracked, confidently, 600 mm off: filtered RMSE 599 mm on every
     frame (the hand-off would have put the implement on the next row). Now 7 mm."""
-    import dataclasses
-
     import cv2
     from click.testing import CliRunner
 
-    import cropline.synth.field as field_module
     from cropline.cli import cli
     from cropline.detect.classical import ClassicalDetector
     from cropline.eval.offset_eval import read_ground_truth_csv
     from cropline.geometry import load_camera_file
     from cropline.offset.pipeline import OffsetPipeline, PipelineConfig
-    from cropline.synth.plants import KIND_MAIZE
-
-    real_layout = field_module.layout_field
-
-    def gapped(**kwargs):
-        layout = real_layout(**kwargs)
-        y = layout.xy_field_mm[:, 1]
-        gap = (layout.row_index == 0) & (layout.kind == KIND_MAIZE) & (y >= 0.0) & (y <= 9000.0)
-        return dataclasses.replace(layout, missing=layout.missing | gap)
-
-    monkeypatch.setattr(field_module, "layout_field", gapped)
     drive = tmp_path / "drive"
     res = CliRunner().invoke(cli, ["synth", "video", "--out", str(drive), "--speed-kmh", "5", "--duration-s", "1",
-                                   "--no-progress"])
+                                   "--gap", "0:0:9", "--no-progress"])
     assert res.exit_code == 0, res.output
+    plants = np.genfromtxt(drive / "plants.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    row0 = (plants["kind"] == "maize") & (np.abs(plants["x_field_mm"]) < 300.0)
+    in_gap = row0 & (plants["y_field_mm"] >= 0.0) & (plants["y_field_mm"] <= 9000.0)
+    assert in_gap.sum() >= 25 and np.all(plants["missing"][in_gap] == 1)  # the gap: every seed of it
+    assert np.mean(plants["missing"][row0 & ~in_gap]) < 0.3  # and only there
     truth = read_ground_truth_csv(drive / "ground_truth.csv")["offset_mm"]
     pipe = OffsetPipeline(ClassicalDetector(), load_camera_file(drive / "camera.yaml").model(), PipelineConfig())
     cap = cv2.VideoCapture(str(drive / "drive.mp4"))
