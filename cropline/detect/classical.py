@@ -435,8 +435,14 @@ class ClassicalDetector:
             sizes = np.maximum(comps.right[keep] - comps.left[keep], comps.bottom[keep] - comps.top[keep]) + 1.0
             compact = ~elongated if (~elongated).any() else np.ones(len(keep), bool)
             # area-weighted: the size of the component a typical vegetation pixel is in, so that a crowd of
-            # soil specks does not make the plants look long
-            plant_size = _weighted_median(sizes[compact], area[compact])
+            # soil specks does not make the plants look long; but no component outweighs all the others together,
+            # so that one cluster of merged plants cannot decide it alone
+            weight = area[compact]
+            if len(weight) > 1:
+                top = int(np.argmax(weight))
+                weight = weight.copy()
+                weight[top] = min(weight[top], weight.sum() - weight[top])
+            plant_size = _weighted_median(sizes[compact], weight)
         plant_size = max(plant_size, 1.0)
         piece_px = np.maximum(thickness, plant_size)
         split = elongated & (length > self.split_length_ratio * piece_px)

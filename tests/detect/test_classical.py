@@ -126,6 +126,32 @@ def test_a_long_row_strip_is_split_into_points_along_it():
     assert (~analysis.split).sum() == 3
 
 
+def test_one_cluster_of_merged_plants_does_not_set_the_plant_size():
+    """Tall plants: most vegetation is in row strips, a few compact plants are left, and one compact cluster of
+    merged near plants holds more area than all of them. It used to set the plant size alone (≈ 5× the plants),
+    so the strips were cut into a few long pieces: on a rendered drive of 300 mm plants (a1280, 5 km/h) one frame
+    in 30 had 132 boxes instead of ≈ 330, and its raw offset was 290 mm off."""
+    img = soil()
+    for u0 in (60, 160, 260):
+        cv2.line(img, (u0, 230), (u0 + 10, 20), LEAF_BGR, 6)
+    small = [(20, 40), (110, 60), (210, 90), (300, 120), (20, 200), (110, 150), (210, 210), (300, 40)]
+    for u, v in small:
+        cv2.circle(img, (u, v), 5, LEAF_BGR, -1)  # 11 px plants
+    cv2.rectangle(img, (95, 185), (130, 225), LEAF_BGR, -1)  # the cluster: 36 × 41 px, not elongated
+    analysis = ClassicalDetector().analyse(img)
+    assert 9 <= analysis.plant_size_px <= 14
+    pieces = analysis.detections[analysis.split]
+    # each 211-px strip is cut into plant-sized pieces
+    assert len(pieces) >= 3 * 211 / 14
+    # and the size is still the area-weighted one where no single component dominates
+    img2 = soil()
+    for u, v in small:
+        cv2.circle(img2, (u, v), 5, LEAF_BGR, -1)
+    for u, v in [(60, 120), (160, 40), (260, 200)]:
+        cv2.circle(img2, (u, v), 9, LEAF_BGR, -1)  # three 19-px plants: 3 × 255 px against 8 × 80
+    assert ClassicalDetector().analyse(img2).plant_size_px == 19
+
+
 def test_a_large_compact_mat_is_dropped():
     img = soil()
     cv2.rectangle(img, (0, 0), (319, 60), LEAF_BGR, -1)  # a green verge along the top: 25 % of the image
