@@ -224,6 +224,24 @@ def _numpy_exg(img: np.ndarray, min_brightness: float = 30.0) -> np.ndarray:
     return np.where(dark, np.float32(0.0), 2.0 * g - r - b).astype(np.float32)
 
 
+VIDEO = DATA / "maize_video" / "field_rows_856x480_60fps.mp4"
+
+
+@pytest.mark.skipif(not VIDEO.is_file(), reason=f"real maize video not found at {VIDEO}")
+def test_real_video_plant_size_is_never_set_by_one_mat_of_vegetation():
+    """On these frames of the real video one merged mat outweighed every other compact component, and the plant
+    size was 392 / 480 / 480 px (480: the frame's height) against the video's median of 24.5 px."""
+    cap = cv2.VideoCapture(str(VIDEO))
+    sizes = {}
+    for i in range(143):
+        ok, frame = cap.read()
+        assert ok, i
+        if i in (93, 106, 142):
+            sizes[i] = ClassicalDetector().analyse(frame).plant_size_px
+    cap.release()
+    assert all(8 <= s <= 80 for s in sizes.values()), sizes
+
+
 def test_exg_is_bit_identical_to_the_numpy_formula():
     rng = np.random.default_rng(5)
     img = rng.integers(0, 256, (64, 80, 3)).astype(np.uint8)
