@@ -75,6 +75,11 @@ DEFAULT_CONTRAST_SCALE: dict[str, float] = {"exg": 0.2, "exgr": 0.3, "hsv": 0.4}
 HSV_GREEN_HUE = (30, 90)
 #: Bins of the histogram Otsu runs on.
 OTSU_BINS = 256
+#: The plant size that follows the perspective (:func:`_sizes_with_perspective`): at least this many compact
+#: components in each half, and within this range of the median size. Chosen on the tuning cameras' rendered drives
+#: (``benchmarks/rows_curved.py``; 0.5–2, 0.33–3 and 0.7–1.5 scored alike there).
+PLANT_SIZE_MIN_COMPONENTS = 4
+PLANT_SIZE_RANGE = (0.5, 2.0)
 #: Percentiles spanning Otsu's histogram (a few extreme pixels must not squash it).
 OTSU_PERCENTILES = (0.1, 99.9)
 
@@ -431,20 +436,21 @@ class ClassicalDetector:
         thickness = area / length  # mean width of a strip of that length and area
         elongated = cand & (length > self.split_length_ratio * thickness)
         plant_size = self.plant_size_px
+        size_px = None
         if plant_size is None:
             sizes = np.maximum(comps.right[keep] - comps.left[keep], comps.bottom[keep] - comps.top[keep]) + 1.0
             compact = ~elongated if (~elongated).any() else np.ones(len(keep), bool)
             # area-weighted: the size of the component a typical vegetation pixel is in, so that a crowd of
             # soil specks does not make the plants look long; but no component outweighs all the others together,
             # so that one cluster of merged plants cannot decide it alone
-            weight = area[compact]
-            if len(weight) > 1:
-                top = int(np.argmax(weight))
-                weight = weight.copy()
-                weight[top] = min(weight[top], weight.sum() - weight[top])
-            plant_size = _weighted_median(sizes[compact], weight)
+            weight = _capped(area[compact])
+            plant_size = max(_weighted_median(sizes[compact], weight), 1.0)
+            size_px = _sizes_with_perspective(sizes[compact], comps.centre_v[keep][compact], area[compact],
+                                              comps.centre_v[keep], plant_size)
         plant_size = max(plant_size, 1.0)
-        piece_px = np.maximum(thickness, plant_size)
+        if size_px is None:
+            size_px = np.full(len(keep), plant_size)
+        piece_px = np.maximum(thickness, size_px)
         split = elongated & (length > self.split_length_ratio * piece_px)
         n_pieces = np.where(split, np.maximum(1, np.rint(length / piece_px)).astype(np.int64), 1)
         integral = cv2.integral(index_img, sum=work_buffer("integral", (h + 1, w + 1), np.float64),
@@ -806,6 +812,46 @@ def _check_image(image_bgr: np.ndarray) -> np.ndarray:
         raise InputError(f"expected a (H, W, 3) uint8 BGR image, got shape {image.shape} dtype {image.dtype}",
                          field="image_bgr")
     return image
+
+
+def _sizes_with_perspective(sizes: np.ndarray, v: np.ndarray, weight: np.ndarray, v_all: np.ndarray,
+                            median: float) -> np.ndarray:
+    """The plant size expected at each component's centroid row ``v_all`` (px), from the compact components'
+    ``sizes`` at their rows ``v``: the line through the (weighted median row, weighted median size) of the upper
+    and of the lower half of them.
+
+    A plant's image size is proportional to ``v − v_horizon`` on a flat field (pinhole camera, little roll), so
+    the near plants of a steep camera are several times the far ones, and one size cuts the near row strips too
+    finely and the far ones too coarsely. Medians, each capped as the overall one is (no component outweighs the
+    others of its half), so that one cluster of merged near plants cannot tilt the line. The line is used only
+    when it grows downwards and each half has :data:`PLANT_SIZE_MIN_COMPONENTS` components, and it is held within
+    :data:`PLANT_SIZE_RANGE` of the overall ``median``; otherwise every component gets the median.
+    """
+    out = np.full(len(v_all), median)
+    if len(sizes) < 2 * PLANT_SIZE_MIN_COMPONENTS:
+        return out
+    order = np.argsort(v, kind="stable")
+    half = len(order) // 2
+    points = []
+    for part in (order[:half], order[half:]):
+        w = _capped(weight[part])
+        points.append((_weighted_median(v[part], w), _weighted_median(sizes[part], w)))
+    (v_up, s_up), (v_low, s_low) = points
+    if not (v_low > v_up and s_low > s_up):
+        return out
+    slope = (s_low - s_up) / (v_low - v_up)
+    lo, hi = PLANT_SIZE_RANGE
+    return np.clip(s_up + slope * (v_all - v_up), lo * median, hi * median)
+
+
+def _capped(weight: np.ndarray) -> np.ndarray:
+    """The weights with the largest lowered to the sum of the others (a median of several, not of one)."""
+    if len(weight) < 2:
+        return weight
+    top = int(np.argmax(weight))
+    out = weight.copy()
+    out[top] = min(out[top], out.sum() - out[top])
+    return out
 
 
 def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:

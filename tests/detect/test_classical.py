@@ -152,6 +152,24 @@ def test_one_cluster_of_merged_plants_does_not_set_the_plant_size():
     assert ClassicalDetector().analyse(img2).plant_size_px == 19
 
 
+def test_row_strips_are_cut_at_the_plant_size_of_their_distance():
+    """A steep camera: plants 7 px near the top, 27 px near the bottom. One size for the image (the median, 27 px)
+    left a far strip of touching 7-px plants whole (one point for ~8 plants); the size that follows the
+    perspective cuts it into pieces, and still cuts the near strip at the near plants' size."""
+    img = soil(h=480, w=640)
+    for v, r in ((60, 3), (150, 6), (250, 9), (380, 13)):
+        for u in (40, 200, 440, 600):
+            cv2.circle(img, (u, v), r, LEAF_BGR, -1)
+    cv2.line(img, (320, 40), (322, 100), LEAF_BGR, 4)  # far strip, 61 px
+    cv2.line(img, (320, 330), (330, 460), LEAF_BGR, 24)  # near strip, 131 px
+    analysis = ClassicalDetector(min_confidence=0.0).analyse(img)
+    c = analysis.detections.centers_uv_px
+    on_strip = analysis.split & (np.abs(c[:, 0] - 321) < 30)
+    assert analysis.plant_size_px == 27
+    assert (on_strip & (c[:, 1] < 110)).sum() >= 4
+    assert 4 <= (on_strip & (c[:, 1] > 320)).sum() <= 7
+
+
 def test_a_large_compact_mat_is_dropped():
     img = soil()
     cv2.rectangle(img, (0, 0), (319, 60), LEAF_BGR, -1)  # a green verge along the top: 25 % of the image
