@@ -75,13 +75,13 @@ DEFAULT_CONTRAST_SCALE: dict[str, float] = {"exg": 0.2, "exgr": 0.3, "hsv": 0.4}
 HSV_GREEN_HUE = (30, 90)
 #: Bins of the histogram Otsu runs on.
 OTSU_BINS = 256
-#: The plant size that follows the perspective (:func:`_sizes_with_perspective`): at least this many compact
-#: components in each half, and within this range of the median size. Chosen on the tuning cameras' rendered drives
-#: (``benchmarks/rows_curved.py``; 0.5–2, 0.33–3 and 0.7–1.5 scored alike there).
-PLANT_SIZE_MIN_COMPONENTS = 4
-PLANT_SIZE_RANGE = (0.5, 2.0)
 #: Percentiles spanning Otsu's histogram (a few extreme pixels must not squash it).
 OTSU_PERCENTILES = (0.1, 99.9)
+#: The plant size that follows the perspective (:func:`_sizes_with_perspective`): at least this many compact
+#: components in each half, and within this range of the median size. Chosen on the tuning cameras' rendered drives
+#: (``benchmarks/rows_curved.py``; with the least-squares line first tried, 0.5–2, 0.33–3 and 0.7–1.5 scored alike).
+PLANT_SIZE_MIN_COMPONENTS = 4
+PLANT_SIZE_RANGE = (0.5, 2.0)
 
 
 @dataclass(frozen=True)
