@@ -67,9 +67,10 @@ def test_a_row_that_cannot_be_written_is_cut_off_again(tmp_path):
 
 
 def test_offsets_csv_capped_mid_run_keeps_every_complete_row(drive, tmp_path):
-    """A per-file size cap (RLIMIT_FSIZE: EFBIG, a real kernel refusal) hits offsets.csv after ~25 rows."""
+    """A per-file size cap (RLIMIT_FSIZE: EFBIG, a real kernel refusal) hits offsets.csv after ~18 of its 30 rows
+    (a row is ~160 bytes; the whole CSV ~5 kB, so the cap stays well inside it whatever the digits)."""
     out = tmp_path / "run"
-    cap = 5000
+    cap = 3000
 
     def limit():
         resource.setrlimit(resource.RLIMIT_FSIZE, (cap, cap))
