@@ -25,7 +25,9 @@ times its piece length ``p = max(thickness, plant_size_px)`` (``thickness = area
 strip) is cut, along that axis, into ``round(L / p)`` consecutive pieces; each piece becomes one detection, and
 the pieces' centres follow the component's skeleton (curved rows included). ``plant_size_px`` is by default the
 area-weighted median size of the compact components in the same image (the size of the component a typical
-plant pixel is in, so that a crowd of soil specks does not shrink it), so a thin row of seedlings is cut into
+plant pixel is in, so that a crowd of soil specks does not shrink it; no one component outweighs the others), and
+each component is cut at the size expected at its image row (:func:`_sizes_with_perspective`: near plants are
+larger than far ones), so a thin row of seedlings is cut into
 plant-sized pieces, and a thick row into pieces about as long as it is wide. A wide mat (the far field where
 rows blur together, a grass verge) is not elongated, so it stays one component and, being larger than
 ``max_area_frac`` of the image, is dropped — as is any piece that large; a piece much wider across the axis than
@@ -344,8 +346,8 @@ class ClassicalDetector:
         split_length_ratio: components longer than this many piece lengths are split (see the module docstring).
         max_piece_aspect: a piece wider, across the component's major axis, than this many piece lengths is a
             slice through a mat rather than a piece of a row, and is dropped.
-        plant_size_px: plant length for splitting, pixels; ``None`` = the area-weighted median size of the
-            compact components.
+        plant_size_px: plant length for splitting, pixels, for the whole image; ``None`` = from the compact
+            components: their area-weighted median size, followed along the image rows by the perspective.
         contrast_scale: greenness span for the confidence; ``None`` = the index's default.
         size_saturation: area, in multiples of the minimum area, at which the size factor reaches 1.
         min_confidence: detections below this confidence are dropped: specks of sensor noise a hair above the
@@ -435,20 +437,17 @@ class ClassicalDetector:
         length, cand = comps.lengths(keep, self.split_length_ratio)
         thickness = area / length  # mean width of a strip of that length and area
         elongated = cand & (length > self.split_length_ratio * thickness)
-        plant_size = self.plant_size_px
-        size_px = None
-        if plant_size is None:
+        if self.plant_size_px is None:
             sizes = np.maximum(comps.right[keep] - comps.left[keep], comps.bottom[keep] - comps.top[keep]) + 1.0
             compact = ~elongated if (~elongated).any() else np.ones(len(keep), bool)
             # area-weighted: the size of the component a typical vegetation pixel is in, so that a crowd of
             # soil specks does not make the plants look long; but no component outweighs all the others together,
-            # so that one cluster of merged plants cannot decide it alone
-            weight = _capped(area[compact])
-            plant_size = max(_weighted_median(sizes[compact], weight), 1.0)
-            size_px = _sizes_with_perspective(sizes[compact], comps.centre_v[keep][compact], area[compact],
-                                              comps.centre_v[keep], plant_size)
-        plant_size = max(plant_size, 1.0)
-        if size_px is None:
+            # so that one cluster of merged plants cannot decide it alone (sizes are >= 1 px)
+            plant_size = _weighted_median(sizes[compact], _capped(area[compact]))
+            v = comps.centre_v[keep]
+            size_px = _sizes_with_perspective(sizes[compact], v[compact], area[compact], v, plant_size)
+        else:
+            plant_size = max(self.plant_size_px, 1.0)
             size_px = np.full(len(keep), plant_size)
         piece_px = np.maximum(thickness, size_px)
         split = elongated & (length > self.split_length_ratio * piece_px)
