@@ -5,7 +5,16 @@ the classical detector and the ground-plane pipeline over the mp4 twice and scor
 
 * ``before`` — the previous pipeline: straight rows only, the fixed Kalman filter (``FilterConfig(adaptive=False)``)
   and the plant point's height from the box shapes (``height_estimator="boxes"``);
-* ``after`` — curved rows chosen by model selection, the adaptive filter, the row-based height.
+* ``after`` — curved rows chosen by model selection, the adaptive filter, the row-based height;
+* ``oracle`` — ``after``'s stages after detection (:meth:`~cropline.offset.pipeline.OffsetPipeline.process_points`)
+  fed each frame's *true* plant positions (every maize plant of ``plants.csv`` in the image and within the
+  renderer's range, exact, weight 1): a perfect detector's floor. What is left there is the plants' own scatter
+  about the row line (12 mm), the row model (a quadratic over the view) and the filter; the gap between ``after``
+  and ``oracle`` is the detector's share.
+
+``--ground-map-m M``: ``after`` and ``oracle`` keep a ground map (:mod:`cropline.rows.ground_map`) fed by the
+drive's gyro (``yaw.csv``); it needs the tractor to have driven past the gap between the view and the implement,
+so use it with ``--duration-s`` long enough for that (``--no-before`` skips the previous pipeline's run).
 
 For each: offset RMSE and p95 of ``|error|`` (mm) and heading RMSE (deg), raw (per frame) and filtered, over the
 frames where both exist; the filter's lost frames are counted; the filter's median time per frame (ms). Then a summary
@@ -28,6 +37,8 @@ cameras at plant heights 0, 150 and 300 mm each, the tuning cameras at 150 mm (a
     python benchmarks/rows_curved.py --out runs/bench_curved --grid full      # ~80 min on 1 core
     python benchmarks/rows_curved.py --only a1280_straight --workers 1        # a quick look
     python benchmarks/rows_curved.py --out runs/bench_curved --reuse          # re-score the rendered drives
+    python benchmarks/rows_curved.py --out runs/long --speeds 5 15 --only _h150 --duration-s 8 --no-before \
+        --ground-map-m 6                                                      # steady state, with the map
 """
 
 from __future__ import annotations
@@ -45,11 +56,14 @@ import numpy as np
 
 from cropline.detect.classical import ClassicalDetector
 from cropline.geometry import load_camera_file
+from cropline.geometry.frames import tractor_from_field_xy
 from cropline.offset.filter import FilterConfig
+from cropline.offset.motion import YawRates, read_yaw_log
 from cropline.offset.pipeline import OffsetPipeline, PipelineConfig
 from cropline.rows.fit import RowFitConfig
+from cropline.rows.points import PlantPoints
 from cropline.synth.curves import RowShape
-from cropline.synth.drive import DriveSpec, read_ground_truth, render_drive
+from cropline.synth.drive import DriveSpec, curved_ground_truth, drive_poses, read_ground_truth, render_drive
 from cropline.synth.field import FieldSpec
 from cropline.synth.trajectory import TrajectorySpec
 
@@ -113,18 +127,59 @@ def _stats(err: np.ndarray) -> dict:
     return {"rmse": float(np.sqrt(np.mean(err**2))), "p95": float(np.percentile(np.abs(err), 95)), "n": len(err)}
 
 
-def _run_pipeline(drive: Path, config: PipelineConfig) -> dict:
+def _video_frames(drive: Path, config: PipelineConfig, gt: dict):
+    """The pipeline over the drive's mp4, one :class:`FrameResult` per frame."""
     cam = load_camera_file(drive / "camera.yaml")
-    gt = read_ground_truth(drive / "ground_truth.csv")
     pipe = OffsetPipeline(ClassicalDetector(), cam.model(), config)
+    yaw = _gyro(drive, config)
     cap = cv2.VideoCapture(str(drive / "drive.mp4"))
-    raw_o, raw_h, fil_o, fil_h, kap, ext, hgt, fms = ([] for _ in range(8))
     i = 0
     while True:
         ok, image = cap.read()
         if not ok:
             break
-        r = pipe.process(image, float(gt["time_s"][i]), i)
+        t = float(gt["time_s"][i])
+        yield pipe.process(image, t, i, yaw_rate_dps=yaw(t) if yaw else None)
+        i += 1
+
+
+def _gyro(drive: Path, config: PipelineConfig) -> YawRates | None:
+    """The drive's yaw rates (``yaw.csv``, the simulated gyro) when the ground map is on: the map needs them."""
+    return YawRates(read_yaw_log(drive / "yaw.csv")) if config.ground_map_mm > 0 else None
+
+
+def _oracle_frames(drive: Path, config: PipelineConfig, gt: dict, spec: DriveSpec):
+    """The same stages after detection, fed each frame's true plant positions instead of detections: every maize
+    plant of ``plants.csv`` (not missing) whose ground point is inside the image and within the renderer's plant
+    range, at its exact tractor-frame position, weight 1. A perfect detector's floor: what is left is the plants'
+    own scatter about the row (``FieldSpec.jitter_across_mm``), the row model and the filter."""
+    cam_file = load_camera_file(drive / "camera.yaml")
+    model = cam_file.model()
+    intr = model.intrinsics
+    plants = np.genfromtxt(drive / "plants.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    keep = (plants["kind"] == "maize") & (plants["missing"] == 0)
+    xy_field = np.column_stack((plants["x_field_mm"][keep], plants["y_field_mm"][keep])).astype(np.float64)
+    lat_w, head_w, *_ = curved_ground_truth(drive_poses(spec), cam_file, spec.field.row_shape)
+    foot = np.asarray(model.mount.position_tractor_mm[:2], dtype=np.float64)
+    pipe = OffsetPipeline(ClassicalDetector(), model, replace(config, point_height_mm=0.0))
+    yaw = _gyro(drive, config)
+    for i in range(len(gt["time_s"])):
+        xy = tractor_from_field_xy(xy_field, float(lat_w[i]), float(gt["distance_mm"][i]), float(head_w[i]))
+        near = np.hypot(xy[:, 0] - foot[0], xy[:, 1] - foot[1]) <= spec.field.plant_range_mm
+        xy = xy[near & (xy[:, 1] > foot[1])]
+        uv = model.ground_to_pixel(xy)
+        inside = (np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] < intr.width_px)
+                  & (uv[:, 1] >= 0) & (uv[:, 1] < intr.height_px))
+        n = int(inside.sum())
+        pts = PlantPoints(uv[inside], xy[inside], np.ones(n), np.arange(n))
+        t = float(gt["time_s"][i])
+        yield pipe.process_points(pts, t, i, point_height_mm=0.0, yaw_rate_dps=yaw(t) if yaw else None)
+
+
+def _score(frames, gt: dict) -> dict:
+    raw_o, raw_h, fil_o, fil_h, kap, ext, hgt, fms = ([] for _ in range(8))
+    i = 0
+    for r in frames:
         m, o = r.measurement, r.output
         raw_o.append(m.offset_mm - gt["offset_mm"][i] if m else math.nan)
         raw_h.append(m.heading_deg - gt["heading_deg"][i] if m else math.nan)
@@ -148,7 +203,19 @@ def _run_pipeline(drive: Path, config: PipelineConfig) -> dict:
             "filter_ms_median": float(np.median(fms)) if fms else math.nan}
 
 
-def run_case(case: Case, out: Path, reuse: bool = False) -> dict:
+def _run_pipeline(drive: Path, config: PipelineConfig) -> dict:
+    gt = read_ground_truth(drive / "ground_truth.csv")
+    return _score(_video_frames(drive, config, gt), gt)
+
+
+def _run_oracle(drive: Path, config: PipelineConfig, spec: DriveSpec) -> dict:
+    gt = read_ground_truth(drive / "ground_truth.csv")
+    return _score(_oracle_frames(drive, config, gt, spec), gt)
+
+
+def run_case(case: Case, out: Path, reuse: bool = False, ground_map_mm: float = 0.0, before: bool = True) -> dict:
+    """Render (or reuse) one drive and score it: ``before`` (unless ``before=False``), ``after`` and ``oracle``;
+    ``ground_map_mm`` > 0: ``after`` and ``oracle`` keep a ground map that long, fed by the drive's gyro."""
     t0 = time.perf_counter()
     v = case.speed_kmh
     dist_m = v / 3.6 * case.duration_s
@@ -165,11 +232,14 @@ def run_case(case: Case, out: Path, reuse: bool = False) -> dict:
         render_drive(spec, CAMERAS[case.camera], drive, force=True, progress=False, write_boxes=False)
     t1 = time.perf_counter()
     imp = tuple(load_camera_file(drive / "camera.yaml").implement_xy_tractor_mm)
-    after = PipelineConfig(speed_mps=v / 3.6, implement_xy_tractor_mm=imp)
-    before = replace(after, filter=FilterConfig(adaptive=False), height_estimator="boxes",
-                     row=RowFitConfig(fit_curvature=False))
-    result = {"case": asdict(case), "name": case.name, "render_s": t1 - t0,
-              "before": _run_pipeline(drive, before), "after": _run_pipeline(drive, after)}
+    after = PipelineConfig(speed_mps=v / 3.6, implement_xy_tractor_mm=imp, ground_map_mm=ground_map_mm)
+    previous = replace(after, filter=FilterConfig(adaptive=False), height_estimator="boxes",
+                       row=RowFitConfig(fit_curvature=False), ground_map_mm=0.0)
+    result = {"case": asdict(case), "name": case.name, "render_s": t1 - t0, "ground_map_mm": ground_map_mm}
+    if before:
+        result["before"] = _run_pipeline(drive, previous)
+    result["after"] = _run_pipeline(drive, after)
+    result["oracle"] = _run_oracle(drive, after, spec)
     result["process_s"] = time.perf_counter() - t1
     (out / f"{case.name}.json").write_text(json.dumps(result, indent=1))
     return result
@@ -178,19 +248,22 @@ def run_case(case: Case, out: Path, reuse: bool = False) -> dict:
 def table(results: list[dict]) -> str:
     lines = ["| camera | rows | km/h | plants | before: raw / filtered RMSE mm | after: raw / filtered RMSE mm | "
              "after p95 raw / filtered mm | after heading RMSE raw / filtered deg | κ fit / truth 1/m | "
-             "height mm | lost |", "|" + "---|" * 11]
+             "height mm | lost | oracle: raw / filtered RMSE mm |", "|" + "---|" * 12]
+
+    def pair(run: dict | None) -> str:
+        return "–" if run is None else f"{run['raw_offset']['rmse']:.1f} / {run['filtered_offset']['rmse']:.1f}"
+
     for r in results:
-        c, b, a = r["case"], r["before"], r["after"]
+        c, a = r["case"], r["after"]
         h = "V4" if c["height_mm"] is None else f"{c['height_mm']:g} mm"
         worse = " **(worse)**" if a["filtered_offset"]["rmse"] > a["raw_offset"]["rmse"] else ""
         lines.append(
-            f"| {c['camera']} | {c['shape']} | {c['speed_kmh']:g} | {h} | "
-            f"{b['raw_offset']['rmse']:.1f} / {b['filtered_offset']['rmse']:.1f} | "
-            f"{a['raw_offset']['rmse']:.1f} / {a['filtered_offset']['rmse']:.1f}{worse} | "
+            f"| {c['camera']} | {c['shape']} | {c['speed_kmh']:g} | {h} | {pair(r.get('before'))} | "
+            f"{pair(a)}{worse} | "
             f"{a['raw_offset']['p95']:.1f} / {a['filtered_offset']['p95']:.1f} | "
             f"{a['raw_heading']['rmse']:.2f} / {a['filtered_heading']['rmse']:.2f} | "
             f"{a['curvature_1pm_mean']:+.4f} / {a['curvature_truth_1pm']:+.4f} | {a['point_height_mm_end']:.0f} | "
-            f"{a['lost']} |")
+            f"{a['lost']} | {pair(r.get('oracle'))} |")
     return "\n".join(lines)
 
 
@@ -251,6 +324,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--reuse", action="store_true", help="keep a drive already rendered with the same spec")
     ap.add_argument("--duration-s", type=float, default=2.0, help="length of each drive")
+    ap.add_argument("--ground-map-m", type=float, default=0.0,
+                    help="after and oracle keep a ground map this long (m), fed by each drive's gyro (yaw.csv)")
+    ap.add_argument("--no-before", action="store_true", help="skip the previous pipeline's run")
     args = ap.parse_args()
     todo = [replace(c, duration_s=args.duration_s)
             for c in cases(args.grid, tuple(args.speeds) if args.speeds else None)]
@@ -258,12 +334,19 @@ def main() -> None:
         todo = [c for c in todo if any(s in c.name for s in args.only)]
     args.out.mkdir(parents=True, exist_ok=True)
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        results = list(pool.map(run_case, todo, [args.out] * len(todo), [args.reuse] * len(todo)))
-    summary = {"after": aims(results), "before": aims(results, "before")}
+        n = len(todo)
+        results = list(pool.map(run_case, todo, [args.out] * n, [args.reuse] * n, [args.ground_map_m * 1000.0] * n,
+                                [not args.no_before] * n))
+    summary = {"after": aims(results), "oracle": aims(results, "oracle")}
+    if not args.no_before:
+        summary["before"] = aims(results, "before")
     (args.out / "results.json").write_text(json.dumps({"results": results, "aims": summary}, indent=1))
     print(table(results))
     print("\nAims (after):\n" + aims_text(summary["after"]))
-    print("\nAims (before: straight rows, fixed filter, box height):\n" + aims_text(summary["before"]))
+    print("\nAims (oracle: the true plant positions instead of detections, a perfect detector's floor):\n"
+          + aims_text(summary["oracle"]))
+    if "before" in summary:
+        print("\nAims (before: straight rows, fixed filter, box height):\n" + aims_text(summary["before"]))
 
 
 if __name__ == "__main__":

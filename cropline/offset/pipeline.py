@@ -333,6 +333,24 @@ class OffsetPipeline:
         z_used = anchor_height_mm(cfg.anchor, height, mask is not None)
         t2 = time.perf_counter()
         lat["detect"], lat["project"] = (t1 - t0) * 1000, (t2 - t1) * 1000
+        return self._from_points(pts, z_used, dets, index, time_s, lat, mapped)
+
+    def process_points(self, points: PlantPoints, time_s: float, index: int = 0, *,
+                       point_height_mm: float = 0.0, yaw_rate_dps: float | None = None) -> FrameResult:
+        """The stages after detection for plant points from any source (another detector, a test's ground truth):
+        rows, offset, filter (and the ground map), exactly as :meth:`process` runs them on its own points.
+        ``point_height_mm``: the height the points' ground positions were computed at; it is used as given (the
+        height estimators start from detections, which points do not carry), and there is no paper offset (it
+        fits box centres)."""
+        lat = dict.fromkeys(STAGES, 0.0)
+        mapped = self.ground_map is not None and self.ground_map.advance(time_s, self.config.speed_mps, yaw_rate_dps)
+        dets = Detections.empty(getattr(self.detector, "names", ("maize",)))
+        return self._from_points(points, float(point_height_mm), dets, index, time_s, lat, mapped)
+
+    def _from_points(self, pts: PlantPoints, z_used: float, dets: Detections, index: int, time_s: float,
+                     lat: dict[str, float], mapped: bool) -> FrameResult:
+        cfg = self.config
+        t2 = time.perf_counter()
         if len(pts) == 0:
             return self._no_measurement(index, time_s, NO_PLANTS, dets, lat, "no plants detected", points=pts)
         reference, slope_prior = self._reference()
@@ -350,7 +368,7 @@ class OffsetPipeline:
         if mapped:
             self.ground_map.add(pts.xy_tractor_mm, pts.weight, near, z_used, self.model.mount.position_tractor_mm)
         paper = None
-        if fit.centre is not None and np.isfinite(self.paper_resolution_px_per_mm):
+        if fit.centre is not None and np.isfinite(self.paper_resolution_px_per_mm) and len(dets):
             on_centre = fit.row_index == 0
             intr = self.model.intrinsics
             # the paper fits box centres (Eq. 5-6) of the middle row

@@ -115,3 +115,27 @@ def test_plant_height_is_measured_from_the_boxes() -> None:
     for i in range(40):
         pipe.process(SOIL, i / 30, i)
     assert pipe.plant_height_mm == pytest.approx(120.0, rel=0.05)
+
+
+def test_points_from_another_source_run_the_same_stages() -> None:
+    """``process_points`` on the points ``process`` made from its own detections gives the same rows, offset and
+    filter state, frame after frame; and exact ground points of a known drive give the known offset."""
+    det = ProjectedPlants(_field())
+    cfg = PipelineConfig(anchor="bottom", speed_mps=0.625, point_height_mm=0.0)
+    by_image, by_points = OffsetPipeline(det, MODEL, cfg), OffsetPipeline(det, MODEL, cfg)
+    errs = []
+    for i in range(60):
+        t = i / 30
+        lat = 80 * math.sin(2 * math.pi * t / 8)
+        hdg = math.degrees(math.atan(80 * 2 * math.pi / 8 * math.cos(2 * math.pi * t / 8) / 625))
+        det.pose = (lat, 625 * t, hdg)
+        a = by_image.process(SOIL, t, i)
+        b = by_points.process_points(a.points, t, i, point_height_mm=0.0)
+        assert b.status == a.status and b.measurement == a.measurement
+        assert (b.output.offset_mm, b.output.state) == (a.output.offset_mm, a.output.state)
+        assert len(b.detections) == 0 and b.paper is None
+        if i >= 10:
+            errs.append(b.output.offset_mm - offset_from_field_pose(lat, hdg))
+    assert np.sqrt(np.mean(np.square(errs))) < 10.0
+    empty = by_points.process_points(a.points.subset(np.zeros(len(a.points), bool)), 2.0, 60)
+    assert empty.status == "no_plants" and empty.output.state == "coasting"
