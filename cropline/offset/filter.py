@@ -336,6 +336,30 @@ class OffsetFilter:
         factor = cfg.manoeuvre_factor if v > 0 else cfg.manoeuvre_factor_no_speed
         return f, np.stack((q, q, q * factor**2))
 
+    def _row_turn(self, dt: float, speed_mps: float | None, qs: np.ndarray) -> np.ndarray:
+        """How the rows' own bend moves the implement over one step (a control input for ``d``), with its
+        uncertainty added to ``qs`` (in place).
+
+        ``ψ`` is the heading relative to the row, so over a step ``s`` the tractor's yaw is ``Δψ + κ·s``: the row's
+        tangent turns by ``κ·s`` under a tractor that follows it. The implement swings with the yaw, ``L·(Δψ + κ·s)``,
+        not with ``Δψ`` alone: in a steady bend (``Δψ = 0``) an implement behind the origin runs at a relative
+        heading ``−κ·L`` and its offset stays constant only with the ``L·κ·s`` term. Without it the prediction drifted
+        by ``κ·L·s`` a step (2 mm a frame at 15 km/h, 15 fps, R 200 m, 1.5 m behind) and the filtered offset lagged
+        by 2–4 mm on exact measurements. ``κ`` is the curvature tracker's, shrunk towards the field prior
+        ``N(0, field_curvature_1pm²)``; its variance goes into the offset's process noise."""
+        u = np.zeros(self.dim)
+        v = speed_mps if speed_mps is not None and speed_mps > 0 else 0.0
+        est = self.curvature.estimate()
+        if not self.config.adaptive or v <= 0 or est is None or self.lever_arm_mm == 0.0:
+            return u
+        k, sd = est
+        tau2 = self.config.field_curvature_1pm**2
+        shrink = tau2 / (tau2 + sd * sd) if math.isfinite(sd) else 0.0
+        arm = self.lever_arm_mm * v * dt  # mm of offset per 1/m of curvature (mm · m)
+        u[0] = arm * k * shrink
+        qs[:, 0, 0] += (arm * arm) * tau2 * (1.0 - shrink)
+        return u
+
     def predict(self, t_s: float, speed_mps: float | None) -> None:
         if self.x is None or self.t_last is None:
             self.t_last = t_s
@@ -343,6 +367,7 @@ class OffsetFilter:
         dt = max(t_s - self.t_last, 0.0)
         self.curvature.predict(t_s, speed_mps)
         f, qs = self._transitions(dt, speed_mps)
+        u = self._row_turn(dt, speed_mps, qs)
         n = len(qs)
         # IMM mixing: each model starts from a blend of all, weighted by the chance it switched from them
         if n > 1:
@@ -357,7 +382,7 @@ class OffsetFilter:
             self.mu = c
         else:
             xs0, ps0 = self.xs, self.ps
-        self.xs = xs0 @ f.T
+        self.xs = xs0 @ f.T + u
         self.ps = f @ ps0 @ f.T + qs
         self._combine()
         self.t_last = t_s

@@ -301,3 +301,20 @@ def test_steering_state_recovers_the_bend() -> None:
     off = np.array([o.offset_mm for o in outs])
     raw = np.array([m.offset_mm for m in meas])
     assert _rmse(off[30:] - d[30:]) < 0.6 * _rmse(raw[30:] - d[30:])
+
+
+@pytest.mark.parametrize(("radius_m", "speed_mps"), [(200.0, 4.17), (-200.0, 4.17), (500.0, 1.4)])
+def test_an_implement_behind_the_origin_in_a_steady_bend_has_a_steady_offset(radius_m: float, speed_mps: float) -> None:
+    """A tractor following a bend exactly, the implement 1.5 m behind it 50 mm right of the row: its relative
+    heading is the constant ``−κ·L`` and its offset the constant 50 mm. Measured exactly (with a fit's stated
+    noise), the filter must say 50 mm; without the row's own turn in the motion model it drifted by ``κ·L·s`` a
+    frame and settled 2 mm off (R 200 m at 15 km/h)."""
+    kappa, lever = 1.0 / radius_m, -1500.0
+    psi = math.degrees(-kappa * lever / 1000.0)
+    f = OffsetFilter(lever_arm_mm=lever)
+    lh = 4000.0 * math.pi / 180.0  # a fit whose points' centre is 4 m ahead of the implement
+    sd_o, sd_h = math.hypot(3.0, lh * 0.03), 0.03
+    m = replace(_m(50.0, psi, kappa=kappa, kappa_std=1e-4), curvature_1pm=kappa, offset_std_mm=sd_o,
+                heading_std_deg=sd_h, offset_heading_corr=lh * sd_h / sd_o)
+    errs = [f.step(i / 15, m, speed_mps=speed_mps).offset_mm - 50.0 for i in range(60)]
+    assert max(abs(e) for e in errs[10:]) < 0.2
