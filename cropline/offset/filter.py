@@ -349,35 +349,16 @@ class OffsetFilter:
         ``N(0, field_curvature_1pm²)``; its variance goes into the offset's process noise."""
         u = np.zeros(self.dim)
         v = speed_mps if speed_mps is not None and speed_mps > 0 else 0.0
-        if not self.config.adaptive or v <= 0 or self.curvature.estimate() is None or self.lever_arm_mm == 0.0:
-            return u
-        k, var = self._row_curvature()
-        arm = self.lever_arm_mm * v * dt  # mm of offset per 1/m of curvature (mm · m)
-        u[0] = arm * k
-        qs[:, 0, 0] += arm * arm * var
-        return u
-
-    def _row_curvature(self) -> tuple[float, float]:
-        """``(κ, var)`` (1/m, 1/m²): the curvature tracker's estimate shrunk towards the field prior
-        ``N(0, field_curvature_1pm²)``, and its posterior variance; ``(0, τ²)`` when it has none."""
-        tau2 = self.config.field_curvature_1pm**2
         est = self.curvature.estimate()
-        if est is None or not math.isfinite(est[1]):
-            return 0.0, tau2
+        if not self.config.adaptive or v <= 0 or est is None or self.lever_arm_mm == 0.0:
+            return u
         k, sd = est
-        shrink = tau2 / (tau2 + sd * sd)
-        return k * shrink, tau2 * (1.0 - shrink)
-
-    def yaw_rate_dps(self, speed_mps: float | None) -> float | None:
-        """The tractor's yaw rate (°/s, positive turning right) that the state implies: the relative heading's
-        rate ``V·c`` plus the rows' own turn ``κ·V`` (see :meth:`_row_turn`); ``None`` without a steering state
-        (lost, the fixed filter) or a speed. A stand-in for a gyro where there is none (the ground map's motion,
-        :mod:`cropline.rows.ground_map`): it turns the map with the filter's own errors."""
-        v = speed_mps if speed_mps is not None and math.isfinite(speed_mps) and speed_mps > 0 else None
-        if v is None or self.x is None or self.dim < 3 or not self.heading_known:
-            return None
-        k, _ = self._row_curvature()
-        return float(v * self.x[2] + math.degrees(k * v))
+        tau2 = self.config.field_curvature_1pm**2
+        shrink = tau2 / (tau2 + sd * sd) if math.isfinite(sd) else 0.0
+        arm = self.lever_arm_mm * v * dt  # mm of offset per 1/m of curvature (mm · m)
+        u[0] = arm * k * shrink
+        qs[:, 0, 0] += (arm * arm) * tau2 * (1.0 - shrink)
+        return u
 
     def predict(self, t_s: float, speed_mps: float | None) -> None:
         if self.x is None or self.t_last is None:

@@ -159,9 +159,6 @@ class PipelineConfig:
             off. Frames without a yaw rate or speed fit on their own points.
         ground_map_margin_mm: the map takes each plant from the frame that saw it this far beyond the view's
             near edge (a plant cut by the image border is not measured well).
-        ground_map_yaw: where the map's turn comes from when :meth:`OffsetPipeline.process` is given no yaw rate:
-            ``"gyro"`` (default: nowhere, those frames fit on their own points) or ``"filter"`` (the yaw rate the
-            filter's state implies, :meth:`~cropline.offset.filter.OffsetFilter.yaw_rate_dps`: no gyro needed).
     """
 
     fit_method: FitMethod = "joint"
@@ -177,11 +174,6 @@ class PipelineConfig:
     max_range_mm: float = 12_000.0
     ground_map_mm: float = 0.0
     ground_map_margin_mm: float = 0.0
-    ground_map_yaw: str = "gyro"
-
-    def __post_init__(self) -> None:
-        if self.ground_map_yaw not in ("gyro", "filter"):
-            raise ValueError(f"ground_map_yaw must be 'gyro' or 'filter', got {self.ground_map_yaw!r}")
 
 
 @dataclass(frozen=True)
@@ -320,7 +312,7 @@ class OffsetPipeline:
         lat = dict.fromkeys(STAGES, 0.0)
         lat["decode"] = decode_ms
         empty = Detections.empty(getattr(self.detector, "names", ("maize",)))
-        mapped = self._advance_map(time_s, yaw_rate_dps)
+        mapped = self.ground_map is not None and self.ground_map.advance(time_s, cfg.speed_mps, yaw_rate_dps)
         problem = frame_problem(image_bgr, error, min_side_px=self.min_side_px)
         if problem is not None:
             return self._no_measurement(index, time_s, problem[0], empty, lat, problem[1])
@@ -351,17 +343,9 @@ class OffsetPipeline:
         height estimators start from detections, which points do not carry), and there is no paper offset (it
         fits box centres)."""
         lat = dict.fromkeys(STAGES, 0.0)
-        mapped = self._advance_map(time_s, yaw_rate_dps)
+        mapped = self.ground_map is not None and self.ground_map.advance(time_s, self.config.speed_mps, yaw_rate_dps)
         dets = Detections.empty(getattr(self.detector, "names", ("maize",)))
         return self._from_points(points, float(point_height_mm), dets, index, time_s, lat, mapped)
-
-    def _advance_map(self, time_s: float, yaw_rate_dps: float | None) -> bool:
-        """Move the ground map to this frame (``False``: no map, or the motion is unknown and it was cleared)."""
-        if self.ground_map is None:
-            return False
-        if yaw_rate_dps is None and self.config.ground_map_yaw == "filter":
-            yaw_rate_dps = self.filter.yaw_rate_dps(self.config.speed_mps)
-        return self.ground_map.advance(time_s, self.config.speed_mps, yaw_rate_dps)
 
     def _from_points(self, pts: PlantPoints, z_used: float, dets: Detections, index: int, time_s: float,
                      lat: dict[str, float], mapped: bool) -> FrameResult:
