@@ -6,10 +6,12 @@ The output is ``[offset_mm, heading_deg]`` of the implement relative to the targ
 row at the implement (degrees) and ``c = dψ/ds``, how fast that heading turns per metre travelled (degrees per
 metre: the tractor's steering relative to the row's own bend). Over a step of ``s = V·Δt``::
 
-    ψ' = ψ + c·s,    d' = d + s·ψ̄ + L·Δψ,    c' = c + w
+    ψ' = ψ + c·s,    d' = d + s·ψ̄ + L·(Δψ + κ·s),    c' = c + w
 
 with ``ψ̄`` the heading over the step and ``L`` the implement's forward position (``lever_arm_mm``, negative
-behind the tractor origin: it swings the other way when the tractor turns). ``c`` is a random walk in distance
+behind the tractor origin: it swings the other way when the tractor turns). The implement swings with the
+tractor's yaw, which is the relative heading's change plus the row's own turn ``κ·s`` (``κ``: the curvature
+tracker's estimate, shrunk towards the field prior; :meth:`OffsetFilter._row_turn`). ``c`` is a random walk in distance
 (``steer_process_deg_per_m`` per √m, plus ``steer_time_deg_per_m`` per √s for steering at low speed), and ``d``,
 ``ψ`` get small random walks in time (``slip_process_mm``, ``heading_slip_deg``: what the kinematics leave out).
 Row curvature needs no input: a bend turns the relative heading, which ``c`` follows. The previous filter let
