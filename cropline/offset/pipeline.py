@@ -264,20 +264,18 @@ class OffsetPipeline:
                            reference_xy_mm=reference, slope_prior=slope_prior, seed=index, curvature_prior=prior)
             if extra is None or not len(extra[1]):
                 return own
-            # with the ground map: line or curve as the frame's own points (and the prior) say, and the frame's own
-            # curvature estimate for the tracker; the map's points only lengthen the fit. Carried points have
-            # errors correlated over metres, and let the curve test on all of them find bends in straight rows.
+            # with the ground map: the frame's and the map's points together, line or curve as they say (a steep
+            # camera's short view never supports a curve on its own); the frame's own curvature estimate for the
+            # tracker, whose frames must stay independent (the map's points recur in frame after frame)
             n_map = len(extra[1])
-            row_cfg = cfg.row if own.curved else dataclasses.replace(cfg.row, fit_curvature=False)
             both = fit_rows(np.concatenate((p.xy_tractor_mm, extra[0])), np.concatenate((p.weight, extra[1])),
-                            method=cfg.fit_method, config=row_cfg, reference_xy_mm=reference,
+                            method=cfg.fit_method, config=cfg.row, reference_xy_mm=reference,
                             slope_prior=slope_prior, seed=index, curvature_prior=prior)
             if both.centre is None:  # keep the frame's own fit; the map points take no part
                 return dataclasses.replace(own, row_index=np.concatenate((own.row_index, np.full(n_map, UNASSIGNED))),
                                            inlier=np.concatenate((own.inlier, np.zeros(n_map, bool))))
             return dataclasses.replace(both, curvature_data_1pm=own.curvature_data_1pm,
-                                       curvature_data_std_1pm=own.curvature_data_std_1pm,
-                                       curve_evidence=own.curve_evidence if not both.curved else both.curve_evidence)
+                                       curvature_data_std_1pm=own.curvature_data_std_1pm)
 
         result = fit(pts)
         tracker = self.height_tracker

@@ -149,3 +149,38 @@ def test_the_map_cuts_the_offset_error_of_a_short_view() -> None:
     (off, n_off, m_off), (on, n_on, m_on) = results[0.0], results[3000.0]
     assert n_off == n_on == 75 and m_off == 0 and m_on > 30
     assert on < 0.6 * off, results
+
+
+def test_with_the_map_a_short_view_finds_the_bend_it_cannot_see_alone() -> None:
+    """The steep camera on a 150 m bend: its 0.6–3.3 m view never holds enough of the bend to choose the curve, so
+    a frame alone takes a line, and with the map the line through the carried and the seen plants (a chord of
+    the arc) missed the implement by 16 mm RMS (1.6 mm now). The frame and the map together choose the curve."""
+    from cropline.synth.curves import RowShape, offsets_along_curve
+
+    shape = RowShape("arc", radius_m=150.0)
+    rng = np.random.default_rng(4)
+    y = np.arange(-5000.0, 60_000.0, 200.0)
+    plants = np.vstack([np.column_stack((k * 750 + shape.c(y) + rng.normal(0, 10, len(y)), y))
+                        for k in range(-2, 3)])
+    implement = (0.0, -800.0)
+    det = ExactPlants(plants, noise_px=4.0)
+    pipe = OffsetPipeline(det, STEEP, PipelineConfig(anchor="bottom", speed_mps=1.4, ground_map_mm=6000.0,
+                                                     implement_xy_tractor_mm=implement,
+                                                     row=RowFitConfig(row_spacing_mm=750.0)))
+    soil = np.full((600, 800, 3), (60, 90, 120), np.uint8)
+    errors, curved, previous = [], [], None
+    for i in range(150):
+        t = i / 15
+        fwd = 1400.0 * t
+        lat = 40.0 + shape.c(np.array(fwd))
+        hdg = math.degrees(math.atan(shape.c(np.array(fwd), 1)))
+        rate = 0.0 if previous is None else (hdg - previous) * 15
+        previous = hdg
+        det.pose = (float(lat), fwd, float(hdg))
+        r = pipe.process(soil, t, i, yaw_rate_dps=rate)
+        if i >= 75 and r.measurement is not None:  # after the map has filled
+            truth = offsets_along_curve(shape, np.array([lat]), np.array([fwd]), np.array([hdg]), implement)[0][0]
+            errors.append(r.measurement.offset_mm - truth)
+            curved.append(r.fit.curved)
+    assert len(errors) == 75 and np.mean(curved) > 0.8
+    assert float(np.sqrt(np.mean(np.square(errors)))) < 6.0
