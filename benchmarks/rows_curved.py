@@ -145,7 +145,8 @@ def _video_frames(drive: Path, config: PipelineConfig, gt: dict):
 
 def _gyro(drive: Path, config: PipelineConfig) -> YawRates | None:
     """The drive's yaw rates (``yaw.csv``, the simulated gyro) when the ground map is on: the map needs them."""
-    return YawRates(read_yaw_log(drive / "yaw.csv")) if config.ground_map_mm > 0 else None
+    return YawRates(read_yaw_log(drive / "yaw.csv")) if config.ground_map_mm > 0 and \
+        config.ground_map_yaw == "gyro" else None
 
 
 def _oracle_frames(drive: Path, config: PipelineConfig, gt: dict, spec: DriveSpec):
@@ -213,9 +214,11 @@ def _run_oracle(drive: Path, config: PipelineConfig, spec: DriveSpec) -> dict:
     return _score(_oracle_frames(drive, config, gt, spec), gt)
 
 
-def run_case(case: Case, out: Path, reuse: bool = False, ground_map_mm: float = 0.0, before: bool = True) -> dict:
+def run_case(case: Case, out: Path, reuse: bool = False, ground_map_mm: float = 0.0, before: bool = True,
+             map_yaw: str = "gyro") -> dict:
     """Render (or reuse) one drive and score it: ``before`` (unless ``before=False``), ``after`` and ``oracle``;
-    ``ground_map_mm`` > 0: ``after`` and ``oracle`` keep a ground map that long, fed by the drive's gyro."""
+    ``ground_map_mm`` > 0: ``after`` and ``oracle`` keep a ground map that long, turned by the drive's gyro
+    (``map_yaw="gyro"``) or by the plants two frames both saw (``"points"``, no gyro)."""
     t0 = time.perf_counter()
     v = case.speed_kmh
     dist_m = v / 3.6 * case.duration_s
@@ -232,10 +235,12 @@ def run_case(case: Case, out: Path, reuse: bool = False, ground_map_mm: float = 
         render_drive(spec, CAMERAS[case.camera], drive, force=True, progress=False, write_boxes=False)
     t1 = time.perf_counter()
     imp = tuple(load_camera_file(drive / "camera.yaml").implement_xy_tractor_mm)
-    after = PipelineConfig(speed_mps=v / 3.6, implement_xy_tractor_mm=imp, ground_map_mm=ground_map_mm)
+    after = PipelineConfig(speed_mps=v / 3.6, implement_xy_tractor_mm=imp, ground_map_mm=ground_map_mm,
+                           ground_map_yaw=map_yaw)
     previous = replace(after, filter=FilterConfig(adaptive=False), height_estimator="boxes",
                        row=RowFitConfig(fit_curvature=False), ground_map_mm=0.0)
-    result = {"case": asdict(case), "name": case.name, "render_s": t1 - t0, "ground_map_mm": ground_map_mm}
+    result = {"case": asdict(case), "name": case.name, "render_s": t1 - t0, "ground_map_mm": ground_map_mm,
+              "map_yaw": map_yaw}
     if before:
         result["before"] = _run_pipeline(drive, previous)
     result["after"] = _run_pipeline(drive, after)
@@ -326,6 +331,8 @@ def main() -> None:
     ap.add_argument("--duration-s", type=float, default=2.0, help="length of each drive")
     ap.add_argument("--ground-map-m", type=float, default=0.0,
                     help="after and oracle keep a ground map this long (m), fed by each drive's gyro (yaw.csv)")
+    ap.add_argument("--map-yaw", choices=("gyro", "points"), default="gyro",
+                    help="what turns the ground map: the drive's gyro, or the plants two frames both saw")
     ap.add_argument("--no-before", action="store_true", help="skip the previous pipeline's run")
     args = ap.parse_args()
     todo = [replace(c, duration_s=args.duration_s)
@@ -336,7 +343,7 @@ def main() -> None:
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         n = len(todo)
         results = list(pool.map(run_case, todo, [args.out] * n, [args.reuse] * n, [args.ground_map_m * 1000.0] * n,
-                                [not args.no_before] * n))
+                                [not args.no_before] * n, [args.map_yaw] * n))
     summary = {"after": aims(results), "oracle": aims(results, "oracle")}
     if not args.no_before:
         summary["before"] = aims(results, "before")

@@ -21,6 +21,7 @@ from cropline.offset.measure import OffsetMeasurement, measure_offset
 from cropline.rows.fit import UNASSIGNED, FitMethod, RowFit, RowFitConfig, fit_rows
 from cropline.rows.ground_map import GroundMap
 from cropline.rows.height import HeightEstimate, HeightTracker, estimate_point_height, shift_points_to_height
+from cropline.rows.odometry import turn_between
 from cropline.rows.paper import PaperOffset, paper_offset
 from cropline.rows.points import (
     DEFAULT_POINT_HEIGHT_MM,
@@ -159,6 +160,9 @@ class PipelineConfig:
             off. Frames without a yaw rate or speed fit on their own points.
         ground_map_margin_mm: the map takes each plant from the frame that saw it this far beyond the view's
             near edge (a plant cut by the image border is not measured well).
+        ground_map_yaw: where the map's turn comes from on frames given no yaw rate: ``"gyro"`` (default:
+            nowhere, the map is cleared and those frames fit on their own points) or ``"points"`` (the plants this
+            frame and the previous one both saw, :func:`cropline.rows.odometry.turn_between`: no gyro needed).
     """
 
     fit_method: FitMethod = "joint"
@@ -174,6 +178,11 @@ class PipelineConfig:
     max_range_mm: float = 12_000.0
     ground_map_mm: float = 0.0
     ground_map_margin_mm: float = 0.0
+    ground_map_yaw: str = "gyro"
+
+    def __post_init__(self) -> None:
+        if self.ground_map_yaw not in ("gyro", "points"):
+            raise ValueError(f"ground_map_yaw must be 'gyro' or 'points', got {self.ground_map_yaw!r}")
 
 
 @dataclass(frozen=True)
@@ -213,6 +222,7 @@ class OffsetPipeline:
         self.min_side_px = min_frame_side_px(detector)
         self.ground_map = (GroundMap(self.config.ground_map_mm, strip_margin_mm=self.config.ground_map_margin_mm)
                            if self.config.ground_map_mm > 0 else None)
+        self._odometry_last: tuple[float, np.ndarray] | None = None  # ground_map_yaw="points": the last frame's
         intr = model.intrinsics
         centre = np.array([[intr.cx, intr.cy]])
         res = model.ground_resolution_mm_per_px(centre)[0, 0]
@@ -310,7 +320,7 @@ class OffsetPipeline:
         lat = dict.fromkeys(STAGES, 0.0)
         lat["decode"] = decode_ms
         empty = Detections.empty(getattr(self.detector, "names", ("maize",)))
-        mapped = self.ground_map is not None and self.ground_map.advance(time_s, cfg.speed_mps, yaw_rate_dps)
+        mapped = self._advance_map(time_s, yaw_rate_dps)
         problem = frame_problem(image_bgr, error, min_side_px=self.min_side_px)
         if problem is not None:
             return self._no_measurement(index, time_s, problem[0], empty, lat, problem[1])
@@ -341,14 +351,38 @@ class OffsetPipeline:
         height estimators start from detections, which points do not carry), and there is no paper offset (it
         fits box centres)."""
         lat = dict.fromkeys(STAGES, 0.0)
-        mapped = self.ground_map is not None and self.ground_map.advance(time_s, self.config.speed_mps, yaw_rate_dps)
+        mapped = self._advance_map(time_s, yaw_rate_dps)
         dets = Detections.empty(getattr(self.detector, "names", ("maize",)))
         return self._from_points(points, float(point_height_mm), dets, index, time_s, lat, mapped)
 
+    def _advance_map(self, time_s: float, yaw_rate_dps: float | None) -> bool | None:
+        """Move the ground map to this frame: ``False`` without a map (or when the motion is unknown and it was
+        cleared); ``None`` when the turn is to come from this frame's plant points (``ground_map_yaw="points"``,
+        :meth:`_advance_map_by_points` once they are known)."""
+        if self.ground_map is None:
+            return False
+        if yaw_rate_dps is None and self.config.ground_map_yaw == "points":
+            return None
+        return self.ground_map.advance(time_s, self.config.speed_mps, yaw_rate_dps)
+
+    def _advance_map_by_points(self, time_s: float, xy_mm: np.ndarray) -> bool:
+        """The map's move with the turn measured on the plants this frame and the previous one both saw."""
+        prev, self._odometry_last = self._odometry_last, (time_s, xy_mm)
+        v = self.config.speed_mps
+        rate = None
+        if prev is not None and v is not None and math.isfinite(v) and time_s > prev[0]:
+            dt = time_s - prev[0]
+            turn = turn_between(prev[1], xy_mm, v * 1000.0 * dt)
+            if turn is not None:
+                rate = math.degrees(turn.dtheta_rad) / dt
+        return self.ground_map.advance(time_s, v, rate)
+
     def _from_points(self, pts: PlantPoints, z_used: float, dets: Detections, index: int, time_s: float,
-                     lat: dict[str, float], mapped: bool) -> FrameResult:
+                     lat: dict[str, float], mapped: bool | None) -> FrameResult:
         cfg = self.config
         t2 = time.perf_counter()
+        if mapped is None:  # the turn from the plants (ground_map_yaw="points")
+            mapped = self._advance_map_by_points(time_s, pts.xy_tractor_mm)
         if len(pts) == 0:
             return self._no_measurement(index, time_s, NO_PLANTS, dets, lat, "no plants detected", points=pts)
         reference, slope_prior = self._reference()
