@@ -54,8 +54,11 @@ from cropline.rows.fit import FIT_METHODS
                    "live, one number per line in deg/s (positive turning right), from udp:HOST:PORT (listened on) "
                    "or serial:PORT[@BAUD]; timed on arrival (see cropline.offset.motion).")
 @click.option("--ground-map-m", type=Number(0.1, 50, unit="m"), default=3.0, show_default=True,
-              help="With --yaw-log or --yaw-stream: how far behind the view's near edge the ground map keeps plant "
-                   "points.")
+              help="With --calib and --speed-kmh: how far behind the view's near edge the ground map keeps plant "
+                   "points. The map turns with --yaw-log / --yaw-stream when given, else by the plants two frames "
+                   "both saw.")
+@click.option("--no-ground-map", is_flag=True,
+              help="Fit each frame on its own plants only (no ground map; see docs/rows.md).")
 @click.option("--fps", type=Number(0.1, 1000, unit="Hz"), default=None, help="Frame rate for image folders (or to override a video's).")
 @click.option("--max-frames", type=Count(1, 10**9), default=None, help="Stop after this many frames.")
 @click.option("--conf", type=Number(0, 1), default=None, help="Detection confidence threshold for YOLO detectors.")
@@ -94,7 +97,7 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
            play_fps: float | None, quiet: bool, log_path: str | None = None, log_every: int = 1,
            log_quality: int = 75, foxglove_at: tuple[str, int] | None = None, serve_at: tuple[str, int] | None = None,
            serve_public: bool = False, check_mount: bool = False, yaw_log_path: str | None = None,
-           ground_map_m: float = 3.0, yaw_stream_spec: str | None = None) -> None:
+           ground_map_m: float = 3.0, yaw_stream_spec: str | None = None, no_ground_map: bool = False) -> None:
     """Lateral offset of the implement from the centre crop row, frame by frame.
 
     SOURCE is a video file, a folder of images, a camera index (0) or realsense[:SERIAL].
@@ -138,7 +141,11 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
     implement = (imp_x if implement_lateral_mm is None else implement_lateral_mm,
                  imp_y if implement_forward_mm is None else implement_forward_mm)
     yaw_rates = None
-    mapped = yaw_log_path is not None or yaw_stream_spec is not None  # the ground map needs the turn
+    gyro = yaw_log_path is not None or yaw_stream_spec is not None
+    # the ground map needs the ground plane and the distance; its turn from the gyro, else from the plants
+    mapped = camera is not None and speed_mps is not None and not no_ground_map
+    if gyro and no_ground_map:
+        raise click.UsageError("--yaw-log / --yaw-stream turn the ground map, which --no-ground-map turns off")
     if yaw_log_path is not None and yaw_stream_spec is not None:
         raise click.UsageError("--yaw-log and --yaw-stream are two sources of the same turn: give one")
     for given, name in ((yaw_log_path, "--yaw-log"), (yaw_stream_spec, "--yaw-stream")):
@@ -159,12 +166,14 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
                                 filter=FilterConfig(adaptive=filter_kind == "adaptive"),
                                 height_estimator=height_estimator, implement_xy_tractor_mm=implement,
                                 speed_mps=speed_mps,
-                                ground_map_mm=ground_map_m * 1000.0 if mapped else 0.0)
+                                ground_map_mm=ground_map_m * 1000.0 if mapped else 0.0,
+                                ground_map_yaw="gyro" if gyro else "points")
         factory = calibrated_pipeline(camera, detector, config)
         run_config.update(mode="ground-plane", camera=calib_path, fit_method=fit_method, anchor=anchor,
                           height_estimator=height_estimator, curvature=curvature, filter=filter_kind,
                           yaw_log=yaw_log_path, yaw_stream=yaw_stream_spec,
-                          ground_map_m=ground_map_m if mapped else None)
+                          ground_map_m=ground_map_m if mapped else None,
+                          ground_map_turn=("gyro" if gyro else "plants") if mapped else None)
     else:
         from cropline.offset.filter import FilterConfig
 

@@ -223,6 +223,7 @@ class OffsetPipeline:
         self.ground_map = (GroundMap(self.config.ground_map_mm, strip_margin_mm=self.config.ground_map_margin_mm)
                            if self.config.ground_map_mm > 0 else None)
         self._odometry_last: tuple[float, np.ndarray] | None = None  # ground_map_yaw="points": the last frame's
+        self._odometry_rate_dps = 0.0  # and the last turn rate the plants gave
         intr = model.intrinsics
         centre = np.array([[intr.cx, intr.cy]])
         res = model.ground_resolution_mm_per_px(centre)[0, 0]
@@ -372,9 +373,11 @@ class OffsetPipeline:
         rate = None
         if prev is not None and v is not None and math.isfinite(v) and time_s > prev[0]:
             dt = time_s - prev[0]
-            turn = turn_between(prev[1], xy_mm, v * 1000.0 * dt)
+            guess = math.radians(self._odometry_rate_dps * dt)  # the last turn rate: the first match's guess
+            turn = turn_between(prev[1], xy_mm, v * 1000.0 * dt, guess_rad=guess)
             if turn is not None:
                 rate = math.degrees(turn.dtheta_rad) / dt
+        self._odometry_rate_dps = rate if rate is not None else 0.0
         return self.ground_map.advance(time_s, v, rate)
 
     def _from_points(self, pts: PlantPoints, z_used: float, dets: Detections, index: int, time_s: float,

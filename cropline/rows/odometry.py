@@ -39,10 +39,15 @@ class Turn:
     n_matches: int
 
 
-def turn_between(previous_xy_mm: np.ndarray, current_xy_mm: np.ndarray, ds_mm: float, *, gate_mm: float = 60.0,
-                 min_matches: int = 12, iterations: int = 3) -> Turn | None:
+def turn_between(previous_xy_mm: np.ndarray, current_xy_mm: np.ndarray, ds_mm: float, *,
+                 guess_rad: float = 0.0, gates_mm: tuple[float, ...] = (150.0, 60.0, 60.0),
+                 min_matches: int = 12) -> Turn | None:
     """The tractor's turn from the previous frame's plant points to the current frame's (tractor frame, ``(N, 2)``
-    each), having driven ``ds_mm`` forward; ``None`` with fewer than ``min_matches`` plants seen in both."""
+    each), having driven ``ds_mm`` forward; ``None`` with fewer than ``min_matches`` plants seen in both.
+
+    ``guess_rad``: the turn expected (the last one, say) for the first match; ``gates_mm``: the match radius of
+    each round, wide first (a 1° turn moves a plant 10 m ahead by 175 mm; the plants stand 300 mm apart along a
+    row) and then narrow, once the turn is roughly known."""
     prev = np.asarray(previous_xy_mm, dtype=np.float64).reshape(-1, 2)
     cur = np.asarray(current_xy_mm, dtype=np.float64).reshape(-1, 2)
     prev = prev[np.isfinite(prev).all(axis=1)]
@@ -50,8 +55,8 @@ def turn_between(previous_xy_mm: np.ndarray, current_xy_mm: np.ndarray, ds_mm: f
     if len(prev) < min_matches or len(cur) < min_matches or not math.isfinite(ds_mm):
         return None
     tree = cKDTree(cur)
-    dtheta, result = 0.0, None
-    for _ in range(iterations):
+    dtheta, result = float(guess_rad) if math.isfinite(guess_rad) else 0.0, None
+    for gate_mm in gates_mm:
         moved = move_points(prev, ds_mm, dtheta)
         dist, j = tree.query(moved, distance_upper_bound=gate_mm)
         ok = np.isfinite(dist)

@@ -56,7 +56,8 @@ def test_ground_map_from_the_drives_yaw_log(drive: Path, tmp_path: Path) -> None
     """``--yaw-log drive/yaw.csv`` (the renderer's heading log): plant points that left the view join the fit
     (offsets.csv ``map_points``); the run tracks, and a run with and without the map see the same frames."""
     runs = {}
-    for name, extra in (("off", []), ("on", ["--yaw-log", str(drive / "yaw.csv"), "--ground-map-m", "2"])):
+    for name, extra in (("off", ["--no-ground-map"]),
+                        ("on", ["--yaw-log", str(drive / "yaw.csv"), "--ground-map-m", "2"])):
         run = tmp_path / name
         result = CliRunner().invoke(cli, ["offset", str(drive / "drive.mp4"), "--calib", str(drive / "camera.yaml"),
                                           "--speed-kmh", "2.25", "--out", str(run), "--quiet", "--no-video", *extra])
@@ -68,7 +69,31 @@ def test_ground_map_from_the_drives_yaw_log(drive: Path, tmp_path: Path) -> None
     assert ev_on.frames_joined == ev_off.frames_joined == 45 and ev_on.lost_row_frames <= 1
     assert ev_on.offset_mm.rmse < 12.0, ev_on.lines()
     summary = json.loads((tmp_path / "on" / "summary.json").read_text())
-    assert summary["config"]["ground_map_m"] == 2.0
+    assert summary["config"]["ground_map_m"] == 2.0 and summary["config"]["ground_map_turn"] == "gyro"
+    off = json.loads((tmp_path / "off" / "summary.json").read_text())["config"]
+    assert off["ground_map_m"] is None and off["ground_map_turn"] is None
+
+
+def test_ground_map_turned_by_the_plants_is_the_default_with_a_speed(drive: Path, tmp_path: Path) -> None:
+    """With --calib and --speed-kmh and no gyro the map still fills: the turn between frames comes from the
+    plants both saw. Without a speed there is no map (nothing says how far the ground moved), and a gyro with
+    --no-ground-map is a usage error."""
+    base = ["offset", str(drive / "drive.mp4"), "--calib", str(drive / "camera.yaml"), "--quiet", "--no-video"]
+    run = tmp_path / "plants"
+    result = CliRunner().invoke(cli, [*base, "--speed-kmh", "2.25", "--out", str(run)])
+    assert result.exit_code == 0, result.output
+    mapped = [int(r["map_points"]) for r in csv.DictReader(open(run / "offsets.csv"))]
+    assert mapped[0] == 0 and max(mapped) > 10
+    ev = evaluate_offset(run / "offsets.csv", drive / "ground_truth.csv")
+    assert ev.frames_joined == 45 and ev.lost_row_frames <= 1 and ev.offset_mm.rmse < 12.0, ev.lines()
+    config = json.loads((run / "summary.json").read_text())["config"]
+    assert config["ground_map_turn"] == "plants" and config["ground_map_m"] == 3.0
+    still = tmp_path / "no_speed"
+    assert CliRunner().invoke(cli, [*base, "--out", str(still)]).exit_code == 0
+    assert max(int(r["map_points"]) for r in csv.DictReader(open(still / "offsets.csv"))) == 0
+    both = CliRunner().invoke(cli, [*base, "--speed-kmh", "2.25", "--out", str(tmp_path / "x"), "--no-ground-map",
+                                    "--yaw-log", str(drive / "yaw.csv")])
+    assert both.exit_code == 2 and "--no-ground-map" in both.output
 
 
 def test_ground_map_from_a_live_yaw_stream(drive: Path, tmp_path: Path) -> None:
