@@ -31,9 +31,10 @@ def drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_offset_on_rendered_drive(drive: Path, tmp_path: Path) -> None:
+    """Every output of a run, each frame's own fit (the ground map is tested below)."""
     run = tmp_path / "run"
     result = CliRunner().invoke(cli, ["offset", str(drive / "drive.mp4"), "--calib", str(drive / "camera.yaml"),
-                                      "--speed-kmh", "2.25", "--out", str(run), "--quiet"])
+                                      "--speed-kmh", "2.25", "--out", str(run), "--quiet", "--no-ground-map"])
     assert result.exit_code == 0, result.output
     for name in ("offsets.csv", "annotated.mp4", "offset_plot.png", "summary.json"):
         assert (run / name).stat().st_size > 0, name
@@ -77,7 +78,9 @@ def test_ground_map_from_the_drives_yaw_log(drive: Path, tmp_path: Path) -> None
 def test_ground_map_turned_by_the_plants_is_the_default_with_a_speed(drive: Path, tmp_path: Path) -> None:
     """With --calib and --speed-kmh and no gyro the map still fills: the turn between frames comes from the
     plants both saw. Without a speed there is no map (nothing says how far the ground moved), and a gyro with
-    --no-ground-map is a usage error."""
+    --no-ground-map is a usage error. This drive is the start of a row, 0.94 m: the map holds the few plants
+    at the view's near edge, and it costs here (10 mm against 3.6 without it; with the drive's gyro, 9.8);
+    it pays in steady state (docs/rows.md, "What the error is made of")."""
     base = ["offset", str(drive / "drive.mp4"), "--calib", str(drive / "camera.yaml"), "--quiet", "--no-video"]
     run = tmp_path / "plants"
     result = CliRunner().invoke(cli, [*base, "--speed-kmh", "2.25", "--out", str(run)])
@@ -146,7 +149,7 @@ def test_reduced_working_resolution_tracks_the_row(drive: Path, tmp_path: Path) 
     run = tmp_path / "half"
     result = CliRunner().invoke(cli, ["offset", str(drive / "drive.mp4"), "--calib", str(drive / "camera.yaml"),
                                       "--speed-kmh", "2.25", "--work-scale", "0.5", "--out", str(run), "--quiet",
-                                      "--no-video"])
+                                      "--no-video", "--no-ground-map"])
     assert result.exit_code == 0, result.output
     ev = evaluate_offset(run / "offsets.csv", drive / "ground_truth.csv")
     # RMSE 2.5 mm here (1.7 at full resolution); two outlier frames coast, none is lost
