@@ -48,11 +48,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"    camera footprint: near edge {fp.near_mm / 1000:.2f} m ahead, {fp.width_near_mm / 1000:.2f} m wide "
           f"(paper's Eq. 1-3: {paper.width_mm / 1000:.2f} m x {paper.length_mm / 1000:.2f} m)")
 
-    print("2/3 cropline offset (classical detector, joint row fit, Kalman filter) ...")
-    config = PipelineConfig(speed_mps=args.speed_kmh / 3.6, implement_xy_tractor_mm=cam.implement_xy_tractor_mm)
+    print("2/3 cropline offset (classical detector, joint row fit, ground map turned by the plants, Kalman "
+          "filter) ...")
+    speed = args.speed_kmh / 3.6
+    config = PipelineConfig(speed_mps=speed, implement_xy_tractor_mm=cam.implement_xy_tractor_mm,
+                            ground_map_mm=3000.0, ground_map_yaw="points")  # what `cropline offset` does
     summary = run_offset(open_source(str(out / "drive" / "drive.mp4")),
                          calibrated_pipeline(cam, ClassicalDetector(), config), out / "run", force=True,
-                         run_config={"mode": "ground-plane", "detector": "classical", "fit_method": "joint"},
+                         run_config={"mode": "ground-plane", "detector": "classical", "fit_method": "joint",
+                                     "ground_map_m": 3.0, "ground_map_turn": "plants"},
                          implement_xy_tractor_mm=cam.implement_xy_tractor_mm,
                          ground_truth_csv=out / "drive" / "ground_truth.csv")
     print("3/3 error against the ground truth:")
@@ -63,17 +67,19 @@ def main(argv: list[str] | None = None) -> int:
                                offset_column="paper_offset_mm")
     print(f"    the paper's image-space Eq. 7-10 on the same frames: offset RMSE {paper_ev.offset_mm.rmse:.1f} mm, "
           f"max {paper_ev.offset_mm.max_abs:.0f} mm")
-    # the same drive with the renderer's heading log: plant points carried behind the view (the ground map)
-    mapped = PipelineConfig(speed_mps=args.speed_kmh / 3.6, implement_xy_tractor_mm=cam.implement_xy_tractor_mm,
-                            ground_map_mm=3000.0)
-    run_offset(open_source(str(out / "drive" / "drive.mp4")), calibrated_pipeline(cam, ClassicalDetector(), mapped),
-               out / "run_ground_map", force=True, write_video=False, progress=False,
-               run_config={"mode": "ground-plane", "detector": "classical", "ground_map_m": 3.0},
-               implement_xy_tractor_mm=cam.implement_xy_tractor_mm,
-               yaw_rates=YawRates(read_yaw_log(out / "drive" / "yaw.csv")))
-    map_ev = evaluate_offset(out / "run_ground_map" / "offsets.csv", out / "drive" / "ground_truth.csv")
-    print(f"    with the drive's heading log (--yaw-log drive/yaw.csv: the ground map): offset RMSE "
-          f"{map_ev.offset_mm.rmse:.1f} mm, max {map_ev.offset_mm.max_abs:.0f} mm")
+    # the same drive with the map turned by the renderer's heading log (a gyro), and with no map at all
+    for folder, label, cfg, yaw in (
+            ("run_ground_map", "with the drive's heading log (--yaw-log drive/yaw.csv: the ground map)",
+             PipelineConfig(speed_mps=speed, implement_xy_tractor_mm=cam.implement_xy_tractor_mm,
+                            ground_map_mm=3000.0), YawRates(read_yaw_log(out / "drive" / "yaw.csv"))),
+            ("run_no_map", "each frame on its own plants (--no-ground-map)",
+             PipelineConfig(speed_mps=speed, implement_xy_tractor_mm=cam.implement_xy_tractor_mm), None)):
+        run_offset(open_source(str(out / "drive" / "drive.mp4")), calibrated_pipeline(cam, ClassicalDetector(), cfg),
+                   out / folder, force=True, write_video=False, progress=False,
+                   run_config={"mode": "ground-plane", "detector": "classical"},
+                   implement_xy_tractor_mm=cam.implement_xy_tractor_mm, yaw_rates=yaw)
+        other = evaluate_offset(out / folder / "offsets.csv", out / "drive" / "ground_truth.csv")
+        print(f"    {label}: offset RMSE {other.offset_mm.rmse:.1f} mm, max {other.offset_mm.max_abs:.0f} mm")
     total = summary.latency_ms.get("total", {})
     if total:
         print(f"    latency per frame on this machine: p50 {total['p50']:.0f} ms, p99 {total['p99']:.0f} ms")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import re
 from pathlib import Path
 
@@ -16,8 +17,17 @@ def test_demo_runs_and_reports_both_runs(tmp_path: Path, capsys) -> None:
     truth = out / "drive" / "ground_truth.csv"
     plain = evaluate_offset(out / "run" / "offsets.csv", truth)
     mapped = evaluate_offset(out / "run_ground_map" / "offsets.csv", truth)
+    alone = evaluate_offset(out / "run_no_map" / "offsets.csv", truth)
     assert f"RMSE {plain.offset_mm.rmse:.2f}" in text
     shown = re.search(r"the ground map\): offset RMSE ([0-9.]+) mm", text)
     assert shown and float(shown.group(1)) == round(mapped.offset_mm.rmse, 1)
-    assert plain.frames_joined == mapped.frames_joined == 45 and mapped.lost_row_frames == 0
+    shown = re.search(r"\(--no-ground-map\): offset RMSE ([0-9.]+) mm", text)
+    assert shown and float(shown.group(1)) == round(alone.offset_mm.rmse, 1)
+    assert plain.frames_joined == mapped.frames_joined == alone.frames_joined == 45
+    assert mapped.lost_row_frames == 0
+
+    def map_points(folder: str) -> list[int]:
+        return [int(r["map_points"]) for r in csv.DictReader(open(out / folder / "offsets.csv"))]
+
+    assert max(map_points("run")) > 0 and max(map_points("run_ground_map")) > 0 and max(map_points("run_no_map")) == 0
     assert (out / "run" / "annotated.mp4").is_file() and not (out / "run_ground_map" / "annotated.mp4").exists()
