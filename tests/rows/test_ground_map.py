@@ -151,10 +151,12 @@ def test_the_map_cuts_the_offset_error_of_a_short_view() -> None:
     assert on < 0.6 * off, results
 
 
-def test_with_the_map_a_short_view_finds_the_bend_it_cannot_see_alone() -> None:
+@pytest.mark.parametrize("turn", ["gyro", "points"])
+def test_with_the_map_a_short_view_finds_the_bend_it_cannot_see_alone(turn: str) -> None:
     """The steep camera on a 150 m bend: its 0.6–3.3 m view never holds enough of the bend to choose the curve, so
     a frame alone takes a line, and with the map the line through the carried and the seen plants (a chord of
-    the arc) missed the implement by 16 mm RMS (1.6 mm now). The frame and the map together choose the curve."""
+    the arc) missed the implement by 16 mm RMS (1.6 mm now). The frame and the map together choose the curve.
+    The map turned by the plants both frames saw instead of the gyro: 3.5 mm."""
     from cropline.synth.curves import RowShape, offsets_along_curve
 
     shape = RowShape("arc", radius_m=150.0)
@@ -165,7 +167,7 @@ def test_with_the_map_a_short_view_finds_the_bend_it_cannot_see_alone() -> None:
     implement = (0.0, -800.0)
     det = ExactPlants(plants, noise_px=4.0)
     pipe = OffsetPipeline(det, STEEP, PipelineConfig(anchor="bottom", speed_mps=1.4, ground_map_mm=6000.0,
-                                                     implement_xy_tractor_mm=implement,
+                                                     implement_xy_tractor_mm=implement, ground_map_yaw=turn,
                                                      row=RowFitConfig(row_spacing_mm=750.0)))
     soil = np.full((600, 800, 3), (60, 90, 120), np.uint8)
     errors, curved, previous = [], [], None
@@ -177,7 +179,7 @@ def test_with_the_map_a_short_view_finds_the_bend_it_cannot_see_alone() -> None:
         rate = 0.0 if previous is None else (hdg - previous) * 15
         previous = hdg
         det.pose = (float(lat), fwd, float(hdg))
-        r = pipe.process(soil, t, i, yaw_rate_dps=rate)
+        r = pipe.process(soil, t, i, yaw_rate_dps=rate if turn == "gyro" else None)
         if i >= 75 and r.measurement is not None:  # after the map has filled
             truth = offsets_along_curve(shape, np.array([lat]), np.array([fwd]), np.array([hdg]), implement)[0][0]
             errors.append(r.measurement.offset_mm - truth)
