@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cropline.rows.ground_map import move_points
 from cropline.rows.odometry import turn_between
@@ -37,3 +39,18 @@ def test_too_few_plants_seen_twice_give_no_turn() -> None:
     assert turn_between(prev, far, 93.0) is None
     assert turn_between(prev[:5], prev[:5], 93.0) is None
     assert turn_between(np.full((30, 2), np.nan), prev, 93.0) is None
+
+
+_COORD = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64), st.floats(-2e4, 2e4))
+
+
+@settings(max_examples=150, deadline=None)
+@given(prev=st.lists(st.tuples(_COORD, _COORD), max_size=40), cur=st.lists(st.tuples(_COORD, _COORD), max_size=40),
+       ds=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(0, 500)),
+       guess=st.floats(allow_nan=True, allow_infinity=True))
+def test_any_points_give_a_finite_turn_or_none(prev, cur, ds, guess) -> None:
+    """Whatever the two frames hold (NaN, inf, 1e308, repeats, nothing), the turn is finite or absent, never an
+    exception: it feeds the ground map, which must never stop a run."""
+    t = turn_between(np.array(prev, dtype=np.float64).reshape(-1, 2), np.array(cur, dtype=np.float64).reshape(-1, 2),
+                     ds, guess_rad=guess)
+    assert t is None or (math.isfinite(t.dtheta_rad) and math.isfinite(t.std_rad) and t.n_matches >= 12)
