@@ -13,8 +13,8 @@ With the distance ``ds`` known (the speed), the previous frame's point ``(X, Y)`
 
 so the turn is one weighted least-squares slope of the lateral displacements ``X' − X`` against ``−(Y − ds/2)``:
 far plants weigh most (a 0.1° turn moves a plant 10 m ahead by 17 mm). The plants are matched by their nearest
-neighbour after the predicted motion, within ``gate_mm``, both ways (a match must be mutual), and the estimate is
-refined twice with the matches redone under it. Points of the classical detector's split strips are not plants,
+neighbour after the predicted motion (one to one: the nearest old plant keeps a current point), wide first and
+then narrow, and the estimate is refined with the matches redone under it. Points of the classical detector's split strips are not plants,
 but their lateral position along a strip is as steady as a plant's, which is what the turn needs.
 """
 
@@ -62,9 +62,12 @@ def turn_between(previous_xy_mm: np.ndarray, current_xy_mm: np.ndarray, ds_mm: f
         ok = np.isfinite(dist)
         if ok.sum() < min_matches:
             return result
-        # mutual: the current point's nearest predicted point is this one
-        back = cKDTree(moved).query(cur[j[ok]])[1]
-        ok[np.flatnonzero(ok)[back != np.flatnonzero(ok)]] = False
+        # one to one: where several old plants fall on one current point, the nearest keeps it
+        idx = np.flatnonzero(ok)
+        idx = idx[np.argsort(dist[idx], kind="stable")]
+        _, first = np.unique(j[idx], return_index=True)
+        ok[:] = False
+        ok[idx[first]] = True
         n = int(ok.sum())
         if n < min_matches:
             return result
