@@ -156,7 +156,7 @@ def test_with_the_map_a_short_view_finds_the_bend_it_cannot_see_alone(turn: str)
     """The steep camera on a 150 m bend: its 0.6–3.3 m view never holds enough of the bend to choose the curve, so
     a frame alone takes a line, and with the map the line through the carried and the seen plants (a chord of
     the arc) missed the implement by 16 mm RMS (1.6 mm now). The frame and the map together choose the curve.
-    The map turned by the plants both frames saw instead of the gyro: 3.5 mm."""
+    The map turned by the plants both frames saw instead of the gyro: 3.6 mm."""
     from cropline.synth.curves import RowShape, offsets_along_curve
 
     shape = RowShape("arc", radius_m=150.0)
