@@ -23,6 +23,7 @@ import numpy as np
 from cropline.detect.classical import ClassicalDetector
 from cropline.geometry import load_camera_file
 from cropline.offset.pipeline import OffsetPipeline, PipelineConfig
+from cropline.sources import open_source
 from cropline.synth.drive import read_ground_truth
 
 
@@ -42,19 +43,15 @@ def main() -> None:
                  "map (plants)": OffsetPipeline(ClassicalDetector(), cam.model(), PipelineConfig(
                      speed_mps=speed, implement_xy_tractor_mm=base.implement_xy_tractor_mm,
                      ground_map_mm=args.map_m * 1000.0, ground_map_yaw="points"))}
-        cap = cv2.VideoCapture(str(drive / "drive.mp4"))
-        i = 0
-        while True:
-            ok, image = cap.read()
-            if not ok:
-                break
-            order = list(pipes) if i % 2 == 0 else list(pipes)[::-1]
-            for name in order:
+        source = open_source(str(drive / "drive.mp4"))
+        for frame in source:
+            i = frame.index
+            for name in (list(pipes) if i % 2 == 0 else list(pipes)[::-1]):
                 t0 = time.thread_time()
-                pipes[name].process(image, float(gt["time_s"][i]), i)
+                pipes[name].process(frame.image_bgr, float(gt["time_s"][i]), i)
                 if i >= 10:
                     times[name].append((time.thread_time() - t0) * 1000.0)
-            i += 1
+        source.close()
     for name, values in times.items():
         v = np.array(values)
         print(f"{name:13s} p50 {np.percentile(v, 50):6.2f}  p99 {np.percentile(v, 99):6.2f}  mean {v.mean():6.2f} ms "

@@ -51,7 +51,6 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from cropline.detect.classical import ClassicalDetector
@@ -62,6 +61,7 @@ from cropline.offset.motion import YawRates, read_yaw_log
 from cropline.offset.pipeline import OffsetPipeline, PipelineConfig
 from cropline.rows.fit import RowFitConfig
 from cropline.rows.points import PlantPoints
+from cropline.sources import open_source
 from cropline.synth.curves import RowShape
 from cropline.synth.drive import DriveSpec, curved_ground_truth, drive_poses, read_ground_truth, render_drive
 from cropline.synth.field import FieldSpec
@@ -132,15 +132,13 @@ def _video_frames(drive: Path, config: PipelineConfig, gt: dict):
     cam = load_camera_file(drive / "camera.yaml")
     pipe = OffsetPipeline(ClassicalDetector(), cam.model(), config)
     yaw = _gyro(drive, config)
-    cap = cv2.VideoCapture(str(drive / "drive.mp4"))
-    i = 0
-    while True:
-        ok, image = cap.read()
-        if not ok:
-            break
-        t = float(gt["time_s"][i])
-        yield pipe.process(image, t, i, yaw_rate_dps=yaw(t) if yaw else None)
-        i += 1
+    source = open_source(str(drive / "drive.mp4"))
+    try:
+        for frame in source:
+            t = float(gt["time_s"][frame.index])
+            yield pipe.process(frame.image_bgr, t, frame.index, yaw_rate_dps=yaw(t) if yaw else None)
+    finally:
+        source.close()
 
 
 def _gyro(drive: Path, config: PipelineConfig) -> YawRates | None:
