@@ -14,8 +14,9 @@ With the distance ``ds`` known (the speed), the previous frame's point ``(X, Y)`
 so the turn is one weighted least-squares slope of the lateral displacements ``X' − X`` against ``−(Y − ds/2)``:
 far plants weigh most (a 0.1° turn moves a plant 10 m ahead by 17 mm). The plants are matched by their nearest
 neighbour after the predicted motion (one to one: the nearest old plant keeps a current point), wide first and
-then narrow, and the estimate is refined with the matches redone under it. Points of the classical detector's split strips are not plants,
-but their lateral position along a strip is as steady as a plant's, which is what the turn needs.
+then narrow, and the estimate is refined with the matches redone under it. Points of the classical detector's
+split strips are not plants, but their lateral position along a strip is as steady as a plant's, which is what
+the turn needs.
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ def turn_between(previous_xy_mm: np.ndarray, current_xy_mm: np.ndarray, ds_mm: f
         if n < min_matches:
             return result
         lever = -(prev[ok, 1] - 0.5 * ds_mm)  # ∂X'/∂dθ
-        dx = cur[j[ok], 0] - (prev[ok, 0])
+        dx = cur[j[ok], 0] - prev[ok, 0]
         # X' − X = lever·dθ (+ noise): the slope through the origin, Tukey-weighted around the last estimate
         res = dx - lever * dtheta
         scale = 1.4826 * float(np.median(np.abs(res - np.median(res)))) + 1e-6
