@@ -17,6 +17,7 @@ from cropline.geometry.footprint import exact_footprint, paper_footprint
 from cropline.offset.motion import YawRates, read_yaw_log
 from cropline.offset.pipeline import PipelineConfig
 from cropline.offset.run import calibrated_pipeline, run_offset
+from cropline.rows.ground_map import DEFAULT_LENGTH_MM
 from cropline.sources import open_source
 from cropline.synth.drive import DriveSpec, render_drive
 from cropline.synth.field import FieldSpec
@@ -52,11 +53,11 @@ def main(argv: list[str] | None = None) -> int:
           "filter) ...")
     speed = args.speed_kmh / 3.6
     config = PipelineConfig(speed_mps=speed, implement_xy_tractor_mm=cam.implement_xy_tractor_mm,
-                            ground_map_mm=3000.0, ground_map_yaw="points")  # what `cropline offset` does
+                            ground_map_mm=DEFAULT_LENGTH_MM, ground_map_yaw="points")  # what `cropline offset` does
     summary = run_offset(open_source(str(out / "drive" / "drive.mp4")),
                          calibrated_pipeline(cam, ClassicalDetector(), config), out / "run", force=True,
                          run_config={"mode": "ground-plane", "detector": "classical", "fit_method": "joint",
-                                     "ground_map_m": 3.0, "ground_map_turn": "plants"},
+                                     "ground_map_m": DEFAULT_LENGTH_MM / 1000.0, "ground_map_turn": "plants"},
                          implement_xy_tractor_mm=cam.implement_xy_tractor_mm,
                          ground_truth_csv=out / "drive" / "ground_truth.csv")
     print("3/3 error against the ground truth:")
@@ -71,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     for folder, label, cfg, yaw in (
             ("run_ground_map", "with the drive's heading log (--yaw-log drive/yaw.csv: the ground map)",
              PipelineConfig(speed_mps=speed, implement_xy_tractor_mm=cam.implement_xy_tractor_mm,
-                            ground_map_mm=3000.0), YawRates(read_yaw_log(out / "drive" / "yaw.csv"))),
+                            ground_map_mm=DEFAULT_LENGTH_MM), YawRates(read_yaw_log(out / "drive" / "yaw.csv"))),
             ("run_no_map", "each frame on its own plants (--no-ground-map)",
              PipelineConfig(speed_mps=speed, implement_xy_tractor_mm=cam.implement_xy_tractor_mm), None)):
         run_offset(open_source(str(out / "drive" / "drive.mp4")), calibrated_pipeline(cam, ClassicalDetector(), cfg),

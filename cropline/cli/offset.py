@@ -7,6 +7,7 @@ import click
 from cropline.cli.types import IMG_SIZE, Count, Number
 from cropline.record.endpoint import HostPort
 from cropline.rows.fit import FIT_METHODS
+from cropline.rows.ground_map import DEFAULT_LENGTH_MM
 
 
 @click.command()
@@ -53,7 +54,8 @@ from cropline.rows.fit import FIT_METHODS
               help="Instead of --yaw-log, for a live source (a camera, or --play-live): a gyro's yaw rate streamed "
                    "live, one number per line in deg/s (positive turning right), from udp:HOST:PORT (listened on) "
                    "or serial:PORT[@BAUD]; timed on arrival (see cropline.offset.motion).")
-@click.option("--ground-map-m", type=Number(0.1, 50, unit="m"), default=3.0, show_default=True,
+@click.option("--ground-map-m", type=Number(0.1, 50, unit="m"), default=DEFAULT_LENGTH_MM / 1000.0,
+              show_default=True,
               help="With --calib and --speed-kmh: how far behind the view's near edge the ground map keeps plant "
                    "points. The map turns with --yaw-log / --yaw-stream when given, else by the plants two frames "
                    "both saw.")
@@ -97,7 +99,7 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
            play_fps: float | None, quiet: bool, log_path: str | None = None, log_every: int = 1,
            log_quality: int = 75, foxglove_at: tuple[str, int] | None = None, serve_at: tuple[str, int] | None = None,
            serve_public: bool = False, check_mount: bool = False, yaw_log_path: str | None = None,
-           ground_map_m: float = 3.0, yaw_stream_spec: str | None = None, no_ground_map: bool = False) -> None:
+           ground_map_m: float = DEFAULT_LENGTH_MM / 1000.0, yaw_stream_spec: str | None = None, no_ground_map: bool = False) -> None:
     """Lateral offset of the implement from the centre crop row, frame by frame.
 
     SOURCE is a video file, a folder of images, a camera index (0) or realsense[:SERIAL].

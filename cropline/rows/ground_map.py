@@ -41,6 +41,14 @@ import math
 
 import numpy as np
 
+#: The map's length that ``cropline offset`` keeps by default (mm behind the view's near edge). Measured on the
+#: 8-s rendered drives (4 cameras × 4 row shapes × 5 and 15 km/h, plants turning the map): 3 m gave 5.44 / 6.03 mm
+#: mean filtered RMSE (tuning / untuned cameras; second half 4.35 / 4.60), 6 m 4.60 / 5.40 (2.80 / 3.02), 10 m
+#: 4.50 / 5.24 (2.73 / 2.83), at the same per-frame cost (1.17–1.19× the map-less pipeline at each length). With
+#: the speed 10 % high, 3 / 6 / 10 m gave 5.72 / 5.29 / 5.30 mm in the second half on the tuning cameras. 6 m takes
+#: most of the gain while its oldest points have seen half the odometry of 10 m's (docs/rows.md).
+DEFAULT_LENGTH_MM = 6000.0
+
 
 def move_points(xy_tractor_mm: np.ndarray, ds_mm: float, dtheta_rad: float) -> np.ndarray:
     """Points ``(N, 2)`` of the previous tractor frame in the current one, after driving ``ds_mm`` forward while

@@ -90,7 +90,7 @@ def test_ground_map_turned_by_the_plants_is_the_default_with_a_speed(drive: Path
     ev = evaluate_offset(run / "offsets.csv", drive / "ground_truth.csv")
     assert ev.frames_joined == 45 and ev.lost_row_frames <= 1 and ev.offset_mm.rmse < 12.0, ev.lines()
     config = json.loads((run / "summary.json").read_text())["config"]
-    assert config["ground_map_turn"] == "plants" and config["ground_map_m"] == 3.0
+    assert config["ground_map_turn"] == "plants" and config["ground_map_m"] == 6.0
     still = tmp_path / "no_speed"
     assert CliRunner().invoke(cli, [*base, "--out", str(still)]).exit_code == 0
     assert max(int(r["map_points"]) for r in csv.DictReader(open(still / "offsets.csv"))) == 0
