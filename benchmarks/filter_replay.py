@@ -6,7 +6,7 @@ the filter (time, speed, the :class:`~cropline.offset.measure.OffsetMeasurement`
 true offset; ``replay`` then feeds those calls to a fresh :class:`~cropline.offset.filter.OffsetFilter` per
 variant and scores filtered against raw, drive by drive.
 
-    python benchmarks/filter_replay.py capture runs/bench_curved --out runs/filter_capture [--ground-map-m 3]
+    python benchmarks/filter_replay.py capture runs/bench_curved --out runs/filter_capture [--ground-map-m 6]
     python benchmarks/filter_replay.py replay runs/filter_capture [--set slip_process_mm=20 ...] [--variants]
 
 ``capture`` takes folders of drives rendered by ``benchmarks/rows_curved.py`` (each with ``drive.mp4``,
@@ -37,6 +37,7 @@ sys.path.insert(0, str(REPO))
 
 from cropline.offset.filter import FilterConfig, OffsetFilter  # noqa: E402
 from cropline.offset.measure import OffsetMeasurement  # noqa: E402
+from cropline.rows.ground_map import DEFAULT_LENGTH_MM  # noqa: E402
 
 #: The settings tried in session 13, by name: changes to :class:`FilterConfig`'s defaults.
 VARIANTS: dict[str, dict] = {
@@ -188,7 +189,8 @@ def main() -> None:
     cap = sub.add_parser("capture", help="run the pipeline over rendered drives and store the filter's inputs")
     cap.add_argument("folders", nargs="+", type=Path, help="folders of drives (rows_curved.py --out)")
     cap.add_argument("--out", type=Path, required=True)
-    cap.add_argument("--ground-map-m", type=float, default=3.0, help="0: no ground map")
+    cap.add_argument("--ground-map-m", type=float, default=DEFAULT_LENGTH_MM / 1000.0,
+                     help="0: no ground map (default: cropline offset's)")
     cap.add_argument("--map-yaw", choices=("gyro", "points"), default="points",
                      help="what turns the map: the drive's yaw.csv (gyro) or the plants (the CLI's default)")
     rep = sub.add_parser("replay", help="score filter settings on captured drives")
