@@ -99,7 +99,8 @@ def offset(source: str, calib_path: str | None, work_scale: float, height_estima
            play_fps: float | None, quiet: bool, log_path: str | None = None, log_every: int = 1,
            log_quality: int = 75, foxglove_at: tuple[str, int] | None = None, serve_at: tuple[str, int] | None = None,
            serve_public: bool = False, check_mount: bool = False, yaw_log_path: str | None = None,
-           ground_map_m: float = DEFAULT_LENGTH_MM / 1000.0, yaw_stream_spec: str | None = None, no_ground_map: bool = False) -> None:
+           ground_map_m: float = DEFAULT_LENGTH_MM / 1000.0, yaw_stream_spec: str | None = None,
+           no_ground_map: bool = False) -> None:
     """Lateral offset of the implement from the centre crop row, frame by frame.
 
     SOURCE is a video file, a folder of images, a camera index (0) or realsense[:SERIAL].
