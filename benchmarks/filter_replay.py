@@ -34,6 +34,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))  # rows_curved's drive loop
 
 from cropline.offset.filter import FilterConfig, OffsetFilter  # noqa: E402
 from cropline.offset.measure import OffsetMeasurement  # noqa: E402
@@ -55,29 +56,14 @@ VARIANTS: dict[str, dict] = {
 }
 
 
-class _Recorder:
-    """Stands in for the pipeline's filter: records each ``step`` call, then runs the real one."""
-
-    def __init__(self, inner: OffsetFilter) -> None:
-        self._inner = inner
-        self.calls: list[dict] = []
-
-    def step(self, t_s, measurement, *, speed_mps=None, reason_if_none="no measurement"):
-        self.calls.append({"t_s": t_s, "speed_mps": speed_mps, "reason": reason_if_none,
-                           "m": None if measurement is None else dataclasses.asdict(measurement)})
-        return self._inner.step(t_s, measurement, speed_mps=speed_mps, reason_if_none=reason_if_none)
-
-    def __getattr__(self, name):
-        return getattr(self._inner, name)
-
-
 def capture_drive(drive: Path, out: Path, ground_map_mm: float, map_yaw: str) -> Path:
-    """Run the pipeline over one rendered drive and write its filter calls and truth to ``out/<drive>.json``."""
-    from cropline.detect.classical import ClassicalDetector
+    """Run the pipeline over one rendered drive (``rows_curved.py``'s own loop) and write what it gave the filter
+    each frame, with the truth, to ``out/<drive>.json``. A frame's filter input is its time, the pipeline's
+    speed and the frame's measurement (``FrameResult.measurement``, or none)."""
+    from rows_curved import _video_frames
+
     from cropline.geometry import load_camera_file
-    from cropline.offset.motion import YawRates, read_yaw_log
-    from cropline.offset.pipeline import OffsetPipeline, PipelineConfig
-    from cropline.sources import open_source
+    from cropline.offset.pipeline import PipelineConfig
     from cropline.synth.drive import read_ground_truth
 
     speed_kmh = float(json.loads((drive / "drive.json").read_text())["drive"]["speed_kmh"])
@@ -85,22 +71,14 @@ def capture_drive(drive: Path, out: Path, ground_map_mm: float, map_yaw: str) ->
     cfg = PipelineConfig(speed_mps=speed_kmh / 3.6, implement_xy_tractor_mm=tuple(cam.implement_xy_tractor_mm),
                          ground_map_mm=ground_map_mm, ground_map_yaw=map_yaw)
     gt = read_ground_truth(drive / "ground_truth.csv")
-    pipe = OffsetPipeline(ClassicalDetector(), cam.model(), cfg)
-    rec = _Recorder(pipe.filter)
-    pipe.filter = rec
-    yaw = YawRates(read_yaw_log(drive / "yaw.csv")) if ground_map_mm > 0 and map_yaw == "gyro" else None
-    source = open_source(str(drive / "drive.mp4"))
-    try:
-        for frame in source:
-            t = float(gt["time_s"][frame.index])
-            pipe.process(frame.image_bgr, t, frame.index, yaw_rate_dps=yaw(t) if yaw else None)
-    finally:
-        source.close()
+    calls = [{"t_s": r.time_s, "speed_mps": cfg.speed_mps, "reason": r.message if r.measurement is None else "",
+              "m": None if r.measurement is None else dataclasses.asdict(r.measurement)}
+             for r in _video_frames(drive, cfg, gt)]
     target = out / f"{drive.name}.json"
     target.write_text(json.dumps({"drive": drive.name, "row_spacing_mm": cfg.row.row_spacing_mm,
                                   "lever_arm_mm": float(cfg.implement_xy_tractor_mm[1]),
-                                  "ground_map_mm": ground_map_mm, "map_yaw": map_yaw, "calls": rec.calls,
-                                  "truth_offset_mm": [float(v) for v in gt["offset_mm"][:len(rec.calls)]]}))
+                                  "ground_map_mm": ground_map_mm, "map_yaw": map_yaw, "calls": calls,
+                                  "truth_offset_mm": [float(v) for v in gt["offset_mm"][:len(calls)]]}))
     return target
 
 

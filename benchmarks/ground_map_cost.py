@@ -23,6 +23,7 @@ import numpy as np
 from cropline.detect.classical import ClassicalDetector
 from cropline.geometry import load_camera_file
 from cropline.offset.pipeline import OffsetPipeline, PipelineConfig
+from cropline.rows.ground_map import DEFAULT_LENGTH_MM
 from cropline.sources import open_source
 from cropline.synth.drive import read_ground_truth
 
@@ -30,7 +31,8 @@ from cropline.synth.drive import read_ground_truth
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("drives", type=Path, nargs="+")
-    ap.add_argument("--map-m", type=float, default=3.0, help="the map's length (cropline offset --ground-map-m)")
+    ap.add_argument("--map-m", type=float, default=DEFAULT_LENGTH_MM / 1000.0,
+                    help="the map's length (cropline offset --ground-map-m; default: its default)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     times: dict[str, list[float]] = {"no map": [], "map (plants)": []}

@@ -328,7 +328,7 @@ def main() -> None:
     ap.add_argument("--reuse", action="store_true", help="keep a drive already rendered with the same spec")
     ap.add_argument("--duration-s", type=float, default=2.0, help="length of each drive")
     ap.add_argument("--ground-map-m", type=float, default=0.0,
-                    help="after and oracle keep a ground map this long (m), fed by each drive's gyro (yaw.csv)")
+                    help="after and oracle keep a ground map this long (m), turned as --map-yaw says")
     ap.add_argument("--map-yaw", choices=("gyro", "points"), default="gyro",
                     help="what turns the ground map: the drive's gyro, or the plants two frames both saw")
     ap.add_argument("--no-before", action="store_true", help="skip the previous pipeline's run")

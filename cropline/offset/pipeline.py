@@ -157,8 +157,9 @@ class PipelineConfig:
         ground_map_mm: keep plant points that have left the view, up to this far behind its near edge, carried
             along by ``speed_mps`` and the yaw rate given to :meth:`OffsetPipeline.process` (or measured on the
             plants, ``ground_map_yaw``), and fit the rows on them too (:mod:`cropline.rows.ground_map`: a longer
-            baseline, and plants at the implement). 0 (default here; ``cropline offset`` uses 3 m): off. Frames
-            whose motion is unknown clear the map and fit on their own points.
+            baseline, and plants at the implement). 0 (default here): off; ``cropline offset`` keeps
+            :data:`cropline.rows.ground_map.DEFAULT_LENGTH_MM`. Frames whose motion is unknown clear the map and
+            fit on their own points.
         ground_map_margin_mm: the map takes each plant from the frame that saw it this far beyond the view's
             near edge (a plant cut by the image border is not measured well).
         ground_map_yaw: where the map's turn comes from on frames given no yaw rate: ``"gyro"`` (default:
