@@ -174,6 +174,35 @@ def build_maize_uav(src: Path, out: Path, recipe_path: Path | None, force, progr
     exit_for(errors)
 
 
+@dataset.command("build-eye")
+@click.option("--src", default="../shared/data/maize_video", show_default=True,
+              type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="The folder the label files mirror (frames/*.jpg and the video).")
+@click.option("--labels", "labels_dir", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="Folder of eye-label files [default: the shipped datasets/maize_video_eye].")
+@click.option("--out", default="runs/datasets/maize_video_eye", show_default=True, type=click.Path(path_type=Path),
+              help="New folder for the dataset.")
+@force_option
+@progress_option
+def build_eye(src: Path, labels_dir: Path | None, out: Path, force, progress) -> None:
+    """Build a detector dataset from plants boxed by eye on real forward frames.
+
+    Each rough box is snapped to the vegetation inside it and each frame is cut below its last fully labelled
+    row; training frames also give their two halves. The label format is in cropline.datasets.eye_labels.
+
+    \b
+    Example:
+      cropline dataset build-eye --out runs/datasets/maize_video_eye
+      cropline val --weights forward --data runs/datasets/maize_video_eye/dataset.yaml --split test
+    """
+    from cropline.datasets.eye_labels import build_eye_labelled
+    from cropline.resources import PACKAGE_DATA
+
+    report = build_eye_labelled(src, labels_dir or PACKAGE_DATA / "datasets" / "maize_video_eye", out, force=force,
+                                progress=progress)
+    click.echo(report.summary())
+
+
 @dataset.command()
 @click.argument("data", type=click.Path(exists=True, path_type=Path))
 @labels_option
