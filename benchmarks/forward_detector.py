@@ -12,9 +12,13 @@ Four reports (issue 16's "must show"), each optional:
    training data's random cameras) with the calibrated pipeline: offset RMSE filtered / raw, lost frames.
 4. ``--crbd``: CRBD CRDA by class with the image-space rows fitted to the model's plant points (detection
    centres, as ``cropline offset`` does without a mask) against the ExG mask.
+5. ``--eye``: real frames with plants boxed by eye (``datasets/maize_video_eye``), their ``test`` split: at conf
+   0.25, the share of labelled plants with a box centre inside (recall) and of box centres inside a labelled
+   plant (precision), on the whole frame and on the frame cut as for training; with ``--eye-dataset``, also
+   mAP (``cropline val``). The eye boxes are rough, so the centre test is the fairer.
 
     python benchmarks/forward_detector.py --weights weights/yolov5n-forward.pt --heldout runs/fwd_heldout \\
-        --video --drives --crbd --out runs/bench_forward
+        --video --drives --crbd --eye --eye-dataset runs/datasets/maize_video_eye --out runs/bench_forward
 """
 
 from __future__ import annotations
@@ -162,6 +166,56 @@ def crbd_report(weights: str) -> dict:
     return out
 
 
+def centre_scores(det_xyxy: np.ndarray, truth_xyxy: np.ndarray) -> dict:
+    """Recall: labelled plants holding a detection's centre; precision: detections whose centre is in a plant."""
+    c = (det_xyxy[:, :2] + det_xyxy[:, 2:]) / 2
+    inside = ((c[:, None, 0] >= truth_xyxy[None, :, 0]) & (c[:, None, 0] <= truth_xyxy[None, :, 2])
+              & (c[:, None, 1] >= truth_xyxy[None, :, 1]) & (c[:, None, 1] <= truth_xyxy[None, :, 3]))
+    return {"plants": len(truth_xyxy), "boxes": len(det_xyxy),
+            "plants_found": int(inside.any(axis=0).sum()), "boxes_on_plants": int(inside.any(axis=1).sum())}
+
+
+def eye_report(weights: dict[str, str], labels_dir: Path, src: Path, dataset: Path | None) -> dict:
+    """The eye-labelled real test frames (split ``test``), per model and for the classical detector.
+
+    ``full``: the whole frame is detected, as ``cropline offset`` does, and only box centres at or below the
+    frame's ``v_cut`` are scored. ``cut``: the frame cut at ``v_cut`` first, as the training images are. With
+    ``dataset`` (the ``cropline dataset build-eye`` folder), also ``cropline val``'s mAP on its cut test frames.
+    """
+    from cropline.datasets.eye_labels import _source_image, read_eye_labels, snap_to_vegetation
+    from cropline.engine.val import run_val
+
+    frames = []
+    for path in sorted(labels_dir.rglob("*.txt")):
+        lab = read_eye_labels(path)
+        if lab.split == "test":
+            image = _source_image(src, path.relative_to(labels_dir), path)
+            frames.append((path.relative_to(labels_dir).as_posix(), image, lab, snap_to_vegetation(image, lab)))
+    out: dict = {"frames": [f[0] for f in frames], "plants": int(sum(len(f[3]) for f in frames))}
+    for name, w in {**weights, "classical": "classical"}.items():
+        det = detector(w)
+        entry: dict = {}
+        for mode in ("full", "cut"):
+            per = {}
+            for rel, image, lab, truth in frames:
+                if mode == "full":
+                    xyxy = det(image).xyxy_px
+                    xyxy = xyxy[(xyxy[:, 1] + xyxy[:, 3]) / 2 >= lab.v_cut_px]
+                else:
+                    xyxy = det(np.ascontiguousarray(image[lab.v_cut_px:])).xyxy_px + [0, lab.v_cut_px, 0, lab.v_cut_px]
+                per[rel] = centre_scores(xyxy, truth)
+            tot = {k: sum(v[k] for v in per.values()) for k in ("plants", "boxes", "plants_found", "boxes_on_plants")}
+            entry[mode] = {"centre_recall": tot["plants_found"] / max(tot["plants"], 1),
+                           "centre_precision": tot["boxes_on_plants"] / max(tot["boxes"], 1),
+                           "boxes": tot["boxes"], "per_frame": per}
+        if dataset is not None and w != "classical":
+            d = run_val(w, dataset / "dataset.yaml", split="test", progress=False, slice_mode="off").result.detection
+            entry["cut_val"] = {"map50": d.map50, "map50_95": d.map50_95, "precision": d.precision,
+                                "recall": d.recall}
+        out[name] = entry
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", default="weights/yolov5n-forward.pt")
@@ -170,6 +224,10 @@ def main() -> None:
     ap.add_argument("--video", action="store_true")
     ap.add_argument("--drives", action="store_true")
     ap.add_argument("--crbd", action="store_true")
+    ap.add_argument("--eye", action="store_true", help="the eye-labelled real test frames (--eye-labels, --eye-src)")
+    ap.add_argument("--eye-labels", type=Path, default=REPO / "datasets" / "maize_video_eye")
+    ap.add_argument("--eye-src", type=Path, default=DATA / "maize_video")
+    ap.add_argument("--eye-dataset", type=Path, default=None, help="its `cropline dataset build-eye` folder (mAP)")
     ap.add_argument("--speed-kmh", type=float, default=5.0)
     ap.add_argument("--duration-s", type=float, default=4.0)
     ap.add_argument("--out", type=Path, default=Path("runs/bench_forward"))
@@ -186,6 +244,12 @@ def main() -> None:
     if args.drives:
         report["drives"] = drives_report(specs, args.out, args.speed_kmh, args.duration_s)
         print(json.dumps(report["drives"], indent=1))
+    if args.eye:
+        report["eye"] = eye_report({"forward": args.weights, "drone": args.drone_weights}, args.eye_labels,
+                                   args.eye_src, args.eye_dataset)
+        for name, e in report["eye"].items():
+            if isinstance(e, dict):
+                print(name, {m: {k: round(v, 3) for k, v in x.items() if k != "per_frame"} for m, x in e.items()})
     if args.crbd:
         report["crbd"] = crbd_report(args.weights)
         print(json.dumps(report["crbd"], indent=1))

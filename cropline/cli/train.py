@@ -36,6 +36,8 @@ from cropline.engine.augment import AugmentConfig
 @click.option("--copy-paste", type=Number(0, 1), default=AugmentConfig.copy_paste, show_default=True,
               help="Probability of pasting plant pixels from another image.")
 @click.option("--flipud", type=Number(0, 1), default=AugmentConfig.flipud, show_default=True, help="Vertical flip probability.")
+@click.option("--motion-blur", type=Number(0, 1), default=AugmentConfig.motion_blur, show_default=True,
+              help="Probability of a straight motion blur (cab video at speed).")
 @click.option("--no-augment", is_flag=True, help="Turn every augmentation off.")
 @click.option("--weights", "init_weights", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Start from this checkpoint (transfer): tensors whose name and shape match are copied.")
@@ -47,7 +49,7 @@ from cropline.engine.augment import AugmentConfig
 @out_exists_ok("resume_path")
 def train(data, model_name, img_size, epochs, batch_size, nominal_batch, optimizer, lr0, lrf, schedule,
           warmup_epochs, seed, workers, device, val_every, checkpoint_every, cache, mosaic, copy_paste, flipud,
-          no_augment, init_weights, out_dir, force, resume_path, quiet) -> None:
+          motion_blur, no_augment, init_weights, out_dir, force, resume_path, quiet) -> None:
     """Train a detector; writes last.pt, best.pt, metrics.csv and curves.png to --out.
 
     \b
@@ -65,7 +67,7 @@ def train(data, model_name, img_size, epochs, batch_size, nominal_batch, optimiz
         if not data:
             raise click.UsageError("--data is required (or --resume)")
         augment = AugmentConfig.off() if no_augment else dataclasses.replace(
-            AugmentConfig(), mosaic=mosaic, copy_paste=copy_paste, flipud=flipud)
+            AugmentConfig(), mosaic=mosaic, copy_paste=copy_paste, flipud=flipud, motion_blur=motion_blur)
         config = TrainConfig(
             data=str(Path(data).resolve()), model=model_name, img_size=img_size, epochs=epochs,
             batch_size=batch_size, nominal_batch=nominal_batch, optimizer=optimizer, lr0=lr0, lrf=lrf,

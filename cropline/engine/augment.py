@@ -1,4 +1,4 @@
-"""Training augmentations: mosaic, random affine (scale/translate), HSV, flips and pixel-level copy-paste.
+"""Training augmentations: mosaic, random affine (scale/translate), HSV, flips, pixel-level copy-paste, motion blur.
 
 Every function is pure given its ``rng`` (a :class:`numpy.random.Generator`): the trainer seeds one generator per
 ``(seed, epoch, sample)``, so a sample's augmentation does not depend on worker count, rank or where a resumed
@@ -41,6 +41,9 @@ class AugmentConfig:
         copy_paste_exg: excess-green threshold (``(2G − R − B) / 255``) selecting the plant pixels inside a donor
             box; only those pixels are pasted (pixel-level, not the whole box — TIA-YOLOv5's synthesis).
         copy_paste_max_ioa: a paste site is rejected if it covers more than this fraction of an existing box.
+        motion_blur: probability that a sample is smeared by a straight motion blur (a cab camera's frames at
+            speed, :func:`motion_blur`); 0 by default, so earlier recipes are unchanged.
+        motion_blur_max_px: the longest smear, pixels at the training size.
     """
 
     hsv_h: float = 0.015
@@ -57,10 +60,13 @@ class AugmentConfig:
     copy_paste_max: int = 10
     copy_paste_exg: float = 0.1
     copy_paste_max_ioa: float = 0.3
+    motion_blur: float = 0.0
+    motion_blur_max_px: int = 12
 
     @classmethod
     def off(cls) -> AugmentConfig:
-        return cls(hsv_h=0, hsv_s=0, hsv_v=0, translate=0, scale=0, fliplr=0, flipud=0, mosaic=0, copy_paste=0)
+        return cls(hsv_h=0, hsv_s=0, hsv_v=0, translate=0, scale=0, fliplr=0, flipud=0, mosaic=0, copy_paste=0,
+                   motion_blur=0)
 
 
 def augment_hsv(image: np.ndarray, rng: np.random.Generator, gain_h: float, gain_s: float,
@@ -76,6 +82,23 @@ def augment_hsv(image: np.ndarray, rng: np.random.Generator, gain_h: float, gain
     lut_v = np.clip(x * r[2], 0, 255).astype(np.uint8)
     hsv = cv2.merge((cv2.LUT(hue, lut_h), cv2.LUT(sat, lut_s), cv2.LUT(val, lut_v)))
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+
+
+def motion_blur(image: np.ndarray, rng: np.random.Generator, max_px: int) -> np.ndarray:
+    """A straight smear of 3 … ``max_px`` pixels at a random angle, mostly along the image's vertical.
+
+    Why: a camera on a moving tractor smears the ground along the direction of travel, which in a forward view
+    runs up the image; real cab video is blurred in most frames while sharp stills are what one labels. Boxes
+    are unchanged (the blur keeps the object's centre; its extent grows by at most half the smear).
+    """
+    length = int(rng.integers(3, max(int(max_px), 3) + 1))
+    angle = np.deg2rad(90.0 + rng.uniform(-35.0, 35.0))
+    kernel = np.zeros((length, length), np.float32)
+    c = (length - 1) / 2.0
+    dx, dy = math.cos(angle) * c, math.sin(angle) * c
+    cv2.line(kernel, (round(c - dx), round(c - dy)), (round(c + dx), round(c + dy)), 1.0, 1, cv2.LINE_AA)
+    kernel /= kernel.sum()
+    return cv2.filter2D(image, -1, kernel, borderType=cv2.BORDER_REFLECT)
 
 
 def flip_lr(image: np.ndarray, xyxy_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

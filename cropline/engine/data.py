@@ -32,6 +32,7 @@ from cropline.engine.augment import (
     flip_lr,
     flip_ud,
     mosaic4,
+    motion_blur,
     random_affine,
 )
 from cropline.errors import InputError
@@ -181,6 +182,8 @@ class DetectionDataset(Dataset):
                                           max_objects=aug.copy_paste_max, exg_threshold=aug.copy_paste_exg,
                                           max_ioa=aug.copy_paste_max_ioa)
         image = augment_hsv(image, rng, aug.hsv_h, aug.hsv_s, aug.hsv_v)
+        if aug.motion_blur and rng.random() < aug.motion_blur:
+            image = motion_blur(image, rng, aug.motion_blur_max_px)
         if rng.random() < aug.fliplr:
             image, xyxy = flip_lr(image, xyxy)
         if rng.random() < aug.flipud:

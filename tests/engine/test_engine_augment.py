@@ -13,6 +13,7 @@ from cropline.engine.augment import (
     flip_lr,
     flip_ud,
     mosaic4,
+    motion_blur,
     random_affine,
 )
 from cropline.engine.data import DetectionDataset, EpochBatchSampler
@@ -84,6 +85,30 @@ def test_hsv_with_zero_gain_is_identity(toy):
     image = toy[0]
     assert np.array_equal(augment_hsv(image, np.random.default_rng(0), 0, 0, 0), image)
     assert not np.array_equal(augment_hsv(image, np.random.default_rng(0), 0.015, 0.7, 0.4), image)
+
+
+def test_motion_blur_smears_along_the_vertical_and_keeps_the_light():
+    image = np.zeros((64, 64, 3), np.uint8)
+    image[32, 32] = 255
+    for seed in range(20):
+        out = motion_blur(image, np.random.default_rng(seed), 12)
+        rows, cols = np.nonzero(out[:, :, 0])
+        assert abs(int(out[:, :, 0].sum()) - 255) <= 12  # the smear's weights sum to one (uint8 rounding aside)
+        assert np.ptp(rows) >= np.ptp(cols) and 2 <= np.ptp(rows) <= 12
+        assert rows.min() <= 32 <= rows.max() and cols.min() <= 32 <= cols.max()
+
+
+def test_motion_blur_is_off_by_default_and_seeded(tmp_path):
+    write_toy_dataset(tmp_path / "toy", train=4, size=64, seed=2)
+    images = sorted((tmp_path / "toy" / "images" / "train").iterdir())
+    plain = DetectionDataset(images, 64, augment=AugmentConfig(), seed=3)
+    off = DetectionDataset(images, 64, augment=AugmentConfig(motion_blur=0.0, motion_blur_max_px=30), seed=3)
+    assert AugmentConfig().motion_blur == 0 and AugmentConfig.off().motion_blur == 0
+    assert np.array_equal(plain[(0, 1)].image, off[(0, 1)].image)  # earlier recipes give the same samples
+    on = DetectionDataset(images, 64, augment=AugmentConfig(motion_blur=1.0), seed=3)
+    again = DetectionDataset(images, 64, augment=AugmentConfig(motion_blur=1.0), seed=3)
+    assert np.array_equal(on[(0, 1)].image, again[(0, 1)].image)
+    assert not np.array_equal(on[(0, 1)].image, plain[(0, 1)].image)
 
 
 def test_samples_depend_only_on_seed_epoch_and_index(tmp_path):
