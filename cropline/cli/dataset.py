@@ -175,16 +175,16 @@ def build_maize_uav(src: Path, out: Path, recipe_path: Path | None, force, progr
 
 
 @dataset.command("build-eye")
-@click.option("--src", default="../shared/data/maize_video", show_default=True,
-              type=click.Path(exists=True, file_okay=False, path_type=Path),
-              help="The folder the label files mirror (frames/*.jpg and the video).")
+@click.option("--src", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="The folder the label files mirror (frames/*.jpg and the video) [default: ../shared/data/"
+                   "maize_video under the working directory, else beside the repository checkout].")
 @click.option("--labels", "labels_dir", type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="Folder of eye-label files [default: the shipped datasets/maize_video_eye].")
 @click.option("--out", default="runs/datasets/maize_video_eye", show_default=True, type=click.Path(path_type=Path),
               help="New folder for the dataset.")
 @force_option
 @progress_option
-def build_eye(src: Path, labels_dir: Path | None, out: Path, force, progress) -> None:
+def build_eye(src: Path | None, labels_dir: Path | None, out: Path, force, progress) -> None:
     """Build a detector dataset from plants boxed by eye on real forward frames.
 
     Each rough box is snapped to the vegetation inside it and each frame is cut below its last fully labelled
@@ -196,8 +196,15 @@ def build_eye(src: Path, labels_dir: Path | None, out: Path, force, progress) ->
       cropline val --weights forward --data runs/datasets/maize_video_eye/dataset.yaml --split test
     """
     from cropline.datasets.eye_labels import build_eye_labelled
-    from cropline.resources import PACKAGE_DATA
+    from cropline.errors import InputError
+    from cropline.resources import CHECKOUT, PACKAGE_DATA
 
+    if src is None:
+        tried = [Path("../shared/data/maize_video"), CHECKOUT.parent / "shared" / "data" / "maize_video"]
+        src = next((p for p in tried if p.is_dir()), None)
+        if src is None:
+            raise InputError("no --src given and no maize_video folder at " + " or ".join(map(str, tried)),
+                             field="--src", hint="pass the folder that holds frames/ and the video")
     report = build_eye_labelled(src, labels_dir or PACKAGE_DATA / "datasets" / "maize_video_eye", out, force=force,
                                 progress=progress)
     click.echo(report.summary())

@@ -150,3 +150,15 @@ def test_shipped_eye_labels_parse():
     assert sum(len(p.xyxy_px) for p in parsed.values()) >= 100
     tests = {name for name, p in parsed.items() if p.split == "test"}
     assert tests == {"frames/1139.txt", "field_rows_856x480_60fps.mp4@0.txt"}
+
+
+def test_cli_build_eye_finds_the_shared_frames_from_any_folder(tmp_path, monkeypatch):
+    from cropline.resources import CHECKOUT
+
+    if not (CHECKOUT.parent / "shared" / "data" / "maize_video" / "frames").is_dir():
+        pytest.skip("needs ../shared/data/maize_video beside the checkout")
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(cli, ["dataset", "build-eye", "--out", "eye", "--no-progress"])
+    assert r.exit_code == 0, r.output
+    spec = load_dataset_yaml(tmp_path / "eye" / "dataset.yaml")
+    assert len(spec.images("test")) == 2 and len(spec.images("train")) == 9
