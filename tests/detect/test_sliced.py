@@ -170,10 +170,11 @@ def test_shipped_forward_model_sees_a_1080p_cab_frame_whole(tmp_path: Path) -> N
     from cropline.cli import cli
 
     runs = {}
-    for mode in ("auto", "on"):
+    for mode in ("auto", "off", "on"):
         out = tmp_path / mode
         r = CliRunner().invoke(cli, ["predict", str(frame), "--weights", "forward", "--slice", mode, "--out",
                                      str(out), "--quiet", "--no-save-images"])
         assert r.exit_code == 0, r.output
         runs[mode] = len(json.loads((out / "detections.json").read_text()))
-    assert runs["auto"] < 200 < runs["on"], runs
+    # auto = off (the whole frame, resized); on cuts it into tiles, where the model sees leaves at 4.6x its scale
+    assert runs["auto"] == runs["off"] and runs["on"] > runs["auto"], runs
