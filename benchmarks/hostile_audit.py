@@ -262,7 +262,17 @@ def build_cases(root: Path) -> list[Case]:
     (mine / "notes.txt").write_text("mine")
     link = root / "link"
     link.symlink_to(mine)
+    eye_src = user / "eye_src"
+    (eye_src / "frames").mkdir(parents=True)
+    cv2.imwrite(str(eye_src / "frames" / "f1.png"), np.full((120, 160, 3), (40, 160, 60), np.uint8))
+    eye_labels = user / "eye_labels"
+    (eye_labels / "frames").mkdir(parents=True)
+    (eye_labels / "frames" / "f1.txt").write_text("v_cut 20\n10 30 80 100\n")
     io_commands = {
+        "dataset build-eye (src)": (["dataset", "build-eye", "--src", str(eye_src), "--labels", str(eye_labels),
+                                     "--no-progress"], eye_src),
+        "dataset build-eye (labels)": (["dataset", "build-eye", "--src", str(eye_src), "--labels",
+                                        str(eye_labels), "--no-progress"], eye_labels),
         "offset": (["offset", str(uvideo), "--quiet", "--no-video"], uvideo),
         "predict": (["predict", str(user / "ds" / "images"), "--weights", str(WEIGHTS)], user / "ds" / "images"),
         "dataset tile": (["dataset", "tile", str(user / "ds"), "--no-progress"], user / "ds"),

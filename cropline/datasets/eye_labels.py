@@ -199,9 +199,10 @@ def build_eye_labelled(src: str | Path, labels_dir: str | Path, out: str | Path,
     from cropline.datasets.boxes import xyxy_px_to_xywhn
     from cropline.datasets.formats import write_yolo_labels
     from cropline.datasets.layout import write_dataset_yaml
-    from cropline.fileio import atomic_dir
+    from cropline.fileio import atomic_dir, check_output
 
     src, labels_dir, out = Path(src), Path(labels_dir), Path(out)
+    check_output(out, inputs=[src, labels_dir], force=force)  # never inside, over or around the frames or labels
     files = sorted(p for p in labels_dir.rglob("*.txt") if p.name != "README.txt")
     if not files:
         raise InputError("no label files (*.txt) in it", path=labels_dir)

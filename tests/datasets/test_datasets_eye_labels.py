@@ -162,3 +162,15 @@ def test_cli_build_eye_finds_the_shared_frames_from_any_folder(tmp_path, monkeyp
     assert r.exit_code == 0, r.output
     spec = load_dataset_yaml(tmp_path / "eye" / "dataset.yaml")
     assert len(spec.images("test")) == 2 and len(spec.images("train")) == 9
+
+
+@pytest.mark.parametrize("where", ["src", "labels", "inside src"])
+def test_build_never_writes_over_or_into_its_inputs(tmp_path, where):
+    src = _src(tmp_path)
+    labels = tmp_path / "labels"
+    _write(labels / "frames" / "f1.txt", "10 10 50 50\n")
+    out = {"src": src, "labels": labels, "inside src": src / "out"}[where]
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    with pytest.raises(InputError, match="input"):
+        build_eye_labelled(src, labels, out, force=True, progress=False)
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
