@@ -322,6 +322,20 @@ class RealSenseSource(FrameSource):
         self.pipeline.stop()
 
 
+def read_video_frame(path: str | Path, index: int) -> np.ndarray | None:
+    """Frame ``index`` (from 0) of a video file as decoded by OpenCV, or ``None`` when it cannot be read.
+
+    One seek and one read; for calibration views and labelled frames named by their index, not for playback.
+    """
+    cap = cv2.VideoCapture(str(path))
+    try:
+        cap.set(cv2.CAP_PROP_POS_FRAMES, int(index))
+        ok, image = cap.read()
+    finally:
+        cap.release()
+    return image if ok else None
+
+
 def open_source(spec: str, *, fps: float | None = None, max_frames: int | None = None) -> FrameSource:
     """Open ``spec``: a video file, an image folder, a camera index (``0``) or device (``/dev/video0``), or
     ``realsense[:SERIAL]``.

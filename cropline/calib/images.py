@@ -111,13 +111,10 @@ def load_view_grey(name: str) -> np.ndarray:
     """The grey image behind a view name from :func:`iter_grey_images` (``path`` or ``path#frameNNNNN``)."""
     if "#frame" not in name:
         return read_grey(name)
+    from cropline.sources import read_video_frame
+
     path, frame = name.rsplit("#frame", 1)
-    cap = cv2.VideoCapture(path)
-    try:
-        cap.set(cv2.CAP_PROP_POS_FRAMES, int(frame))
-        ok, image = cap.read()
-    finally:
-        cap.release()
-    if not ok:
+    image = read_video_frame(path, int(frame))
+    if image is None:
         raise InputError(f"frame {int(frame)} could not be read", path=path)
     return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)

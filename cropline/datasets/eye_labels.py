@@ -150,19 +150,16 @@ def crops(image_bgr: np.ndarray, boxes_xyxy_px: np.ndarray, v_cut_px: int, *,
 
 def _source_image(src: Path, rel: Path, label_path: Path) -> np.ndarray:
     """The frame a label file names (module docstring): an image beside the mirrored path or a video frame."""
+    from cropline.sources import read_video_frame
+
     name = rel.name[: -len(".txt")]
     if "@" in name and name.rsplit("@", 1)[1].isdigit():
         video, index = name.rsplit("@", 1)
         vpath = src / rel.parent / video
         if not vpath.is_file():
             raise InputError(f"the video {vpath} it labels does not exist", path=label_path)
-        cap = cv2.VideoCapture(str(vpath))
-        try:
-            cap.set(cv2.CAP_PROP_POS_FRAMES, int(index))
-            ok, frame = cap.read()
-        finally:
-            cap.release()
-        if not ok:
+        frame = read_video_frame(vpath, int(index))
+        if frame is None:
             raise InputError(f"{vpath} has no frame {index}", path=label_path)
         return frame
     for suffix in IMAGE_SUFFIXES:
