@@ -166,15 +166,6 @@ def crbd_report(weights: str) -> dict:
     return out
 
 
-def centre_scores(det_xyxy: np.ndarray, truth_xyxy: np.ndarray) -> dict:
-    """Recall: labelled plants holding a detection's centre; precision: detections whose centre is in a plant."""
-    c = (det_xyxy[:, :2] + det_xyxy[:, 2:]) / 2
-    inside = ((c[:, None, 0] >= truth_xyxy[None, :, 0]) & (c[:, None, 0] <= truth_xyxy[None, :, 2])
-              & (c[:, None, 1] >= truth_xyxy[None, :, 1]) & (c[:, None, 1] <= truth_xyxy[None, :, 3]))
-    return {"plants": len(truth_xyxy), "boxes": len(det_xyxy),
-            "plants_found": int(inside.any(axis=0).sum()), "boxes_on_plants": int(inside.any(axis=1).sum())}
-
-
 def eye_report(weights: dict[str, str], labels_dir: Path, src: Path, dataset: Path | None) -> dict:
     """The eye-labelled real test frames (split ``test``), per model and for the classical detector.
 
@@ -182,29 +173,24 @@ def eye_report(weights: dict[str, str], labels_dir: Path, src: Path, dataset: Pa
     frame's ``v_cut`` are scored. ``cut``: the frame cut at ``v_cut`` first, as the training images are. With
     ``dataset`` (the ``cropline dataset build-eye`` folder), also ``cropline val``'s mAP on its cut test frames.
     """
-    from cropline.datasets.eye_labels import _source_image, read_eye_labels, snap_to_vegetation
+    from cropline.datasets.eye_labels import centre_hits, labelled_frames
     from cropline.engine.val import run_val
 
-    frames = []
-    for path in sorted(labels_dir.rglob("*.txt")):
-        lab = read_eye_labels(path)
-        if lab.split == "test":
-            image = _source_image(src, path.relative_to(labels_dir), path)
-            frames.append((path.relative_to(labels_dir).as_posix(), image, lab, snap_to_vegetation(image, lab)))
-    out: dict = {"frames": [f[0] for f in frames], "plants": int(sum(len(f[3]) for f in frames))}
+    frames = list(labelled_frames(src, labels_dir, split="test"))
+    out: dict = {"frames": [f.name for f in frames], "plants": int(sum(len(f.plants_xyxy_px) for f in frames))}
     for name, w in {**weights, "classical": "classical"}.items():
         det = detector(w)
         entry: dict = {}
         for mode in ("full", "cut"):
             per = {}
-            for rel, image, lab, truth in frames:
-                if mode == "full":
-                    xyxy = det(image).xyxy_px
-                    xyxy = xyxy[(xyxy[:, 1] + xyxy[:, 3]) / 2 >= lab.v_cut_px]
+            for f in frames:
+                v = f.labels.v_cut_px
+                if mode == "full":  # the whole frame; only centres in the labelled rows count
+                    per[f.name] = centre_hits(det(f.image_bgr).xyxy_px, f.plants_xyxy_px, v_min_px=v)
                 else:
-                    xyxy = det(np.ascontiguousarray(image[lab.v_cut_px:])).xyxy_px + [0, lab.v_cut_px, 0, lab.v_cut_px]
-                per[rel] = centre_scores(xyxy, truth)
-            tot = {k: sum(v[k] for v in per.values()) for k in ("plants", "boxes", "plants_found", "boxes_on_plants")}
+                    xyxy = det(np.ascontiguousarray(f.image_bgr[v:])).xyxy_px + [0, v, 0, v]
+                    per[f.name] = centre_hits(xyxy, f.plants_xyxy_px)
+            tot = {k: sum(p[k] for p in per.values()) for k in ("plants", "boxes", "plants_found", "boxes_on_plants")}
             entry[mode] = {"centre_recall": tot["plants_found"] / max(tot["plants"], 1),
                            "centre_precision": tot["boxes_on_plants"] / max(tot["boxes"], 1),
                            "boxes": tot["boxes"], "per_frame": per}

@@ -173,6 +173,63 @@ def _source_image(src: Path, rel: Path, label_path: Path) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class LabelledFrame:
+    """One labelled frame, ready to score or to cut: the frame, its labels and the snapped plant boxes.
+
+    Attributes:
+        name: the label file's path under the labels folder (``frames/548.txt``).
+        image_bgr: the full frame.
+        labels: the label file as written.
+        plants_xyxy_px: ``(M, 4)`` the plants, snapped and clipped (:func:`snap_to_vegetation`), full-frame pixels.
+    """
+
+    name: str
+    image_bgr: np.ndarray
+    labels: EyeLabels
+    plants_xyxy_px: np.ndarray
+
+
+def label_files(labels_dir: str | Path) -> list[Path]:
+    """The label files under ``labels_dir``, sorted; :class:`InputError` when there are none."""
+    labels_dir = Path(labels_dir)
+    files = sorted(p for p in labels_dir.rglob("*.txt") if p.name != "README.txt")
+    if not files:
+        raise InputError("no label files (*.txt) in it", path=labels_dir)
+    return files
+
+
+def labelled_frames(src: str | Path, labels_dir: str | Path, *, split: str | None = None) -> Iterator[LabelledFrame]:
+    """Every labelled frame under ``labels_dir`` (or those of one ``split``), its image read from ``src``."""
+    src, labels_dir = Path(src), Path(labels_dir)
+    for path in label_files(labels_dir):
+        labels = read_eye_labels(path)
+        if split is not None and labels.split != split:
+            continue
+        rel = path.relative_to(labels_dir)
+        image = _source_image(src, rel, path)
+        if not 0 <= labels.v_cut_px < image.shape[0] - 1:
+            raise InputError(f"v_cut {labels.v_cut_px} is outside the image's {image.shape[0]} rows", path=path)
+        yield LabelledFrame(rel.as_posix(), image, labels, snap_to_vegetation(image, labels))
+
+
+def centre_hits(det_xyxy_px: np.ndarray, plants_xyxy_px: np.ndarray, *, v_min_px: float = 0.0) -> dict[str, int]:
+    """Detections against eye-labelled plants by box centre (the eye boxes are too rough for an IoU test).
+
+    Only detections whose centre lies at or below image row ``v_min_px`` count (the labelled rows). Returns
+    ``plants``, ``boxes``, ``plants_found`` (plants holding a detection's centre: recall's numerator) and
+    ``boxes_on_plants`` (detections whose centre lies in a plant: precision's numerator).
+    """
+    det = np.asarray(det_xyxy_px, dtype=np.float64).reshape(-1, 4)
+    plants = np.asarray(plants_xyxy_px, dtype=np.float64).reshape(-1, 4)
+    c = (det[:, :2] + det[:, 2:]) / 2
+    c = c[c[:, 1] >= v_min_px]
+    inside = ((c[:, None, 0] >= plants[None, :, 0]) & (c[:, None, 0] <= plants[None, :, 2])
+              & (c[:, None, 1] >= plants[None, :, 1]) & (c[:, None, 1] <= plants[None, :, 3]))
+    return {"plants": len(plants), "boxes": len(c), "plants_found": int(inside.any(axis=0).sum()),
+            "boxes_on_plants": int(inside.any(axis=1).sum())}
+
+
+@dataclass(frozen=True)
 class EyeBuildReport:
     """What :func:`build_eye_labelled` wrote: frames, images and boxes per split."""
 
@@ -200,27 +257,22 @@ def build_eye_labelled(src: str | Path, labels_dir: str | Path, out: str | Path,
 
     src, labels_dir, out = Path(src), Path(labels_dir), Path(out)
     check_output(out, inputs=[src, labels_dir], force=force)  # never inside, over or around the frames or labels
-    files = sorted(p for p in labels_dir.rglob("*.txt") if p.name != "README.txt")
-    if not files:
-        raise InputError("no label files (*.txt) in it", path=labels_dir)
+    n_files = len(label_files(labels_dir))
     frames = dict.fromkeys(SPLITS, 0)
     images = dict.fromkeys(SPLITS, 0)
     boxes = dict.fromkeys(SPLITS, 0)
     drawn = 0
     with atomic_dir(out, force=force) as tmp:
-        for path in tqdm(files, desc="eye labels", unit="frame", disable=not progress):
-            rel = path.relative_to(labels_dir)
-            labels = read_eye_labels(path)
-            image = _source_image(src, rel, path)
-            if not 0 <= labels.v_cut_px < image.shape[0] - 1:
-                raise InputError(f"v_cut {labels.v_cut_px} is outside the image's {image.shape[0]} rows", path=path)
-            snapped = snap_to_vegetation(image, labels)
+        for frame in tqdm(labelled_frames(src, labels_dir), total=n_files, desc="eye labels", unit="frame",
+                          disable=not progress):
+            labels = frame.labels
             drawn += len(labels.xyxy_px)
-            stem = "_".join(rel.with_suffix("").parts).replace("@", "_f")
+            stem = "_".join(Path(frame.name).with_suffix("").parts).replace("@", "_f")
             for folder in ("images", "labels"):
                 (tmp / folder / labels.split).mkdir(parents=True, exist_ok=True)
             frames[labels.split] += 1
-            for tag, crop, bb in crops(image, snapped, labels.v_cut_px, halves=labels.split == "train"):
+            for tag, crop, bb in crops(frame.image_bgr, frame.plants_xyxy_px, labels.v_cut_px,
+                                       halves=labels.split == "train"):
                 name = f"{stem}_{tag}"
                 if not cv2.imwrite(str(tmp / "images" / labels.split / f"{name}.png"), crop):
                     raise InputError("could not write a crop", path=tmp / "images" / labels.split / f"{name}.png")

@@ -54,28 +54,19 @@ def test_forward_model_finds_plants_the_drone_model_misses() -> None:
 def test_forward_model_finds_the_real_plants_boxed_by_eye() -> None:
     """The held-out real frames of datasets/maize_video_eye (47 plants): most plants get a box centre, and most box
     centres lie on a plant (the session-4 weights, trained on synthetic views only, found 49 %)."""
-    from cropline.datasets.eye_labels import _source_image, read_eye_labels, snap_to_vegetation
+    from cropline.datasets.eye_labels import centre_hits, labelled_frames
     from cropline.detect.factory import build_detector
     from cropline.resources import PACKAGE_DATA
 
     src = REPO.parent / "shared" / "data" / "maize_video"
     if not (FORWARD.is_file() and (src / "frames").is_dir()):
         pytest.skip("needs the shipped weights and ../shared/data/maize_video")
-    labels = PACKAGE_DATA / "datasets" / "maize_video_eye"
     det = build_detector("forward", conf=0.25)
     found = plants = on_plant = boxes = 0
-    for path in sorted(labels.rglob("*.txt")):
-        lab = read_eye_labels(path)
-        if lab.split != "test":
-            continue
-        image = _source_image(src, path.relative_to(labels), path)
-        truth = snap_to_vegetation(image, lab)
-        xyxy = det(image).xyxy_px
-        c = (xyxy[:, :2] + xyxy[:, 2:]) / 2
-        c = c[c[:, 1] >= lab.v_cut_px]  # only the labelled rows are scored
-        inside = ((c[:, None, 0] >= truth[None, :, 0]) & (c[:, None, 0] <= truth[None, :, 2])
-                  & (c[:, None, 1] >= truth[None, :, 1]) & (c[:, None, 1] <= truth[None, :, 3]))
-        found, plants = found + int(inside.any(axis=0).sum()), plants + len(truth)
-        on_plant, boxes = on_plant + int(inside.any(axis=1).sum()), boxes + len(c)
+    for f in labelled_frames(src, PACKAGE_DATA / "datasets" / "maize_video_eye", split="test"):
+        # only the labelled rows are scored
+        hits = centre_hits(det(f.image_bgr).xyxy_px, f.plants_xyxy_px, v_min_px=f.labels.v_cut_px)
+        found, plants = found + hits["plants_found"], plants + hits["plants"]
+        on_plant, boxes = on_plant + hits["boxes_on_plants"], boxes + hits["boxes"]
     assert plants == 47
     assert found / plants > 0.7 and on_plant / boxes > 0.8, (found, plants, on_plant, boxes)
