@@ -187,12 +187,16 @@ def _draw_straw(img: np.ndarray, rng: np.random.Generator, spec: TextureSpec, te
     patches); strand centres are rejection-sampled from it.
     """
     h, w = img.shape[:2]
+    if n_strands <= 0:  # a bare field (straw_cover 0): nothing to draw, and no empty arrays to reduce below
+        return
     cand = int(n_strands / max(float(density.mean()), 1e-3) * 1.1) + 16
     x = rng.random(cand) * w
     y = rng.random(cand) * h
     keep = rng.random(cand) < density[np.minimum(y.astype(int), h - 1), np.minimum(x.astype(int), w - 1)]
     x, y = x[keep][:n_strands], y[keep][:n_strands]
     n = len(x)
+    if n == 0:
+        return
     lo, hi = spec.straw_length_mm
     length_px = np.exp(rng.uniform(math.log(lo), math.log(hi), n)) / texel_mm
     # Straw lies mostly along the direction of the previous harvest (the rows), with a wide spread.

@@ -255,3 +255,17 @@ def test_parts_far_outside_the_view_are_not_folded_back_into_it() -> None:
     assert np.allclose(uv, model.tractor_to_pixel(inside), atol=1e-6)
     beside = np.array([[3000.0, 300.0, 200.0]])  # next to the camera, far outside the view
     assert np.isnan(painter.project(beside)[0]).all() and np.isnan(model.tractor_to_pixel(beside)).all()
+
+
+@pytest.mark.parametrize("straw_cover", [0.0, 1e-6])
+def test_a_bare_field_without_straw_renders(straw_cover):
+    """``straw_cover`` 0 (bare soil) used to crash the texture (a reduction over no strands)."""
+    from dataclasses import replace
+
+    spec = small_spec(texture=replace(SMALL_TEXTURE, straw_cover=straw_cover))
+    frame = FieldScene(spec, PAPER).render(0.0, 500.0, 0.0)
+    straw = FieldScene(small_spec(), PAPER).render(0.0, 500.0, 0.0)
+    soil = frame.image_bgr[300:].astype(np.float64)
+    # no bright straw strands: the soil is darker and more even than the default field's
+    assert soil.mean() < straw.image_bgr[300:].mean() - 10
+    assert frame.n_maize_visible() > 50
