@@ -95,14 +95,39 @@ def evidence_confidence(quality: float, n_target: int, n_neighbours: int, agreem
     return float(quality * support * (0.5 + 0.5 * agreement * neighbours))
 
 
+#: A fit whose rows gather no more of the points than this above chance (:attr:`RowFit.row_contrast`) is a pattern
+#: laid over noise: confidence 0. From ``ROWS_CONTRAST`` on the rows are believed in full; linear between.
+#: Per frame on rendered drives (docs/rows.md, "Rows that are not there"): 0.43 and more on 32 benchmark drives
+#: (straight and curved, flat to 300 mm plants) and 0.42 with 8 weeds/m²; 0.10–0.72 at growth stage V6, whose
+#: leaves fill the rows; 0.00–0.29 (median 0.11) at stage V1, seedlings of a few pixels among specks and weeds of
+#: their size, whose offsets were off by 300 mm at the median; 0.00–0.2 for 450 mm rows fitted as 600 mm.
+NO_ROWS_CONTRAST = 0.10
+ROWS_CONTRAST = 0.25
+
+
+def structure_factor(row_contrast: float) -> float:
+    """``0 … 1`` from a fit's :attr:`~cropline.rows.fit.RowFit.row_contrast` (see :data:`NO_ROWS_CONTRAST`);
+    1 when it is unknown (NaN)."""
+    if not math.isfinite(row_contrast):
+        return 1.0
+    return float(min(max((row_contrast - NO_ROWS_CONTRAST) / (ROWS_CONTRAST - NO_ROWS_CONTRAST), 0.0), 1.0))
+
+
 def fit_confidence(fit: RowFit, cfg: RowFitConfig, eval_y_mm: float = 0.0, centre: FittedRow | None = None) -> float:
-    """:func:`evidence_confidence` of a ground-plane row fit (0 without a target row).
+    """:func:`evidence_confidence` of a ground-plane row fit (0 without a target row), times its
+    :func:`structure_factor`.
 
     ``quality`` is the target row's residual term ``exp(−(rms/(0.15·spacing))²)`` (0 for an unknown residual),
     neighbours are the rows ±1, and their spacing agreement is measured at ``eval_y_mm`` (the implement's forward
     position, where the offset is taken). ``centre``: the target row when it is not among the fit's rows (a gap
     in it, :func:`gap_centre`): its neighbours then stand in for its plants at half weight, and without plants of
     its own it keeps at most half the confidence, as a row without neighbours does.
+
+    The structure factor is why a fit over points without rows gets no confidence. The residual and support
+    terms cannot see it: a comb laid over random points keeps a residual of about ``inlier_mm/√3`` (quality 0.86
+    at the defaults) and as many plants as there are points. Only the share of the points that gathers on the rows
+    tells them apart (:func:`cropline.rows.fit.row_contrast`). Without the factor such fits reported 0.2–0.6, the
+    filter acquired them and, fed back its own heading as the fit's slope prior, tracked a drifting phantom.
     """
     centre = fit.centre if centre is None else centre
     if centre is None:
@@ -112,15 +137,16 @@ def fit_confidence(fit: RowFit, cfg: RowFitConfig, eval_y_mm: float = 0.0, centr
     quality = math.exp(-((rms / (0.15 * s)) ** 2)) if math.isfinite(rms) else 0.0
     neighbours = [r for r in fit.rows if abs(r.index) == 1]
     n_nb = sum(int(r.n_points) for r in neighbours)
+    structure = structure_factor(fit.row_contrast)
     if centre.n_points == 0:
-        return evidence_confidence(quality, n_nb / 2, 0)
+        return evidence_confidence(quality, n_nb / 2, 0) * structure
     agreement = 1.0
     if neighbours:
         x0 = float(centre.line.x_at(eval_y_mm))
         terms = [math.exp(-(((float(r.line.x_at(eval_y_mm)) - x0) * r.index - s) / (0.15 * s)) ** 2)
                  for r in neighbours]
         agreement = sum(terms) / len(terms)
-    return evidence_confidence(quality, int(centre.n_points), n_nb, agreement)
+    return evidence_confidence(quality, int(centre.n_points), n_nb, agreement) * structure
 
 
 def gap_centre(fit: RowFit) -> FittedRow | None:

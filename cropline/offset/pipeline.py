@@ -18,7 +18,7 @@ from cropline.detect.base import Detections, Detector
 from cropline.geometry.camera import CameraModel
 from cropline.offset.filter import FilterConfig, FilterOutput, OffsetFilter
 from cropline.offset.measure import OffsetMeasurement, measure_offset
-from cropline.rows.fit import UNASSIGNED, FitMethod, RowFit, RowFitConfig, fit_rows
+from cropline.rows.fit import UNASSIGNED, FitMethod, RowFit, RowFitConfig, fit_rows, row_contrast
 from cropline.rows.ground_map import GroundMap
 from cropline.rows.height import HeightEstimate, HeightTracker, estimate_point_height, shift_points_to_height
 from cropline.rows.odometry import turn_between
@@ -287,8 +287,12 @@ class OffsetPipeline:
             if both.centre is None:  # keep the frame's own fit; the map points take no part
                 return dataclasses.replace(own, row_index=np.concatenate((own.row_index, np.full(n_map, UNASSIGNED))),
                                            inlier=np.concatenate((own.inlier, np.zeros(n_map, bool))))
+            # and the rows' contrast on the frame's own points: the map's few points behind the view span too short
+            # a distance to fix a heading, so a comb fitted through them alone gathers them at any heading (tiny
+            # seedlings among weeds: 0.24 with them where the frame's points gave 0.0–0.12 at every range)
             return dataclasses.replace(both, curvature_data_1pm=own.curvature_data_1pm,
-                                       curvature_data_std_1pm=own.curvature_data_std_1pm)
+                                       curvature_data_std_1pm=own.curvature_data_std_1pm,
+                                       row_contrast=row_contrast(p.xy_tractor_mm, p.weight, both, cfg.row))
 
         result = fit(pts)
         tracker = self.height_tracker

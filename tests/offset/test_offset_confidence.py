@@ -96,3 +96,18 @@ def test_one_plant_is_not_trusted() -> None:
     assert r.image_rows is not None and r.image_rows.confidence > 0.9  # what used to be reported
     assert r.measurement is not None and r.measurement.confidence < HANDOFF_MIN_CONFIDENCE
     assert r.output.state == "lost"  # too weak to acquire
+
+
+def test_structure_factor_ramps_from_no_rows_to_rows() -> None:
+    from dataclasses import replace
+
+    from cropline.offset.measure import NO_ROWS_CONTRAST, ROWS_CONTRAST, structure_factor
+
+    assert structure_factor(0.0) == structure_factor(NO_ROWS_CONTRAST) == 0.0
+    assert structure_factor(ROWS_CONTRAST) == structure_factor(1.0) == 1.0
+    assert structure_factor((NO_ROWS_CONTRAST + ROWS_CONTRAST) / 2) == pytest.approx(0.5)
+    assert structure_factor(math.nan) == 1.0  # a fit that did not measure it (built by hand) keeps its confidence
+    cfg = RowFitConfig()
+    normal = _fit(_row(-1, 25), _row(0, 25), _row(1, 25))
+    assert fit_confidence(replace(normal, row_contrast=0.05), cfg) == 0.0
+    assert fit_confidence(replace(normal, row_contrast=0.7), cfg) == fit_confidence(normal, cfg)

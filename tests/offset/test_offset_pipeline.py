@@ -139,3 +139,33 @@ def test_points_from_another_source_run_the_same_stages() -> None:
     assert np.sqrt(np.mean(np.square(errs))) < 10.0
     empty = by_points.process_points(a.points.subset(np.zeros(len(a.points), bool)), 2.0, 60)
     assert empty.status == "no_plants" and empty.output.state == "coasting"
+
+
+@pytest.mark.parametrize("ground_map", [False, True])
+def test_points_without_rows_give_no_offset_while_weedy_rows_still_track(ground_map: bool) -> None:
+    """Seedlings too small to tell from the weeds around them (growth stage V1 on a rendered drive: offsets 300 mm
+    off at the median, reported as "tracking") look to the pipeline like points scattered over the field. A row
+    fit lays its comb over them anyway; the offset must be absent, not a drifting guess. The same number of weeds
+    around real rows leaves the rows tracked."""
+    from cropline.rows.ground_map import DEFAULT_LENGTH_MM
+
+    rng = np.random.default_rng(7)
+    scatter = np.column_stack((rng.uniform(-2500, 2500, 6000), rng.uniform(0, 60_000, 6000)))
+    weedy = np.vstack((_field(seed=7, weeds=0), scatter[:1400]))  # about as many weeds as plants
+    cfg = PipelineConfig(anchor="bottom", speed_mps=0.625 * 2,
+                         ground_map_mm=DEFAULT_LENGTH_MM if ground_map else 0.0, ground_map_yaw="points")
+    for name, plants in (("scatter", scatter), ("weedy rows", weedy)):
+        det = ProjectedPlants(plants)
+        pipe = OffsetPipeline(det, MODEL, cfg)
+        states, errs = [], []
+        for i in range(90):
+            t = i / 30
+            det.pose = (40.0, 1250.0 * t, 0.0)
+            out = pipe.process(SOIL, t, i).output
+            states.append(out.state)
+            if out.state == "tracking":
+                errs.append(out.offset_mm - offset_from_field_pose(40.0, 0.0))
+        if name == "scatter":
+            assert states.count("lost") == 90, states
+        else:
+            assert states.count("tracking") >= 80 and np.sqrt(np.mean(np.square(errs))) < 15.0

@@ -226,3 +226,30 @@ def test_a_target_row_without_plants_is_no_row_not_its_neighbour(method: str, x0
     assert 0 not in by_index
     for k, x in by_index.items():
         assert x == pytest.approx(x0 + 600.0 * k, abs=20.0), (k, x)
+
+
+@pytest.mark.parametrize("method", FIT_METHODS)
+def test_row_contrast_tells_rows_from_a_comb_laid_over_scatter(method: str) -> None:
+    """Every fit finds rows in scattered points, with a residual and a support a real fit could have; only the
+    share of the points near the rows (``row_contrast``) tells them apart. Rows under heavy weeds stay well above
+    the confidence ramp (``NO_ROWS_CONTRAST`` … ``ROWS_CONTRAST``); scatter, and rows fitted at the wrong spacing,
+    fall below it."""
+    from cropline.offset.measure import NO_ROWS_CONTRAST, ROWS_CONTRAST
+
+    rows = _field(40.0, 2.0, weeds=0, seed=5)
+    weedy = _field(40.0, 2.0, weeds=len(rows), seed=5)  # as many weeds as plants
+    rng = np.random.default_rng(5)
+    scatter = np.column_stack((rng.uniform(-1500, 1500, len(weedy)), rng.uniform(1500, 9000, len(weedy))))
+    fits = {name: fit_rows(xy, method=method) for name, xy in (("rows", rows), ("weedy", weedy),
+                                                                  ("scatter", scatter))}
+    assert fits["scatter"].rows and fits["scatter"].centre is not None  # the comb always lands somewhere
+    if method in ("joint", "ransac"):  # the robust fits: ≈ inlier_mm/√3, about what a real row's plants give
+        assert fits["scatter"].centre.rms_mm < 45.0
+    contrast = {name: fit.row_contrast for name, fit in fits.items()}
+    assert contrast["rows"] > 0.9
+    assert contrast["weedy"] > ROWS_CONTRAST + 0.15
+    assert contrast["scatter"] < NO_ROWS_CONTRAST
+    # 450 mm rows fitted as 600 mm: a pattern that fits one row in three
+    wrong = _field(40.0, 2.0, weeds=0, spacing=450.0, rows=range(-3, 4), seed=5)
+    assert fit_rows(wrong, method=method).row_contrast < ROWS_CONTRAST
+    assert math.isnan(fit_rows(rows[:2], method=method).row_contrast)  # too few points: no rows, no contrast
