@@ -81,8 +81,7 @@ def letterbox(image: np.ndarray, new_hw: tuple[int, int] | int = 640, *, scale_u
         scale = min(scale, 1.0)
     new_w, new_h = round(w * scale), round(h * scale)
     if (new_w, new_h) != (w, h):
-        interp = cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA
-        image = cv2.resize(image, (new_w, new_h), interpolation=interp)
+        image = resize_image(image, (new_w, new_h))
     if stride:
         new_hw = _stride_padded_hw((new_h, new_w), new_hw, stride)
     dw, dh = (new_hw[1] - new_w) / 2, (new_hw[0] - new_h) / 2
@@ -90,6 +89,32 @@ def letterbox(image: np.ndarray, new_hw: tuple[int, int] | int = 640, *, scale_u
     bottom, right = new_hw[0] - new_h - top, new_hw[1] - new_w - left
     padded = cv2.copyMakeBorder(image, top, bottom, left, right, cv2.BORDER_CONSTANT, value=(pad_value,) * 3)
     return Letterbox(padded, scale, np.array([left, top], dtype=np.float64), (h, w))
+
+
+def resize_image(image: np.ndarray, new_wh: tuple[int, int]) -> np.ndarray:
+    """``image`` resized to ``new_wh`` for a network: bilinear up, area-averaged down, fast.
+
+    OpenCV's ``INTER_AREA`` is the right filter for shrinking (each output pixel the mean of the input pixels under
+    it, so fine texture does not alias), but by a non-integer factor it takes its slow general path: 1.7 ms for an
+    856×480 frame at 416 px, 5.7 ms for 1080p, against 0.2 ms for ``INTER_LINEAR``. Here a shrink by ``1/s ≥ 2``
+    is an ``INTER_AREA`` by the whole factor ``f = ⌊1/s⌋`` (its fast path: exact f×f means) and then
+    ``INTER_LINEAR`` for the rest, a factor ``f·s`` in ``(2/3, 1]`` that aliases little: 0.2 ms at 856×480, 2.3 ms
+    at 1080p. A shrink by less than 2 keeps ``INTER_AREA`` itself (linear alone would skip input pixels there).
+    The result is not bit-identical to ``INTER_AREA`` (mean difference ~2 counts on the real maize video, as the
+    two sample the same scene on slightly different grids); detections were checked to match (docs/performance.md).
+    """
+    h, w = image.shape[:2]
+    if new_wh[0] >= w and new_wh[1] >= h:
+        return cv2.resize(image, new_wh, interpolation=cv2.INTER_LINEAR)
+    factor = int(min(w / new_wh[0], h / new_wh[1]))
+    if factor < 2:
+        return cv2.resize(image, new_wh, interpolation=cv2.INTER_AREA)
+    if w % factor or h % factor:  # the whole-factor path needs whole blocks: drop the last partial ones
+        image = image[:h - h % factor, :w - w % factor]
+    small = cv2.resize(image, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
+    if small.shape[1::-1] == tuple(new_wh):
+        return small
+    return cv2.resize(small, new_wh, interpolation=cv2.INTER_LINEAR)
 
 
 def _stride_padded_hw(resized_hw: tuple[int, int], target_hw: tuple[int, int], stride: int) -> tuple[int, int]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -13,6 +14,7 @@ from cropline.detect.nms import (
     nms,
     postprocess,
     rect_input_hw,
+    resize_image,
     to_input_array,
 )
 
@@ -27,6 +29,37 @@ def test_letterbox_shape_and_round_trip():
     back = lb.to_original_xyxy(xyxy * lb.scale + np.tile(lb.pad_input_px, 2))
     assert np.allclose(back, xyxy)
     assert (lb.image[:32] == 114).all() and (lb.image[64:] == 114).all()
+
+
+@pytest.mark.parametrize(("frame_hw", "new_wh", "period"), [((480, 856), (416, 233), 2), ((1080, 1920), (416, 234), 3)])
+def test_resize_image_averages_fine_texture_like_area(frame_hw, new_wh, period):
+    """A shrink by 2.06 or 4.6 (the real video and a 1080p camera at 416 px): stripes one or two pixels wide come out
+    as the grey INTER_AREA makes of them, where INTER_LINEAR alone samples a few columns and aliases them into
+    bands (std 74–85 counts)."""
+    image = np.zeros((*frame_hw, 3), np.uint8)
+    image[:, ::period] = 255
+    ours = resize_image(image, new_wh).astype(np.float64)
+    area = cv2.resize(image, new_wh, interpolation=cv2.INTER_AREA).astype(np.float64)
+    linear = cv2.resize(image, new_wh, interpolation=cv2.INTER_LINEAR).astype(np.float64)
+    assert ours.shape == area.shape
+    assert abs(ours.mean() - area.mean()) < 1.0
+    assert ours.std() < area.std() + 2.0 < linear.std() / 3
+
+
+def test_resize_image_is_exactly_opencv_where_that_is_fast():
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, (480, 856, 3), dtype=np.uint8)
+    # a whole factor: OpenCV's exact block means
+    assert np.array_equal(resize_image(image, (428, 240)), cv2.resize(image, (428, 240), interpolation=cv2.INTER_AREA))
+    # a shrink by less than 2 stays INTER_AREA; an enlargement is INTER_LINEAR
+    assert np.array_equal(resize_image(image, (640, 359)), cv2.resize(image, (640, 359), interpolation=cv2.INTER_AREA))
+    assert np.array_equal(resize_image(image, (1000, 561)),
+                          cv2.resize(image, (1000, 561), interpolation=cv2.INTER_LINEAR))
+    # otherwise close to INTER_AREA on natural texture (smoothed noise), never far on any pixel
+    smooth = cv2.GaussianBlur(image, (0, 0), 2.0)
+    diff = np.abs(resize_image(smooth, (416, 233)).astype(int) - cv2.resize(smooth, (416, 233),
+                                                                           interpolation=cv2.INTER_AREA).astype(int))
+    assert diff.mean() < 1.5 and diff.max() <= 12
 
 
 def test_nms_backends_agree_and_are_class_aware():
