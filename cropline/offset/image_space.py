@@ -28,7 +28,7 @@ import numpy as np
 
 from cropline.detect.base import Detections, Detector
 from cropline.offset.filter import FilterConfig, OffsetFilter
-from cropline.offset.measure import OffsetMeasurement, evidence_confidence
+from cropline.offset.measure import OffsetMeasurement, evidence_confidence, structure_factor
 from cropline.offset.pipeline import (
     NO_PLANTS,
     NO_ROWS,
@@ -62,12 +62,49 @@ def plants_on_rows(rows: ImageRows, centers_uv_px: np.ndarray) -> tuple[int, int
     return int(np.sum(on & (k == 0))), int(np.sum(on & (np.abs(k) == 1))), float(on.sum() / len(c))
 
 
+#: The rows' contrast (:func:`image_row_contrast`) counts a plant centre within this fraction of the local spacing
+#: as on a row: random centres land there with probability ``2 ×`` this.
+CONTRAST_BAND_FRACTION = 0.2
+
+
+def image_row_contrast(rows: ImageRows, centers_uv_px: np.ndarray) -> float:
+    """The image-space counterpart of :func:`cropline.rows.fit.row_contrast`: the share of plant centres within
+    :data:`CONTRAST_BAND_FRACTION` of the local spacing of a fitted row, against the ``2 ×`` that fraction that
+    random centres give, rescaled to ``[0, 1]`` (NaN without centres in the rows' range).
+
+    The agreement term of :func:`image_rows_confidence` counts a centre within 0.35 of the spacing, where random
+    centres land 70 % of the time, so it could not tell rows from scatter. Per frame, ``cropline offset`` without
+    a calibration: 0.54–0.79 on a rendered drive (the paper's D435), 0.06–0.53 (median 0.41) on the real maize
+    video with the classical detector (blurred frames, leaf fragments around the rows), −0.11–0.17 at growth
+    stage V1 (seedlings of a few pixels among weeds of their size)."""
+    c = np.asarray(centers_uv_px, dtype=np.float64).reshape(-1, 2)
+    if len(c) == 0:
+        return math.nan
+    h = len(rows.center_u_px)
+    finite = np.isfinite(c).all(axis=1)
+    v = np.clip(np.where(finite, c[:, 1], 0).astype(np.int64), 0, h - 1)
+    d = rows.spacing_px[v]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = (c[:, 0] - rows.center_u_px[v]) / d
+    ok = finite & np.isfinite(r) & (d > 0)
+    if not ok.any():
+        return math.nan
+    f0 = 2.0 * CONTRAST_BAND_FRACTION
+    share = float(np.mean(np.abs(r[ok] - np.round(r[ok])) < CONTRAST_BAND_FRACTION))
+    return float(min(max((share - f0) / (1.0 - f0), 0.0), 1.0))
+
+
 def image_rows_confidence(rows: ImageRows, centers_uv_px: np.ndarray) -> tuple[float, int]:
     """``(confidence, plants on row 0)`` of an image-space measurement: :func:`~cropline.offset.measure.evidence_confidence`
     with the rows' comb contrast as the quality, the plants on row 0 and on rows ±1 as the support, and the fraction
-    of plants lying on any fitted row as the spacing agreement."""
+    of plants lying on any fitted row as the spacing agreement; times the
+    :func:`~cropline.offset.measure.structure_factor` of :func:`image_row_contrast`, as on the ground plane. On
+    stage-V1 drives that took the acted-on frames (tracking, confidence ≥ 0.2) from 47 and 82 of 120 to none; the
+    real maize video keeps 267 of its 274 (classical detector; 171 of 172 with the forward model) at the same
+    jitter, 9.2 mm (docs/rows.md)."""
     n0, n_nb, on_rows = plants_on_rows(rows, centers_uv_px)
-    return evidence_confidence(float(rows.confidence), n0, n_nb, on_rows), n0
+    structure = structure_factor(image_row_contrast(rows, centers_uv_px))
+    return evidence_confidence(float(rows.confidence), n0, n_nb, on_rows) * structure, n0
 
 
 @dataclass(frozen=True)

@@ -111,3 +111,35 @@ def test_structure_factor_ramps_from_no_rows_to_rows() -> None:
     normal = _fit(_row(-1, 25), _row(0, 25), _row(1, 25))
     assert fit_confidence(replace(normal, row_contrast=0.05), cfg) == 0.0
     assert fit_confidence(replace(normal, row_contrast=0.7), cfg) == fit_confidence(normal, cfg)
+
+
+def _scatter_frame(seed: int) -> np.ndarray:
+    """Seedlings too small to tell from the weeds: the same green discs as :func:`_field_frame`'s, anywhere."""
+    img = _soil(seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(150):
+        v = rng.uniform(200, 480)
+        s = (v + 150) / 630
+        cv2.circle(img, (int(rng.uniform(0, 640)), int(v)), max(2, int(14 * s)), (40, 150, 50), -1)
+    return img
+
+
+def test_image_space_scatter_gives_no_offset_to_act_on() -> None:
+    """Without a calibration too: a comb laid over scattered plants is not a measurement the hand-off acts on
+    (rendered stage-V1 drives: 47 and 82 of 120 frames were, with offsets unsupported by any row)."""
+    from cropline.offset.image_space import image_row_contrast
+
+    pipe = ImageSpacePipeline(ClassicalDetector())
+    acted, contrast = 0, []
+    for i in range(30):
+        r = pipe.process(_scatter_frame(i), i / 30, i)
+        if r.image_rows is not None:
+            contrast.append(image_row_contrast(r.image_rows, r.detections.centers_uv_px))
+        acted += r.output.state == "tracking" and r.output.confidence >= HANDOFF_MIN_CONFIDENCE
+    # the comb chooses its spacing too here, so scatter reaches 0.27 now and then (median 0.15)
+    assert np.median(contrast) < 0.2
+    assert acted <= 2  # 7 of 30 without the structure factor
+    rows = ImageSpacePipeline(ClassicalDetector())
+    for i in range(3):
+        r = rows.process(_field_frame(), i / 30, i)
+    assert image_row_contrast(r.image_rows, r.detections.centers_uv_px) > 0.5
