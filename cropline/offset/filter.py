@@ -103,6 +103,11 @@ class FilterConfig:
         gate_sigma: Mahalanobis gate (2 degrees of freedom).
         jump_fraction: reject a measurement this fraction of a row spacing or more from the prediction.
         max_coast_s: coast at most this long without an accepted measurement, then report lost.
+        max_heading_deg: a coasting prediction whose heading relative to the rows goes beyond this is no track:
+            the row is reported lost (the row fit searches headings up to ``RowFitConfig.max_heading_deg``, the
+            same 20° by default, so such a prediction cannot be confirmed by anything the fit finds). Coasting on
+            a steering rate taken from weak measurements ran a rendered drive's heading to −35° in 0.8 s; the fit,
+            told to look there, then put the target on the next row.
         min_confidence: measurements below this confidence are ignored.
         acquire_confidence: a lost filter restarts only on a measurement at least this confident.
         adaptive: the IMM over ``[d, ψ, c]`` with the fit's measurement noise scaled online; ``False``: the
@@ -138,6 +143,7 @@ class FilterConfig:
     gate_sigma: float = 4.0
     jump_fraction: float = 0.4
     max_coast_s: float = 1.0
+    max_heading_deg: float = 20.0
     min_confidence: float = 0.05
     acquire_confidence: float = 0.25
     adaptive: bool = True
@@ -570,6 +576,13 @@ class OffsetFilter:
                 self.curvature.update(measurement.curvature_data_1pm, measurement.curvature_data_std_1pm)
         if accepted and math.isfinite(measurement.heading_deg):
             self.heading_known = True
+        implausible = (not accepted and self.x is not None and self.heading_known
+                       and math.isfinite(float(self.x[1])) and abs(float(self.x[1])) > cfg.max_heading_deg)
+        if implausible:
+            heading_now = float(self.x[1])
+            self.reset()
+            self.t_last = t_s
+            reason = f"row lost: heading {heading_now:+.0f}° beyond ±{cfg.max_heading_deg:g}° ({reason})"
         if lost_in_gap and self.x is None:  # (a measurement that re-acquired the row is the frame's news instead)
             reason = f"row lost: no accepted measurement for more than {cfg.max_coast_s:g} s ({reason})"
         if self.x is None:

@@ -759,6 +759,18 @@ def _fit_hough(xy: np.ndarray, w: np.ndarray, x0: float, slope: float, cfg: RowF
     return _row_result("hough", xy, lines_out, members, len(xy), cfg)
 
 
+#: With a slope prior (tracking), the full heading search overrules the window around the prediction when its
+#: best heading lies outside the window and its rows concentrate the points this much more (the resultant length
+#: of :func:`estimate_row_pattern`). A filter that feeds its heading back as the prior otherwise tracks a phantom
+#: where the points show no rows: tiny seedlings among weeds were followed at a 10–20° heading while the truth
+#: was ±3°. Per fit on rendered drives, the full search beat the window by this margin in 83 of 176 tracked fits
+#: at stage V1 (the D435) and 220 of 349 (a steep 800×600 camera), and in none of 1,284 on the default field,
+#: 8 weeds/m² and stage V6 (three cameras): by 1.1×, still 3 of 323 (stage V6, 1280×720).
+TRACK_CONTRADICTION = 1.25
+#: The check costs a full heading search (0.7–1.4 ms for 250 points); rows that gather the points well are not
+#: checked (the default field's fits: 0.6–0.9; 0.43 and more on the benchmark drives; stage V1: 0.0–0.3).
+CHECK_PRIOR_BELOW_CONTRAST = 0.5
+
 #: Points farther than this from the tractor (mm, either coordinate) are not plants but overflow (the Hough fit
 #: works in float32): ``fit_rows`` leaves them out, as it does points that are not finite.
 _MAX_ABS_MM = 1e9
@@ -802,7 +814,24 @@ def fit_rows(xy_tractor_mm: np.ndarray, weight: np.ndarray | None = None, *, met
         return dataclasses.replace(fit, row_index=row_index, inlier=inlier)
     if n < cfg.min_points_per_row:
         return _empty(method, n)
-    phase_x0, slope, _conc = estimate_row_pattern(xy, w, cfg, slope_prior)
+    pattern = estimate_row_pattern(xy, w, cfg, slope_prior)
+    fit = _fit_from_pattern(xy, w, pattern, method, cfg, reference_xy_mm, seed, curvature_prior)
+    if slope_prior is not None and not fit.row_contrast >= CHECK_PRIOR_BELOW_CONTRAST:
+        # a tracker's prediction narrows the heading search to a window around it, so a wrong prediction is
+        # confirmed by whatever comb fits best in the window; where the rows are weak the data may overrule it
+        free = estimate_row_pattern(xy, w, cfg, None)
+        if (free[2] > TRACK_CONTRADICTION * pattern[2]
+                and abs(math.degrees(math.atan(free[1]) - math.atan(pattern[1]))) > cfg.tracking_window_deg):
+            fit = _fit_from_pattern(xy, w, free, method, cfg, reference_xy_mm, seed, curvature_prior)
+    return fit
+
+
+def _fit_from_pattern(xy: np.ndarray, w: np.ndarray, pattern: tuple[float, float, float], method: FitMethod,
+                      cfg: RowFitConfig, reference_xy_mm: tuple[float, float], seed: int,
+                      curvature_prior: tuple[float, float] | None) -> RowFit:
+    """The fit of ``method`` started from :func:`estimate_row_pattern`'s ``(phase_x0, slope, _)``, row 0 the
+    pattern's row nearest the reference, with its :func:`row_contrast`."""
+    phase_x0, slope, _ = pattern
     x0 = _centre_x0(phase_x0, slope, cfg, *reference_xy_mm)
     if method == "joint":
         fit = _fit_joint(xy, w, x0, slope, cfg, curvature_prior)

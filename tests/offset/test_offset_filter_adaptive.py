@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from cropline.offset.filter import LOST, MODELS, TRACKING, FilterConfig, OffsetFilter
+from cropline.offset.filter import COASTING, LOST, MODELS, TRACKING, FilterConfig, OffsetFilter
 from cropline.offset.measure import OffsetMeasurement
 
 
@@ -318,3 +318,22 @@ def test_an_implement_behind_the_origin_in_a_steady_bend_has_a_steady_offset(rad
                 heading_std_deg=sd_h, offset_heading_corr=lh * sd_h / sd_o)
     errs = [f.step(i / 15, m, speed_mps=speed_mps).offset_mm - 50.0 for i in range(60)]
     assert max(abs(e) for e in errs[10:]) < 0.2
+
+
+def test_a_coasting_heading_beyond_the_fits_search_range_is_a_lost_row() -> None:
+    """Coasting extrapolates the steering rate. Measurements that turned fast (here 1° a frame at 4 m/s) leave
+    a rate that, unchecked, ran the heading past anything the row fit searches (±20°): the fit, told to look
+    there, put the target on the next row. Beyond ``max_heading_deg`` the row is reported lost instead."""
+    f = OffsetFilter()
+    for i in range(15):
+        f.step(i / 15, _m(10.0 * i, heading=1.0 * i), speed_mps=4.0)
+    outs = [f.step(1.0 + i / 15, None, speed_mps=4.0) for i in range(1, 14)]
+    coasting = [o for o in outs if o.state == COASTING]
+    assert coasting and all(abs(o.heading_deg) <= 20.0 for o in coasting)
+    assert outs[-1].state == LOST and "beyond" in next(o.reason for o in outs if o.state == LOST)
+    assert any(o.state == LOST for o in outs[:12])  # before the 1-s coast limit ran out
+    wide = OffsetFilter(FilterConfig(max_heading_deg=90.0))  # the check off: the old behaviour
+    for i in range(15):
+        wide.step(i / 15, _m(10.0 * i, heading=1.0 * i), speed_mps=4.0)
+    headings = [wide.step(1.0 + i / 15, None, speed_mps=4.0).heading_deg for i in range(1, 12)]
+    assert max(abs(h) for h in headings) > 20.0

@@ -253,3 +253,20 @@ def test_row_contrast_tells_rows_from_a_comb_laid_over_scatter(method: str) -> N
     wrong = _field(40.0, 2.0, weeds=0, spacing=450.0, rows=range(-3, 4), seed=5)
     assert fit_rows(wrong, method=method).row_contrast < ROWS_CONTRAST
     assert math.isnan(fit_rows(rows[:2], method=method).row_contrast)  # too few points: no rows, no contrast
+
+
+def test_the_data_overrule_a_wrong_slope_prior() -> None:
+    """A tracker's slope prior narrows the heading search to ±tracking_window_deg around it. A wrong prior must
+    not be confirmed by the best comb inside that window when the rows clearly lie elsewhere (the filter feeds
+    its heading back as the prior: stage-V1 drives were tracked as a 10–20° phantom). The joint fit, the default;
+    ransac and hough search each row's line themselves."""
+    method = "joint"
+    xy = _field(40.0, 1.0, weeds=30, seed=9)
+    right = fit_rows(xy, method=method, slope_prior=-math.tan(math.radians(1.0)))
+    wrong = fit_rows(xy, method=method, slope_prior=-math.tan(math.radians(12.0)))
+    free = fit_rows(xy, method=method)
+    for fit in (right, wrong, free):
+        assert fit.centre is not None
+        assert fit.centre.line.heading_deg == pytest.approx(1.0, abs=0.3)
+        assert fit.centre.line.x0_mm == pytest.approx(40.0, abs=15)
+    assert right.row_contrast > 0.7
