@@ -44,22 +44,28 @@ from cropline.rows.image_rows import ImageRowDetector, ImageRows
 ROW_BAND_FRACTION = 0.35
 
 
-def plants_on_rows(rows: ImageRows, centers_uv_px: np.ndarray) -> tuple[int, int, float]:
-    """``(on row 0, on rows ±1, fraction on any row)`` of plant centres ``(N, 2)``, each compared with the fitted
-    rows at its own image row (within :data:`ROW_BAND_FRACTION` of the spacing there)."""
+def _row_positions(rows: ImageRows, centers_uv_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each plant centre's ``u`` from the centre row in local spacings at its own image row, ``(N,)``, and whether
+    that is known (a finite centre inside a row range with a positive spacing)."""
     c = np.asarray(centers_uv_px, dtype=np.float64).reshape(-1, 2)
-    if len(c) == 0:
-        return 0, 0, 0.0
     h = len(rows.center_u_px)
     finite = np.isfinite(c).all(axis=1)
     v = np.clip(np.where(finite, c[:, 1], 0).astype(np.int64), 0, h - 1)
     d = rows.spacing_px[v]
     with np.errstate(invalid="ignore", divide="ignore"):
         r = (c[:, 0] - rows.center_u_px[v]) / d
-    ok = finite & np.isfinite(r) & (d > 0)
+    return r, finite & np.isfinite(r) & (d > 0)
+
+
+def plants_on_rows(rows: ImageRows, centers_uv_px: np.ndarray) -> tuple[int, int, float]:
+    """``(on row 0, on rows ±1, fraction on any row)`` of plant centres ``(N, 2)``, each compared with the fitted
+    rows at its own image row (within :data:`ROW_BAND_FRACTION` of the spacing there)."""
+    r, ok = _row_positions(rows, centers_uv_px)
+    if len(r) == 0:
+        return 0, 0, 0.0
     k = np.round(np.where(ok, r, 0.0))
     on = ok & (np.abs(r - k) < ROW_BAND_FRACTION)
-    return int(np.sum(on & (k == 0))), int(np.sum(on & (np.abs(k) == 1))), float(on.sum() / len(c))
+    return int(np.sum(on & (k == 0))), int(np.sum(on & (np.abs(k) == 1))), float(on.sum() / len(r))
 
 
 #: The rows' contrast (:func:`image_row_contrast`) counts a plant centre within this fraction of the local spacing
@@ -77,16 +83,7 @@ def image_row_contrast(rows: ImageRows, centers_uv_px: np.ndarray) -> float:
     a calibration: 0.54–0.79 on a rendered drive (the paper's D435), 0.06–0.53 (median 0.41) on the real maize
     video with the classical detector (blurred frames, leaf fragments around the rows), −0.11–0.17 at growth
     stage V1 (seedlings of a few pixels among weeds of their size)."""
-    c = np.asarray(centers_uv_px, dtype=np.float64).reshape(-1, 2)
-    if len(c) == 0:
-        return math.nan
-    h = len(rows.center_u_px)
-    finite = np.isfinite(c).all(axis=1)
-    v = np.clip(np.where(finite, c[:, 1], 0).astype(np.int64), 0, h - 1)
-    d = rows.spacing_px[v]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        r = (c[:, 0] - rows.center_u_px[v]) / d
-    ok = finite & np.isfinite(r) & (d > 0)
+    r, ok = _row_positions(rows, centers_uv_px)
     if not ok.any():
         return math.nan
     f0 = 2.0 * CONTRAST_BAND_FRACTION
