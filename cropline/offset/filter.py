@@ -63,7 +63,7 @@ Measurements are gated: one more than ``gate_sigma`` standard deviations away fr
 union of the models' validation regions), or farther than ``jump_fraction`` of a row spacing from the prediction
 (a jump to the neighbouring row), is rejected. Without an accepted measurement the filter *coasts* on its
 prediction for at most ``max_coast_s``, then declares the row **lost** and reports no offset — it never guesses
-silently.
+silently. It is lost sooner when the coasting heading leaves ``±max_heading_deg``, where no row fit looks.
 
 Garbage in does not poison the state: a measurement whose offset or confidence is not finite is ignored (reason
 ``"measurement not finite"``), as is an offset beyond 1 km (``"measurement out of range"``); its other numbers
