@@ -18,13 +18,13 @@ Three reports, from one process:
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
+from _report import emit_json
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / ".." / "shared" / "data"
@@ -120,13 +120,7 @@ def main() -> None:
     result["cost_320x240_crbd"] = stage_costs(crbd_images, args.repeats)
     result["cost_640x480_video"] = stage_costs(video_640, args.repeats)
     result["steadiness_video_856x480"] = steadiness(video_frames(args.frames, 1), 1)
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out is not None:
-        from cropline.fileio import atomic_open
-
-        with atomic_open(args.out) as fh:
-            fh.write(text + "\n")
+    emit_json(result, args.out)
 
 
 if __name__ == "__main__":

@@ -23,10 +23,10 @@ A probe of the method's internals (it calls private functions of ``cropline.rows
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
+from _report import emit_json
 
 REPO = Path(__file__).resolve().parents[1]
 CRBD = REPO / ".." / "shared" / "data" / "crbd"
@@ -132,13 +132,7 @@ def main() -> None:
         raise SystemExit(f"needs the CRBD folder: {args.crbd}")
     if not 2 <= args.terms <= 10 or not 1 <= args.spacing_degree <= 6:
         raise SystemExit("--terms must be 2 … 10 and --spacing-degree 1 … 6")
-    text = json.dumps(run(args.crbd, args.terms, args.spacing_degree), indent=2)
-    print(text)
-    if args.out is not None:
-        from cropline.fileio import atomic_open
-
-        with atomic_open(args.out) as fh:
-            fh.write(text + "\n")
+    emit_json(run(args.crbd, args.terms, args.spacing_degree), args.out)
 
 
 if __name__ == "__main__":
