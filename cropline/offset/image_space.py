@@ -60,7 +60,11 @@ def _row_positions(rows: ImageRows, centers_uv_px: np.ndarray) -> tuple[np.ndarr
 def plants_on_rows(rows: ImageRows, centers_uv_px: np.ndarray) -> tuple[int, int, float]:
     """``(on row 0, on rows ±1, fraction on any row)`` of plant centres ``(N, 2)``, each compared with the fitted
     rows at its own image row (within :data:`ROW_BAND_FRACTION` of the spacing there)."""
-    r, ok = _row_positions(rows, centers_uv_px)
+    return _on_rows(*_row_positions(rows, centers_uv_px))
+
+
+def _on_rows(r: np.ndarray, ok: np.ndarray) -> tuple[int, int, float]:
+    """:func:`plants_on_rows` from :func:`_row_positions`."""
     if len(r) == 0:
         return 0, 0, 0.0
     k = np.round(np.where(ok, r, 0.0))
@@ -83,7 +87,11 @@ def image_row_contrast(rows: ImageRows, centers_uv_px: np.ndarray) -> float:
     a calibration: 0.54–0.79 on a rendered drive (the paper's D435), 0.06–0.53 (median 0.41) on the real maize
     video with the classical detector (blurred frames, leaf fragments around the rows), −0.11–0.17 at growth
     stage V1 (seedlings of a few pixels among weeds of their size)."""
-    r, ok = _row_positions(rows, centers_uv_px)
+    return _contrast(*_row_positions(rows, centers_uv_px))
+
+
+def _contrast(r: np.ndarray, ok: np.ndarray) -> float:
+    """:func:`image_row_contrast` from :func:`_row_positions`."""
     if not ok.any():
         return math.nan
     f0 = 2.0 * CONTRAST_BAND_FRACTION
@@ -99,8 +107,9 @@ def image_rows_confidence(rows: ImageRows, centers_uv_px: np.ndarray) -> tuple[f
     stage-V1 drives that took the acted-on frames (tracking, confidence ≥ 0.2) from 47 and 82 of 120 to none; the
     real maize video keeps 267 of its 274 (classical detector; 171 of 172 with the forward model) at the same
     jitter, 9.2 mm (docs/rows.md)."""
-    n0, n_nb, on_rows = plants_on_rows(rows, centers_uv_px)
-    structure = structure_factor(image_row_contrast(rows, centers_uv_px))
+    positions = _row_positions(rows, centers_uv_px)  # once, for both terms
+    n0, n_nb, on_rows = _on_rows(*positions)
+    structure = structure_factor(_contrast(*positions))
     return evidence_confidence(float(rows.confidence), n0, n_nb, on_rows) * structure, n0
 
 
