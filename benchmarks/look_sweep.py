@@ -37,8 +37,6 @@ CAMERAS = {"d435": REPO / "calibration" / "d435_paper.yaml",
            "b800": REPO / "benchmarks" / "cameras" / "bench_b_800x600.yaml",
            "c1024": REPO / "benchmarks" / "cameras" / "tune_c_1024x576.yaml"}
 SPEED_KMH = 5.0
-#: The hand-off's ``min_confidence`` (cropline.offset.handoff.HandOff): frames below it are not acted on.
-HANDOFF_MIN_CONFIDENCE = 0.2
 
 
 def looks() -> dict[str, dict]:
@@ -90,13 +88,14 @@ def render(camera: Path, look: dict, out: Path, seed: int, duration_s: float) ->
 
 def score(run: Path, drive: Path) -> dict:
     from cropline.eval.offset_eval import evaluate_offset
+    from cropline.offset.handoff import HandOff  # its min_confidence: frames below it are not acted on
 
     truth = drive / "ground_truth.csv"
     filtered = evaluate_offset(run / "offsets.csv", truth)
     raw = evaluate_offset(run / "offsets.csv", truth, offset_column="raw_offset_mm", heading_column="raw_heading_deg")
     true_mm = {row["frame"]: float(row["offset_mm"]) for row in csv.DictReader(truth.open())}
     acted = np.array([float(r["offset_mm"]) - true_mm[r["frame"]] for r in csv.DictReader((run / "offsets.csv").open())
-                      if r["state"] == "tracking" and r["offset_mm"] and float(r["confidence"]) >= HANDOFF_MIN_CONFIDENCE])
+                      if r["state"] == "tracking" and r["offset_mm"] and float(r["confidence"]) >= HandOff.min_confidence])
     return {"frames": filtered.frames_joined, "filtered_rmse_mm": filtered.offset_mm.rmse,
             "raw_rmse_mm": raw.offset_mm.rmse, "filtered_p95_mm": filtered.offset_mm.p95_abs,
             "not_tracking": filtered.lost_row_frames, "acted_on": len(acted),
