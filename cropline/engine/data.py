@@ -16,7 +16,6 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset, Sampler
@@ -24,7 +23,7 @@ from tqdm import tqdm
 
 from cropline.datasets.formats import label_path_for_image, read_yolo_labels
 from cropline.datasets.images import read_image_bgr
-from cropline.detect.nms import cxcywh_to_xyxy, letterbox, xyxy_to_cxcywh
+from cropline.detect.nms import cxcywh_to_xyxy, letterbox, resize_image, xyxy_to_cxcywh
 from cropline.engine.augment import (
     AugmentConfig,
     augment_hsv,
@@ -124,9 +123,8 @@ class DetectionDataset(Dataset):
         h, w = image.shape[:2]
         self._original_hw[i] = (h, w)
         r = self.img_size / max(h, w)
-        if r != 1:
-            interp = cv2.INTER_LINEAR if r > 1 else cv2.INTER_AREA
-            image = cv2.resize(image, (max(round(w * r), 1), max(round(h * r), 1)), interpolation=interp)
+        if r != 1:  # the resize the detectors' letterbox makes at inference, so training sees the same pixels
+            image = resize_image(image, (max(round(w * r), 1), max(round(h * r), 1)))
         return image, (h, w)
 
     def load_resized(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -138,3 +138,24 @@ def test_sampler_shards_and_resumes():
         r.set_epoch(2)
     shards = [[i for b in r for _, i in b] for r in ranks]
     assert len(shards[0]) == len(shards[1]) == 5 and set(shards[0]) | set(shards[1]) == set(range(10))
+
+
+def test_plain_samples_are_the_pixels_the_detector_sees(tmp_path):
+    """Training and validation resize as the detectors' letterbox does at inference: a 997×601 image shrunk to
+    256 (a non-whole factor, where OpenCV's own ``INTER_AREA`` takes another path) gives the same pixels."""
+    import cv2
+
+    from cropline.detect.nms import letterbox
+
+    rng = np.random.default_rng(5)
+    image = rng.integers(0, 256, (601, 997, 3), dtype=np.uint8)
+    image = cv2.GaussianBlur(image, (0, 0), 1.5)
+    folder = tmp_path / "images"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "a.png"), image)
+    (tmp_path / "labels").mkdir()
+    (tmp_path / "labels" / "a.txt").write_text("0 0.5 0.5 0.1 0.1\n")
+    sample = DetectionDataset([folder / "a.png"], 256)[0]
+    want = letterbox(image, 256).image[:, :, ::-1].transpose(2, 0, 1)
+    assert sample.image.shape == want.shape
+    assert np.array_equal(sample.image, want)
