@@ -20,7 +20,14 @@ from cropline.offset.filter import FilterConfig, FilterOutput, OffsetFilter
 from cropline.offset.measure import OffsetMeasurement, measure_offset
 from cropline.rows.fit import UNASSIGNED, FitMethod, RowFit, RowFitConfig, fit_rows, row_contrast
 from cropline.rows.ground_map import GroundMap
-from cropline.rows.height import HeightEstimate, HeightTracker, estimate_point_height, shift_points_to_height
+from cropline.rows.height import (
+    HeightEstimate,
+    HeightTracker,
+    estimate_point_height,
+    height_contradiction,
+    plausible_height_range_mm,
+    shift_points_to_height,
+)
 from cropline.rows.odometry import turn_between
 from cropline.rows.paper import PaperOffset, paper_offset
 from cropline.rows.points import (
@@ -32,11 +39,22 @@ from cropline.rows.points import (
     estimate_plant_height_mm,
     plant_points,
 )
+from cropline.rows.spacing import check_spacing
 
 STAGES = ("decode", "detect", "project", "fit", "filter")
 # frame status values (the CSV's ``status`` column): why a frame gave no measurement
 OK, NO_PLANTS, NO_ROWS, BAD_FRAME, BLACK_FRAME = "ok", "no_plants", "no_rows", "bad_frame", "black_frame"
 TOO_SMALL, NO_COLOUR = "too_small", "no_colour"
+#: The rows fit the configured spacing only at an implausible plant height (:func:`~cropline.rows.height.
+#: height_contradiction`): the spacing or the mount height is wrong, or the points are not rows.
+SCALE_CONTRADICTION = "scale_contradiction"
+#: With the row-based height, the plants' height is measured from their boxes every this many frames (0.3 ms
+#: each) and the median of the last ``BOX_HEIGHT_KEEP`` bounds the plant point's (``plausible_height_range_mm``).
+BOX_HEIGHT_EVERY = 10
+BOX_HEIGHT_KEEP = 9
+#: Fits whose row contrast is below this get the spacing check (:func:`~cropline.rows.spacing.check_spacing`,
+#: 0.2–0.5 ms): rows that gather the points this well keep their spacing (the default field: 0.6–0.9).
+SPACING_CHECK_BELOW_CONTRAST = 0.6
 #: Every status :func:`frame_problem` can return (a frame that cannot be measured at all).
 FRAME_PROBLEMS = (BAD_FRAME, TOO_SMALL, BLACK_FRAME, NO_COLOUR)
 BLACK_LEVEL = 12.0  # mean grey level below which a frame is treated as black (lens cap, tunnel, dead sensor)
@@ -221,6 +239,9 @@ class OffsetPipeline:
         # with "rows" the first one seeds the row-based tracker and no more are computed
         self.plant_height_mm: float | None = None
         self.height_tracker: HeightTracker | None = None  # height_estimator="rows"
+        self._box_heights: list[float] = []  # with "rows": the last box estimates, which bound its height
+        self._frames_seen = 0
+        self._contradiction: str | None = None  # this frame's height contradiction (height_contradiction)
         self.min_side_px = min_frame_side_px(detector)
         self.ground_map = (GroundMap(self.config.ground_map_mm, strip_margin_mm=self.config.ground_map_margin_mm)
                            if self.config.ground_map_mm > 0 else None)
@@ -237,9 +258,13 @@ class OffsetPipeline:
         cfg = self.config
         if cfg.point_height_mm is not None:
             return cfg.point_height_mm
-        if self.height_tracker is not None:  # the box estimate only seeds the row-based one (0.3 ms a frame)
+        self._frames_seen += 1
+        if self.height_tracker is not None:  # the box estimate seeds the row-based one, then bounds it
+            if self._frames_seen % BOX_HEIGHT_EVERY == 0:
+                self._add_box_height(estimate_plant_height_mm(dets, self.model))
             return self.height_tracker.height_mm
         measured = estimate_plant_height_mm(dets, self.model)
+        self._add_box_height(measured)
         if measured is not None:
             a = cfg.height_smoothing
             self.plant_height_mm = measured if self.plant_height_mm is None else (
@@ -251,7 +276,18 @@ class OffsetPipeline:
             return guess
         if self.height_tracker is None:
             self.height_tracker = HeightTracker(guess)
+            self.height_tracker.bounds = plausible_height_range_mm(self._box_plant_height())
         return self.height_tracker.height_mm
+
+    def _add_box_height(self, measured: float | None) -> None:
+        if measured is not None and math.isfinite(measured):
+            self._box_heights = [*self._box_heights[-(BOX_HEIGHT_KEEP - 1):], float(measured)]
+            if self.height_tracker is not None:
+                self.height_tracker.bounds = plausible_height_range_mm(self._box_plant_height())
+
+    def _box_plant_height(self) -> float | None:
+        """The plants' height from their boxes: the median of the last few measurements (None: none yet)."""
+        return float(np.median(self._box_heights)) if self._box_heights else None
 
     def _near_edge_mm(self, z_mm: float) -> float:
         """Forward distance of the view's near edge on the plane ``Z = z_mm``: the farthest ground point of the
@@ -302,6 +338,10 @@ class OffsetPipeline:
         cam = self.model.mount.position_tractor_mm
         est = estimate_point_height(pts.xy_tractor_mm, pts.weight, result, cfg.row.row_spacing_mm, z_mm, cam,
                                     inlier_mm=cfg.row.inlier_mm)
+        self._contradiction = height_contradiction(est, tracker.bounds, cfg.row.row_spacing_mm,
+                                                   self._box_plant_height())
+        if self._contradiction is not None:  # not the plants' height: the tracker keeps its own
+            return pts, result, est, z_mm
         new_z = tracker.update(est)
         if abs(new_z - z_mm) > cfg.height_refit_mm:
             xy = shift_points_to_height(pts.xy_tractor_mm, z_mm, new_z, cam)
@@ -399,11 +439,15 @@ class OffsetPipeline:
         if mapped:
             near = self._near_edge_mm(z_used)
             extra = self.ground_map.behind(near, z_used)
+        self._contradiction = None
         pts, fit, height_est, z_used = self._fit_with_height(pts, z_used, reference, slope_prior, index, extra)
         n_map = 0 if extra is None else len(extra[1])
         xy_fit, w_fit = ((np.concatenate((pts.xy_tractor_mm, extra[0])), np.concatenate((pts.weight, extra[1])))
                          if n_map else (pts.xy_tractor_mm, pts.weight))
-        meas = measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row, xy_fit, w_fit)
+        contradiction = self._contradiction or self._spacing_contradiction(pts, fit, z_used)
+        # a fit whose rows keep the spacing only at a height no plant has is not measured: its millimetres are
+        # those of a wrongly scaled world (and the row nearest the implement may be a neighbour)
+        meas = None if contradiction else measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row, xy_fit, w_fit)
         if n_map:  # the result's fit describes this frame's points (drawing, recording)
             fit = dataclasses.replace(fit, row_index=fit.row_index[:len(pts)], inlier=fit.inlier[:len(pts)])
         if mapped:
@@ -417,12 +461,25 @@ class OffsetPipeline:
             paper = paper_offset(centres_uv, (intr.width_px / 2, intr.height_px / 2), self.paper_resolution_px_per_mm)
         t3 = time.perf_counter()
         lat["fit"] = (t3 - t2) * 1000
-        status = OK if meas is not None else NO_ROWS
+        status = OK if meas is not None else SCALE_CONTRADICTION if contradiction else NO_ROWS
         out = self.filter.step(time_s, meas, speed_mps=cfg.speed_mps,
-                               reason_if_none="no target row found" if meas is None else "")
+                               reason_if_none=contradiction or ("no target row found" if meas is None else ""))
         lat["filter"] = (time.perf_counter() - t3) * 1000
         return FrameResult(index, time_s, status, dets, pts, fit, meas, out, paper, lat, out.reason,
                            point_height_mm=z_used, height=height_est, map_points=n_map)
+
+    def _spacing_contradiction(self, pts: PlantPoints, fit: RowFit, z_mm: float) -> str | None:
+        """A message when this frame's own points show rows at another spacing than the configured one."""
+        if not fit.rows or fit.row_contrast >= SPACING_CHECK_BELOW_CONTRAST:
+            return None
+        row = self.config.row
+        check = check_spacing(pts.xy_tractor_mm, pts.weight, row.row_spacing_mm,
+                              curvature_per_mm=getattr(fit.rows[0].line, "curvature_per_mm", 0.0),
+                              max_heading_deg=row.max_heading_deg)
+        if check is None or not check.contradicts:
+            return None
+        return (f"the rows look {check.other_mm:.0f} mm apart, not --row-spacing-mm {row.row_spacing_mm:g} (plant "
+                f"point at {z_mm:.0f} mm)")
 
     def _no_measurement(self, index: int, time_s: float, status: str, dets: Detections, lat: dict[str, float],
                         reason: str, points: PlantPoints | None = None) -> FrameResult:

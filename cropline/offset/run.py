@@ -44,7 +44,7 @@ from cropline.geometry.camfile import CameraFile
 from cropline.offset.draw import annotate
 from cropline.offset.filter import FilterOutput
 from cropline.offset.image_space import ImageSpaceConfig, ImageSpacePipeline
-from cropline.offset.pipeline import STAGES, FrameResult, OffsetPipeline, PipelineConfig
+from cropline.offset.pipeline import SCALE_CONTRADICTION, STAGES, FrameResult, OffsetPipeline, PipelineConfig
 from cropline.offset.runstats import RunningMoments, StreamQuantiles
 from cropline.offset.stream import BackgroundWriter, FrameReader
 from cropline.sources import FrameSource
@@ -111,6 +111,22 @@ def match_resolution(camera: CameraFile, width: int, height: int) -> tuple[Camer
     raise InputError(f"calibration is for {intr.width_px}x{intr.height_px} images but the frames are "
                      f"{width}x{height} (a different aspect ratio: another camera or a cropped stream)",
                      path=camera.path, hint="calibrate this camera with `cropline calibrate intrinsics`")
+
+
+#: A run whose frames contradict the configured spacing at least this often is told to check its configuration.
+SCALE_WARNING_SHARE = 0.5
+
+
+def scale_warning(count: int, frames: int, example: str) -> str:
+    """The summary's line for ``count`` frames of ``frames`` not measured because their rows contradicted the
+    configured spacing (status ``scale_contradiction``; ``example``: one frame's reason). Most frames: the row
+    spacing or the mount height is wrong (760 mm rows run as 600: 116 of 120 frames). A few: the frames' own
+    points (leaves that fill the rows at growth stage V6: 23–44 of 120), which a configuration does not fix."""
+    if frames and count >= SCALE_WARNING_SHARE * frames:
+        return (f"{count} of {frames} frames not measured: {example}: check the row spacing (--row-spacing-mm) and "
+                "the camera's mount height")
+    return (f"{count} of {frames} frames not measured: their rows fitted the configured spacing only at a plant "
+            f"point height the plants cannot have, or showed another spacing (e.g. {example})")
 
 
 def _fmt(value: float, digits: int = 2) -> str:
@@ -395,6 +411,7 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
 
     summary = RunSummary(source=source.description, fps=source.fps, config=dict(run_config or {}))
     states, statuses = Counter(), Counter()
+    scale_messages: dict[bool, str] = {}  # the last SCALE_CONTRADICTION messages, for the summary
     # bounded memory for any length of run (runstats): exact for up to 1e5 frames, within 0.25 % beyond
     lat = {s: StreamQuantiles() for s in (*STAGES, "handoff", "total", "capture_to_handoff")}
     offsets, headings = RunningMoments(), RunningMoments()  # of the tracking frames
@@ -523,6 +540,8 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                     break
                 states[result.output.state] += 1
                 statuses[result.status] += 1
+                if result.status == SCALE_CONTRADICTION:  # the last of each kind; one naming a spacing first
+                    scale_messages[result.message.startswith("the rows look")] = result.message
                 for s in STAGES:
                     lat[s].add(result.latency_ms[s])
                 lat["handoff"].add(handoff_ms)
@@ -593,6 +612,9 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                                         f"{INTERNAL_ERROR}; tracebacks in errors.log) — please report it")
                 summary.exit_code = summary.exit_code or 70
             summary.states, summary.statuses = dict(states), dict(statuses)
+            if statuses[SCALE_CONTRADICTION]:  # a configuration error the user must hear about, not a CSV detail
+                summary.warnings.append(scale_warning(statuses[SCALE_CONTRADICTION], summary.frames,
+                                                      scale_messages.get(True) or scale_messages.get(False, "")))
             if offsets.count:
                 summary.offset_mean_mm, summary.offset_std_mm = offsets.mean, offsets.std
                 summary.offset_jitter_mm = offsets.diff_std if offsets.count > 2 else math.nan

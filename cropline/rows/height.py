@@ -38,6 +38,52 @@ from cropline.rows.fit import RowCurveTractor, RowFit, _solve_small, inverse_nor
 #: tall crop.
 HEIGHT_RANGE_MM = (-100.0, 600.0)
 
+#: Where the plant point may plausibly lie, given the plants' height measured from their boxes
+#: (:func:`plausible_height_range_mm`). The point is a pixel of the plant, so it lies below the plant's top; the
+#: box estimate scatters by ±25 % frame to frame (and reads low on steep cameras, which see the plants from
+#: above: 75 mm for 176 mm plants at 45°), hence the factor, the margin and the floor. Below, the estimator's own
+#: range: a point under the soil is as implausible, but seedlings of a few pixels on a steep camera took the
+#: estimate to −100 mm for a second and back to 0 with rows tracked to 18 mm, and a bound there (−80 mm) lost
+#: that drive; rows too close for the configured spacing are the spacing check's (:mod:`cropline.rows.spacing`).
+PLAUSIBLE_LOW_MM = HEIGHT_RANGE_MM[0]
+PLAUSIBLE_FLOOR_MM = 150.0
+PLAUSIBLE_FACTOR = 1.3
+PLAUSIBLE_MARGIN_MM = 40.0
+
+
+def plausible_height_range_mm(plant_height_mm: float | None) -> tuple[float, float]:
+    """``(low, high)`` mm: the heights the plant point can have on plants this tall (``None``: not measured).
+
+    The row-based height is the one unknown that makes the rows keep their known spacing, and a height is the
+    same thing, to the rays, as a scale about the camera's foot (``P(h) = P₀ + h/H·(C − P₀)``). So the estimator
+    absorbs *any* scale error: a wrong ``--row-spacing-mm`` (760 mm rows run as 600 took it to 590 mm, on plants
+    175 mm tall, and the rows then fitted at 0.79 × their size) or a wrong mount height, as much as the plants'
+    own height. Within this range it is taken as the plants'; beyond it, it is a contradiction to report
+    (:func:`height_contradiction`), not a height.
+    """
+    high = PLAUSIBLE_FLOOR_MM
+    if plant_height_mm is not None and math.isfinite(plant_height_mm):
+        high = max(PLAUSIBLE_FLOOR_MM, PLAUSIBLE_FACTOR * plant_height_mm + PLAUSIBLE_MARGIN_MM)
+    return PLAUSIBLE_LOW_MM, min(high, HEIGHT_RANGE_MM[1])
+
+
+def height_contradiction(est: HeightEstimate | None, bounds: tuple[float, float], row_spacing_mm: float,
+                         plant_height_mm: float | None) -> str | None:
+    """Why a frame's row-based height cannot be the plants' (a message for the user), or ``None``.
+
+    A frame contradicts when its estimate lies more than two standard errors outside ``bounds``
+    (:func:`plausible_height_range_mm`): its rows keep the configured spacing only with the plant point where no
+    part of the plants can be, so the spacing or the camera's mount height is wrong, or these are not rows.
+    """
+    if est is None or not (math.isfinite(est.height_mm) and math.isfinite(est.std_mm)):
+        return None
+    low, high = bounds
+    if est.height_mm - 2.0 * est.std_mm <= high and est.height_mm + 2.0 * est.std_mm >= low:
+        return None
+    plants = f"; the plants look {plant_height_mm:.0f} mm tall" if plant_height_mm is not None else ""
+    return (f"the rows fit --row-spacing-mm {row_spacing_mm:g} only with the plant point at "
+            f"{est.height_mm:.0f} ± {est.std_mm:.0f} mm (plausible {low:.0f} … {high:.0f} mm{plants})")
+
 
 @dataclass(frozen=True)
 class HeightEstimate:
@@ -187,11 +233,15 @@ class HeightTracker:
         initial_std_mm: how uncertain that guess is.
         walk_mm_per_frame: the random walk's step (mm per update).
         max_std_mm: a frame's estimate less certain than this is ignored.
+
+    ``bounds`` (mm; the estimator's whole range until set): the smoothed height is held within them
+    (:func:`plausible_height_range_mm`).
     """
 
     def __init__(self, initial_mm: float, initial_std_mm: float = 60.0, walk_mm_per_frame: float = 1.0,
                  max_std_mm: float = 150.0) -> None:
         self.height_mm = float(initial_mm)
+        self.bounds: tuple[float, float] = HEIGHT_RANGE_MM
         self.var = float(initial_std_mm) ** 2
         self.walk2 = float(walk_mm_per_frame) ** 2
         self.max_std_mm = float(max_std_mm)
@@ -211,4 +261,5 @@ class HeightTracker:
         self.height_mm += gain * (est.height_mm - self.height_mm)
         self.var *= 1 - gain
         self.n += 1
+        self.height_mm = min(max(self.height_mm, self.bounds[0]), self.bounds[1])
         return self.height_mm

@@ -7,6 +7,7 @@ boxes of known ground plants, so any error comes from the pipeline's own geometr
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -169,3 +170,84 @@ def test_points_without_rows_give_no_offset_while_weedy_rows_still_track(ground_
             assert states.count("lost") == 90, states
         else:
             assert states.count("tracking") >= 80 and np.sqrt(np.mean(np.square(errs))) < 15.0
+
+
+def _rows_at(spacing_mm: float, seed: int = 11) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    pts = []
+    for k in range(-4, 5):
+        y = np.arange(0, 60_000, 250.0)
+        pts.append(np.column_stack((k * spacing_mm + rng.normal(0, 12, len(y)), y + rng.normal(0, 25, len(y)))))
+    return np.vstack(pts)
+
+
+def test_a_wrong_row_spacing_is_reported_not_acted_on() -> None:
+    """760 mm rows (30 in, the usual maize spacing in the Americas) run with the default 600: the row-based plant
+    point height absorbed the difference as a scale (it rose to 590 mm on 175 mm plants, a rendered drive) and the
+    offsets, acted on at confidence 0.9, were a neighbouring row's, 600 mm off. Now the frames say why they are not
+    measured and none is acted on; the same rows with the right spacing still track."""
+    from cropline.offset.handoff import HandOff
+    from cropline.offset.pipeline import SCALE_CONTRADICTION
+    from cropline.rows.fit import RowFitConfig
+
+    for configured in (600.0, 760.0):
+        det = ProjectedPlants(_rows_at(760.0), height_mm=175.0)
+        pipe = OffsetPipeline(det, MODEL, PipelineConfig(anchor="center", speed_mps=1.25,
+                                                         row=RowFitConfig(row_spacing_mm=configured)))
+        acted, errs, statuses, messages = 0, [], [], set()
+        for i in range(90):
+            t = i / 30
+            det.pose = (40.0 + 30 * math.sin(t), 1250.0 * t, 0.0)
+            r = pipe.process(SOIL, t, i)
+            statuses.append(r.status)
+            if r.status == SCALE_CONTRADICTION:
+                messages.add(r.message)
+            if r.output.state == "tracking" and r.output.confidence >= HandOff.min_confidence:
+                acted += 1
+                errs.append(r.output.offset_mm - offset_from_field_pose(det.pose[0], 0.0))
+        if configured == 600.0:
+            assert acted == 0, (acted, np.round(errs))
+            assert statuses.count(SCALE_CONTRADICTION) >= 85, statuses
+            seen = [float(m.group(1)) for m in map(re.compile(r"the rows look (\d+) mm apart, not "
+                                                               r"--row-spacing-mm 600 ").match, messages) if m]
+            assert seen and all(abs(v - 760.0) < 0.03 * 760.0 for v in seen), messages
+        else:
+            assert SCALE_CONTRADICTION not in statuses
+            assert acted >= 80 and np.sqrt(np.mean(np.square(errs))) < 15.0
+
+
+def test_the_run_summary_names_a_wrong_row_spacing(tmp_path) -> None:
+    """A configuration error is the user's to hear about at the end of the run, not a CSV column to find."""
+    import cv2
+
+    from cropline.offset.run import run_offset
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(30):
+        cv2.imwrite(str(frames / f"{i:03d}.png"), SOIL)
+
+    class Driving(ProjectedPlants):
+        def __call__(self, image_bgr: np.ndarray) -> Detections:
+            self.pose = (40.0, self.pose[1] + 1250.0 / 30, 0.0)
+            return super().__call__(image_bgr)
+
+    from cropline.sources import ImageFolderSource
+
+    det = Driving(_rows_at(760.0), height_mm=175.0)
+    summary = run_offset(ImageFolderSource(frames, fps=30.0),
+                         lambda w, h: (OffsetPipeline(det, MODEL, PipelineConfig(anchor="center", speed_mps=1.25)),
+                                       MODEL, None),
+                         tmp_path / "out", write_video=False, progress=False)
+    assert summary.statuses.get("scale_contradiction", 0) >= 25
+    warning = [w for w in summary.warnings if "frames not measured" in w]
+    assert len(warning) == 1 and "--row-spacing-mm 600" in warning[0], summary.warnings
+
+
+def test_the_summary_blames_the_configuration_only_when_most_frames_contradict_it() -> None:
+    from cropline.offset.run import scale_warning
+
+    example = "the rows look 768 mm apart, not --row-spacing-mm 600 (plant point at 86 mm)"
+    most, few = scale_warning(116, 120, example), scale_warning(23, 120, example)
+    assert most.startswith("116 of 120 frames not measured: the rows look 768") and "check the row spacing" in most
+    assert few.startswith("23 of 120 frames not measured") and "check" not in few and example in few
