@@ -45,8 +45,9 @@ STAGES = ("decode", "detect", "project", "fit", "filter")
 # frame status values (the CSV's ``status`` column): why a frame gave no measurement
 OK, NO_PLANTS, NO_ROWS, BAD_FRAME, BLACK_FRAME = "ok", "no_plants", "no_rows", "bad_frame", "black_frame"
 TOO_SMALL, NO_COLOUR = "too_small", "no_colour"
-#: The rows fit the configured spacing only at an implausible plant height (:func:`~cropline.rows.height.
-#: height_contradiction`): the spacing or the mount height is wrong, or the points are not rows.
+#: The frame's rows contradict the configured spacing: they fit it only at a plant point height the plants cannot
+#: have (:func:`~cropline.rows.height.height_contradiction`), or its points show another spacing
+#: (:func:`~cropline.rows.spacing.check_spacing`). The spacing or the mount height is wrong, or these are no rows.
 SCALE_CONTRADICTION = "scale_contradiction"
 #: With the row-based height, the plants' height is measured from their boxes every this many frames (0.3 ms
 #: each) and the median of the last ``BOX_HEIGHT_KEEP`` bounds the plant point's (``plausible_height_range_mm``).
@@ -241,7 +242,6 @@ class OffsetPipeline:
         self.height_tracker: HeightTracker | None = None  # height_estimator="rows"
         self._box_heights: list[float] = []  # with "rows": the last box estimates, which bound its height
         self._frames_seen = 0
-        self._contradiction: str | None = None  # this frame's height contradiction (height_contradiction)
         self.min_side_px = min_frame_side_px(detector)
         self.ground_map = (GroundMap(self.config.ground_map_mm, strip_margin_mm=self.config.ground_map_margin_mm)
                            if self.config.ground_map_mm > 0 else None)
@@ -301,10 +301,11 @@ class OffsetPipeline:
     def _fit_with_height(self, pts: PlantPoints, z_mm: float, reference: tuple[float, float],
                          slope_prior: float | None, index: int,
                          extra: tuple[np.ndarray, np.ndarray] | None = None
-                         ) -> tuple[PlantPoints, RowFit, HeightEstimate | None, float]:
+                         ) -> tuple[PlantPoints, RowFit, HeightEstimate | None, float, str | None]:
         """Fit the rows; with the row-based height estimator, estimate the point height from the fit, smooth it,
         and re-fit at the new height when it moved by more than ``height_refit_mm``. ``extra``: ground-map points
-        ``(xy, weight)`` fitted with the frame's (after them in the fit's arrays), never moved by the height."""
+        ``(xy, weight)`` fitted with the frame's (after them in the fit's arrays), never moved by the height.
+        The last item: why the frame's height cannot be the plants' (:func:`height_contradiction`), or None."""
         cfg = self.config
         prior = self.filter.curvature_prior()
 
@@ -334,21 +335,20 @@ class OffsetPipeline:
         tracker = self.height_tracker
         if (tracker is None or cfg.point_height_mm is not None or cfg.fit_method != "joint" or z_mm == 0.0
                 or result.centre is None):
-            return pts, result, None, z_mm
+            return pts, result, None, z_mm, None
         cam = self.model.mount.position_tractor_mm
         est = estimate_point_height(pts.xy_tractor_mm, pts.weight, result, cfg.row.row_spacing_mm, z_mm, cam,
                                     inlier_mm=cfg.row.inlier_mm)
-        self._contradiction = height_contradiction(est, tracker.bounds, cfg.row.row_spacing_mm,
-                                                   self._box_plant_height())
-        if self._contradiction is not None:  # not the plants' height: the tracker keeps its own
-            return pts, result, est, z_mm
+        contradiction = height_contradiction(est, tracker.bounds, cfg.row.row_spacing_mm, self._box_plant_height())
+        if contradiction is not None:  # not the plants' height: the tracker keeps its own
+            return pts, result, est, z_mm, contradiction
         new_z = tracker.update(est)
         if abs(new_z - z_mm) > cfg.height_refit_mm:
             xy = shift_points_to_height(pts.xy_tractor_mm, z_mm, new_z, cam)
             pts = PlantPoints(pts.uv_px, xy, pts.weight, pts.det_index)
             result = fit(pts)
             z_mm = new_z
-        return pts, result, est, z_mm
+        return pts, result, est, z_mm, None
 
     def _reference(self) -> tuple[tuple[float, float], float | None]:
         imp_x, imp_y = self.config.implement_xy_tractor_mm
@@ -439,12 +439,12 @@ class OffsetPipeline:
         if mapped:
             near = self._near_edge_mm(z_used)
             extra = self.ground_map.behind(near, z_used)
-        self._contradiction = None
-        pts, fit, height_est, z_used = self._fit_with_height(pts, z_used, reference, slope_prior, index, extra)
+        pts, fit, height_est, z_used, contradiction = self._fit_with_height(pts, z_used, reference, slope_prior,
+                                                                             index, extra)
         n_map = 0 if extra is None else len(extra[1])
         xy_fit, w_fit = ((np.concatenate((pts.xy_tractor_mm, extra[0])), np.concatenate((pts.weight, extra[1])))
                          if n_map else (pts.xy_tractor_mm, pts.weight))
-        contradiction = self._contradiction or self._spacing_contradiction(pts, fit, z_used)
+        contradiction = contradiction or self._spacing_contradiction(pts, fit, z_used)
         # a fit whose rows keep the spacing only at a height no plant has is not measured: its millimetres are
         # those of a wrongly scaled world (and the row nearest the implement may be a neighbour)
         meas = None if contradiction else measure_offset(fit, cfg.implement_xy_tractor_mm, cfg.row, xy_fit, w_fit)

@@ -20,8 +20,10 @@ curvature from the fit is taken out first (``X − ½κY²``), or a bend smears 
   rows (bare soil, seedlings too small to see) have no peak anywhere and are the row contrast's business
   (:func:`cropline.rows.fit.row_contrast`), not this check's.
 
-Measured per frame (the D435 at 5 km/h, the look sweep's drives): 760 mm rows run as 600, ratio 1.6–4.2 (other
-0.67–0.80, noise 0.06–0.08); the default field 0.20–0.29.
+Measured per frame (``other / concentration``, the look sweep's 4-s drives at 5 km/h and the benchmark drives):
+760 mm rows run as 600, 1.6–4.3 (other 0.67–0.80, noise 0.06–0.08); 450 mm rows, 4.7 at the median; the default
+field 0.20–0.46; 8 weeds/m² up to 0.85; leaves filling the rows (stage V6) up to 1.41, but not significant; 27
+curved and long drives on four cameras at most 0.82. See docs/rows.md, "A wrong row spacing".
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ SIGNIFICANCE = 5.0
 MIN_CONCENTRATION = 0.3
 #: Points farther than this many spacings from the points' median lateral position are left out.
 CENTRAL_ROWS = 4.5
-#: At most this many points take part (an even subsample beyond): 1,500 specks at growth stage V1 took 16 ms.
+#: At most this many points take part (an even subsample beyond): the time is the points times the grid.
 MAX_POINTS = 400
 
 
