@@ -12,8 +12,9 @@ fixed and covered by a test:
 Stages and what each run checks:
 
 * ``fit``: :func:`cropline.rows.fit.fit_rows` (every method), :func:`~cropline.offset.measure.measure_offset` and
-  :func:`~cropline.rows.height.estimate_point_height` on random rows, weeds, coincident points, one forward
-  distance, and NaN/inf/1e300 points. A finite offset or none, never an exception.
+  :func:`~cropline.rows.height.estimate_point_height` and :func:`~cropline.rows.spacing.check_spacing` (spacings
+  100–3000 mm, curvatures up to 1e300) on random rows, weeds, coincident points, one forward distance, and
+  NaN/inf/1e300 points. A finite offset or none, never an exception; the spacing check finite, under 0.5 s.
 * ``image_rows``: :meth:`~cropline.rows.image_rows.ImageRowDetector.from_points` and the mask path. The inputs are
   random points, perspective rows, clusters at 1e7 px, horizontal lines and NaN points, on images of 8 … 2000 px.
   No exception, ``u_px`` bounded, under 2 s a call.
@@ -43,6 +44,7 @@ from cropline.offset.measure import OffsetMeasurement, measure_offset
 from cropline.rows.fit import FIT_METHODS, RowFitConfig, fit_rows
 from cropline.rows.height import estimate_point_height
 from cropline.rows.image_rows import ImageRowDetector
+from cropline.rows.spacing import check_spacing
 
 STAGES = ("fit", "image_rows", "classical", "filter")
 EXTREME = (0.0, 1.0, -1.0, 1e300, -1e300, 1e-300, math.nan, math.inf, -math.inf)
@@ -78,6 +80,14 @@ def fuzz_fit(rng: np.random.Generator, cases: int, fails: Counter) -> None:
                 fails[("fit", "non-finite offset", method)] += 1
             if fit.centre is not None and method == "joint":
                 estimate_point_height(xy, w, fit, cfg.row_spacing_mm, 50.0, camera)
+            t0 = time.perf_counter()
+            check = check_spacing(xy, w, [600.0, 100.0, 3000.0][case % 3],
+                                  curvature_per_mm=[0.0, 1e-5, math.nan, 1e300][case % 4])
+            if time.perf_counter() - t0 > 0.5:
+                fails[("fit", "spacing check over 0.5 s", str(n))] += 1
+            if check is not None and not all(math.isfinite(v) for v in (check.concentration, check.other,
+                                                                          check.noise)):
+                fails[("fit", "spacing check not finite", method)] += 1
         except Exception as exc:  # noqa: BLE001 - the point is to count them
             fails[("fit", type(exc).__name__, str(exc)[:90])] += 1
 

@@ -46,6 +46,9 @@ SIGNIFICANCE = 5.0
 MIN_CONCENTRATION = 0.3
 #: Points farther than this many spacings from the points' median lateral position are left out.
 CENTRAL_ROWS = 4.5
+#: The grid's step is set by the points' extent up to this (mm; a camera sees 12 m): points strewn over
+#: kilometres (overflow, not plants) would ask for a grid of billions of nodes.
+MAX_EXTENT_MM = 30_000.0
 #: At most this many points take part (an even subsample beyond): the time is the points times the grid.
 MAX_POINTS = 400
 
@@ -83,7 +86,8 @@ def check_spacing(xy_tractor_mm: np.ndarray, weight: np.ndarray, row_spacing_mm:
         xy_tractor_mm: ``(N, 2)`` plant points on the ground, tractor frame.
         weight: ``(N,)`` their weights.
         row_spacing_mm: the configured spacing.
-        curvature_per_mm: the rows' curvature from the fit (``κ`` of ``X = … + ½κY²``), removed first.
+        curvature_per_mm: the rows' curvature from the fit (``κ`` of ``X = … + ½κY²``), removed first (one beyond
+            1/m, or not finite, is taken as 0).
         max_heading_deg: headings searched, ±.
     """
     xy = np.asarray(xy_tractor_mm, dtype=np.float64).reshape(-1, 2)
@@ -93,8 +97,9 @@ def check_spacing(xy_tractor_mm: np.ndarray, weight: np.ndarray, row_spacing_mm:
     s = float(row_spacing_mm)
     if len(xy) < 10 or not (math.isfinite(s) and s > 0):
         return None
+    kappa = curvature_per_mm if math.isfinite(curvature_per_mm) and abs(curvature_per_mm) < 1e-3 else 0.0
     y = xy[:, 1]
-    x = xy[:, 0] - 0.5 * (curvature_per_mm if math.isfinite(curvature_per_mm) else 0.0) * y * y
+    x = xy[:, 0] - 0.5 * kappa * y * y
     x, y = x - float(np.median(x)), y - float(np.median(y))  # centred: the phases stay small numbers
     # the central rows only: a wide camera sees a dozen, and the grid (so the time) grows with the extent
     central = np.abs(x) <= CENTRAL_ROWS * s
@@ -106,8 +111,8 @@ def check_spacing(xy_tractor_mm: np.ndarray, weight: np.ndarray, row_spacing_mm:
         x, y, w = x[keep], y[keep], w[keep]
     wn = w / w.sum()
     # grid steps of half a peak's width (2π over the points' extent), so no peak falls between nodes
-    dkx = math.pi / max(float(np.ptp(x)), s)
-    dky = math.pi / max(float(np.ptp(y)), s)
+    dkx = math.pi / min(max(float(np.ptp(x)), s), MAX_EXTENT_MM)
+    dky = math.pi / min(max(float(np.ptp(y)), s), MAX_EXTENT_MM)
     lo, hi = SEARCH_RANGE
     kx0 = 2 * math.pi / (hi * s)
     nkx = int((2 * math.pi / (lo * s) - kx0) / dkx) + 2

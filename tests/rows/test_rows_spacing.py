@@ -83,3 +83,22 @@ def test_the_tracked_height_is_held_within_its_bounds() -> None:
     for _ in range(50):
         tracker.update(HeightEstimate(400.0, 20.0, 100))
     assert tracker.height_mm == pytest.approx(170.0)
+
+
+def test_hostile_points_give_a_finite_answer_quickly() -> None:
+    """Found by benchmarks/fuzz_stages.py: points strewn over 1e12 mm asked for a grid of billions of nodes, and a
+    curvature of 1e300 made every phase NaN."""
+    import time
+
+    rng = np.random.default_rng(1)
+    spread = rng.normal(0, 1, (300, 2)) * 1e12
+    rows = _rows(600.0)
+    rows[::7] = np.nan
+    for xy, kappa in ((spread, 0.0), (rows, 1e300), (rows, math.nan), (np.zeros((50, 2)), 0.0)):
+        t0 = time.perf_counter()
+        check = check_spacing(xy, np.ones(len(xy)), 600.0, curvature_per_mm=kappa)
+        assert time.perf_counter() - t0 < 0.5
+        if check is not None:
+            assert all(math.isfinite(v) for v in (check.concentration, check.other, check.noise))
+    check = check_spacing(rows, np.ones(len(rows)), 600.0, curvature_per_mm=1e300)
+    assert check is not None and not check.contradicts and check.concentration > 0.8
