@@ -478,8 +478,13 @@ class OffsetPipeline:
                               max_heading_deg=row.max_heading_deg)
         if check is None or not check.contradicts:
             return None
-        return (f"the rows look {check.other_mm:.0f} mm apart, not --row-spacing-mm {row.row_spacing_mm:g} (plant "
-                f"point at {z_mm:.0f} mm)")
+        # the spacing as it would be with the plant point where the plants' boxes put it, not where the row-based
+        # height was driven to make the configured spacing fit (a height is a scale about the camera's foot)
+        plants, cam_h = self._box_plant_height(), float(self.model.mount.position_tractor_mm[2])
+        z_ref = z_mm if plants is None or z_mm == 0.0 else POINT_HEIGHT_FRACTION[self.config.anchor] * plants
+        seen_mm = check.other_mm * (cam_h - z_ref) / (cam_h - z_mm) if cam_h > max(z_ref, z_mm) else check.other_mm
+        return (f"the rows look {seen_mm:.0f} mm apart, not --row-spacing-mm {row.row_spacing_mm:g} (plant point at "
+                f"{z_ref:.0f} mm)")
 
     def _no_measurement(self, index: int, time_s: float, status: str, dets: Detections, lat: dict[str, float],
                         reason: str, points: PlantPoints | None = None) -> FrameResult:
