@@ -12,7 +12,7 @@ The check asks the points directly. Parallel rows ``s`` apart at heading ``ψ`` 
 heading within the fit's range costs a few hundred thousand complex products (under a millisecond). The rows'
 curvature from the fit is taken out first (``X − ½κY²``), or a bend smears the peak.
 
-* ``concentration``: the highest resultant within ±``tolerance`` of the configured spacing;
+* ``concentration``: the highest resultant within ±``TOLERANCE`` (7 %) of the configured spacing;
 * ``other``: the highest elsewhere (0.6–1.8 ×: half the spacing is left out, since rows ``s`` apart are also
   rows ``s/2`` apart with every other one empty, and so is twice it, which unequal rows mimic);
 * the spacing **contradicts** when ``other`` exceeds ``concentration`` by ``CONTRADICTION_RATIO`` and stands
@@ -37,8 +37,9 @@ from cropline.rows.fit import _phasor_powers
 
 #: The spacings searched, as fractions of the configured one.
 SEARCH_RANGE = (0.6, 1.8)
-#: Within this fraction of the configured spacing a peak counts as the configured spacing's.
-TOLERANCE = 0.1
+#: Within this fraction of the configured spacing a peak counts as the configured spacing's. 0.1 first: a steep
+#: camera (45°, three rows in view) saw 450 mm rows at 510–540 mm, its point height at the estimator's floor.
+TOLERANCE = 0.07
 #: ``other / concentration`` above which the configured spacing is contradicted.
 CONTRADICTION_RATIO = 1.4
 #: ``other`` must reach this many noise levels (``1/√n_eff``, the resultant of random points) and this value.

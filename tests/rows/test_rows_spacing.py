@@ -30,7 +30,7 @@ def _rows(spacing_mm: float, *, heading_deg: float = 2.0, curvature_per_mm: floa
     return np.vstack(pts)
 
 
-@pytest.mark.parametrize("true_mm", [450.0, 760.0, 900.0])
+@pytest.mark.parametrize("true_mm", [450.0, 520.0, 660.0, 760.0, 900.0])
 def test_rows_at_another_spacing_contradict_the_configured_one(true_mm: float) -> None:
     xy = _rows(true_mm)
     check = check_spacing(xy, np.ones(len(xy)), 600.0)
@@ -46,7 +46,7 @@ def test_rows_at_the_configured_spacing_do_not(heading_deg: float, curvature_per
     xy = _rows(600.0, heading_deg=heading_deg, curvature_per_mm=curvature_per_mm, seed=3)
     check = check_spacing(xy, np.ones(len(xy)), 600.0, curvature_per_mm=curvature_per_mm)
     assert not check.contradicts
-    assert check.concentration > 0.8 and check.other < 0.5 * check.concentration
+    assert check.concentration > 0.8 and check.other < 0.8 * check.concentration  # a peak's tail, no other peak
 
 
 def test_two_rows_seen_by_a_steep_camera_and_points_without_rows_are_not_contradictions() -> None:
