@@ -12,7 +12,9 @@ user would run it. Scored against the drive's truth:
 Looks (``--looks``; the defaults are the renderer's): dark / bright exposure, warm / cool white balance, a low
 sun behind, ahead and to the side, cloud shadows, the tractor's shadow, 8 weeds/m², growth stages V1 and V6, bare
 soil, heavy straw, wet dark soil, red soil, 30 % missing plants, sensor noise 8, an 8-ms exposure (motion blur),
-and two wrong configurations: rows 450 and 760 mm apart run with the default ``--row-spacing-mm 600``.
+two wrong configurations: rows 450 and 760 mm apart run with the default ``--row-spacing-mm 600``, and the
+same two spacings configured right (``rows450``, ``rows760``: ``--row-spacing-mm`` 450 and 760). Each result
+also counts the frames whose rows contradicted the configured spacing (status ``scale_contradiction``).
 
     python benchmarks/look_sweep.py --out runs/look_sweep [--cameras d435 a1280] [--looks V1 V6 base]
 """
@@ -41,7 +43,7 @@ SPEED_KMH = 5.0
 
 def looks() -> dict[str, dict]:
     """Each look as overrides: ``field`` (FieldSpec fields), ``lighting`` / ``texture`` (their specs' fields),
-    ``drive`` (DriveSpec fields), ``rendered_spacing_mm`` (rows rendered at another spacing than the CLI's)."""
+    ``drive`` (DriveSpec fields), ``cli_spacing_mm`` (the ``--row-spacing-mm`` given; default 600)."""
     return {
         "base": {},
         "dark": {"lighting": {"brightness": 0.55}},
@@ -65,6 +67,8 @@ def looks() -> dict[str, dict]:
         "blur8ms": {"drive": {"exposure_ms": 8.0}},
         "rows450_as_600": {"field": {"row_spacing_mm": 450.0}},
         "rows760_as_600": {"field": {"row_spacing_mm": 760.0}},
+        "rows450": {"field": {"row_spacing_mm": 450.0}, "cli_spacing_mm": 450.0},
+        "rows760": {"field": {"row_spacing_mm": 760.0}, "cli_spacing_mm": 760.0},
     }
 
 
@@ -94,13 +98,15 @@ def score(run: Path, drive: Path) -> dict:
     filtered = evaluate_offset(run / "offsets.csv", truth)
     raw = evaluate_offset(run / "offsets.csv", truth, offset_column="raw_offset_mm", heading_column="raw_heading_deg")
     true_mm = {row["frame"]: float(row["offset_mm"]) for row in csv.DictReader(truth.open())}
-    acted = np.array([float(r["offset_mm"]) - true_mm[r["frame"]] for r in csv.DictReader((run / "offsets.csv").open())
+    rows = list(csv.DictReader((run / "offsets.csv").open()))
+    acted = np.array([float(r["offset_mm"]) - true_mm[r["frame"]] for r in rows
                       if r["state"] == "tracking" and r["offset_mm"] and float(r["confidence"]) >= HandOff.min_confidence])
     return {"frames": filtered.frames_joined, "filtered_rmse_mm": filtered.offset_mm.rmse,
             "raw_rmse_mm": raw.offset_mm.rmse, "filtered_p95_mm": filtered.offset_mm.p95_abs,
             "not_tracking": filtered.lost_row_frames, "acted_on": len(acted),
             "acted_over_50mm": int(np.sum(np.abs(acted) > 50.0)),
-            "acted_rmse_mm": float(np.sqrt(np.mean(acted ** 2))) if len(acted) else math.nan}
+            "acted_rmse_mm": float(np.sqrt(np.mean(acted ** 2))) if len(acted) else math.nan,
+            "scale_contradictions": sum(r["status"] == "scale_contradiction" for r in rows)}
 
 
 def main() -> None:
@@ -118,7 +124,8 @@ def main() -> None:
         raise SystemExit(f"unknown look(s): {', '.join(unknown)}; known: {', '.join(table)}")
     args.out.mkdir(parents=True, exist_ok=True)
     results = []
-    print("camera look                filtered / raw RMSE  p95   not tracking  acted on (>50 mm off, RMSE)")
+    print("camera look                filtered / raw RMSE  p95   not tracking  acted on (>50 mm off, RMSE)  "
+          "scale contradictions")
     for cam in args.cameras:
         for name in names:
             drive, run = args.out / f"{cam}_{name}", args.out / f"{cam}_{name}_run"
@@ -127,12 +134,13 @@ def main() -> None:
             # the CLI as a user runs it: the defaults, including --row-spacing-mm 600 for the *_as_600 looks
             subprocess.run([sys.executable, "-m", "cropline", "offset", str(drive / "drive.mp4"), "--calib",
                             str(drive / "camera.yaml"), "--speed-kmh", str(SPEED_KMH), "--out", str(run), "--force",
-                            "--no-video", "--quiet"], check=True, capture_output=True)
+                            "--no-video", "--quiet", "--row-spacing-mm", str(table[name].get("cli_spacing_mm", 600.0))],
+                           check=True, capture_output=True)
             res = {"camera": cam, "look": name, **score(run, drive), "seconds": round(time.time() - start, 1)}
             results.append(res)
             print(f"{cam:<6} {name:<18} {res['filtered_rmse_mm']:8.1f} / {res['raw_rmse_mm']:6.1f}  "
                   f"{res['filtered_p95_mm']:6.1f}  {res['not_tracking']:4d}  {res['acted_on']:4d} "
-                  f"({res['acted_over_50mm']}, {res['acted_rmse_mm']:.1f})", flush=True)
+                  f"({res['acted_over_50mm']}, {res['acted_rmse_mm']:.1f})  {res['scale_contradictions']}", flush=True)
     from cropline.fileio import atomic_open
 
     with atomic_open(args.out / "look_sweep.json") as fh:
