@@ -17,6 +17,11 @@ same two spacings configured right (``rows450``, ``rows760``: ``--row-spacing-mm
 also counts the frames whose rows contradicted the configured spacing (status ``scale_contradiction``).
 
     python benchmarks/look_sweep.py --out runs/look_sweep [--cameras d435 a1280] [--looks V1 V6 base]
+
+``--reuse`` keeps drives already rendered in ``--out`` and only re-runs ``cropline offset`` on them: a change is
+compared on the same mp4s, the previous revision checked out in a git worktree and put first on ``PYTHONPATH``
+(the subprocess's ``python -m cropline`` then runs it), e.g.
+``git worktree add /tmp/old REV && PYTHONPATH=/tmp/old python benchmarks/look_sweep.py --reuse --out A``.
 """
 
 from __future__ import annotations
@@ -116,6 +121,7 @@ def main() -> None:
     ap.add_argument("--looks", nargs="+", default=None, help=f"default: all ({', '.join(looks())})")
     ap.add_argument("--duration-s", type=float, default=4.0)
     ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--reuse", action="store_true", help="keep drives already rendered in --out")
     args = ap.parse_args()
     table = looks()
     names = args.looks or list(table)
@@ -130,7 +136,8 @@ def main() -> None:
         for name in names:
             drive, run = args.out / f"{cam}_{name}", args.out / f"{cam}_{name}_run"
             start = time.time()
-            render(CAMERAS[cam], table[name], drive, args.seed, args.duration_s)
+            if not (args.reuse and (drive / "drive.mp4").is_file() and (drive / "ground_truth.csv").is_file()):
+                render(CAMERAS[cam], table[name], drive, args.seed, args.duration_s)
             # the CLI as a user runs it: the defaults, including --row-spacing-mm 600 for the *_as_600 looks
             subprocess.run([sys.executable, "-m", "cropline", "offset", str(drive / "drive.mp4"), "--calib",
                             str(drive / "camera.yaml"), "--speed-kmh", str(SPEED_KMH), "--out", str(run), "--force",

@@ -38,6 +38,7 @@ from cropline.offset.pipeline import (
     frame_problem,
     min_frame_side_px,
 )
+from cropline.rows.fit import above_chance
 from cropline.rows.image_rows import ImageRowDetector, ImageRows
 
 #: A plant is on row ``k`` when its centre lies within this fraction of the local spacing ``d(v)`` of the row.
@@ -94,9 +95,8 @@ def _contrast(r: np.ndarray, ok: np.ndarray) -> float:
     """:func:`image_row_contrast` from :func:`_row_positions`."""
     if not ok.any():
         return math.nan
-    f0 = 2.0 * CONTRAST_BAND_FRACTION
     share = float(np.mean(np.abs(r[ok] - np.round(r[ok])) < CONTRAST_BAND_FRACTION))
-    return float(min(max((share - f0) / (1.0 - f0), 0.0), 1.0))
+    return above_chance(share, 2.0 * CONTRAST_BAND_FRACTION)
 
 
 def image_rows_confidence(rows: ImageRows, centers_uv_px: np.ndarray) -> tuple[float, int]:

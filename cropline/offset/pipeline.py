@@ -49,6 +49,9 @@ TOO_SMALL, NO_COLOUR = "too_small", "no_colour"
 #: have (:func:`~cropline.rows.height.height_contradiction`), or its points show another spacing
 #: (:func:`~cropline.rows.spacing.check_spacing`). The spacing or the mount height is wrong, or these are no rows.
 SCALE_CONTRADICTION = "scale_contradiction"
+#: How a SCALE_CONTRADICTION message from the spacing check starts (the run's summary prefers one: it names a
+#: spacing); the height check's starts otherwise.
+SPACING_MESSAGE_PREFIX = "the rows look"
 #: With the row-based height, the plants' height is measured from their boxes every this many frames (0.3 ms
 #: each) and the median of the last ``BOX_HEIGHT_KEEP`` bounds the plant point's (``plausible_height_range_mm``).
 BOX_HEIGHT_EVERY = 10
@@ -483,7 +486,7 @@ class OffsetPipeline:
         plants, cam_h = self._box_plant_height(), float(self.model.mount.position_tractor_mm[2])
         z_ref = z_mm if plants is None or z_mm == 0.0 else POINT_HEIGHT_FRACTION[self.config.anchor] * plants
         seen_mm = check.other_mm * (cam_h - z_ref) / (cam_h - z_mm) if cam_h > max(z_ref, z_mm) else check.other_mm
-        return (f"the rows look {seen_mm:.0f} mm apart, not --row-spacing-mm {row.row_spacing_mm:g} (plant point at "
+        return (f"{SPACING_MESSAGE_PREFIX} {seen_mm:.0f} mm apart, not --row-spacing-mm {row.row_spacing_mm:g} (plant point at "
                 f"{z_ref:.0f} mm)")
 
     def _no_measurement(self, index: int, time_s: float, status: str, dets: Detections, lat: dict[str, float],

@@ -44,7 +44,14 @@ from cropline.geometry.camfile import CameraFile
 from cropline.offset.draw import annotate
 from cropline.offset.filter import FilterOutput
 from cropline.offset.image_space import ImageSpaceConfig, ImageSpacePipeline
-from cropline.offset.pipeline import SCALE_CONTRADICTION, STAGES, FrameResult, OffsetPipeline, PipelineConfig
+from cropline.offset.pipeline import (
+    SCALE_CONTRADICTION,
+    SPACING_MESSAGE_PREFIX,
+    STAGES,
+    FrameResult,
+    OffsetPipeline,
+    PipelineConfig,
+)
 from cropline.offset.runstats import RunningMoments, StreamQuantiles
 from cropline.offset.stream import BackgroundWriter, FrameReader
 from cropline.sources import FrameSource
@@ -541,7 +548,7 @@ def run_offset(source: FrameSource, make_pipeline: PipelineFactory, out_dir: Pat
                 states[result.output.state] += 1
                 statuses[result.status] += 1
                 if result.status == SCALE_CONTRADICTION:  # the last of each kind; one naming a spacing first
-                    scale_messages[result.message.startswith("the rows look")] = result.message
+                    scale_messages[result.message.startswith(SPACING_MESSAGE_PREFIX)] = result.message
                 for s in STAGES:
                     lat[s].add(result.latency_ms[s])
                 lat["handoff"].add(handoff_ms)

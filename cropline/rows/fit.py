@@ -880,8 +880,13 @@ def row_contrast(xy_tractor_mm: np.ndarray, weight: np.ndarray, fit: RowFit, cfg
     res = x - (np.asarray(ref.line.x_at(y), dtype=np.float64) - ref.index * s)
     res = res - s * np.round(res / s)  # to the nearest row of the pattern
     on = np.abs(res) < cfg.inlier_mm
-    share = float(np.sum(w * on) / np.sum(w))
-    return float(min(max((share - f0) / (1.0 - f0), 0.0), 1.0))
+    return above_chance(float(np.sum(w * on) / np.sum(w)), f0)
+
+
+def above_chance(share: float, chance: float) -> float:
+    """``(share − chance)/(1 − chance)`` clipped to ``[0, 1]``: how far a share of points on the rows stands above
+    the ``chance`` share random points give (the row contrast, here and in image space)."""
+    return float(min(max((share - chance) / (1.0 - chance), 0.0), 1.0))
 
 
 def _reindex_to_reference(fit: RowFit, cfg: RowFitConfig, reference_xy_mm: tuple[float, float]) -> RowFit:
