@@ -131,6 +131,20 @@ class FilterConfig:
             3·10⁻⁴ /m per m). Without a speed, 0.3 m/s is assumed.
         curvature_correlation_mm: frames closer than this in distance travelled see mostly the same plants: the
             tracker counts their curvature estimates as one (their variance scaled by this over the step).
+        max_curvature_1pm: a frame's curvature estimate beyond this (1/m) is not fed to the curvature tracker: the
+            row fit does not believe one (``RowFitConfig.max_curvature_1pm``, the same 50 m radius by default).
+        challenge_count, challenge_fraction, challenge_confidence: this many measurements in a row, each at least
+            ``challenge_confidence``, that the track rejected (gate or jump) but that agree with each other
+            (successive offsets within ``challenge_fraction`` of a row spacing and within the gate of their own
+            noise) drop the track: the row is reported lost, and the next fit, told nothing, may start a new one.
+            A track that any measurement confirms in between is never challenged. Without this a track started
+            on weak frames coasted on their lateral rate, rejected a second of consistent measurements of the true
+            row (18–30σ, then "jump") and drifted into the gate of the neighbouring row, which it kept (a V1 drive
+            of the look sweep: 87 frames acted on 600 mm off). Dropped, not restarted on the newest measurement:
+            that fit was told to look near the track, and twice its row was the track's neighbour. Replacing a
+            track asks for more than starting one (``acquire_confidence``): on the look sweep's 152 drives the
+            restarts at 0.70–0.90 went to the true row, those at 0.32–0.51 to phantoms of tiny V1 plants (a row
+            set seen 14° askew, or the next row); see ``docs/rows.md``.
 
     The adaptive filter's parameters were chosen on the rendered drives of two cameras (the paper's D435 and
     ``benchmarks/cameras/tune_c_1024x576.yaml``), see ``benchmarks/rows_curved.py``.
@@ -163,6 +177,10 @@ class FilterConfig:
     field_curvature_1pm: float = 0.002
     curvature_process_1pm: float = 3e-4
     curvature_correlation_mm: float = 300.0
+    max_curvature_1pm: float = 0.02
+    challenge_count: int = 3
+    challenge_fraction: float = 0.1
+    challenge_confidence: float = 0.6
 
 
 @dataclass(frozen=True)
@@ -188,9 +206,10 @@ class CurvatureTracker:
     """A random-walk Kalman filter over the rows' curvature (1/m) in distance travelled, fed each frame's own
     estimate and its error (inflated for frames that see mostly the same plants as the previous one)."""
 
-    def __init__(self, process_1pm: float, correlation_mm: float = 300.0) -> None:
+    def __init__(self, process_1pm: float, correlation_mm: float = 300.0, max_1pm: float = math.inf) -> None:
         self.process = process_1pm
         self.correlation_mm = correlation_mm
+        self.max_1pm = max_1pm
         self.k: float | None = None
         self.var = math.inf
         self.t: float | None = None
@@ -208,7 +227,7 @@ class CurvatureTracker:
         self.t = t_s
 
     def update(self, k_1pm: float, std_1pm: float) -> None:
-        if not (math.isfinite(k_1pm) and math.isfinite(std_1pm) and std_1pm > 0):
+        if not (math.isfinite(k_1pm) and math.isfinite(std_1pm) and std_1pm > 0) or abs(k_1pm) > self.max_1pm:
             return
         r = std_1pm**2 * max(1.0, self.correlation_mm / max(self.step_mm, 1e-6))
         if self.k is None:
@@ -286,8 +305,10 @@ class OffsetFilter:
         self.t_last: float | None = None
         self.t_last_update: float | None = None
         self.heading_known = False  # False while only heading-less (image-space) measurements came in
+        self._challenger: tuple[np.ndarray, np.ndarray, int] | None = None  # (z, noise r, count) rejected in a row
         self.time_errors = 0  # frames whose time was not finite or earlier than the previous frame's
-        self.curvature = CurvatureTracker(self.config.curvature_process_1pm, self.config.curvature_correlation_mm)
+        self.curvature = CurvatureTracker(self.config.curvature_process_1pm, self.config.curvature_correlation_mm,
+                                          self.config.max_curvature_1pm)
         self._reset_bank()
 
     def _reset_bank(self) -> None:
@@ -308,6 +329,7 @@ class OffsetFilter:
     def reset(self) -> None:
         self.x, self.t_last, self.t_last_update = None, None, None
         self.heading_known = False
+        self._challenger = None
         self.curvature.reset()
         self._reset_bank()
 
@@ -502,6 +524,43 @@ class OffsetFilter:
             self.mu = mu / mu.sum() if mu.sum() > 0 and np.all(np.isfinite(mu)) else np.full(len(mu), 1 / len(mu))
         self._combine()
 
+    def _acquire(self, t_s: float, z: np.ndarray, noise: _Noise) -> None:
+        """Start the track on one measurement (each model from the measurement as it reads it)."""
+        cfg = self.config
+        x0 = np.zeros(self.dim)
+        x0[:2] = np.where(np.isfinite(z), z, 0.0)
+        p0 = np.zeros((self.dim, self.dim))
+        p0[:2, :2] = noise.r if noise.r_doubt is None else noise.r_doubt
+        if not math.isfinite(z[1]):  # no heading yet: a wide prior, uncorrelated with the offset
+            p0[0, 1] = p0[1, 0] = 0.0
+            p0[1, 1] = max(p0[1, 1], cfg.heading_process_deg**2)
+        if self.dim > 2:
+            p0[2, 2] = cfg.steer_initial_deg_per_m**2
+        self.xs = np.repeat(x0[None], len(self.mu), axis=0)
+        for j in range(len(self.mu)):
+            self.xs[j, :2] = np.where(np.isfinite(z), noise.z_of_model(z, j), 0.0)
+        self.ps = np.repeat(p0[None], len(self.mu), axis=0)
+        self._combine()
+        self.t_last = self.t_last_update = t_s
+        self._challenger = None
+
+    def _challenge(self, z: np.ndarray, r: np.ndarray) -> bool:
+        """Count a confident measurement the track rejected; ``True`` when ``challenge_count`` of them in a row
+        agree with each other (see :class:`FilterConfig`)."""
+        cfg = self.config
+        prev = self._challenger
+        count = 1
+        if prev is not None:
+            z0, r0, n0 = prev
+            obs = np.isfinite(z) & np.isfinite(z0)
+            d = (z - z0)[obs]
+            s = (r + r0)[obs][:, obs]
+            agree = (obs[0] and abs(d[0]) <= cfg.challenge_fraction * self.row_spacing_mm
+                     and float(d @ np.linalg.solve(s, d)) <= cfg.gate_sigma**2)
+            count = n0 + 1 if agree else 1
+        self._challenger = (z.copy(), r.copy(), count)
+        return count >= cfg.challenge_count
+
     def step(self, t_s: float, measurement: OffsetMeasurement | None, *, speed_mps: float | None = None,
              reason_if_none: str = "no measurement") -> FilterOutput:
         """Advance to time ``t_s`` and fold in one frame's measurement (or its absence)."""
@@ -533,21 +592,7 @@ class OffsetFilter:
             noise = self._noise(measurement)
             if self.x is None:
                 if measurement.confidence >= cfg.acquire_confidence:
-                    x0 = np.zeros(self.dim)
-                    x0[:2] = np.where(np.isfinite(z), z, 0.0)
-                    p0 = np.zeros((self.dim, self.dim))
-                    p0[:2, :2] = noise.r if noise.r_doubt is None else noise.r_doubt
-                    if not math.isfinite(z[1]):  # no heading yet: a wide prior, uncorrelated with the offset
-                        p0[0, 1] = p0[1, 0] = 0.0
-                        p0[1, 1] = max(p0[1, 1], cfg.heading_process_deg**2)
-                    if self.dim > 2:
-                        p0[2, 2] = cfg.steer_initial_deg_per_m**2
-                    self.xs = np.repeat(x0[None], len(self.mu), axis=0)
-                    for j in range(len(self.mu)):  # each model from the measurement as it reads it
-                        self.xs[j, :2] = np.where(np.isfinite(z), noise.z_of_model(z, j), 0.0)
-                    self.ps = np.repeat(p0[None], len(self.mu), axis=0)
-                    self._combine()
-                    self.t_last = self.t_last_update = t_s
+                    self._acquire(t_s, z, noise)
                     accepted = True
                 else:
                     reason = "too weak to acquire"
@@ -564,12 +609,21 @@ class OffsetFilter:
                     reason = "jump to a neighbouring row rejected"
                 elif d2 > cfg.gate_sigma**2:
                     reason = f"outlier rejected ({math.sqrt(d2):.1f} sigma)"
+                if reason != "ok":
+                    if measurement.confidence >= cfg.challenge_confidence and self._challenge(z, noise.r):
+                        # dropped, not restarted on this measurement: the fit was told to look near the track,
+                        # so its row may be the track's neighbour; the next fit, told nothing, picks afresh
+                        self.reset()
+                        self.t_last = t_s
+                        reason = (f"row lost: {cfg.challenge_count} measurements in a row agreed with each other, "
+                                  f"not with the track ({reason})")
                 else:
                     if cfg.adaptive:
                         self._adapt_noise(np.where(obs, np.nan_to_num(z) - self.x[:2], 0.0), obs, noise)
                         noise = self._noise(measurement)
                     self._update(z, obs, noise)
                     self.t_last_update = t_s
+                    self._challenger = None
                     accepted = True
             if accepted:
                 self.curvature.predict(t_s, speed_mps)

@@ -323,8 +323,11 @@ def test_an_implement_behind_the_origin_in_a_steady_bend_has_a_steady_offset(rad
 def test_a_coasting_heading_beyond_the_fits_search_range_is_a_lost_row() -> None:
     """Coasting extrapolates the steering rate. Measurements that turned fast (here 1° a frame at 4 m/s) leave
     a rate that, unchecked, ran the heading past anything the row fit searches (±20°): the fit, told to look
-    there, put the target on the next row. Beyond ``max_heading_deg`` the row is reported lost instead."""
-    f = OffsetFilter()
+    there, put the target on the next row. Beyond ``max_heading_deg`` the row is reported lost instead.
+
+    The last four measurements here outrun the track (rejected), which with the challenge on drops it at the
+    third: that mechanism is tested on its own above, so it is off here."""
+    f = OffsetFilter(FilterConfig(challenge_count=10**6))
     for i in range(15):
         f.step(i / 15, _m(10.0 * i, heading=1.0 * i), speed_mps=4.0)
     outs = [f.step(1.0 + i / 15, None, speed_mps=4.0) for i in range(1, 14)]
@@ -332,8 +335,55 @@ def test_a_coasting_heading_beyond_the_fits_search_range_is_a_lost_row() -> None
     assert coasting and all(abs(o.heading_deg) <= 20.0 for o in coasting)
     assert outs[-1].state == LOST and "beyond" in next(o.reason for o in outs if o.state == LOST)
     assert any(o.state == LOST for o in outs[:12])  # before the 1-s coast limit ran out
-    wide = OffsetFilter(FilterConfig(max_heading_deg=90.0))  # the check off: the old behaviour
+    wide = OffsetFilter(FilterConfig(max_heading_deg=90.0, challenge_count=10**6))  # the check off: the old one
     for i in range(15):
         wide.step(i / 15, _m(10.0 * i, heading=1.0 * i), speed_mps=4.0)
     headings = [wide.step(1.0 + i / 15, None, speed_mps=4.0).heading_deg for i in range(1, 12)]
     assert max(abs(h) for h in headings) > 20.0
+
+
+def test_a_track_started_on_weak_frames_gives_way_to_consistent_measurements() -> None:
+    """A V1 drive of the look sweep: the track started on weak frames 110–170 mm off, coasted on their lateral
+    rate, rejected a second of confident measurements of the true row and drifted into the gate of the
+    neighbouring row. Three confident measurements in a row that agree with each other now drop it (the fit
+    that made them was told to look near the track), and the next one starts a new track."""
+    def run(cfg: FilterConfig) -> list:
+        f = OffsetFilter(cfg, row_spacing_mm=600.0)
+        f.step(0.0, _m(150.0, conf=0.26), speed_mps=1.39)
+        f.step(1 / 15, _m(200.0, heading=2.0, conf=0.26), speed_mps=1.39)
+        return [f.step((2 + i) / 15, _m(5.0 + (i % 3), conf=0.8), speed_mps=1.39) for i in range(15)]
+
+    outs = run(FilterConfig())
+    drop = next(i for i, o in enumerate(outs) if "agreed with each other" in o.reason)
+    assert drop == 2 and outs[drop].state == LOST and math.isnan(outs[drop].offset_mm)  # the third agreeing one
+    assert all(o.state == TRACKING and abs(o.offset_mm - 6.0) < 5.0 for o in outs[drop + 1:])
+    assert not any(o.accepted for o in outs[:drop + 1])
+    old = run(FilterConfig(challenge_count=10**6))  # the challenge off: the old behaviour
+    assert not any(o.accepted for o in old[:8]) and all(o.offset_mm > 170.0 for o in old[:8])
+    # replacing a track asks for more than starting one: measurements below challenge_confidence only coast it
+    unsure = run(FilterConfig(challenge_confidence=0.81))
+    assert not any(o.state == LOST for o in unsure) and not any(o.accepted for o in unsure[:8])
+
+
+def test_no_drop_when_the_rejected_measurements_disagree_or_the_track_is_confirmed() -> None:
+    f = OffsetFilter(row_spacing_mm=600.0)
+    for i in range(30):
+        f.step(i / 30, _m(20.0), speed_mps=1.0)
+    # phantoms that disagree with each other (a row to either side, then a wild one): rejected, never a restart
+    for i, z in enumerate([-580.0, 620.0, 300.0, -300.0]):
+        out = f.step(1.0 + i / 30, _m(z), speed_mps=1.0)
+        assert not out.accepted and out.state == COASTING
+    # the same phantom twice, then a measurement of the track: the chain is broken, the track stays
+    f.step(1.2, _m(20.0), speed_mps=1.0)
+    for i, z in enumerate([-580.0, -580.0, 20.0, -580.0, -580.0]):
+        out = f.step(1.3 + i / 30, _m(z), speed_mps=1.0)
+        assert out.state in (TRACKING, COASTING)
+    assert out.state == COASTING and out.offset_mm == pytest.approx(20.0, abs=3.0)
+
+
+def test_a_curvature_the_fit_would_not_believe_is_not_tracked() -> None:
+    f = OffsetFilter()
+    f.step(0.0, _m(20.0, kappa=-0.07, kappa_std=0.004), speed_mps=1.4)  # a 14 m radius: specks, not rows
+    assert f.curvature_prior() is None
+    f.step(1 / 15, _m(20.0, kappa=0.004, kappa_std=0.002), speed_mps=1.4)
+    assert f.curvature_prior()[0] == pytest.approx(0.004)
