@@ -5,8 +5,9 @@ its mp4 with the CLI's defaults (classical detector, ground plane, the ground ma
 user would run it. Scored against the drive's truth:
 
 * filtered and raw offset RMSE and the filtered p95 (mm), frames not tracking;
-* **acted on**: the frames the hand-off would pass to the controller (``tracking`` and confidence ≥ 0.2, its
-  ``min_confidence``), how many of them are more than 50 mm off, and their RMSE. A look the pipeline cannot
+* **acted on**: the frames the hand-off would pass to the controller (``cropline.offset.handoff.acts_on`` with
+  its defaults: ``tracking``, confidence ≥ 0.2, stated offset error ≤ 25 mm), how many of them are more than
+  50 mm off, and their RMSE. A look the pipeline cannot
   see should show as frames not acted on, not as acted-on frames that are wrong.
 
 Looks (``--looks``; the defaults are the renderer's): dark / bright exposure, warm / cool white balance, a low
@@ -97,15 +98,19 @@ def render(camera: Path, look: dict, out: Path, seed: int, duration_s: float) ->
 
 def score(run: Path, drive: Path) -> dict:
     from cropline.eval.offset_eval import evaluate_offset
-    from cropline.offset.handoff import HandOff  # its min_confidence: frames below it are not acted on
+    from cropline.offset.handoff import HandOff, acts_on  # what the hand-off would act on, with its defaults
 
     truth = drive / "ground_truth.csv"
     filtered = evaluate_offset(run / "offsets.csv", truth)
     raw = evaluate_offset(run / "offsets.csv", truth, offset_column="raw_offset_mm", heading_column="raw_heading_deg")
     true_mm = {row["frame"]: float(row["offset_mm"]) for row in csv.DictReader(truth.open())}
     rows = list(csv.DictReader((run / "offsets.csv").open()))
+    def num(text: str) -> float:
+        return float(text) if text else math.nan
+
     acted = np.array([float(r["offset_mm"]) - true_mm[r["frame"]] for r in rows
-                      if r["state"] == "tracking" and r["offset_mm"] and float(r["confidence"]) >= HandOff.min_confidence])
+                      if r["offset_mm"] and acts_on(r["state"], num(r["confidence"]), num(r["offset_std_mm"]),
+                                                    HandOff.min_confidence, HandOff.max_offset_std_mm)])
     return {"frames": filtered.frames_joined, "filtered_rmse_mm": filtered.offset_mm.rmse,
             "raw_rmse_mm": raw.offset_mm.rmse, "filtered_p95_mm": filtered.offset_mm.p95_abs,
             "not_tracking": filtered.lost_row_frames, "acted_on": len(acted),

@@ -50,6 +50,17 @@ def _finite(value: object) -> bool:
         return False
 
 
+def acts_on(state: str, confidence: float, offset_std_mm: float, min_confidence: float = 0.2,
+            max_offset_std_mm: float = 25.0) -> bool:
+    """Whether a filtered frame may be acted on: tracking (not coasting), at least ``min_confidence``, and a stated
+    offset error of at most ``max_offset_std_mm``. NaN fails both tests: a number that is not there is not
+    trusted. The one definition for :class:`HandOff` and for the benchmarks that count acted-on frames."""
+    try:
+        return bool(state == "tracking" and confidence >= min_confidence and offset_std_mm <= max_offset_std_mm)
+    except (TypeError, ValueError):  # not a number at all: not trusted either
+        return False
+
+
 @dataclass
 class HandOff:
     """Callable per frame (``run_offset(send=HandOff(...))``); returns whether the frame left on the link.
@@ -58,6 +69,11 @@ class HandOff:
         transport: an open link (``open_transport("udp:127.0.0.1:5005")``).
         speed_mps: forward speed (``None``: unknown; delay compensation then falls back to "now").
         min_confidence: below this the frame goes out flagged ``LOW_CONFIDENCE`` (the controller holds).
+        max_offset_std_mm: a frame whose stated offset error (1σ, ``FilterOutput.offset_std_mm``) is above this
+            (or not a number) goes out flagged ``LOW_CONFIDENCE`` as well: at 25 mm, 2σ fills the 50 mm that a
+            weeder's tools keep from the row. Confidence measures the evidence behind a fit (plants, rows, their
+            contrast), not how far the offset may be off: on the look sweep a curved first frame went out at
+            confidence 0.8 and a stated 58 mm, 124 mm off. See :func:`acts_on`.
         delay_compensation: see the module docstring.
         view_lookahead_mm: ``D``, implement → view-centre distance along the tractor (used with delay compensation).
         implement_xy_tractor_mm: the implement's reference point.
@@ -72,6 +88,7 @@ class HandOff:
     transport: Transport
     speed_mps: float | None = None
     min_confidence: float = 0.2
+    max_offset_std_mm: float = 25.0
     delay_compensation: bool = False
     view_lookahead_mm: float = 0.0
     implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0)
@@ -118,7 +135,8 @@ class HandOff:
         confidence = out.confidence
         if out.state == "lost" or not _finite(offset):
             flags |= OffsetFlags.ROW_LOST
-        elif out.state != "tracking" or not confidence >= self.min_confidence:  # NaN confidence: not trusted
+        elif not acts_on(out.state, confidence, getattr(out, "offset_std_mm", math.nan), self.min_confidence,
+                         self.max_offset_std_mm):
             flags |= OffsetFlags.LOW_CONFIDENCE
         speed = math.nan if self.speed_mps is None else self.speed_mps
         if self.delay_compensation and not flags & OffsetFlags.ROW_LOST and self.speed_mps:

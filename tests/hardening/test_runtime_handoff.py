@@ -20,7 +20,7 @@ from cropline.control.transport import MemoryTransport, UdpTransport, memory_pai
 from cropline.detect.base import Detections
 from cropline.detect.classical import ClassicalDetector
 from cropline.offset.filter import FilterOutput
-from cropline.offset.handoff import HandOff
+from cropline.offset.handoff import HandOff, acts_on
 from cropline.offset.image_space import ImageSpacePipeline
 from cropline.offset.pipeline import FrameResult
 from cropline.sources import open_source
@@ -29,8 +29,8 @@ DNA = OffsetFlags.INVALID_VALUE | OffsetFlags.LOW_CONFIDENCE
 
 
 def result(offset: float = 12.0, heading: float = 0.5, confidence: float = 0.9, state: str = "tracking",
-           time_s: float = 1.0, latency_ms: float = 20.0) -> FrameResult:
-    out = FilterOutput(state, offset, heading, 5.0, confidence, True, "ok")
+           time_s: float = 1.0, latency_ms: float = 20.0, offset_std_mm: float = 5.0) -> FrameResult:
+    out = FilterOutput(state, offset, heading, offset_std_mm, confidence, True, "ok")
     return FrameResult(0, time_s, "ok", Detections.empty(("maize",)), None, None, None, out, None,
                        {"detect": latency_ms})
 
@@ -50,6 +50,20 @@ def test_a_good_frame_goes_out_actionable() -> None:
     (msg,) = sent(h, ctrl, result(heading=math.nan))  # image-space mode: no heading, still actionable
     assert not msg.holds and msg.flags & OffsetFlags.HEADING_INVALID
     assert h.stats()["do_not_act"] == 0 and h.stats()["sent"] == 2
+
+
+@pytest.mark.parametrize(("std_mm", "holds"), [(5.0, False), (25.0, False), (25.5, True), (58.0, True),
+                                               (math.nan, True), (math.inf, True)])
+def test_a_confident_frame_with_a_large_stated_error_is_not_acted_on(std_mm: float, holds: bool) -> None:
+    """A curved first frame of the look sweep went out at confidence 0.8 with a stated 58 mm, 124 mm off:
+    confidence is the evidence behind the fit, the stated error how far the offset may be off."""
+    host, ctrl = memory_pair()
+    h = HandOff(host, speed_mps=0.6)
+    (msg,) = sent(h, ctrl, result(confidence=0.8, offset_std_mm=std_mm))
+    assert msg.holds is holds and bool(msg.flags & OffsetFlags.LOW_CONFIDENCE) is holds
+    assert h.invalid_values == 0 and h.stats()["do_not_act"] == int(holds)
+    assert acts_on("tracking", 0.8, std_mm) is not holds
+    assert not acts_on("coasting", 0.8, 5.0) and not acts_on("tracking", 0.1, 5.0) and not acts_on("tracking", None, 5.0)
 
 
 @pytest.mark.parametrize(("field", "kwargs"), [
