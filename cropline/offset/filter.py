@@ -555,8 +555,11 @@ class OffsetFilter:
             obs = np.isfinite(z) & np.isfinite(z0)
             d = (z - z0)[obs]
             s = (r + r0)[obs][:, obs]
-            agree = (obs[0] and abs(d[0]) <= cfg.challenge_fraction * self.row_spacing_mm
-                     and float(d @ np.linalg.solve(s, d)) <= cfg.gate_sigma**2)
+            try:
+                agree = bool(obs[0] and abs(d[0]) <= cfg.challenge_fraction * self.row_spacing_mm
+                             and float(d @ np.linalg.solve(s, d)) <= cfg.gate_sigma**2)
+            except np.linalg.LinAlgError:  # a degenerate noise: no evidence either way
+                agree = False
             count = n0 + 1 if agree else 1
         self._challenger = (z.copy(), r.copy(), count)
         return count >= cfg.challenge_count
