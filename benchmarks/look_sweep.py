@@ -7,7 +7,7 @@ user would run it. Scored against the drive's truth:
 * filtered and raw offset RMSE and the filtered p95 (mm), frames not tracking;
 * **acted on**: the frames the hand-off would pass to the controller (``cropline.offset.handoff.acts_on`` with
   its defaults: ``tracking``, confidence ≥ 0.2, stated offset error ≤ 25 mm), how many of them are more than
-  50 mm off, and their RMSE. A look the pipeline cannot
+  50 mm off, their RMSE, and how many of them lie within twice their stated error (``within_2sigma``). A look the pipeline cannot
   see should show as frames not acted on, not as acted-on frames that are wrong.
 
 Looks (``--looks``; the defaults are the renderer's): dark / bright exposure, warm / cool white balance, a low
@@ -108,14 +108,17 @@ def score(run: Path, drive: Path) -> dict:
     def num(text: str) -> float:
         return float(text) if text else math.nan
 
-    acted = np.array([float(r["offset_mm"]) - true_mm[r["frame"]] for r in rows
-                      if r["offset_mm"] and acts_on(r["state"], num(r["confidence"]), num(r["offset_std_mm"]),
-                                                    HandOff.min_confidence, HandOff.max_offset_std_mm)])
+    acted_rows = [r for r in rows if r["offset_mm"] and acts_on(r["state"], num(r["confidence"]), num(r["offset_std_mm"]),
+                                                              HandOff.min_confidence, HandOff.max_offset_std_mm)]
+    acted = np.array([float(r["offset_mm"]) - true_mm[r["frame"]] for r in acted_rows])
+    stated = np.array([float(r["offset_std_mm"]) for r in acted_rows])
     return {"frames": filtered.frames_joined, "filtered_rmse_mm": filtered.offset_mm.rmse,
             "raw_rmse_mm": raw.offset_mm.rmse, "filtered_p95_mm": filtered.offset_mm.p95_abs,
             "not_tracking": filtered.lost_row_frames, "acted_on": len(acted),
             "acted_over_50mm": int(np.sum(np.abs(acted) > 50.0)),
             "acted_rmse_mm": float(np.sqrt(np.mean(acted ** 2))) if len(acted) else math.nan,
+            # is the stated error honest: the share of acted-on frames within 2σ of the truth (a Gaussian's: 95 %)
+            "within_2sigma": float(np.mean(np.abs(acted) <= 2.0 * stated)) if len(acted) else math.nan,
             "scale_contradictions": sum(r["status"] == "scale_contradiction" for r in rows)}
 
 
@@ -136,7 +139,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     results = []
     print("camera look                filtered / raw RMSE  p95   not tracking  acted on (>50 mm off, RMSE)  "
-          "scale contradictions")
+          "scale contradictions  within 2σ")
     for cam in args.cameras:
         for name in names:
             drive, run = args.out / f"{cam}_{name}", args.out / f"{cam}_{name}_run"
@@ -152,7 +155,8 @@ def main() -> None:
             results.append(res)
             print(f"{cam:<6} {name:<18} {res['filtered_rmse_mm']:8.1f} / {res['raw_rmse_mm']:6.1f}  "
                   f"{res['filtered_p95_mm']:6.1f}  {res['not_tracking']:4d}  {res['acted_on']:4d} "
-                  f"({res['acted_over_50mm']}, {res['acted_rmse_mm']:.1f})  {res['scale_contradictions']}", flush=True)
+                  f"({res['acted_over_50mm']}, {res['acted_rmse_mm']:.1f})  {res['scale_contradictions']}  "
+                  f"{100 * res['within_2sigma']:.0f} %", flush=True)
     from cropline.fileio import atomic_open
 
     with atomic_open(args.out / "look_sweep.json") as fh:

@@ -133,6 +133,9 @@ class FilterConfig:
             tracker counts their curvature estimates as one (their variance scaled by this over the step).
         max_curvature_1pm: a frame's curvature estimate beyond this (1/m) is not fed to the curvature tracker: the
             row fit does not believe one (``RowFitConfig.max_curvature_1pm``, the same 50 m radius by default).
+        error_correlation_mm: frames closer than this in distance travelled see mostly the same plants, so their
+            errors are mostly one error; the stated offset error counts them as one (:meth:`OffsetFilter.stated_std_mm`;
+            0 turns that off). The estimate itself is unchanged.
         challenge_count, challenge_fraction, challenge_confidence: this many measurements in a row, each at least
             ``challenge_confidence``, that the track rejected (gate or jump) but that agree with each other
             (successive offsets within ``challenge_fraction`` of a row spacing and within the gate of their own
@@ -181,6 +184,7 @@ class FilterConfig:
     challenge_count: int = 3
     challenge_fraction: float = 0.1
     challenge_confidence: float = 0.6
+    error_correlation_mm: float = 300.0
 
 
 @dataclass(frozen=True)
@@ -306,6 +310,8 @@ class OffsetFilter:
         self.t_last_update: float | None = None
         self.heading_known = False  # False while only heading-less (image-space) measurements came in
         self._challenger: tuple[np.ndarray, np.ndarray, int] | None = None  # (z, noise r, count) rejected in a row
+        self._frame_var = math.nan  # the last accepted measurement's own offset variance (the row fit's, mm²)
+        self._step_mm = math.nan  # distance travelled over the last step (mm)
         self.time_errors = 0  # frames whose time was not finite or earlier than the previous frame's
         self.curvature = CurvatureTracker(self.config.curvature_process_1pm, self.config.curvature_correlation_mm,
                                           self.config.max_curvature_1pm)
@@ -395,6 +401,8 @@ class OffsetFilter:
             self.t_last = t_s
             return
         dt = max(t_s - self.t_last, 0.0)
+        if dt > 0:
+            self._step_mm = max(speed_mps, 0.0) * 1000.0 * dt if speed_mps is not None else math.nan
         self.curvature.predict(t_s, speed_mps)
         f, qs = self._transitions(dt, speed_mps)
         u = self._row_turn(dt, speed_mps, qs)
@@ -420,6 +428,26 @@ class OffsetFilter:
     def predicted(self) -> tuple[float, float] | None:
         """``(offset_mm, heading_deg)`` the filter expects now; ``None`` when lost."""
         return None if self.x is None else (float(self.x[0]), float(self.x[1]))
+
+    def stated_std_mm(self) -> float:
+        """The offset's stated error (1σ, mm; ``FilterOutput.offset_std_mm``): the Kalman ``P``, inflated for frames
+        that saw the same plants, up to one frame's own error.
+
+        ``P`` assumes every frame's error is new. It is not: a frame ``s`` mm after the last sees mostly the same
+        plants while ``s`` is well under ``error_correlation_mm``, and their scatter about the row, their
+        leaves and the point height err alike in both. After ``N`` frames of memory ``P ≈ R/N``; when
+        ``M = correlation/s`` of them are one error the variance is ``M·P``. It is capped at the last accepted
+        fit's own variance (``OffsetMeasurement.offset_std_mm``²; the filter may know more than one frame, not
+        less, and no less than ``P``). A tractor standing still (``s = 0``) learns nothing from more frames of the
+        same plants: its stated error is one frame's. Without a speed the distance is unknown and ``P`` stands.
+        On the look sweep's 152 drives ``P`` alone put 55 % of the acted-on frames within 2σ of the truth (the
+        median error 1.7σ); this puts 80 % there (0.97σ), and the estimates are identical to the bit."""
+        var = float(self.p[0, 0])
+        r, step = self._frame_var, self._step_mm
+        if not (math.isfinite(r) and r > var and math.isfinite(step) and self.config.error_correlation_mm > 0):
+            return math.sqrt(var)
+        m = self.config.error_correlation_mm / step if step > 0 else math.inf
+        return math.sqrt(max(var, min(var * max(m, 1.0), r)))
 
     def curvature_prior(self) -> tuple[float, float] | None:
         """``(κ, σ)`` in 1/m that the curvature tracker expects now (for the row fit); ``None`` when unknown."""
@@ -596,6 +624,7 @@ class OffsetFilter:
             if self.x is None:
                 if measurement.confidence >= cfg.acquire_confidence:
                     self._acquire(t_s, z, noise)
+                    self._frame_var = measurement.offset_std_mm ** 2
                     accepted = True
                 else:
                     reason = "too weak to acquire"
@@ -625,6 +654,7 @@ class OffsetFilter:
                         self._adapt_noise(np.where(obs, np.nan_to_num(z) - self.x[:2], 0.0), obs, noise)
                         noise = self._noise(measurement)
                     self._update(z, obs, noise)
+                    self._frame_var = measurement.offset_std_mm ** 2
                     self.t_last_update = t_s
                     self._challenger = None
                     accepted = True
@@ -644,7 +674,7 @@ class OffsetFilter:
             reason = f"row lost: no accepted measurement for more than {cfg.max_coast_s:g} s ({reason})"
         if self.x is None:
             return FilterOutput(LOST, math.nan, math.nan, math.nan, 0.0, False, reason)
-        std = float(math.sqrt(self.p[0, 0]))
+        std = self.stated_std_mm()
         conf = measurement.confidence if accepted and measurement is not None else 0.0
         if not accepted:
             # confidence decays over the coast so a consumer can ramp down before the hard "lost"

@@ -387,3 +387,33 @@ def test_a_curvature_the_fit_would_not_believe_is_not_tracked() -> None:
     assert f.curvature_prior() is None
     f.step(1 / 15, _m(20.0, kappa=0.004, kappa_std=0.002), speed_mps=1.4)
     assert f.curvature_prior()[0] == pytest.approx(0.004)
+
+
+def _fitted(offset: float, std_mm: float = 3.0) -> OffsetMeasurement:
+    return OffsetMeasurement(offset, 0.0, 0.8, 10, 3, 10.0, offset_std_mm=std_mm, heading_std_deg=0.1,
+                             offset_heading_corr=0.0)
+
+
+@pytest.mark.parametrize(("speed_mps", "fps", "expect"), [
+    (1.39, 30.0, "one frame"),   # 46 mm a frame: six frames see the same plants
+    (0.0, 30.0, "one frame"),    # standing still: more frames of the same plants say nothing new
+    (4.17, 15.0, "kalman"),      # 278 mm a frame, near the correlation length: P, barely inflated
+    (None, 30.0, "kalman"),      # no speed: the distance is unknown, P stands
+])
+def test_the_stated_error_counts_frames_of_the_same_plants_once(speed_mps, fps: float, expect: str) -> None:
+    """A row fit of 3 mm, repeated over the same plants, is not known to 3/√N mm: the base look's drives put
+    the offset 4–10 mm off where the filter stated 1.2–2 mm (55 % of the look sweep's frames within 2σ)."""
+    def run(cfg: FilterConfig):
+        f = OffsetFilter(cfg)
+        for i in range(90):
+            out = f.step(i / fps, _fitted(20.0), speed_mps=speed_mps)
+        return out, math.sqrt(f.p[0, 0])
+
+    out, kalman = run(FilterConfig())
+    assert kalman < 2.5  # what P says after 90 frames, below the one frame's 3 mm
+    if expect == "one frame":
+        assert out.offset_std_mm == pytest.approx(3.0, rel=1e-6)
+    else:
+        assert kalman <= out.offset_std_mm <= 1.1 * kalman
+    off, kalman_off = run(FilterConfig(error_correlation_mm=0.0))  # the inflation off: P alone, as before
+    assert off.offset_std_mm == pytest.approx(kalman_off) and off.offset_mm == pytest.approx(out.offset_mm)
