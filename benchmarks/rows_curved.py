@@ -176,7 +176,7 @@ def _oracle_frames(drive: Path, config: PipelineConfig, gt: dict, spec: DriveSpe
 
 
 def _score(frames, gt: dict) -> dict:
-    raw_o, raw_h, fil_o, fil_h, kap, ext, hgt, fms = ([] for _ in range(8))
+    raw_o, raw_h, fil_o, fil_h, kap, ext, hgt, fms, fil_s = ([] for _ in range(9))
     i = 0
     for r in frames:
         m, o = r.measurement, r.output
@@ -184,17 +184,22 @@ def _score(frames, gt: dict) -> dict:
         raw_h.append(m.heading_deg - gt["heading_deg"][i] if m else math.nan)
         fil_o.append(o.offset_mm - gt["offset_mm"][i])
         fil_h.append(o.heading_deg - gt["heading_deg"][i])
+        fil_s.append(o.offset_std_mm)
         kap.append(m.curvature_1pm if m else math.nan)
         ext.append(m.extrapolation_mm if m else math.nan)
         hgt.append(r.point_height_mm)
         fms.append(r.latency_ms["filter"])
         i += 1
-    raw_o, raw_h, fil_o, fil_h = (np.array(a) for a in (raw_o, raw_h, fil_o, fil_h))
+    raw_o, raw_h, fil_o, fil_h, fil_s = (np.array(a) for a in (raw_o, raw_h, fil_o, fil_h, fil_s))
     both = np.isfinite(raw_o) & np.isfinite(fil_o)
+    stated = both & np.isfinite(fil_s)
     return {"frames": i, "lost": int(np.count_nonzero(~np.isfinite(fil_o))),
             "raw_offset": _stats(raw_o[both]), "filtered_offset": _stats(fil_o[both]),
             "raw_heading": _stats(raw_h[both]), "filtered_heading": _stats(fil_h[both]),
             "raw_offset_errors_mm": [float(v) for v in raw_o], "filtered_offset_errors_mm": [float(v) for v in fil_o],
+            # is the stated error honest: the share of frames within 2σ of the truth (a Gaussian's: 95 %)
+            "filtered_within_2sigma": (float(np.mean(np.abs(fil_o[stated]) <= 2.0 * fil_s[stated]))
+                                       if stated.any() else math.nan),
             "curvature_1pm_mean": float(np.nanmean(kap)) if np.any(np.isfinite(kap)) else math.nan,
             "curvature_truth_1pm": float(np.mean(gt["curvature_1pm"])),
             "extrapolation_mm_max": float(np.nanmax(ext)) if np.any(np.isfinite(ext)) else math.nan,
@@ -300,6 +305,8 @@ def aims(results: list[dict], key: str = "after") -> dict:
             "max_curved_over_straight_drive": max(ratios)[1] if ratios else "",
             "curved_within_1.5x_of_straight": sum(q <= 1.5 for q, _ in ratios), "curved_drives": len(ratios),
             "filter_ms_median": float(np.nanmedian([r[key]["filter_ms_median"] for r in rs])),
+            "median_within_2sigma": float(np.nanmedian([r[key].get("filtered_within_2sigma", math.nan)
+                                                        for r in rs])),
         }
     return out
 
@@ -314,7 +321,8 @@ def aims_text(summary: dict) -> str:
             f"≤ 5 mm on {s['drives_within_5mm']}; mean filtered/raw {s['mean_filtered_over_raw']:.2f}; "
             f"curved/straight ≤ 1.5 on {s['curved_within_1.5x_of_straight']} of {s['curved_drives']} "
             f"(worst {s['max_curved_over_straight']:.2f}, {s['max_curved_over_straight_drive']}); "
-            f"filter {s['filter_ms_median']:.3f} ms/frame (median)")
+            f"filter {s['filter_ms_median']:.3f} ms/frame (median); "
+            f"frames within 2σ of the truth {100 * s.get('median_within_2sigma', math.nan):.0f} % (median drive)")
     return "\n".join(lines)
 
 
