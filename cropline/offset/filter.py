@@ -436,9 +436,9 @@ class OffsetFilter:
         ``P`` assumes every frame's error is new. It is not: a frame ``s`` mm after the last sees mostly the same
         plants while ``s`` is well under ``error_correlation_mm``, and their scatter about the row, their
         leaves and the point height err alike in both. After ``N`` frames of memory ``P ≈ R/N``; when
-        ``M = correlation/s`` of them are one error the variance is ``M·P``. It is capped at the last accepted
-        fit's own variance (``OffsetMeasurement.offset_std_mm``²; the filter may know more than one frame, not
-        less, and no less than ``P``). A tractor standing still (``s = 0``) learns nothing from more frames of the
+        ``M = correlation/s`` of them are one error the variance is ``M·P``, capped at the last accepted fit's
+        own variance (``OffsetMeasurement.offset_std_mm``²: the filter knows at least what one frame tells) and
+        never below ``P``. A tractor standing still (``s = 0``) learns nothing from more frames of the
         same plants: its stated error is one frame's. Without a speed the distance is unknown and ``P`` stands.
         On the look sweep's 152 drives ``P`` alone put 55 % of the acted-on frames within 2σ of the truth (the
         median error 1.7σ); this puts 80 % there (0.97σ), and the estimates are identical to the bit."""
