@@ -22,7 +22,7 @@ also counts the frames whose rows contradicted the configured spacing (status ``
 ``--reuse`` keeps drives already rendered in ``--out`` and only re-runs ``cropline offset`` on them: a change is
 compared on the same mp4s, the previous revision checked out in a git worktree and put first on ``PYTHONPATH``
 (the subprocess's ``python -m cropline`` then runs it), e.g.
-``git worktree add /tmp/old REV && PYTHONPATH=/tmp/old python benchmarks/look_sweep.py --reuse --out A``.
+``git worktree add ../old REV && PYTHONPATH=../old python benchmarks/look_sweep.py --reuse --out A``.
 """
 
 from __future__ import annotations

@@ -624,7 +624,6 @@ class OffsetFilter:
             if self.x is None:
                 if measurement.confidence >= cfg.acquire_confidence:
                     self._acquire(t_s, z, noise)
-                    self._frame_var = measurement.offset_std_mm * measurement.offset_std_mm  # (no OverflowError)
                     accepted = True
                 else:
                     reason = "too weak to acquire"
@@ -654,11 +653,11 @@ class OffsetFilter:
                         self._adapt_noise(np.where(obs, np.nan_to_num(z) - self.x[:2], 0.0), obs, noise)
                         noise = self._noise(measurement)
                     self._update(z, obs, noise)
-                    self._frame_var = measurement.offset_std_mm * measurement.offset_std_mm  # (no OverflowError)
                     self.t_last_update = t_s
                     self._challenger = None
                     accepted = True
             if accepted:
+                self._frame_var = measurement.offset_std_mm * measurement.offset_std_mm  # (no OverflowError)
                 self.curvature.predict(t_s, speed_mps)
                 self.curvature.update(measurement.curvature_data_1pm, measurement.curvature_data_std_1pm)
         if accepted and math.isfinite(measurement.heading_deg):

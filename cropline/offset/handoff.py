@@ -50,8 +50,13 @@ def _finite(value: object) -> bool:
         return False
 
 
-def acts_on(state: str, confidence: float, offset_std_mm: float, min_confidence: float = 0.2,
-            max_offset_std_mm: float = 25.0) -> bool:
+#: The hand-off's defaults: below this confidence, or above this stated offset error (1σ, mm), do not act.
+MIN_CONFIDENCE = 0.2
+MAX_OFFSET_STD_MM = 25.0
+
+
+def acts_on(state: str, confidence: float, offset_std_mm: float, min_confidence: float = MIN_CONFIDENCE,
+            max_offset_std_mm: float = MAX_OFFSET_STD_MM) -> bool:
     """Whether a filtered frame may be acted on: tracking (not coasting), at least ``min_confidence``, and a stated
     offset error of at most ``max_offset_std_mm``. NaN fails both tests: a number that is not there is not
     trusted. The one definition for :class:`HandOff` and for the benchmarks that count acted-on frames."""
@@ -87,8 +92,8 @@ class HandOff:
 
     transport: Transport
     speed_mps: float | None = None
-    min_confidence: float = 0.2
-    max_offset_std_mm: float = 25.0
+    min_confidence: float = MIN_CONFIDENCE
+    max_offset_std_mm: float = MAX_OFFSET_STD_MM
     delay_compensation: bool = False
     view_lookahead_mm: float = 0.0
     implement_xy_tractor_mm: tuple[float, float] = (0.0, 0.0)
