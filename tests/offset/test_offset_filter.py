@@ -75,6 +75,9 @@ _EXTREME = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_
 # put the filter 3 km off while every measurement said 20 mm)
 @example(field="heading_std_deg", value=6.103515625e-05, adaptive=True, every=1, speed=None, gap_s=1 / 30)
 @example(field="heading_std_deg", value=1e-3, adaptive=True, every=1, speed=1.5, gap_s=1 / 30)
+# found by Hypothesis: headings 1.5° off every third frame bent the track; the good ones then dropped it (the
+# filter's challenge, FilterConfig.challenge_count) on the last step, and the next one started a new track
+@example(field="heading_deg", value=2.0, adaptive=True, every=3, speed=1.5, gap_s=1 / 30)
 @given(field=st.sampled_from(["offset_mm", "heading_deg", "confidence", "rms_mm", "curvature_1pm", "extrapolation_mm",
                               "curvature_data_1pm", "curvature_data_std_1pm", "offset_std_mm", "heading_std_deg",
                               "offset_heading_corr"]),
@@ -96,4 +99,8 @@ def test_the_filter_survives_any_number_in_a_measurement(field, value, adaptive,
         if out.state != "lost":
             assert math.isfinite(out.offset_mm) and abs(out.offset_mm) <= 1e6
             assert math.isfinite(out.offset_std_mm)
-    assert f.step(t + 1 / 30, good, speed_mps=speed).state != "lost"  # good measurements still get through
+    out = f.step(t + 1 / 30, good, speed_mps=speed)
+    if out.state == "lost":  # the good measurements outvoted a track the bad ones had bent: it is dropped ...
+        assert "agreed with each other" in out.reason
+        out = f.step(t + 2 / 30, good, speed_mps=speed)  # ... and the next one starts a new track
+    assert out.state != "lost"  # good measurements still get through
