@@ -136,6 +136,11 @@ class FilterConfig:
         error_correlation_mm: frames closer than this in distance travelled see mostly the same plants, so their
             errors are mostly one error; the stated offset error counts them as one (:meth:`OffsetFilter.stated_std_mm`;
             0 turns that off). The estimate itself is unchanged.
+        systematic_offset_mm: the offset error that every frame of a drive shares (the camera's mount, the
+            ground plane's tilt, the plant point's height and the field's own look err alike in all of them), added
+            in variance to the stated error: no count of frames reduces it, and no statistic inside one drive shows
+            it. The default is the RMS of the settled per-drive biases on the look sweep's seed-3 drives
+            (docs/rows.md). 0 turns it off; the estimate is unchanged.
         challenge_count, challenge_fraction, challenge_confidence: this many measurements in a row, each at least
             ``challenge_confidence``, that the track rejected (gate or jump) but that agree with each other
             (successive offsets within ``challenge_fraction`` of a row spacing and within the gate of their own
@@ -185,6 +190,7 @@ class FilterConfig:
     challenge_fraction: float = 0.1
     challenge_confidence: float = 0.6
     error_correlation_mm: float = 300.0
+    systematic_offset_mm: float = 5.0
 
 
 @dataclass(frozen=True)
@@ -441,13 +447,16 @@ class OffsetFilter:
         never below ``P``. A tractor standing still (``s = 0``) learns nothing from more frames of the
         same plants: its stated error is one frame's. Without a speed the distance is unknown and ``P`` stands.
         On the look sweep's 152 drives ``P`` alone put 55 % of the acted-on frames within 2σ of the truth (the
-        median error 1.7σ); this puts 80 % there (0.97σ), and the estimates are identical to the bit."""
+        median error 1.7σ); this puts 80 % there (0.97σ), and the estimates are identical to the bit.
+
+        Added to that, in variance: ``systematic_offset_mm``, the error that all frames of a drive share and that
+        no count of frames reduces (a drive that settles 9 mm off with a stated 2.3 mm is not rare on the sweep)."""
         var = float(self.p[0, 0])
         r, step = self._frame_var, self._step_mm
-        if not (math.isfinite(r) and r > var and math.isfinite(step) and self.config.error_correlation_mm > 0):
-            return math.sqrt(var)
-        m = self.config.error_correlation_mm / step if step > 0 else math.inf
-        return math.sqrt(max(var, min(var * max(m, 1.0), r)))
+        if math.isfinite(r) and r > var and math.isfinite(step) and self.config.error_correlation_mm > 0:
+            m = self.config.error_correlation_mm / step if step > 0 else math.inf
+            var = max(var, min(var * max(m, 1.0), r))
+        return math.sqrt(var + self.config.systematic_offset_mm ** 2)
 
     def curvature_prior(self) -> tuple[float, float] | None:
         """``(κ, σ)`` in 1/m that the curvature tracker expects now (for the row fit); ``None`` when unknown."""

@@ -409,11 +409,30 @@ def test_the_stated_error_counts_frames_of_the_same_plants_once(speed_mps, fps: 
             out = f.step(i / fps, _fitted(20.0), speed_mps=speed_mps)
         return out, math.sqrt(f.p[0, 0])
 
-    out, kalman = run(FilterConfig())
+    out, kalman = run(FilterConfig(systematic_offset_mm=0.0))  # the floor apart (the next test)
     assert kalman < 2.5  # what P says after 90 frames, below the one frame's 3 mm
     if expect == "one frame":
         assert out.offset_std_mm == pytest.approx(3.0, rel=1e-6)
     else:
         assert kalman <= out.offset_std_mm <= 1.1 * kalman
-    off, kalman_off = run(FilterConfig(error_correlation_mm=0.0))  # the inflation off: P alone, as before
+    off, kalman_off = run(FilterConfig(error_correlation_mm=0.0, systematic_offset_mm=0.0))  # the inflation off: P alone, as before
     assert off.offset_std_mm == pytest.approx(kalman_off) and off.offset_mm == pytest.approx(out.offset_mm)
+
+
+def test_the_stated_error_holds_an_error_every_frame_shares() -> None:
+    """Every frame of a drive 9 mm off (the look sweep's d435 base drive settled there, stating 2.3 mm): no count
+    of frames shows that error, so the stated error carries it as a floor, and the estimate does not move."""
+    rng = np.random.default_rng(3)
+    noise = rng.normal(0.0, 1.0, 120)
+    def run(cfg: FilterConfig):
+        f = OffsetFilter(cfg)
+        for i in range(120):
+            out = f.step(i / 30.0, _fitted(20.0 - 9.0 + noise[i], std_mm=2.3), speed_mps=1.39)
+        return out
+
+    old, new = run(FilterConfig(systematic_offset_mm=0.0)), run(FilterConfig())
+    assert new.offset_mm == old.offset_mm  # the estimate is unchanged to the bit
+    err = abs(new.offset_mm - 20.0)
+    assert err > 2.0 * old.offset_std_mm  # without the floor the truth lies far outside 2σ
+    assert err <= 2.0 * new.offset_std_mm
+    assert new.offset_std_mm == pytest.approx(math.hypot(old.offset_std_mm, 5.0), rel=1e-9)
