@@ -139,8 +139,8 @@ class FilterConfig:
         systematic_offset_mm: the offset error that every frame of a drive shares (the camera's mount, the
             ground plane's tilt, the plant point's height and the field's own look err alike in all of them), added
             in variance to the stated error: no count of frames reduces it, and no statistic inside one drive shows
-            it. The default is the RMS of the settled per-drive biases on the look sweep's seed-3 drives
-            (docs/rows.md). 0 turns it off; the estimate is unchanged.
+            it. The default is the RMS of the settled per-drive biases on the look sweep's seed-3 drives that
+            work (5.1 mm over 60; docs/rows.md). 0 turns it off; the estimate is unchanged.
         challenge_count, challenge_fraction, challenge_confidence: this many measurements in a row, each at least
             ``challenge_confidence``, that the track rejected (gate or jump) but that agree with each other
             (successive offsets within ``challenge_fraction`` of a row spacing and within the gate of their own
@@ -450,7 +450,8 @@ class OffsetFilter:
         median error 1.7σ); this puts 80 % there (0.97σ), and the estimates are identical to the bit.
 
         Added to that, in variance: ``systematic_offset_mm``, the error that all frames of a drive share and that
-        no count of frames reduces (a drive that settles 9 mm off with a stated 2.3 mm is not rare on the sweep)."""
+        no count of frames reduces (a drive that settles 9 mm off with a stated 2.3 mm is not rare on the sweep).
+        With it, acted-on frames within 2σ go 62 → 91 % on the seed-3 sweep and 73 → 87 % on held-out seed 13."""
         var = float(self.p[0, 0])
         r, step = self._frame_var, self._step_mm
         if math.isfinite(r) and r > var and math.isfinite(step) and self.config.error_correlation_mm > 0:
