@@ -78,22 +78,33 @@ def looks() -> dict[str, dict]:
     }
 
 
-def render(camera: Path, look: dict, out: Path, seed: int, duration_s: float) -> None:
+def render(camera: Path, look: dict, out: Path, seed: int, duration_s: float, trajectory=None) -> None:
+    """Render one drive of ``look`` at 5 km/h; ``trajectory`` (a ``TrajectorySpec``): the sweep's 50 mm sine
+    wander when not given."""
     from cropline.synth.drive import DriveSpec, render_drive
     from cropline.synth.field import FieldSpec
     from cropline.synth.lighting import LightingSpec
     from cropline.synth.texture import TextureSpec
     from cropline.synth.trajectory import TrajectorySpec
 
+    if trajectory is None:
+        trajectory = TrajectorySpec(kinds=("constant", "sine"), initial_mm=40.0, amplitude_mm=50.0, period_m=6.0)
     field = FieldSpec(missing_rate=0.1, weeds_per_m2=2.0, seed=seed,
                       lighting=replace(LightingSpec(), **look.get("lighting", {})),
                       texture=replace(TextureSpec(), **look.get("texture", {})))
     field = replace(field, **look.get("field", {}))
     drive = {"exposure_ms": 2.0, **look.get("drive", {})}
     spec = DriveSpec(speed_kmh=SPEED_KMH, duration_s=duration_s, fps=30.0, seed=seed, field=field,
-                     trajectory=TrajectorySpec(kinds=("constant", "sine"), initial_mm=40.0, amplitude_mm=50.0,
-                                               period_m=6.0), **drive)
+                     trajectory=trajectory, **drive)
     render_drive(spec, camera, out, force=True, progress=False)
+
+
+def run_offset(drive: Path, run: Path, *options: str) -> None:
+    """``cropline offset`` on a rendered drive's mp4, as a user runs it (its camera file, the drive's speed, no
+    video), with ``options`` added."""
+    subprocess.run([sys.executable, "-m", "cropline", "offset", str(drive / "drive.mp4"), "--calib",
+                    str(drive / "camera.yaml"), "--speed-kmh", str(SPEED_KMH), "--out", str(run), "--force",
+                    "--no-video", "--quiet", *options], check=True, capture_output=True)
 
 
 def score(run: Path, drive: Path) -> dict:
@@ -147,10 +158,7 @@ def main() -> None:
             if not (args.reuse and (drive / "drive.mp4").is_file() and (drive / "ground_truth.csv").is_file()):
                 render(CAMERAS[cam], table[name], drive, args.seed, args.duration_s)
             # the CLI as a user runs it: the defaults, including --row-spacing-mm 600 for the *_as_600 looks
-            subprocess.run([sys.executable, "-m", "cropline", "offset", str(drive / "drive.mp4"), "--calib",
-                            str(drive / "camera.yaml"), "--speed-kmh", str(SPEED_KMH), "--out", str(run), "--force",
-                            "--no-video", "--quiet", "--row-spacing-mm", str(table[name].get("cli_spacing_mm", 600.0))],
-                           check=True, capture_output=True)
+            run_offset(drive, run, "--row-spacing-mm", str(table[name].get("cli_spacing_mm", 600.0)))
             res = {"camera": cam, "look": name, **score(run, drive), "seconds": round(time.time() - start, 1)}
             results.append(res)
             print(f"{cam:<6} {name:<18} {res['filtered_rmse_mm']:8.1f} / {res['raw_rmse_mm']:6.1f}  "

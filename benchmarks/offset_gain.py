@@ -19,25 +19,13 @@ import argparse
 import csv
 import json
 import math
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from look_sweep import CAMERAS, SPEED_KMH  # noqa: E402  (the same cameras and speed as the look sweep)
-
-
-def render(camera: Path, offset_mm: float, out: Path, seed: int, duration_s: float) -> None:
-    from cropline.synth.drive import DriveSpec, render_drive
-    from cropline.synth.field import FieldSpec
-    from cropline.synth.trajectory import TrajectorySpec
-
-    spec = DriveSpec(speed_kmh=SPEED_KMH, duration_s=duration_s, fps=30.0, seed=seed, exposure_ms=2.0,
-                     field=FieldSpec(missing_rate=0.1, weeds_per_m2=2.0, seed=seed),
-                     trajectory=TrajectorySpec(kinds=("constant",), initial_mm=offset_mm))
-    render_drive(spec, camera, out, force=True, progress=False)
+from look_sweep import CAMERAS, render, run_offset  # noqa: E402  (the look sweep's cameras, field and CLI run)
 
 
 def settled_error_mm(run: Path, drive: Path) -> tuple[float, float]:
@@ -56,7 +44,7 @@ def slope(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     if len(x) < 3 or np.ptp(x) == 0:
         return math.nan, math.nan, math.nan
     a = np.column_stack((np.ones_like(x), x))
-    coef, res, *_ = np.linalg.lstsq(a, y, rcond=None)
+    coef = np.linalg.lstsq(a, y, rcond=None)[0]
     dof = len(x) - 2
     s2 = float(np.sum((y - a @ coef) ** 2)) / dof if dof > 0 else math.nan
     cov = s2 * np.linalg.inv(a.T @ a)
@@ -73,19 +61,20 @@ def main() -> None:
     ap.add_argument("--reuse", action="store_true", help="keep drives already rendered in --out")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    settings = {"map": [], "no map": ["--no-ground-map"]}
+    from cropline.synth.trajectory import TrajectorySpec
+
+    settings = {"map": ("_run", []), "no map": ("_run_nomap", ["--no-ground-map"])}  # (run folder suffix, options)
     results = []
     for cam in args.cameras:
         for seed in args.seeds:
             for off in args.offsets:
                 drive = args.out / f"{cam}_s{seed}_{off:+.0f}"
                 if not (args.reuse and (drive / "drive.mp4").is_file() and (drive / "ground_truth.csv").is_file()):
-                    render(CAMERAS[cam], off, drive, seed, args.duration_s)
-                for name, extra in settings.items():
-                    run = drive.with_name(drive.name + ("_run" if name == "map" else "_run_nomap"))
-                    subprocess.run([sys.executable, "-m", "cropline", "offset", str(drive / "drive.mp4"), "--calib",
-                                    str(drive / "camera.yaml"), "--speed-kmh", str(SPEED_KMH), "--out", str(run),
-                                    "--force", "--no-video", "--quiet", *extra], check=True, capture_output=True)
+                    render(CAMERAS[cam], {}, drive, seed, args.duration_s,
+                           trajectory=TrajectorySpec(kinds=("constant",), initial_mm=off))
+                for name, (suffix, options) in settings.items():
+                    run = drive.with_name(drive.name + suffix)
+                    run_offset(drive, run, *options)
                     err, truth = settled_error_mm(run, drive)
                     results.append({"camera": cam, "seed": seed, "setting": name, "offset_mm": truth,
                                     "settled_error_mm": err})
